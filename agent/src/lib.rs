@@ -1,1 +1,14 @@
-//! placeholder
+//! ringswarm-agent: one robot of the swarm.
+//!
+//! The controller sees only what DESIGN §3 allows: its own state, the neighbours within the
+//! sensing radius r_s (a [`sensing::Neighbourhood`], which can only be built by filtering with
+//! r_s) and the mission broadcast. The plant (nature) is separate and the controller never
+//! reads it.
+pub mod agent;
+pub mod control;
+pub mod mass;
+pub mod plant;
+pub mod sensing;
+pub mod tables;
+
+pub use agent::Agent;

@@ -1,1 +1,176 @@
-fn main() {}
+//! `ringswarm`: run scenarios, the paper's experiments and benchmarks (DESIGN §10).
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use ringswarm_launch::engine::run_inprocess;
+use ringswarm_launch::experiment::{self, ExperimentName};
+use ringswarm_launch::output::{default_out_dir, write_run};
+use ringswarm_launch::report::Progress;
+use ringswarm_proto::scenario::{Engine, Scale, Scenario, SyncMode};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "ringswarm",
+    version,
+    about = "Continuification control of a swarm on a ring"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Run one scenario (the default scenario when no file is given).
+    Run(RunArgs),
+    /// Run one of the paper's experiments (DESIGN §9) and print its table.
+    Experiment(ExperimentArgs),
+}
+
+#[derive(clap::Args, Debug, Default)]
+struct RunArgs {
+    /// Scenario TOML file (DESIGN §10); defaults apply to every key it leaves out.
+    scenario: Option<PathBuf>,
+    /// processes | inprocess (overrides runtime.engine).
+    #[arg(long)]
+    engine: Option<Engine>,
+    /// Number of agents (overrides swarm.agents).
+    #[arg(long)]
+    agents: Option<usize>,
+    /// lockstep | free (overrides runtime.sync).
+    #[arg(long)]
+    sync: Option<SyncMode>,
+    /// KEY=VALUE override of any scenario key, e.g. --set control.kp=100 (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Fault to inject, ACTION:TARGET@T[..T2] (repeatable; needs --engine processes).
+    #[arg(long = "fault", value_name = "SPEC")]
+    faults: Vec<String>,
+    /// Output directory (default runs/<timestamp>-<name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(clap::Args, Debug)]
+struct ExperimentArgs {
+    /// limited-sensing | disturbance | kernel | integral | all
+    name: ExperimentName,
+    /// Interaction scale: count (w = 1, the paper's) or mean-field (w = 1/N).
+    #[arg(long, default_value = "count")]
+    scale: Scale,
+    /// Output directory (default runs/<timestamp>-experiment-<name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// KEY=VALUE applied to every case (e.g. --set plant.t_final=3).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Exit code for bad input (scenario, flags): nothing was started.
+const EXIT_USAGE: u8 = 2;
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("RINGSWARM_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command.unwrap_or(Command::Run(RunArgs::default())) {
+        Command::Run(a) => run(a),
+        Command::Experiment(a) => run_experiment(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            if e.downcast_ref::<ringswarm_proto::scenario::ScenarioError>()
+                .is_some()
+            {
+                ExitCode::from(EXIT_USAGE)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+fn scenario_from(args: &RunArgs) -> Result<Scenario> {
+    let mut sets = args.sets.clone();
+    if let Some(e) = args.engine {
+        sets.push(format!("runtime.engine={e}"));
+    }
+    if let Some(n) = args.agents {
+        sets.push(format!("swarm.agents={n}"));
+    }
+    if let Some(s) = args.sync {
+        sets.push(format!("runtime.sync={s}"));
+    }
+    Ok(Scenario::from_sources(args.scenario.as_deref(), &sets)?)
+}
+
+fn bar(total: f64, quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let pb = ProgressBar::new((total * 1000.0).round() as u64);
+    pb.set_style(
+        ProgressStyle::with_template("{bar:40} t = {msg} [{elapsed_precise}]")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb
+}
+
+fn run(args: RunArgs) -> Result<()> {
+    let s = scenario_from(&args)?;
+    if s.runtime.engine == Engine::Processes || !args.faults.is_empty() {
+        anyhow::bail!(
+            "--engine processes (and --fault) need the multi-process runtime, which has not landed yet; \
+             use --engine inprocess"
+        );
+    }
+    let out = args.out.clone().unwrap_or_else(|| default_out_dir(&s.name));
+    let pb = bar(s.plant.t_final, args.quiet);
+    let mut on_progress = |p: Progress| {
+        pb.set_position((p.t * 1000.0).round() as u64);
+        pb.set_message(format!(
+            "{:.2}/{:.2}  KL {:.4}  live {}",
+            p.t, p.t_final, p.kl, p.n_live
+        ));
+    };
+    let rec = run_inprocess(&s, &mut on_progress)?;
+    pb.finish_and_clear();
+    write_run(&out, &rec, s.runtime.grid).with_context(|| format!("writing {}", out.display()))?;
+    let sm = &rec.summary;
+    println!(
+        "{}: {} agents ({} live), {} controller, {} scale, final KL {:.4}, {} ticks in {:.2} s (tick p50 {:.3} ms) -> {}",
+        sm.scenario,
+        sm.agents,
+        sm.agents_live,
+        sm.controller,
+        sm.scale,
+        sm.final_kl,
+        sm.ticks,
+        sm.wall_s,
+        sm.tick_ms.p50,
+        out.display()
+    );
+    Ok(())
+}
+
+fn run_experiment(args: ExperimentArgs) -> Result<()> {
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out_dir(&format!("experiment-{}", args.name)));
+    experiment::run(args.name, args.scale, &args.sets, &out, args.quiet)
+}

@@ -1,1 +1,12 @@
-//! placeholder
+//! ringswarm-proto: what every process of a ringswarm run agrees on.
+//!
+//! Pure math (no IPC) so it can be tested alone, plus the wire types.
+pub mod codec;
+pub mod grid;
+pub mod kde;
+pub mod kernel;
+pub mod msg;
+pub mod ring;
+pub mod scenario;
+pub mod sectors;
+pub mod transport;

@@ -1,0 +1,194 @@
+//! One agent: own state (x_i, n_i, I_i), the last good mission, and the per-tick step.
+//!
+//! Each tick (DESIGN §7): read the world velocity from the own sector entry, sense neighbours
+//! within r_s, update the mass coordinate, compute u_i, integrate x(k+1), publish.
+use crate::control::{ControlOutput, LocalLaw};
+use crate::mass;
+use crate::plant;
+use crate::sensing::Neighbourhood;
+use ringswarm_proto::msg::{AgentState, FieldError, MissionFields, SectorEntry, Tick};
+use ringswarm_proto::scenario::{MassCoordinate, Scenario};
+use ringswarm_proto::sectors::Sectors;
+use ringswarm_proto::transport::AgentLink;
+use std::sync::Arc;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StepError {
+    #[error("agent {0}: no mission fields received yet")]
+    NoFields(u32),
+    #[error("agent {id}: own entry missing from the sector snapshots of tick {tick}")]
+    NotInSnapshot { id: u32, tick: u64 },
+}
+
+/// Counters an agent reports.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct AgentStats {
+    pub ticks: u64,
+    /// Σ entries read from sector snapshots (own entry included).
+    pub entries_read: u64,
+    /// Σ neighbours within r_s.
+    pub neighbours: u64,
+    pub fields_rejected: u64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Agent {
+    id: u32,
+    x: f64,
+    mass: i64,
+    integral: f64,
+    tick: u64,
+    dt: f64,
+    radius: f64,
+    mode: MassCoordinate,
+    law: LocalLaw,
+    sectors: Sectors,
+    fields: Option<Arc<MissionFields>>,
+    wanted: Vec<usize>,
+    entries: Vec<SectorEntry>,
+    grid: usize,
+    stats: AgentStats,
+    last: Option<ControlOutput>,
+}
+
+impl Agent {
+    /// Agent `id` at x0 with launch rank `rank0` (its mass coordinate at start).
+    pub fn new(scenario: &Scenario, id: u32, x0: f64, rank0: i64) -> Self {
+        let radius = scenario.sensing_radius();
+        Self {
+            id,
+            x: x0,
+            mass: rank0,
+            integral: 0.0,
+            tick: 0,
+            dt: scenario.plant.dt,
+            radius,
+            mode: scenario.control.mass_coordinate,
+            law: LocalLaw::new(scenario),
+            sectors: Sectors::for_radius(radius),
+            fields: None,
+            wanted: Vec::new(),
+            entries: Vec::new(),
+            grid: scenario.runtime.grid,
+            stats: AgentStats::default(),
+            last: None,
+        }
+    }
+
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+    pub fn x(&self) -> f64 {
+        self.x
+    }
+    pub fn stats(&self) -> AgentStats {
+        self.stats
+    }
+    pub fn last_output(&self) -> Option<ControlOutput> {
+        self.last
+    }
+    pub fn fields_version(&self) -> Option<u64> {
+        self.fields.as_ref().map(|f| f.version)
+    }
+
+    /// The state to publish.
+    pub fn state(&self) -> AgentState {
+        AgentState {
+            id: self.id,
+            flags: 0,
+            tick: self.tick,
+            x: self.x,
+            mass: self.mass,
+        }
+    }
+
+    /// The sectors the sensing arc touches now (re-evaluated every tick as the agent moves).
+    pub fn wanted_sectors(&self, out: &mut Vec<usize>) {
+        self.sectors.touched(self.x, self.radius, out);
+    }
+
+    /// Applies a mission sample after validation; a bad one is counted and dropped, the last
+    /// good one stays.
+    pub fn apply_fields(&mut self, f: Arc<MissionFields>) -> Result<(), FieldError> {
+        match f.validate(self.grid, self.fields_version()) {
+            Ok(()) => {
+                self.fields = Some(f);
+                Ok(())
+            }
+            Err(e) => {
+                self.stats.fields_rejected += 1;
+                Err(e)
+            }
+        }
+    }
+
+    /// One lock-step tick: `entries` are the snapshots of the wanted sectors for `tick`.
+    pub fn step(&mut self, tick: &Tick, entries: &[SectorEntry]) -> Result<AgentState, StepError> {
+        let fields = self.fields.as_ref().ok_or(StepError::NoFields(self.id))?;
+        let own = entries
+            .iter()
+            .find(|e| e.id == self.id)
+            .ok_or(StepError::NotInSnapshot {
+                id: self.id,
+                tick: tick.tick,
+            })?;
+        let v_world = own.v_world;
+        let nbhd = Neighbourhood::sense(self.id, self.x, self.radius, entries);
+        self.mass = match self.mode {
+            MassCoordinate::Relay => mass::relay(self.mass, self.x, fields.x_c, tick.n_live, &nbhd),
+            MassCoordinate::Oracle => own.mass,
+        };
+        let out = self
+            .law
+            .compute(self.x, &nbhd, fields, self.mass, self.integral);
+        self.integral += self.dt * out.e;
+        self.x = plant::step(self.x, v_world, out.u, self.dt);
+        self.tick = tick.tick + 1;
+        self.stats.ticks += 1;
+        self.stats.entries_read += entries.len() as u64;
+        self.stats.neighbours += nbhd.len() as u64;
+        self.last = Some(out);
+        Ok(self.state())
+    }
+}
+
+/// Why serving a tick failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError<E: std::error::Error + 'static> {
+    #[error("transport: {0}")]
+    Link(#[source] E),
+    #[error(transparent)]
+    Step(#[from] StepError),
+}
+
+impl Agent {
+    /// Serves one tick over any transport: newest fields (validated), the wanted sectors,
+    /// [`Agent::step`], publish. The same code runs in-process and in an agent process.
+    pub fn serve_tick<L: AgentLink>(
+        &mut self,
+        link: &mut L,
+        tick: &Tick,
+    ) -> Result<AgentState, ServeError<L::Error>> {
+        if let Some(f) = link
+            .read_fields(self.fields_version())
+            .map_err(ServeError::Link)?
+        {
+            if let Err(e) = self.apply_fields(f) {
+                tracing::warn!(agent = self.id, "rejected mission fields: {e}");
+            }
+        }
+        let mut wanted = std::mem::take(&mut self.wanted);
+        let mut entries = std::mem::take(&mut self.entries);
+        self.wanted_sectors(&mut wanted);
+        entries.clear();
+        let read = link.read_sectors(&wanted, &mut entries);
+        let result = read
+            .map_err(ServeError::Link)
+            .and_then(|()| self.step(tick, &entries).map_err(ServeError::from));
+        self.wanted = wanted;
+        self.entries = entries;
+        let state = result?;
+        link.publish_state(&state).map_err(ServeError::Link)?;
+        Ok(state)
+    }
+}

@@ -1,0 +1,133 @@
+//! The per-agent control law (DESIGN §2):
+//!
+//! u_i = −V^d(x_i) + V̂^e(x_i) + [J^d(x_i) − K_p E(x_i) − K_i I_i] / max(ρ(x_i), ρ_min)
+//!
+//! with V̂^e(x_i) = (f̂∗ρ^d)(x_i) − w Σ_{j≠i, |d_ij|≤r_s} F(d_ij), ρ(x_i) = w Σ_{|d_ij|≤r_s} K(d_ij)
+//! (self included), E = P^d − P and the mass coordinate
+//! P(x_i) = w·(n_i + ½ + Σ_{j sensed} [∫_{x_c}^{x_i} K(y − x_j) dy − 1{j counted in n_i}]).
+//!
+//! With s_j = ccw(x_c, x_j) and C̄ the periodic extension of C(z) = ∫_{−π}^{z} K, the bracket is
+//! C̄(t_i − s_j) − C̄(−s_j) − 1{s_j < t_i} = H(d_ij) − G(s_j), H(d) = C(d) − 1{d > 0}, and the
+//! cut spill G(s_j) = C̄(−s_j) vanishes unless j is within the kernel's support of the cut.
+use crate::sensing::Neighbourhood;
+use crate::tables::KernelTables;
+use ringswarm_proto::grid::Grid;
+use ringswarm_proto::kernel::Morse;
+use ringswarm_proto::msg::MissionFields;
+use ringswarm_proto::ring::{ccw, wrap, TAU};
+use ringswarm_proto::scenario::Scenario;
+
+/// Gains and constants of the law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gains {
+    pub kp: f64,
+    pub ki: f64,
+    /// Interaction scale w.
+    pub w: f64,
+    /// ρ_min = 1e-6 · w·N/(2π).
+    pub rho_min: f64,
+}
+
+/// The terms of u_i, for diagnostics and tests.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput {
+    pub u: f64,
+    /// E(x_i) = P^d(x_i) − P(x_i).
+    pub e: f64,
+    /// ρ(x_i).
+    pub rho: f64,
+    /// V^d(x_i).
+    pub vd: f64,
+    /// V̂^e(x_i).
+    pub ve: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct LocalLaw {
+    gains: Gains,
+    tables: KernelTables,
+    grid: Grid,
+}
+
+impl LocalLaw {
+    pub fn new(scenario: &Scenario) -> Self {
+        let c = &scenario.control;
+        let w = scenario.w();
+        Self {
+            gains: Gains {
+                kp: c.kp,
+                ki: c.ki,
+                w,
+                rho_min: 1e-6 * w * scenario.swarm.agents as f64 / TAU,
+            },
+            tables: KernelTables::new(
+                Morse::new(c.model_kernel.g, c.model_kernel.l),
+                c.delta,
+                scenario.kappa(),
+            ),
+            grid: Grid::new(scenario.runtime.grid),
+        }
+    }
+
+    pub fn gains(&self) -> Gains {
+        self.gains
+    }
+
+    /// u_i for agent at `x` with sensed `nbhd`, mass-coordinate estimate `n_i` and integral
+    /// state `integral` = I_i, under the mission `fields`.
+    pub fn compute(
+        &self,
+        x: f64,
+        nbhd: &Neighbourhood,
+        fields: &MissionFields,
+        n_i: i64,
+        integral: f64,
+    ) -> ControlOutput {
+        let g = self.gains;
+        let x_c = fields.x_c;
+        let reach = self.tables.support();
+        let mut k_sum = self.tables.k0();
+        let mut f_sum = 0.0;
+        let mut corr = 0.0;
+        for nb in nbhd.iter() {
+            let l = self.tables.at(nb.d);
+            k_sum += l.k;
+            f_sum += l.f;
+            corr += l.h;
+            if wrap(nb.x - x_c).abs() < reach {
+                corr -= self.tables.cut_spill(ccw(x_c, nb.x));
+            }
+        }
+        let rho = g.w * k_sum;
+        let total = g.w * fields.n_live as f64;
+        let pd = interp_cyclic(self.grid, &fields.pd, x, total);
+        let p = g.w * (n_i as f64 + 0.5 + corr);
+        let e = pd - p;
+        let vd = self.grid.interp(&fields.vd, x);
+        let ve = self.grid.interp(&fields.fhat_rhod, x) - g.w * f_sum;
+        let jd = self.grid.interp(&fields.jd, x);
+        let u = -vd + ve + (jd - g.kp * e - g.ki * integral) / rho.max(g.rho_min);
+        ControlOutput { u, e, rho, vd, ve }
+    }
+}
+
+/// Linear interpolation of a field that is continuous modulo `period` (P^d jumps from w·N_live
+/// back to 0 at the cut): unwrap the cell, interpolate, wrap back into [0, period).
+fn interp_cyclic(grid: Grid, v: &[f64], x: f64, period: f64) -> f64 {
+    let h = grid.h();
+    let s = (wrap(x) + std::f64::consts::PI) / h;
+    let i = (s.floor() as usize).min(v.len() - 1);
+    let j = if i + 1 == v.len() { 0 } else { i + 1 };
+    let fr = s - i as f64;
+    let a = v[i];
+    let mut b = v[j];
+    if b - a < -0.5 * period {
+        b += period;
+    }
+    let r = a + (b - a) * fr;
+    if r >= period {
+        r - period
+    } else {
+        r
+    }
+}

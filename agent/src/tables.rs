@@ -1,0 +1,136 @@
+//! Precomputed kernel tables the per-agent law reads per neighbour (DESIGN §2):
+//!
+//! - K(z), the von Mises smoothing kernel (for ρ(x_i) = w Σ K(d_ij));
+//! - F(z) = (f̂ ∗ K)(z), f̂ = f̃·1{|z| ≤ Δ}: the sensing window seen through the KDE, so that
+//!   w Σ_j F(d_ij) = (f̂ ∗ ρ)(x_i) with ρ the KDE;
+//! - C(z) = ∫_{−π}^{z} K, for the kernel correction of the mass coordinate.
+//!
+//! All three live on one fine periodic grid and are read by linear interpolation; one index
+//! computation serves the three lookups.
+use ringswarm_proto::grid::{Convolver, Grid};
+use ringswarm_proto::kde::VonMises;
+use ringswarm_proto::kernel::Morse;
+use ringswarm_proto::ring::TAU;
+use std::f64::consts::PI;
+
+/// Table resolution: h = 2π/2¹² ≈ 1.5e-3 rad; the linear-interpolation error of K is
+/// h²|K''|/8 ≤ 3e-5·K(0) at σ = 0.1, and the 98 KB table stays in L1/L2 (a 2¹⁴ table made the
+/// law latency-bound on table loads: measured 2× slower).
+pub const TABLE_CELLS: usize = 1 << 12;
+
+#[derive(Debug, Clone)]
+pub struct KernelTables {
+    /// (K, F, C) at z_m = −π + m h, m = 0..=M (the last row repeats the first, C excepted).
+    rows: Vec<[f64; 3]>,
+    kernel: VonMises,
+    support: f64,
+    inv_h: f64,
+}
+
+/// The table values at one offset d = d_ij.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lookup {
+    /// K(d).
+    pub k: f64,
+    /// F(d) = (f̂ ∗ K)(d).
+    pub f: f64,
+    /// H(d) = C(d) − 1{d > 0}: the part of j's kernel mass on i's far side of x_i, minus
+    /// whether j is counted behind i.
+    pub h: f64,
+}
+
+impl KernelTables {
+    /// Tables for the model kernel f̃, window half-width Δ and KDE concentration κ.
+    pub fn new(model: Morse, delta: f64, kappa: f64) -> Self {
+        let grid = Grid::new(TABLE_CELLS);
+        let kernel = VonMises::new(kappa);
+        let kv = grid.sample(|x| kernel.k(x));
+        // F = f̂ ∗ K on the grid; the table is indexed by offset z = −π + m h
+        let conv = Convolver::new(grid, |z| model.windowed(z, delta));
+        let f = conv.apply(&kv);
+        let mut rows: Vec<[f64; 3]> = (0..TABLE_CELLS)
+            .map(|m| [kv[m], f[m], kernel.cdf(grid.x(m))])
+            .collect();
+        rows.push([kv[0], f[0], 1.0]);
+        Self {
+            rows,
+            support: kernel.support(),
+            kernel,
+            inv_h: TABLE_CELLS as f64 / TAU,
+        }
+    }
+
+    /// K(z) and F(z) for z ∈ [−π, π).
+    #[inline]
+    pub fn at(&self, z: f64) -> Lookup {
+        let s = (z + PI) * self.inv_h;
+        let i = (s as usize).min(TABLE_CELLS - 1);
+        let fr = s - i as f64;
+        let (a, b) = (&self.rows[i], &self.rows[i + 1]);
+        let c = a[2] + (b[2] - a[2]) * fr;
+        Lookup {
+            k: a[0] + (b[0] - a[0]) * fr,
+            f: a[1] + (b[1] - a[1]) * fr,
+            h: if z > 0.0 { c - 1.0 } else { c },
+        }
+    }
+
+    /// K(0).
+    pub fn k0(&self) -> f64 {
+        self.kernel.peak()
+    }
+
+    /// C(z) = ∫_{−π}^{z} K, z ∈ [−π, π].
+    #[inline]
+    pub fn cdf(&self, z: f64) -> f64 {
+        self.kernel.cdf(z)
+    }
+
+    /// Half-width beyond which K is below 1e-16·K(0).
+    pub fn support(&self) -> f64 {
+        self.support
+    }
+
+    /// G(s) = C̄(−s) for an agent at s = ccw(x_c, x_j) ∈ [0, 2π) from the cut: the mass of its
+    /// kernel lying before the cut (s small, > 0) or, negated, the mass past it that belongs to
+    /// the far end (s near 2π, < 0). Zero unless j is within the kernel's support of the cut.
+    #[inline]
+    pub fn cut_spill(&self, s: f64) -> f64 {
+        if s <= PI {
+            self.cdf(-s)
+        } else {
+            self.cdf(TAU - s) - 1.0
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sensed_kernel_is_odd_and_matches_quadrature() {
+        let t = KernelTables::new(Morse::new(0.5, 0.5), 0.4 * PI, 100.0);
+        assert!(t.at(0.0).f.abs() < 1e-12);
+        let vm = VonMises::new(100.0);
+        let f = Morse::new(0.5, 0.5);
+        for z in [0.05, 0.2, 0.4 * PI - 0.1, 0.4 * PI + 0.2] {
+            assert!((t.at(z).f + t.at(-z).f).abs() < 1e-9, "odd at {z}");
+            // midpoint quadrature of ∫ f̂(s) K(z − s) ds on each side of the jumps
+            let n = 200_000;
+            let h = 2.0 * 0.4 * PI / n as f64;
+            let q: f64 = (0..n)
+                .map(|i| {
+                    let s = -0.4 * PI + (i as f64 + 0.5) * h;
+                    f.f(s) * vm.k(z - s) * h
+                })
+                .sum();
+            assert!(
+                (t.at(z).f - q).abs() < 2e-4,
+                "F({z}) = {} vs {q}",
+                t.at(z).f
+            );
+            assert!((t.at(z).k - vm.k(z)).abs() < 5e-5 * vm.peak());
+        }
+    }
+}

@@ -1,0 +1,239 @@
+//! The coordinator's tick logic, transport-agnostic: ingest agents' states, then for each tick
+//! publish the mission fields (when they change), the world's sector snapshots and the tick.
+//!
+//! Everything here is rebuilt from the agents' latest samples: a restarted coordinator that
+//! receives the same samples produces the same output.
+use crate::mission::{Mission, MissionState};
+use crate::monitor;
+use crate::world::World;
+use ringswarm_proto::kde::VonMises;
+use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick};
+use ringswarm_proto::scenario::{MassCoordinate, Scenario};
+use ringswarm_proto::sectors::Sectors;
+
+/// Why an agent's sample was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum IngestError {
+    #[error("agent id {id} out of range 0..{n}")]
+    Id { id: u32, n: usize },
+    #[error("agent {id}: position {x} is not in [-pi, pi)")]
+    Position { id: u32, x: f64 },
+}
+
+/// What one tick publishes.
+#[derive(Debug)]
+pub struct TickOutput<'a> {
+    pub tick: Tick,
+    /// The fields, when their version changed since the previous tick.
+    pub fields: Option<&'a MissionFields>,
+    /// One snapshot per sector.
+    pub sectors: &'a [Vec<SectorEntry>],
+}
+
+/// One monitor sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    pub tick: u64,
+    pub t: f64,
+    pub kl: f64,
+    pub min_gap: f64,
+    /// max_i |n_i − n_i^exact| over live agents.
+    pub mass_err: i64,
+    pub n_live: u32,
+}
+
+#[derive(Debug)]
+pub struct Coordinator {
+    scenario: Scenario,
+    mission: Mission,
+    world: World,
+    sectors: Sectors,
+    kde: VonMises,
+    state: Option<MissionState>,
+    latest: Vec<Option<AgentState>>,
+    live: Vec<bool>,
+    snapshots: Vec<Vec<SectorEntry>>,
+    ids: Vec<u32>,
+    xs: Vec<f64>,
+    vs: Vec<f64>,
+    published_version: u64,
+}
+
+impl Coordinator {
+    pub fn new(scenario: &Scenario) -> Self {
+        let n = scenario.swarm.agents;
+        let sectors = Sectors::for_radius(scenario.sensing_radius());
+        Self {
+            scenario: scenario.clone(),
+            mission: Mission::new(scenario),
+            world: World::new(scenario),
+            sectors,
+            kde: VonMises::new(scenario.kappa()),
+            state: None,
+            latest: vec![None; n],
+            live: vec![true; n],
+            snapshots: vec![Vec::new(); sectors.count()],
+            ids: Vec::with_capacity(n),
+            xs: Vec::with_capacity(n),
+            vs: Vec::with_capacity(n),
+            published_version: 0,
+        }
+    }
+
+    pub fn sectors(&self) -> Sectors {
+        self.sectors
+    }
+
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// Takes an agent's newest sample (the coordinator's only input about positions).
+    pub fn ingest(&mut self, s: AgentState) -> Result<(), IngestError> {
+        let n = self.latest.len();
+        let slot = self
+            .latest
+            .get_mut(s.id as usize)
+            .ok_or(IngestError::Id { id: s.id, n })?;
+        if !(s.x.is_finite() && (-std::f64::consts::PI..std::f64::consts::PI).contains(&s.x)) {
+            return Err(IngestError::Position { id: s.id, x: s.x });
+        }
+        match slot {
+            Some(old) if old.tick > s.tick => {}
+            _ => *slot = Some(s),
+        }
+        Ok(())
+    }
+
+    /// Marks an agent dead (or alive again): ρ^d is rescaled to N_live from the next tick.
+    pub fn set_live(&mut self, id: u32, live: bool) {
+        if let Some(l) = self.live.get_mut(id as usize) {
+            *l = live;
+        }
+    }
+
+    pub fn n_live(&self) -> u32 {
+        self.live_states().count() as u32
+    }
+
+    /// Latest sample of every live agent, in id order.
+    pub fn live_states(&self) -> impl Iterator<Item = &AgentState> {
+        self.latest
+            .iter()
+            .zip(&self.live)
+            .filter_map(|(s, &l)| if l { s.as_ref() } else { None })
+    }
+
+    pub fn latest(&self, id: u32) -> Option<&AgentState> {
+        self.latest.get(id as usize).and_then(|s| s.as_ref())
+    }
+
+    /// Current mission state (after the first [`Coordinator::prepare_tick`]).
+    pub fn mission_state(&self) -> Option<&MissionState> {
+        self.state.as_ref()
+    }
+
+    /// Builds tick `tick`: fields (if changed), world velocities and sector snapshots from the
+    /// latest samples of live agents.
+    pub fn prepare_tick(&mut self, tick: u64) -> TickOutput<'_> {
+        let t = tick as f64 * self.scenario.plant.dt;
+        self.ids.clear();
+        self.xs.clear();
+        let mut masses = Vec::with_capacity(self.latest.len());
+        let mut flags = Vec::with_capacity(self.latest.len());
+        for (s, &l) in self.latest.iter().zip(&self.live) {
+            if let (Some(s), true) = (s, l) {
+                self.ids.push(s.id);
+                self.xs.push(s.x);
+                masses.push(s.mass);
+                flags.push(s.flags);
+            }
+        }
+        let n_live = self.ids.len() as u32;
+        if self.mission.needs_update(n_live, tick) {
+            self.state = Some(self.mission.compute(t, tick, n_live));
+        }
+        let (fields_version, x_c) = match &self.state {
+            Some(st) => (st.fields.version, st.fields.x_c),
+            None => (0, -std::f64::consts::PI),
+        };
+        if self.scenario.control.mass_coordinate == MassCoordinate::Oracle {
+            masses = monitor::exact_counts(&self.xs, x_c);
+        }
+        self.world.velocities(&self.xs, t, &mut self.vs);
+        for s in &mut self.snapshots {
+            s.clear();
+        }
+        for k in 0..self.ids.len() {
+            let x = self.xs[k];
+            self.snapshots[self.sectors.of(x)].push(SectorEntry {
+                id: self.ids[k],
+                flags: flags[k],
+                x,
+                mass: masses[k],
+                v_world: self.vs[k],
+            });
+        }
+        let fields = match &self.state {
+            Some(st) if st.fields.version != self.published_version => Some(&st.fields),
+            _ => None,
+        };
+        self.published_version = fields_version;
+        TickOutput {
+            tick: Tick {
+                tick,
+                t,
+                n_live,
+                stop: 0,
+                fields_version,
+            },
+            fields,
+            sectors: &self.snapshots,
+        }
+    }
+
+    /// Positions of live agents in id order.
+    pub fn positions(&self) -> Vec<f64> {
+        self.live_states().map(|s| s.x).collect()
+    }
+
+    /// KDE of the live agents on the mission grid.
+    pub fn density(&self) -> Vec<f64> {
+        monitor::kde_on_grid(
+            &self.kde,
+            self.mission.grid(),
+            self.scenario.w(),
+            &self.positions(),
+        )
+    }
+
+    /// Monitor sample from the latest states (call after the agents answered tick−1).
+    pub fn observe(&mut self, tick: u64) -> Observation {
+        let t = tick as f64 * self.scenario.plant.dt;
+        let n_live = self.n_live();
+        if self.mission.needs_update(n_live, tick) || self.state.is_none() {
+            self.state = Some(self.mission.compute(t, tick, n_live));
+        }
+        let xs = self.positions();
+        let rho = monitor::kde_on_grid(&self.kde, self.mission.grid(), self.scenario.w(), &xs);
+        let (kl, x_c) = match &self.state {
+            Some(st) => (monitor::kl(&rho, &st.rho_d), st.fields.x_c),
+            None => (f64::NAN, -std::f64::consts::PI),
+        };
+        let exact = monitor::exact_counts(&xs, x_c);
+        let mass_err = self
+            .live_states()
+            .zip(&exact)
+            .map(|(s, &e)| (s.mass - e).abs())
+            .max()
+            .unwrap_or(0);
+        Observation {
+            tick,
+            t,
+            kl,
+            min_gap: monitor::min_gap(&xs),
+            mass_err,
+            n_live,
+        }
+    }
+}

@@ -1,0 +1,82 @@
+//! The world: what nature does to each agent (DESIGN §1, §3).
+//!
+//! v_i^world = w Σ_{j≠i} f(d_ij) + d(x_i, t), the exact pairwise sum in a canonical order (the
+//! order of the `positions` slice, which callers keep sorted by agent id), so every engine gets
+//! the same bits.
+use ringswarm_proto::kernel::Morse;
+use ringswarm_proto::scenario::Scenario;
+
+#[derive(Debug, Clone)]
+pub struct World {
+    f: Morse,
+    w: f64,
+    d_hat: f64,
+    t_on: f64,
+}
+
+impl World {
+    pub fn new(scenario: &Scenario) -> Self {
+        Self {
+            f: Morse::new(scenario.plant.kernel.g, scenario.plant.kernel.l),
+            w: scenario.w(),
+            d_hat: scenario.disturbance.amplitude,
+            t_on: scenario.disturbance.t_on,
+        }
+    }
+
+    /// d(x, t) = d̂·step(t − t_on), uniform in x.
+    pub fn disturbance(&self, _x: f64, t: f64) -> f64 {
+        if t >= self.t_on {
+            self.d_hat
+        } else {
+            0.0
+        }
+    }
+
+    /// World velocities for agents at `positions` (canonical order) at time t, into `out`.
+    /// Uses f(d_ji) = −f(d_ij): N(N−1)/2 kernel evaluations.
+    pub fn velocities(&self, positions: &[f64], t: f64, out: &mut Vec<f64>) {
+        let n = positions.len();
+        out.clear();
+        out.resize(n, 0.0);
+        for i in 0..n {
+            let xi = positions[i];
+            let mut acc = 0.0;
+            for (j, &xj) in positions.iter().enumerate().skip(i + 1) {
+                let fij = self.f.f(xi - xj);
+                acc += fij;
+                out[j] -= fij;
+            }
+            out[i] += acc;
+        }
+        for (v, &x) in out.iter_mut().zip(positions) {
+            *v = self.w * *v + self.disturbance(x, t);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn velocities_equal_naive_sum() {
+        let s = Scenario::default();
+        let world = World::new(&s);
+        let xs: Vec<f64> = (0..37)
+            .map(|i| ((i * 7919) % 100) as f64 * 0.0628 - 3.1)
+            .collect();
+        let mut v = Vec::new();
+        world.velocities(&xs, 0.0, &mut v);
+        let f = Morse::new(0.5, 0.5);
+        for (i, &xi) in xs.iter().enumerate() {
+            let naive: f64 = xs
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, &xj)| f.f(xi - xj))
+                .sum();
+            assert!((naive - v[i]).abs() < 1e-12);
+        }
+    }
+}

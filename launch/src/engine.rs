@@ -1,0 +1,188 @@
+//! `--engine inprocess`: the coordinator and every agent in one process over the in-memory
+//! [`Bus`], stepped in lock-step order (DESIGN §7). Deterministic; the oracle for the
+//! multi-process runtime.
+use crate::bus::Bus;
+use crate::reference;
+use crate::report::{Percentiles, Progress, RunRecord, Summary};
+use anyhow::{Context, Result};
+use ringswarm_agent::Agent;
+use ringswarm_coordinator::coordinator::Observation;
+use ringswarm_coordinator::mission::Mission;
+use ringswarm_coordinator::monitor::exact_counts;
+use ringswarm_coordinator::Coordinator;
+use ringswarm_proto::ring::evenly_spaced;
+use ringswarm_proto::scenario::{ControllerKind, MassCoordinate, Scenario};
+use ringswarm_proto::transport::{AgentLink, WorldLink};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Number of lock-step ticks of a run: round(t_final / dt).
+pub fn steps(s: &Scenario) -> u64 {
+    (s.plant.t_final / s.plant.dt).round() as u64
+}
+
+/// Ticks between monitor samples: 0.1 time units.
+pub fn record_every(s: &Scenario) -> u64 {
+    ((0.1 / s.plant.dt).round() as u64).max(1)
+}
+
+/// Initial layout and launch ranks (mass coordinate from the initial cut).
+pub fn initial_layout(s: &Scenario) -> (Vec<f64>, Vec<i64>) {
+    let xs = evenly_spaced(s.swarm.agents);
+    let x_c = Mission::new(s).cut(0.0);
+    let ranks = exact_counts(&xs, x_c);
+    (xs, ranks)
+}
+
+/// Runs a scenario in-process with whichever controller it names.
+pub fn run_inprocess(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunRecord> {
+    match s.control.controller {
+        ControllerKind::Local => run_local(s, progress),
+        ControllerKind::PaperGrid => reference::run_paper_grid(s, progress),
+    }
+}
+
+fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunRecord> {
+    let started = Instant::now();
+    let (xs, ranks) = initial_layout(s);
+    let mut coord = Coordinator::new(s);
+    let mut agents: Vec<Agent> = xs
+        .iter()
+        .zip(&ranks)
+        .enumerate()
+        .map(|(i, (&x, &r))| Agent::new(s, i as u32, x, r))
+        .collect();
+    for a in &agents {
+        coord.ingest(a.state()).context("initial state")?;
+    }
+    let mut bus = Bus::new();
+    let steps = steps(s);
+    let every = record_every(s);
+    let mut series = Vec::new();
+    let mut tick_ms = Vec::with_capacity(steps as usize);
+    let mut states = Vec::with_capacity(agents.len());
+    for k in 0..steps {
+        if k % every == 0 {
+            record(&mut coord, k, s, &mut series, progress);
+        }
+        let t0 = Instant::now();
+        let out = coord.prepare_tick(k);
+        let tick = out.tick;
+        if let Some(f) = out.fields {
+            bus.publish_fields(&Arc::new(f.clone()))?;
+        }
+        bus.publish_tick(&tick, out.sectors)?;
+        for a in agents.iter_mut() {
+            let got = bus.wait_tick(None, Duration::ZERO)?;
+            let tk = got.context("in-memory bus lost the tick")?;
+            a.serve_tick(&mut bus, &tk)
+                .with_context(|| format!("agent {} at tick {k}", a.id()))?;
+        }
+        bus.collect_states(k, agents.len(), Instant::now(), &mut states)?;
+        for st in states.drain(..) {
+            coord.ingest(st).context("agent state")?;
+        }
+        tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    record(&mut coord, steps, s, &mut series, progress);
+    let (entries, neighbours, ticks) = agents.iter().fold((0u64, 0u64, 0u64), |acc, a| {
+        let st = a.stats();
+        (
+            acc.0 + st.entries_read,
+            acc.1 + st.neighbours,
+            acc.2 + st.ticks,
+        )
+    });
+    let per = |v: u64| {
+        if ticks > 0 {
+            v as f64 / ticks as f64
+        } else {
+            0.0
+        }
+    };
+    let rho = coord.density();
+    let rho_d = coord
+        .mission_state()
+        .map(|m| m.rho_d.clone())
+        .unwrap_or_default();
+    let final_positions = coord.live_states().map(|st| (st.id, st.x)).collect();
+    Ok(finish(
+        s,
+        "inprocess",
+        series,
+        final_positions,
+        steps,
+        started.elapsed().as_secs_f64(),
+        Percentiles::of(&tick_ms),
+        (per(entries), per(neighbours)),
+        rho,
+        rho_d,
+    ))
+}
+
+pub(crate) fn record(
+    coord: &mut Coordinator,
+    k: u64,
+    s: &Scenario,
+    series: &mut Vec<Observation>,
+    progress: &mut dyn FnMut(Progress),
+) {
+    let obs = coord.observe(k);
+    progress(Progress {
+        t: obs.t,
+        t_final: s.plant.t_final,
+        kl: obs.kl,
+        n_live: obs.n_live,
+    });
+    series.push(obs);
+}
+
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn finish(
+    s: &Scenario,
+    engine: &str,
+    series: Vec<Observation>,
+    final_positions: Vec<(u32, f64)>,
+    ticks: u64,
+    wall_s: f64,
+    tick_ms: Percentiles,
+    (samples, neighbours): (f64, f64),
+    rho: Vec<f64>,
+    rho_d: Vec<f64>,
+) -> RunRecord {
+    let last = series.last().copied();
+    let local = s.control.controller == ControllerKind::Local
+        && s.control.mass_coordinate == MassCoordinate::Relay;
+    RunRecord {
+        summary: Summary {
+            scenario: s.name.clone(),
+            engine: engine.to_string(),
+            sync: s.runtime.sync.to_string(),
+            agents: s.swarm.agents,
+            agents_live: last.map_or(0, |o| o.n_live),
+            controller: s.control.controller.to_string(),
+            scale: s.swarm.scale.to_string(),
+            mass_coordinate: s.control.mass_coordinate.to_string(),
+            local,
+            final_kl: last.map_or(f64::NAN, |o| o.kl),
+            kl: series.iter().map(|o| [o.t, o.kl]).collect(),
+            final_positions,
+            ticks,
+            wall_s,
+            tick_ms,
+            samples_received_per_agent_tick: samples,
+            neighbours_per_agent_tick: neighbours,
+            mass_coord_error_max: series.iter().map(|o| o.mass_err).max().unwrap_or(0),
+            min_gap_min: series
+                .iter()
+                .map(|o| o.min_gap)
+                .fold(f64::INFINITY, f64::min),
+            faults: Vec::new(),
+            complete: true,
+            params: s.clone(),
+        },
+        timeseries: series,
+        rho,
+        rho_d,
+    }
+}

@@ -1,0 +1,9 @@
+//! ringswarm-launch: the `ringswarm` CLI as a library — engines, the paper-grid reference,
+//! experiments and the output contract (DESIGN §5, §9, §10).
+pub mod bus;
+pub mod engine;
+pub mod experiment;
+pub mod output;
+pub mod plot;
+pub mod reference;
+pub mod report;

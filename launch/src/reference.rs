@@ -1,0 +1,158 @@
+//! `controller = "paper-grid"`: the paper's centralised recipe on the grid, in-process only
+//! (DESIGN §2). Not a local law: it reads every agent's position.
+//!
+//! ρ = KDE of all agents, e = ρ^d − ρ, V^e = f̂ ∗ e, and the source that gives
+//! e_t = −K_p e − K_i ∫e:
+//!
+//! q = K_p e + K_i ∫₀ᵗ e − (eV^d)_x − (ρV^e)_x + [ρ^d_t + (ρ^d V^d)_x],  ρ^d_t = −(J^d)_x,
+//!
+//! derivatives centred on the grid; U = −(Q + C)/ρ with Q the cumulative trapezoid of q from
+//! −π and C the zero-mean-velocity constant C = −Σ(Q/ρ)/Σ(1/ρ) (the kinetic-energy minimum);
+//! u_i = U(x_i) by linear interpolation. The integral ∫e is Eulerian (per grid point).
+use crate::engine::{finish, initial_layout, record, record_every, steps};
+use crate::report::{Percentiles, Progress, RunRecord};
+use anyhow::{Context, Result};
+use ringswarm_coordinator::mission::Mission;
+use ringswarm_coordinator::world::World;
+use ringswarm_coordinator::Coordinator;
+use ringswarm_proto::grid::{Convolver, Grid};
+use ringswarm_proto::kde::VonMises;
+use ringswarm_proto::kernel::Morse;
+use ringswarm_proto::msg::AgentState;
+use ringswarm_proto::ring::{wrap, TAU};
+use ringswarm_proto::scenario::Scenario;
+use std::time::Instant;
+
+/// The grid law's state: the Eulerian integral ∫e.
+#[derive(Debug)]
+pub struct PaperGrid {
+    grid: Grid,
+    kde: VonMises,
+    window: Convolver,
+    w: f64,
+    kp: f64,
+    ki: f64,
+    rho_min: f64,
+    integral: Vec<f64>,
+}
+
+impl PaperGrid {
+    pub fn new(s: &Scenario) -> Self {
+        let grid = Grid::new(s.runtime.grid);
+        let mk = &s.control.model_kernel;
+        let f = Morse::new(mk.g, mk.l);
+        let delta = s.control.delta;
+        let w = s.w();
+        Self {
+            grid,
+            kde: VonMises::new(s.kappa()),
+            window: Convolver::new(grid, |z| f.windowed(z, delta)),
+            w,
+            kp: s.control.kp,
+            ki: s.control.ki,
+            rho_min: 1e-6 * w * s.swarm.agents as f64 / TAU,
+            integral: vec![0.0; grid.len()],
+        }
+    }
+
+    /// u_i for every agent, given ρ^d, V^d and J^d on the grid; advances ∫e by dt.
+    pub fn controls(
+        &mut self,
+        xs: &[f64],
+        rho_d: &[f64],
+        vd: &[f64],
+        jd: &[f64],
+        dt: f64,
+    ) -> Vec<f64> {
+        let g = self.grid;
+        let rho = self.kde.kde_grid(self.w, xs, g.len());
+        let e: Vec<f64> = rho_d.iter().zip(&rho).map(|(d, r)| d - r).collect();
+        let ve = self.window.apply(&e);
+        let flux: Vec<f64> = (0..g.len()).map(|m| rho[m] * (vd[m] - ve[m])).collect();
+        let d_flux = g.derivative(&flux);
+        let d_jd = g.derivative(jd);
+        let q: Vec<f64> = (0..g.len())
+            .map(|m| self.kp * e[m] + self.ki * self.integral[m] - d_jd[m] + d_flux[m])
+            .collect();
+        for (i, ei) in self.integral.iter_mut().zip(&e) {
+            *i += dt * ei;
+        }
+        let big_q = g.cumulative(&q);
+        let rc: Vec<f64> = rho.iter().map(|r| r.max(self.rho_min)).collect();
+        let num: f64 = big_q.iter().zip(&rc).map(|(a, r)| a / r).sum();
+        let den: f64 = rc.iter().map(|r| 1.0 / r).sum();
+        let c = -num / den;
+        let u: Vec<f64> = big_q.iter().zip(&rc).map(|(a, r)| -(a + c) / r).collect();
+        xs.iter().map(|&x| g.interp(&u, x)).collect()
+    }
+}
+
+pub fn run_paper_grid(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunRecord> {
+    let started = Instant::now();
+    let (mut xs, _) = initial_layout(s);
+    let mut mission = Mission::new(s);
+    let world = World::new(s);
+    let mut law = PaperGrid::new(s);
+    // the coordinator only monitors here (KL, gaps); mass coordinates are not used
+    let mut coord = Coordinator::new(s);
+    let n_live = xs.len() as u32;
+    let steps = steps(s);
+    let every = record_every(s);
+    let dt = s.plant.dt;
+    let mut series = Vec::new();
+    let mut tick_ms = Vec::with_capacity(steps as usize);
+    let mut v = Vec::new();
+    let mut state = mission.compute(0.0, 0, n_live);
+    let ingest = |coord: &mut Coordinator, xs: &[f64], tick: u64| -> Result<()> {
+        for (i, &x) in xs.iter().enumerate() {
+            coord
+                .ingest(AgentState {
+                    id: i as u32,
+                    flags: 0,
+                    tick,
+                    x,
+                    mass: 0,
+                })
+                .context("paper-grid state")?;
+        }
+        Ok(())
+    };
+    for k in 0..steps {
+        if k % every == 0 {
+            ingest(&mut coord, &xs, k)?;
+            record(&mut coord, k, s, &mut series, progress);
+        }
+        let t0 = Instant::now();
+        let t = k as f64 * dt;
+        if mission.needs_update(n_live, k) {
+            state = mission.compute(t, k, n_live);
+        }
+        let f = &state.fields;
+        let u = law.controls(&xs, &state.rho_d, &f.vd, &f.jd, dt);
+        world.velocities(&xs, t, &mut v);
+        for ((x, vi), ui) in xs.iter_mut().zip(&v).zip(&u) {
+            *x = wrap(*x + dt * (vi + ui));
+        }
+        tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+    }
+    ingest(&mut coord, &xs, steps)?;
+    record(&mut coord, steps, s, &mut series, progress);
+    let rho = coord.density();
+    let rho_d = coord
+        .mission_state()
+        .map(|m| m.rho_d.clone())
+        .unwrap_or_default();
+    let final_positions = xs.iter().enumerate().map(|(i, &x)| (i as u32, x)).collect();
+    Ok(finish(
+        s,
+        "inprocess",
+        series,
+        final_positions,
+        steps,
+        started.elapsed().as_secs_f64(),
+        Percentiles::of(&tick_ms),
+        (xs.len() as f64, xs.len() as f64),
+        rho,
+        rho_d,
+    ))
+}

@@ -1,0 +1,87 @@
+//! What a run reports (DESIGN §10): the `summary.json` record and the series behind the CSV
+//! and the plots.
+use ringswarm_coordinator::coordinator::Observation;
+use serde::Serialize;
+
+/// Median, 99th percentile and maximum of a sample (nearest-rank).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Percentiles {
+    pub p50: f64,
+    pub p99: f64,
+    pub max: f64,
+}
+
+impl Percentiles {
+    pub fn of(values: &[f64]) -> Self {
+        if values.is_empty() {
+            return Self::default();
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let rank = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+        Self {
+            p50: rank(0.5),
+            p99: rank(0.99),
+            max: v[v.len() - 1],
+        }
+    }
+}
+
+/// One applied fault and what followed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultRecord {
+    pub spec: String,
+    pub applied_at: f64,
+    pub effect: String,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub engine: String,
+    pub sync: String,
+    pub agents: usize,
+    pub agents_live: u32,
+    pub controller: String,
+    pub scale: String,
+    pub mass_coordinate: String,
+    /// False for the oracle mass coordinate and the paper-grid controller (not a local law).
+    pub local: bool,
+    pub final_kl: f64,
+    /// [t, KL] every 0.1 time units.
+    pub kl: Vec<[f64; 2]>,
+    pub final_positions: Vec<(u32, f64)>,
+    pub ticks: u64,
+    pub wall_s: f64,
+    pub tick_ms: Percentiles,
+    /// Sector-snapshot entries an agent read per tick (mean over agents and ticks).
+    pub samples_received_per_agent_tick: f64,
+    /// Neighbours within r_s per agent and tick (mean).
+    pub neighbours_per_agent_tick: f64,
+    pub mass_coord_error_max: i64,
+    pub min_gap_min: f64,
+    pub faults: Vec<FaultRecord>,
+    pub complete: bool,
+    /// Every parameter of the run.
+    pub params: ringswarm_proto::scenario::Scenario,
+}
+
+/// Everything a run produced.
+#[derive(Debug, Clone)]
+pub struct RunRecord {
+    pub summary: Summary,
+    pub timeseries: Vec<Observation>,
+    /// Final KDE and target on the grid.
+    pub rho: Vec<f64>,
+    pub rho_d: Vec<f64>,
+}
+
+/// Progress shown while a run goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Progress {
+    pub t: f64,
+    pub t_final: f64,
+    pub kl: f64,
+    pub n_live: u32,
+}

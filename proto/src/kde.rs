@@ -1,0 +1,227 @@
+//! Von Mises kernel density estimation on the ring (DESIGN §1).
+//!
+//! K(z) = e^{κ cos z} / (2π I₀(κ)), κ = 1/σ². With σ = 0.1, κ = 100 and e^{κ} ≈ 2.7e43:
+//! we never form it, and write K(z) = e^{κ(cos z − 1)} / (2π I₀ₑ(κ)) with the exponentially
+//! scaled Bessel function I₀ₑ(κ) = e^{−κ} I₀(κ).
+use crate::ring::TAU;
+
+/// Exponentially scaled modified Bessel function of the first kind, I₀ₑ(x) = e^{−|x|} I₀(x).
+///
+/// Power series Σ (x/2)^{2k}/(k!)² with the e^{−x} factor folded into the first term for
+/// |x| ≤ 600 (terms stay in f64 range), the Hankel asymptotic series beyond.
+pub fn bessel_i0e(x: f64) -> f64 {
+    let x = x.abs();
+    if x <= 600.0 {
+        let q = 0.25 * x * x;
+        let mut term = (-x).exp();
+        let mut sum = term;
+        let mut k = 1.0;
+        loop {
+            term *= q / (k * k);
+            sum += term;
+            if term < sum * 1e-17 {
+                break;
+            }
+            k += 1.0;
+        }
+        sum
+    } else {
+        // I₀(x) ~ e^x/√(2πx) Σ ((2k−1)!!)² / (k! 8^k x^k)
+        let mut term = 1.0;
+        let mut sum = 1.0;
+        for k in 1..12 {
+            let kf = k as f64;
+            term *= (2.0 * kf - 1.0) * (2.0 * kf - 1.0) / (8.0 * kf * x);
+            sum += term;
+        }
+        sum / (TAU * x).sqrt()
+    }
+}
+
+/// ln I₀(x), safe for large x.
+pub fn ln_bessel_i0(x: f64) -> f64 {
+    bessel_i0e(x).ln() + x.abs()
+}
+
+/// The von Mises smoothing kernel K(z) with concentration κ, and its cumulative table.
+#[derive(Debug, Clone)]
+pub struct VonMises {
+    kappa: f64,
+    norm: f64,
+    /// C(z) = ∫_{−π}^{z} K on a fine uniform grid over [−π, π], for `cdf`.
+    cdf_table: Vec<f64>,
+}
+
+const CDF_CELLS: usize = 1 << 14;
+
+impl VonMises {
+    /// Kernel with concentration κ (= 1/σ² for a KDE of bandwidth σ).
+    pub fn new(kappa: f64) -> Self {
+        let norm = 1.0 / (TAU * bessel_i0e(kappa));
+        let mut me = Self {
+            kappa,
+            norm,
+            cdf_table: Vec::new(),
+        };
+        // cumulative Simpson on CDF_CELLS cells (each split in two), then renormalised to 1
+        let h = TAU / CDF_CELLS as f64;
+        let mut table = Vec::with_capacity(CDF_CELLS + 1);
+        let mut acc = 0.0;
+        table.push(0.0);
+        for c in 0..CDF_CELLS {
+            let a = -std::f64::consts::PI + c as f64 * h;
+            acc += h / 6.0 * (me.k(a) + 4.0 * me.k(a + 0.5 * h) + me.k(a + h));
+            table.push(acc);
+        }
+        for v in table.iter_mut() {
+            *v /= acc;
+        }
+        me.cdf_table = table;
+        me
+    }
+
+    /// Kernel of bandwidth σ (κ = 1/σ²).
+    pub fn with_sigma(sigma: f64) -> Self {
+        Self::new(1.0 / (sigma * sigma))
+    }
+
+    pub fn kappa(&self) -> f64 {
+        self.kappa
+    }
+
+    /// K(z) = e^{κ(cos z − 1)} / (2π I₀ₑ(κ)).
+    #[inline]
+    pub fn k(&self, z: f64) -> f64 {
+        self.norm * (self.kappa * (z.cos() - 1.0)).exp()
+    }
+
+    /// Half-width beyond which K(z)/K(0) < 1e-16 (π when the kernel never gets that small):
+    /// summing K only over |z| ≤ support changes no result at f64 precision.
+    pub fn support(&self) -> f64 {
+        let c = 1.0 - 36.8 / self.kappa;
+        if c <= -1.0 {
+            std::f64::consts::PI
+        } else {
+            c.acos()
+        }
+    }
+
+    /// K(0), the peak value.
+    pub fn peak(&self) -> f64 {
+        self.norm
+    }
+
+    /// C(z) = ∫_{−π}^{z} K(y) dy for z ∈ [−π, π] (so C(0) = ½), interpolated from a fine table.
+    #[inline]
+    pub fn cdf(&self, z: f64) -> f64 {
+        let s = (z + std::f64::consts::PI) / TAU * CDF_CELLS as f64;
+        if s <= 0.0 {
+            return 0.0;
+        }
+        if s >= CDF_CELLS as f64 {
+            return 1.0;
+        }
+        let i = s as usize;
+        let fr = s - i as f64;
+        self.cdf_table[i] * (1.0 - fr) + self.cdf_table[i + 1] * fr
+    }
+
+    /// Von Mises *density* with mean μ and concentration k (a target shape; integrates to 1).
+    pub fn density(x: f64, mu: f64, k: f64) -> f64 {
+        (k * ((x - mu).cos() - 1.0)).exp() / (TAU * bessel_i0e(k))
+    }
+
+    /// ρ(x) = w Σ_j K(x − x_j) evaluated at every point of `points`.
+    pub fn kde(&self, w: f64, positions: &[f64], points: &[f64]) -> Vec<f64> {
+        points
+            .iter()
+            .map(|&x| w * positions.iter().map(|&xj| self.k(x - xj)).sum::<f64>())
+            .collect()
+    }
+
+    /// ρ(x_m) = w Σ_j K(x_m − x_j) on an M-point uniform grid of [−π, π), each agent's
+    /// kernel evaluated only within [`VonMises::support`] of it (O(N·support/h), not O(N·M)).
+    pub fn kde_grid(&self, w: f64, positions: &[f64], m: usize) -> Vec<f64> {
+        let h = TAU / m as f64;
+        let reach = (self.support() / h).ceil() as i64;
+        let mut out = vec![0.0; m];
+        if 2 * reach + 1 >= m as i64 {
+            let pts: Vec<f64> = (0..m)
+                .map(|i| -std::f64::consts::PI + i as f64 * h)
+                .collect();
+            return self.kde(w, positions, &pts);
+        }
+        let (sh, ch) = h.sin_cos();
+        for &xj in positions {
+            let c = ((xj + std::f64::consts::PI) / h).round() as i64;
+            // cos/sin of z = x_m − x_j advanced by the rotation (cos h, sin h): one exp per point
+            let z0 = -std::f64::consts::PI + (c - reach) as f64 * h - xj;
+            let (mut s, mut co) = z0.sin_cos();
+            for o in -reach..=reach {
+                let idx = (c + o).rem_euclid(m as i64) as usize;
+                out[idx] += self.norm * (self.kappa * (co - 1.0)).exp();
+                let nc = co * ch - s * sh;
+                s = s * ch + co * sh;
+                co = nc;
+            }
+        }
+        for v in &mut out {
+            *v *= w;
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn i0_matches_reference_values() {
+        // I₀(4) = 11.301921952136330, I₀ₑ(100) = 0.03994437929909668 (scipy.special)
+        assert!((bessel_i0e(4.0) * 4f64.exp() - 11.301921952136330).abs() < 1e-12);
+        assert!((bessel_i0e(100.0) - 0.039_944_379_299_096_7).abs() < 1e-15);
+        assert!((bessel_i0e(0.0) - 1.0).abs() < 1e-15);
+        // the two branches agree where they meet
+        let a = bessel_i0e(600.0);
+        let b = {
+            let x: f64 = 600.0;
+            let mut t = 1.0;
+            let mut s = 1.0;
+            for k in 1..12 {
+                let kf = k as f64;
+                t *= (2.0 * kf - 1.0).powi(2) / (8.0 * kf * x);
+                s += t;
+            }
+            s / (TAU * x).sqrt()
+        };
+        assert!((a - b).abs() < 1e-13 * a);
+    }
+
+    #[test]
+    fn truncated_grid_kde_equals_full_sum() {
+        let k = VonMises::with_sigma(0.1);
+        let xs = [0.1, 0.2, 3.1, -3.1, -1.0, 3.14159];
+        let pts: Vec<f64> = (0..512)
+            .map(|i| -std::f64::consts::PI + i as f64 * TAU / 512.0)
+            .collect();
+        let full = k.kde(1.0, &xs, &pts);
+        let fast = k.kde_grid(1.0, &xs, 512);
+        for (a, b) in full.iter().zip(&fast) {
+            assert!((a - b).abs() < 1e-14 * k.peak());
+        }
+    }
+
+    #[test]
+    fn kernel_integrates_to_one_and_cdf_is_half_at_zero() {
+        let k = VonMises::with_sigma(0.1);
+        let n = 20000;
+        let h = TAU / n as f64;
+        let s: f64 = (0..n)
+            .map(|i| k.k(-std::f64::consts::PI + i as f64 * h) * h)
+            .sum();
+        assert!((s - 1.0).abs() < 1e-12, "∫K = {s}");
+        assert!((k.cdf(0.0) - 0.5).abs() < 1e-12);
+        assert!(k.cdf(-0.5) < 1e-6 && k.cdf(0.5) > 1.0 - 1e-6);
+    }
+}

@@ -1,0 +1,51 @@
+//! The transport seam: what an agent and the world need from whatever carries their messages.
+//!
+//! Implemented by the in-memory bus (`--engine inprocess`), by iceoryx2 shared memory, and by a
+//! Unix-socket baseline; the agent and coordinator logic is the same over all of them.
+use crate::msg::{AgentState, MissionFields, SectorEntry, Tick};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// The agent's side.
+pub trait AgentLink {
+    type Error: std::error::Error + Send + Sync + 'static;
+    /// Blocks (without spinning) until a tick newer than `after` is published; `Ok(None)` on
+    /// timeout.
+    fn wait_tick(
+        &mut self,
+        after: Option<u64>,
+        timeout: Duration,
+    ) -> Result<Option<Tick>, Self::Error>;
+    /// The newest mission fields, if their version is newer than `have`.
+    fn read_fields(&mut self, have: Option<u64>)
+        -> Result<Option<Arc<MissionFields>>, Self::Error>;
+    /// Appends the current snapshot of each listed sector to `out`.
+    fn read_sectors(
+        &mut self,
+        sectors: &[usize],
+        out: &mut Vec<SectorEntry>,
+    ) -> Result<(), Self::Error>;
+    /// Publishes the agent's state.
+    fn publish_state(&mut self, state: &AgentState) -> Result<(), Self::Error>;
+}
+
+/// The world's (coordinator's) side.
+pub trait WorldLink {
+    type Error: std::error::Error + Send + Sync + 'static;
+    fn publish_fields(&mut self, fields: &Arc<MissionFields>) -> Result<(), Self::Error>;
+    /// Publishes the sector snapshots, then the tick that makes them current.
+    fn publish_tick(
+        &mut self,
+        tick: &Tick,
+        sectors: &[Vec<SectorEntry>],
+    ) -> Result<(), Self::Error>;
+    /// Collects states published for `tick` into `out` until `expect` distinct agents answered
+    /// or `deadline` passed.
+    fn collect_states(
+        &mut self,
+        tick: u64,
+        expect: usize,
+        deadline: Instant,
+        out: &mut Vec<AgentState>,
+    ) -> Result<(), Self::Error>;
+}
