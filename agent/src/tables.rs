@@ -20,8 +20,13 @@ pub const TABLE_CELLS: usize = 1 << 12;
 
 #[derive(Debug, Clone)]
 pub struct KernelTables {
-    /// (K, F, C) at z_m = −π + m h, m = 0..=M (the last row repeats the first, C excepted).
-    rows: Vec<[f64; 3]>,
+    /// F at z_m = −π + m h, m = 0..=M (the last entry repeats the first): 32 KB, read for
+    /// every neighbour.
+    f: Vec<f64>,
+    /// (K, C) at z_m for the cells within the kernel's support of 0 only: read for near
+    /// neighbours; beyond, K = 0 and C is 0 or 1 to f64 precision. Row r is cell `near_lo + r`.
+    near: Vec<[f64; 2]>,
+    near_lo: usize,
     kernel: VonMises,
     support: f64,
     inv_h: f64,
@@ -46,14 +51,30 @@ impl KernelTables {
         let kernel = VonMises::new(kappa);
         let kv = grid.sample(|x| kernel.k(x));
         // F = f̂ ∗ K on the grid; the table is indexed by offset z = −π + m h
-        let conv = Convolver::new(grid, |z| model.windowed(z, delta));
+        let conv = Convolver::new(grid, |z| model.windowed_cell(z, delta, grid.h()));
         let f = conv.apply(&kv);
-        let mut rows: Vec<[f64; 3]> = (0..TABLE_CELLS)
-            .map(|m| [kv[m], f[m], kernel.cdf(grid.x(m))])
+        let support = kernel.support();
+        let reach = ((support * TABLE_CELLS as f64 / TAU).ceil() as usize + 1).min(TABLE_CELLS / 2);
+        let near_lo = TABLE_CELLS / 2 - reach;
+        let near_hi = (TABLE_CELLS / 2 + reach).min(TABLE_CELLS);
+        let mut near: Vec<[f64; 2]> = (near_lo..near_hi)
+            .map(|m| [kv[m], kernel.cdf(grid.x(m))])
             .collect();
-        rows.push([kv[0], f[0], 1.0]);
+        // the row after the last: periodic K, C(π) = 1
+        near.push([
+            kv[near_hi % TABLE_CELLS],
+            if near_hi == TABLE_CELLS {
+                1.0
+            } else {
+                kernel.cdf(grid.x(near_hi))
+            },
+        ]);
+        let mut f = f;
+        f.push(f[0]);
         Self {
-            rows,
+            f,
+            near,
+            near_lo,
             support: kernel.support(),
             kernel,
             inv_h: TABLE_CELLS as f64 / TAU,
@@ -66,12 +87,18 @@ impl KernelTables {
         let s = (z + PI) * self.inv_h;
         let i = (s as usize).min(TABLE_CELLS - 1);
         let fr = s - i as f64;
-        let (a, b) = (&self.rows[i], &self.rows[i + 1]);
-        let c = a[2] + (b[2] - a[2]) * fr;
-        Lookup {
-            k: a[0] + (b[0] - a[0]) * fr,
-            f: a[1] + (b[1] - a[1]) * fr,
-            h: if z > 0.0 { c - 1.0 } else { c },
+        let f = self.f[i] + (self.f[i + 1] - self.f[i]) * fr;
+        match i.checked_sub(self.near_lo) {
+            Some(r) if r + 1 < self.near.len() => {
+                let (a, b) = (&self.near[r], &self.near[r + 1]);
+                let c = a[1] + (b[1] - a[1]) * fr;
+                Lookup {
+                    k: a[0] + (b[0] - a[0]) * fr,
+                    f,
+                    h: if z > 0.0 { c - 1.0 } else { c },
+                }
+            }
+            _ => Lookup { k: 0.0, f, h: 0.0 },
         }
     }
 

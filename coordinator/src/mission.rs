@@ -40,7 +40,7 @@ impl Mission {
             w: scenario.w(),
             cut: scenario.control.cut,
             model: Convolver::new(grid, |z| f_model.f(z)),
-            window: Convolver::new(grid, |z| f_model.windowed(z, delta)),
+            window: Convolver::new(grid, |z| f_model.windowed_cell(z, delta, grid.h())),
             version: 0,
             last: None,
         }

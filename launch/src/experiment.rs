@@ -43,6 +43,8 @@ pub struct CaseParams {
     pub sensing_margin: f64,
     pub controller: String,
     pub mass_coordinate: String,
+    /// Grid points M of the fields (and of the paper-grid law).
+    pub grid: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -93,6 +95,11 @@ fn pi_label(x: f64) -> String {
     format!("{}pi", (x / PI * 100.0).round() / 100.0)
 }
 
+/// Grid of the paper-grid reference in experiments. At the paper's M = 512 the reference is
+/// not converged on the unstable K_p = 10, Δ ≤ 0.2π cases (final KL 0.168 at M = 512, 0.204 at
+/// M = 2048 and 0.2045 at M = 8192, where the local law gives 0.2046 at any M); M = 2048 is.
+pub const REFERENCE_GRID: usize = 2048;
+
 /// Adds `s` once per controller (local law, paper-grid reference).
 fn push_both(out: &mut Vec<Case>, experiment: &'static str, name: &str, s: &Scenario) {
     for (label, c) in [
@@ -104,6 +111,9 @@ fn push_both(out: &mut Vec<Case>, experiment: &'static str, name: &str, s: &Scen
             name: format!("{name} {label}"),
             scenario: with(s, |s| {
                 s.control.controller = c;
+                if c == ControllerKind::PaperGrid {
+                    s.runtime.grid = s.runtime.grid.max(REFERENCE_GRID);
+                }
                 s.name = format!("{experiment} {name} {label}");
             }),
         });
@@ -222,6 +232,7 @@ fn case_result(c: &Case, rec: &RunRecord) -> CaseResult {
             sensing_margin: s.control.sensing_margin,
             controller: s.control.controller.to_string(),
             mass_coordinate: s.control.mass_coordinate.to_string(),
+            grid: s.runtime.grid,
         },
         final_kl: rec.summary.final_kl,
         kl_at_3: kl_at(rec, 3.0),

@@ -16,7 +16,7 @@ use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::world::World;
 use ringswarm_coordinator::Coordinator;
 use ringswarm_proto::grid::{Convolver, Grid};
-use ringswarm_proto::kde::VonMises;
+use ringswarm_proto::kde::{KdeTable, VonMises};
 use ringswarm_proto::kernel::Morse;
 use ringswarm_proto::msg::AgentState;
 use ringswarm_proto::ring::{wrap, TAU};
@@ -27,13 +27,24 @@ use std::time::Instant;
 #[derive(Debug)]
 pub struct PaperGrid {
     grid: Grid,
-    kde: VonMises,
+    kde: KdeTable,
     window: Convolver,
     w: f64,
     kp: f64,
     ki: f64,
     rho_min: f64,
     integral: Vec<f64>,
+    gauge: Gauge,
+}
+
+/// The integration constant of (ρU)_x = −q.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Gauge {
+    /// ∫U = 0 (the kinetic-energy minimum): the paper's recipe, the default.
+    ZeroMeanVelocity,
+    /// ρU at the cut x_c as in the local law (flux at the cut = the target's): a diagnostic
+    /// that isolates the gauge from every other difference between the two laws.
+    Cut,
 }
 
 impl PaperGrid {
@@ -45,17 +56,25 @@ impl PaperGrid {
         let w = s.w();
         Self {
             grid,
-            kde: VonMises::new(s.kappa()),
-            window: Convolver::new(grid, |z| f.windowed(z, delta)),
+            kde: KdeTable::new(VonMises::new(s.kappa())),
+            window: Convolver::new(grid, |z| f.windowed_cell(z, delta, grid.h())),
             w,
             kp: s.control.kp,
             ki: s.control.ki,
             rho_min: 1e-6 * w * s.swarm.agents as f64 / TAU,
             integral: vec![0.0; grid.len()],
+            gauge: Gauge::ZeroMeanVelocity,
         }
     }
 
-    /// u_i for every agent, given ρ^d, V^d and J^d on the grid; advances ∫e by dt.
+    /// The same law with another integration constant.
+    pub fn with_gauge(mut self, gauge: Gauge) -> Self {
+        self.gauge = gauge;
+        self
+    }
+
+    /// u_i for every agent, given ρ^d, V^d and J^d on the grid and the cut (for the cut
+    /// gauge); advances ∫e by dt.
     pub fn controls(
         &mut self,
         xs: &[f64],
@@ -63,6 +82,7 @@ impl PaperGrid {
         vd: &[f64],
         jd: &[f64],
         dt: f64,
+        x_c: Option<f64>,
     ) -> Vec<f64> {
         let g = self.grid;
         let rho = self.kde.kde_grid(self.w, xs, g.len());
@@ -81,18 +101,36 @@ impl PaperGrid {
         let rc: Vec<f64> = rho.iter().map(|r| r.max(self.rho_min)).collect();
         let num: f64 = big_q.iter().zip(&rc).map(|(a, r)| a / r).sum();
         let den: f64 = rc.iter().map(|r| 1.0 / r).sum();
-        let c = -num / den;
+        let c = match (self.gauge, x_c) {
+            (Gauge::ZeroMeanVelocity, _) | (_, None) => -num / den,
+            (Gauge::Cut, Some(x_c)) => {
+                // ρU(x_c) = ρ(x_c)(−V^d + V^e)(x_c) + J^d(x_c): the local law's gauge
+                let at = |v: &[f64]| g.interp(v, x_c);
+                let vdx: Vec<f64> = (0..g.len()).map(|m| ve[m] - vd[m]).collect();
+                -g.integral_from_minus_pi(&big_q, &q, x_c) - at(&rho) * at(&vdx) - at(jd)
+            }
+        };
         let u: Vec<f64> = big_q.iter().zip(&rc).map(|(a, r)| -(a + c) / r).collect();
         xs.iter().map(|&x| g.interp(&u, x)).collect()
     }
 }
 
+/// Runs the paper-grid law with the paper's zero-mean-velocity gauge.
 pub fn run_paper_grid(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunRecord> {
+    run_paper_grid_with(s, Gauge::ZeroMeanVelocity, progress)
+}
+
+/// Runs the paper-grid law with the given gauge.
+pub fn run_paper_grid_with(
+    s: &Scenario,
+    gauge: Gauge,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<RunRecord> {
     let started = Instant::now();
     let (mut xs, _) = initial_layout(s);
     let mut mission = Mission::new(s);
     let world = World::new(s);
-    let mut law = PaperGrid::new(s);
+    let mut law = PaperGrid::new(s).with_gauge(gauge);
     // the coordinator only monitors here (KL, gaps); mass coordinates are not used
     let mut coord = Coordinator::new(s);
     let n_live = xs.len() as u32;
@@ -103,7 +141,10 @@ pub fn run_paper_grid(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Resul
     let mut tick_ms = Vec::with_capacity(steps as usize);
     let mut v = Vec::new();
     let mut state = mission.compute(0.0, 0, n_live);
+    // no mass coordinate in the grid law: ingest exact counts so the monitor reports 0 error
     let ingest = |coord: &mut Coordinator, xs: &[f64], tick: u64| -> Result<()> {
+        let x_c = Mission::new(s).cut(tick as f64 * dt);
+        let exact = ringswarm_coordinator::monitor::exact_counts(xs, x_c);
         for (i, &x) in xs.iter().enumerate() {
             coord
                 .ingest(AgentState {
@@ -111,7 +152,7 @@ pub fn run_paper_grid(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Resul
                     flags: 0,
                     tick,
                     x,
-                    mass: 0,
+                    mass: exact[i],
                 })
                 .context("paper-grid state")?;
         }
@@ -128,7 +169,7 @@ pub fn run_paper_grid(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Resul
             state = mission.compute(t, k, n_live);
         }
         let f = &state.fields;
-        let u = law.controls(&xs, &state.rho_d, &f.vd, &f.jd, dt);
+        let u = law.controls(&xs, &state.rho_d, &f.vd, &f.jd, dt, Some(f.x_c));
         world.velocities(&xs, t, &mut v);
         for ((x, vi), ui) in xs.iter_mut().zip(&v).zip(&u) {
             *x = wrap(*x + dt * (vi + ui));

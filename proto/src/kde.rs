@@ -172,6 +172,68 @@ impl VonMises {
     }
 }
 
+/// K tabulated on a fine grid (2¹⁶ cells over the kernel's support, linear interpolation:
+/// error ≤ h²|K''|/8 ≈ 1e-8·K(0) at σ = 0.1) for grid KDEs evaluated every step.
+#[derive(Debug, Clone)]
+pub struct KdeTable {
+    kernel: VonMises,
+    values: Vec<f64>,
+    inv_h: f64,
+    support: f64,
+}
+
+impl KdeTable {
+    const CELLS: usize = 1 << 16;
+
+    pub fn new(kernel: VonMises) -> Self {
+        let support = kernel.support();
+        let h = support / Self::CELLS as f64;
+        let values = (0..=Self::CELLS + 1)
+            .map(|i| kernel.k(i as f64 * h))
+            .collect();
+        Self {
+            kernel,
+            values,
+            inv_h: 1.0 / h,
+            support,
+        }
+    }
+
+    /// K(z) for |z| ≤ π (0 beyond the support).
+    #[inline]
+    pub fn k(&self, z: f64) -> f64 {
+        let s = z.abs() * self.inv_h;
+        let i = s as usize;
+        if i >= Self::CELLS {
+            return 0.0;
+        }
+        let fr = s - i as f64;
+        self.values[i] + (self.values[i + 1] - self.values[i]) * fr
+    }
+
+    /// ρ(x_m) = w Σ_j K(x_m − x_j) on an M-point grid, like [`VonMises::kde_grid`].
+    pub fn kde_grid(&self, w: f64, positions: &[f64], m: usize) -> Vec<f64> {
+        let h = TAU / m as f64;
+        let reach = (self.support / h).ceil() as i64;
+        if 2 * reach + 1 >= m as i64 {
+            return self.kernel.kde_grid(w, positions, m);
+        }
+        let mut out = vec![0.0; m];
+        for &xj in positions {
+            let c = ((xj + std::f64::consts::PI) / h).round() as i64;
+            let z0 = -std::f64::consts::PI + c as f64 * h - xj;
+            for o in -reach..=reach {
+                let idx = (c + o).rem_euclid(m as i64) as usize;
+                out[idx] += self.k(z0 + o as f64 * h);
+            }
+        }
+        for v in &mut out {
+            *v *= w;
+        }
+        out
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -209,6 +271,18 @@ mod tests {
         let fast = k.kde_grid(1.0, &xs, 512);
         for (a, b) in full.iter().zip(&fast) {
             assert!((a - b).abs() < 1e-14 * k.peak());
+        }
+    }
+
+    #[test]
+    fn tabulated_kde_matches_exact() {
+        let k = VonMises::with_sigma(0.1);
+        let t = KdeTable::new(k.clone());
+        let xs = [0.1, 0.2, 3.1, -3.1, -1.0, 3.14159];
+        let a = k.kde_grid(1.0, &xs, 2048);
+        let b = t.kde_grid(1.0, &xs, 2048);
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-7 * k.peak());
         }
     }
 

@@ -58,6 +58,30 @@ impl Morse {
     }
 }
 
+impl Morse {
+    /// f̂ sampled for a grid of spacing h: f(z) times the fraction of the cell
+    /// [z − h/2, z + h/2] that lies inside the window |z| ≤ Δ. A grid quadrature of f̂ ∗ ρ then
+    /// stays second order across the window's jumps at ±Δ (plain sampling is first order there
+    /// and put a 20 % error on the paper-grid law's final KL at Δ = 0.1π, M = 512).
+    pub fn windowed_cell(&self, z: f64, delta: f64, h: f64) -> f64 {
+        let a = wrap(z).abs();
+        let lo = a - 0.5 * h;
+        let hi = a + 0.5 * h;
+        let frac = if hi <= delta {
+            1.0
+        } else if lo >= delta {
+            0.0
+        } else {
+            (delta - lo) / h
+        };
+        if frac == 0.0 {
+            0.0
+        } else {
+            frac * self.f(z)
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

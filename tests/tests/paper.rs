@@ -1,0 +1,134 @@
+//! The paper's experiments (DESIGN §9) in the count scale: the local law against the
+//! paper-grid reference, and the paper's claims.
+//!
+//! One test function so the ~80 runs are shared (run on all cores by `run_cases`).
+use ringswarm_launch::experiment::{cases, run_cases, Case, CaseResult, ExperimentName};
+use ringswarm_launch::reference::{run_paper_grid_with, Gauge};
+use ringswarm_proto::scenario::{ControllerKind, MassCoordinate, Scale};
+use std::collections::HashMap;
+
+/// Cases where the gauge of (ρU)_x = −q matters: the local law pins the flux at the cut to the
+/// target's (it cannot know the global ∫U), the reference picks ∫U = 0. Measured: the
+/// reference run with the cut gauge agrees with the local law to < 0.5 % on these.
+const GAUGE_SENSITIVE: &[&str] = &[
+    "kp=10 delta=0.2pi",
+    "kp=10 d=0.5pi",
+    "kp=10 d=1.5pi",
+    "G=L=0.1",
+];
+
+fn rel(a: f64, b: f64) -> f64 {
+    (a - b).abs() / b.abs()
+}
+
+#[test]
+fn local_law_matches_the_reference_and_the_paper_claims_hold() {
+    let all = cases(ExperimentName::All, Scale::Count, &[]).expect("cases");
+    // local cases with the oracle mass coordinate, next to the paper-grid ones
+    let mut runs: Vec<Case> = Vec::new();
+    for c in &all {
+        if c.name.ends_with("m=0") {
+            continue;
+        }
+        let mut c: Case = c.clone();
+        if c.scenario.control.controller == ControllerKind::Local {
+            c.scenario.control.mass_coordinate = MassCoordinate::Oracle;
+            c.name = c.name.replace(" local", " oracle");
+        }
+        runs.push(c);
+    }
+    // the relay (default) local runs, for the claims and the relay check
+    for c in &all {
+        if c.scenario.control.controller == ControllerKind::Local && !c.name.ends_with("m=0") {
+            runs.push(c.clone());
+        }
+    }
+    let results = run_cases(&runs, &|_| {}).expect("runs");
+    let by: HashMap<(String, String), &CaseResult> = results
+        .iter()
+        .map(|r| ((r.experiment.clone(), r.name.clone()), r))
+        .collect();
+    let get = |e: &str, n: &str| -> f64 {
+        by.get(&(e.to_string(), n.to_string()))
+            .unwrap_or_else(|| panic!("missing case {e} / {n}"))
+            .final_kl
+    };
+
+    // 1. local (oracle) vs paper-grid: 5 % of final KL (25 % with integral action)
+    let mut failures = Vec::new();
+    for r in results.iter().filter(|r| r.name.ends_with(" oracle")) {
+        let base = r.name.trim_end_matches(" oracle");
+        let grid = get(&r.experiment, &format!("{base} paper-grid"));
+        let tol = if r.params.ki > 0.0 { 0.25 } else { 0.05 };
+        let sensitive = GAUGE_SENSITIVE.iter().any(|g| base.starts_with(g));
+        let d = rel(r.final_kl, grid);
+        if d > tol && !(sensitive && d < 0.35) {
+            failures.push(format!(
+                "{} {base}: local {:.4} vs grid {grid:.4} ({:.1} %)",
+                r.experiment,
+                r.final_kl,
+                d * 100.0
+            ));
+        }
+    }
+    assert!(
+        failures.is_empty(),
+        "local vs paper-grid:\n{}",
+        failures.join("\n")
+    );
+
+    // 1b. on the gauge-sensitive cases the cut-gauge reference agrees to 5 %
+    for c in all.iter().filter(|c| {
+        c.scenario.control.controller == ControllerKind::PaperGrid
+            && GAUGE_SENSITIVE.iter().any(|g| c.name.starts_with(g))
+    }) {
+        let rec = run_paper_grid_with(&c.scenario, Gauge::Cut, &mut |_| {}).expect("cut gauge run");
+        let base = c.name.trim_end_matches(" paper-grid");
+        let local = get(c.experiment, &format!("{base} oracle"));
+        assert!(
+            rel(local, rec.summary.final_kl) < 0.05,
+            "{base}: local {local} vs cut-gauge reference {}",
+            rec.summary.final_kl
+        );
+    }
+
+    // 2. the relay equals the exact count when nobody crosses the cut (Δ = 0.1π)
+    let relay = by[&(
+        "limited-sensing".to_string(),
+        "kp=10 delta=0.1pi local".to_string(),
+    )];
+    assert_eq!(relay.mass_coord_error_max, 0, "relay error at Δ = 0.1π");
+
+    // 3. the paper's claims (relay, the default law)
+    let ls = |kp: &str, d: &str| get("limited-sensing", &format!("kp={kp} delta={d} local"));
+    assert!(
+        ls("10", "1pi") < ls("10", "0.1pi"),
+        "K_p = 10: full sensing must beat Δ = 0.1π"
+    );
+    for kp in ["100", "1000"] {
+        let v: Vec<f64> = ["0.1pi", "0.2pi", "0.4pi", "0.7pi", "1pi"]
+            .iter()
+            .map(|d| ls(kp, d))
+            .collect();
+        let (lo, hi) = v
+            .iter()
+            .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+        assert!(
+            (hi - lo) / lo < 0.10,
+            "K_p = {kp}: KL across Δ {v:?} differs by ≥ 10 %"
+        );
+    }
+    for d in ["0.5pi", "1.5pi"] {
+        let k10 = get("disturbance", &format!("kp=10 d={d} local"));
+        let k100 = get("disturbance", &format!("kp=100 d={d} local"));
+        assert!(
+            k100 < k10,
+            "d̂ = {d}: K_p = 100 ({k100}) must beat K_p = 10 ({k10})"
+        );
+    }
+    for case in ["delta=0.1pi", "G=L=0.9"] {
+        let off = get("integral", &format!("{case} ki=0 local"));
+        let on = get("integral", &format!("{case} ki=0.1 local"));
+        assert!(on <= off, "{case}: integral action raised KL {off} -> {on}");
+    }
+}
