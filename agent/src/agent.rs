@@ -46,6 +46,7 @@ pub struct Agent {
     fields: Option<Arc<MissionFields>>,
     wanted: Vec<usize>,
     entries: Vec<SectorEntry>,
+    nbhd: Option<Neighbourhood>,
     grid: usize,
     stats: AgentStats,
     last: Option<ControlOutput>,
@@ -69,6 +70,7 @@ impl Agent {
             fields: None,
             wanted: Vec::new(),
             entries: Vec::new(),
+            nbhd: None,
             grid: scenario.runtime.grid,
             stats: AgentStats::default(),
             last: None,
@@ -133,7 +135,10 @@ impl Agent {
                 tick: tick.tick,
             })?;
         let v_world = own.v_world;
-        let nbhd = Neighbourhood::sense(self.id, self.x, self.radius, entries);
+        let nbhd = match self.nbhd.take() {
+            Some(old) => old.sense_reusing(self.id, self.x, self.radius, entries),
+            None => Neighbourhood::sense(self.id, self.x, self.radius, entries),
+        };
         self.mass = match self.mode {
             MassCoordinate::Relay => mass::relay(self.mass, self.x, fields.x_c, tick.n_live, &nbhd),
             MassCoordinate::Oracle => own.mass,
@@ -148,6 +153,7 @@ impl Agent {
         self.stats.entries_read += entries.len() as u64;
         self.stats.neighbours += nbhd.len() as u64;
         self.last = Some(out);
+        self.nbhd = Some(nbhd);
         Ok(self.state())
     }
 }

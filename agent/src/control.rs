@@ -16,6 +16,7 @@ use ringswarm_proto::kernel::Morse;
 use ringswarm_proto::msg::MissionFields;
 use ringswarm_proto::ring::{ccw, wrap, TAU};
 use ringswarm_proto::scenario::Scenario;
+use std::sync::Arc;
 
 /// Gains and constants of the law.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,7 +46,7 @@ pub struct ControlOutput {
 #[derive(Debug, Clone)]
 pub struct LocalLaw {
     gains: Gains,
-    tables: KernelTables,
+    tables: Arc<KernelTables>,
     grid: Grid,
 }
 
@@ -60,7 +61,7 @@ impl LocalLaw {
                 w,
                 rho_min: 1e-6 * w * scenario.swarm.agents as f64 / TAU,
             },
-            tables: KernelTables::new(
+            tables: KernelTables::shared(
                 Morse::new(c.model_kernel.g, c.model_kernel.l),
                 c.delta,
                 scenario.kappa(),

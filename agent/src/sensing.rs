@@ -33,10 +33,26 @@ impl Neighbourhood {
         radius: f64,
         entries: impl IntoIterator<Item = &'a SectorEntry>,
     ) -> Self {
-        let neighbours: Vec<Neighbour> = entries
-            .into_iter()
-            .filter(|e| e.id != id)
-            .filter_map(|e| {
+        Self {
+            radius,
+            neighbours: Vec::new(),
+        }
+        .sense_reusing(id, x_i, radius, entries)
+    }
+
+    /// [`Neighbourhood::sense`] into the storage of a previous neighbourhood (no allocation
+    /// per tick); the old contents are discarded.
+    pub fn sense_reusing<'a>(
+        mut self,
+        id: u32,
+        x_i: f64,
+        radius: f64,
+        entries: impl IntoIterator<Item = &'a SectorEntry>,
+    ) -> Self {
+        self.neighbours.clear();
+        self.radius = radius;
+        self.neighbours
+            .extend(entries.into_iter().filter(|e| e.id != id).filter_map(|e| {
                 let d = dist(x_i, e.x);
                 (d.abs() <= radius).then_some(Neighbour {
                     id: e.id,
@@ -44,9 +60,8 @@ impl Neighbourhood {
                     d,
                     mass: e.mass,
                 })
-            })
-            .collect();
-        Self { radius, neighbours }
+            }));
+        self
     }
 
     pub fn radius(&self) -> f64 {

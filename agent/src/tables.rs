@@ -11,7 +11,9 @@ use ringswarm_proto::grid::{Convolver, Grid};
 use ringswarm_proto::kde::VonMises;
 use ringswarm_proto::kernel::Morse;
 use ringswarm_proto::ring::TAU;
+use std::collections::HashMap;
 use std::f64::consts::PI;
+use std::sync::{Arc, Mutex, OnceLock};
 
 /// Table resolution: h = 2π/2¹² ≈ 1.5e-3 rad; the linear-interpolation error of K is
 /// h²|K''|/8 ≤ 3e-5·K(0) at σ = 0.1, and the 98 KB table stays in L1/L2 (a 2¹⁴ table made the
@@ -79,6 +81,27 @@ impl KernelTables {
             kernel,
             inv_h: TABLE_CELLS as f64 / TAU,
         }
+    }
+
+    /// The tables for these parameters, built once per process and shared (the in-process
+    /// engine runs N agents with identical tables; an agent process holds one entry).
+    pub fn shared(model: Morse, delta: f64, kappa: f64) -> Arc<Self> {
+        type Key = [u64; 4];
+        static CACHE: OnceLock<Mutex<HashMap<Key, Arc<KernelTables>>>> = OnceLock::new();
+        let key = [
+            model.g.to_bits(),
+            model.l.to_bits(),
+            delta.to_bits(),
+            kappa.to_bits(),
+        ];
+        let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
+        let mut map = match cache.lock() {
+            Ok(m) => m,
+            Err(poisoned) => poisoned.into_inner(),
+        };
+        map.entry(key)
+            .or_insert_with(|| Arc::new(Self::new(model, delta, kappa)))
+            .clone()
     }
 
     /// K(z) and F(z) for z ∈ [−π, π).

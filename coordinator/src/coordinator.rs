@@ -57,6 +57,9 @@ pub struct Coordinator {
     xs: Vec<f64>,
     vs: Vec<f64>,
     published_version: u64,
+    /// Exact mass coordinates at the last prepared tick, by id (−1: not live).
+    exact: Vec<i64>,
+    exact_tick: u64,
 }
 
 impl Coordinator {
@@ -77,6 +80,8 @@ impl Coordinator {
             xs: Vec::with_capacity(n),
             vs: Vec::with_capacity(n),
             published_version: 0,
+            exact: vec![-1; n],
+            exact_tick: 0,
         }
     }
 
@@ -157,8 +162,14 @@ impl Coordinator {
             Some(st) => (st.fields.version, st.fields.x_c),
             None => (0, -std::f64::consts::PI),
         };
+        let exact = monitor::exact_counts(&self.xs, x_c);
+        self.exact.iter_mut().for_each(|e| *e = -1);
+        for (&id, &e) in self.ids.iter().zip(&exact) {
+            self.exact[id as usize] = e;
+        }
+        self.exact_tick = tick;
         if self.scenario.control.mass_coordinate == MassCoordinate::Oracle {
-            masses = monitor::exact_counts(&self.xs, x_c);
+            masses = exact;
         }
         self.world.velocities(&self.xs, t, &mut self.vs);
         for s in &mut self.snapshots {
@@ -205,6 +216,19 @@ impl Coordinator {
             self.scenario.w(),
             &self.positions(),
         )
+    }
+
+    /// max_i |n_i − n_i^exact| over the live agents that answered the last tick: their
+    /// estimate n_i was computed from the positions and cut of that tick, so it is compared
+    /// with the exact counts of that tick (kept by [`Coordinator::prepare_tick`]).
+    pub fn mass_error(&self) -> i64 {
+        self.live_states()
+            .filter_map(|s| {
+                let e = *self.exact.get(s.id as usize)?;
+                (e >= 0 && s.tick == self.exact_tick + 1).then_some((s.mass - e).abs())
+            })
+            .max()
+            .unwrap_or(0)
     }
 
     /// Monitor sample from the latest states (call after the agents answered tick−1).

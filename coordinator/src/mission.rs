@@ -73,12 +73,12 @@ impl Mission {
     /// Computes the fields at scenario time t for N_live agents; bumps the version.
     pub fn compute(&mut self, t: f64, tick: u64, n_live: u32) -> MissionState {
         let grid = self.grid;
-        let shape = grid.sample(|x| self.target.density(x, t));
+        let shape = grid.sample(|x| self.target.shape(x, t));
         // normalise on the grid so that ∫ρ^d = w·N_live exactly (DESIGN §1)
         let mass = self.w * n_live as f64;
         let scale = mass / grid.integral(&shape);
         let rho_d: Vec<f64> = shape.iter().map(|g| g * scale).collect();
-        let jd = grid.sample(|x| self.target.flux(x, t) * scale);
+        let jd = grid.sample(|x| self.target.shape_flux(x, t) * scale);
         let x_c = self.cut(t);
         self.version += 1;
         self.last = Some((n_live, tick));

@@ -61,6 +61,25 @@ impl Target {
         }
     }
 
+    /// g(x, t) up to a constant factor (no Bessel function): what the mission samples and
+    /// normalises on its grid.
+    pub fn shape(&self, x: f64, t: f64) -> f64 {
+        let vm = |x: f64, mu: f64, k: f64| (k * ((x - mu).cos() - 1.0)).exp();
+        match self {
+            Target::VonMises { mu, k } => vm(x, *mu, *k),
+            Target::Moving { mu0, k, omega } => vm(x, mu0 + omega * t, *k),
+            _ => self.density(x, t),
+        }
+    }
+
+    /// j(x, t) up to the same factor as [`Target::shape`].
+    pub fn shape_flux(&self, x: f64, t: f64) -> f64 {
+        match self {
+            Target::Moving { omega, .. } => omega * self.shape(x, t),
+            _ => 0.0,
+        }
+    }
+
     /// j(x, t): the target's own mass flux (0 for a static target, ω g for a rotating one).
     pub fn flux(&self, x: f64, t: f64) -> f64 {
         match self {

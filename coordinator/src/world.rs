@@ -4,7 +4,9 @@
 //! order of the `positions` slice, which callers keep sorted by agent id), so every engine gets
 //! the same bits.
 use ringswarm_proto::kernel::Morse;
+use ringswarm_proto::ring::TAU;
 use ringswarm_proto::scenario::Scenario;
+use std::f64::consts::PI;
 
 #[derive(Debug, Clone)]
 pub struct World {
@@ -34,16 +36,41 @@ impl World {
     }
 
     /// World velocities for agents at `positions` (canonical order) at time t, into `out`.
-    /// Uses f(d_ji) = −f(d_ij): N(N−1)/2 kernel evaluations.
+    ///
+    /// Uses f(d_ji) = −f(d_ij) (N(N−1)/2 pairs) and e^{−|d_ij|} = e^{∓x_i}e^{±x_j}(e^{−2π} when
+    /// the pair wraps): 4N exponentials per tick instead of N(N−1), same value to a few ulp.
     pub fn velocities(&self, positions: &[f64], t: f64, out: &mut Vec<f64>) {
         let n = positions.len();
         out.clear();
         out.resize(n, 0.0);
+        let inv_l = 1.0 / self.f.l;
+        let g = self.f.g;
+        let ex: Vec<[f64; 4]> = positions
+            .iter()
+            .map(|&x| [x.exp(), (-x).exp(), (x * inv_l).exp(), (-x * inv_l).exp()])
+            .collect();
+        let wrap1 = (-TAU).exp();
+        let wrap_l = (-TAU * inv_l).exp();
         for i in 0..n {
             let xi = positions[i];
+            let ei = ex[i];
             let mut acc = 0.0;
-            for (j, &xj) in positions.iter().enumerate().skip(i + 1) {
-                let fij = self.f.f(xi - xj);
+            for j in (i + 1)..n {
+                let raw = xi - positions[j];
+                let ej = ex[j];
+                // (sign of d_ij, e^{−|d|}, e^{−|d|/L})
+                let (sign, e1, el) = if raw > PI {
+                    (-1.0, ei[0] * ej[1] * wrap1, ei[2] * ej[3] * wrap_l)
+                } else if raw < -PI {
+                    (1.0, ei[1] * ej[0] * wrap1, ei[3] * ej[2] * wrap_l)
+                } else if raw == -PI || raw == PI || raw == 0.0 {
+                    continue;
+                } else if raw > 0.0 {
+                    (1.0, ei[1] * ej[0], ei[3] * ej[2])
+                } else {
+                    (-1.0, ei[0] * ej[1], ei[2] * ej[3])
+                };
+                let fij = sign * (e1 - g * el);
                 acc += fij;
                 out[j] -= fij;
             }
@@ -76,7 +103,7 @@ mod tests {
                 .filter(|(j, _)| *j != i)
                 .map(|(_, &xj)| f.f(xi - xj))
                 .sum();
-            assert!((naive - v[i]).abs() < 1e-12);
+            assert!((naive - v[i]).abs() < 1e-12, "{i}: {naive} vs {}", v[i]);
         }
     }
 }

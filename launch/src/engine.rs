@@ -61,6 +61,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
     let mut series = Vec::new();
     let mut tick_ms = Vec::with_capacity(steps as usize);
     let mut states = Vec::with_capacity(agents.len());
+    let mut mass_err_max = 0i64;
     for k in 0..steps {
         if k % every == 0 {
             record(&mut coord, k, s, &mut series, progress);
@@ -82,6 +83,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
         for st in states.drain(..) {
             coord.ingest(st).context("agent state")?;
         }
+        mass_err_max = mass_err_max.max(coord.mass_error());
         tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
     }
     record(&mut coord, steps, s, &mut series, progress);
@@ -106,7 +108,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
         .map(|m| m.rho_d.clone())
         .unwrap_or_default();
     let final_positions = coord.live_states().map(|st| (st.id, st.x)).collect();
-    Ok(finish(
+    let mut rec = finish(
         s,
         "inprocess",
         series,
@@ -117,7 +119,9 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
         (per(entries), per(neighbours)),
         rho,
         rho_d,
-    ))
+    );
+    rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);
+    Ok(rec)
 }
 
 pub(crate) fn record(

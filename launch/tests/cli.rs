@@ -1,0 +1,191 @@
+//! The `ringswarm` binary: outputs (DESIGN §10) and bad input (exit code 2, key named).
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_ringswarm"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ringswarm-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&text).expect("valid JSON")
+}
+
+#[test]
+fn run_writes_the_output_contract() {
+    let out = tmp("run");
+    let st = bin()
+        .args([
+            "run",
+            "--engine",
+            "inprocess",
+            "--quiet",
+            "--agents",
+            "40",
+            "--set",
+            "plant.t_final=0.5",
+            "--out",
+        ])
+        .arg(&out)
+        .status()
+        .expect("spawn");
+    assert!(st.success());
+    let s = json(&out.join("summary.json"));
+    for key in [
+        "scenario",
+        "engine",
+        "sync",
+        "agents",
+        "agents_live",
+        "controller",
+        "scale",
+        "final_kl",
+        "kl",
+        "final_positions",
+        "ticks",
+        "wall_s",
+        "tick_ms",
+        "samples_received_per_agent_tick",
+        "mass_coord_error_max",
+        "faults",
+        "complete",
+    ] {
+        assert!(s.get(key).is_some(), "summary.json lacks {key}");
+    }
+    assert_eq!(s["agents"], 40);
+    assert_eq!(s["ticks"], 500);
+    assert_eq!(s["final_positions"].as_array().map(|a| a.len()), Some(40));
+    // KL every 0.1 from 0 to t_final, starting from the evenly spaced value
+    let kl = s["kl"].as_array().expect("kl array");
+    assert_eq!(kl.len(), 6);
+    assert!(kl[5][1].as_f64().unwrap_or(f64::NAN) < kl[0][1].as_f64().unwrap_or(0.0));
+    let csv = std::fs::read_to_string(out.join("timeseries.csv")).expect("csv");
+    assert!(csv.starts_with("tick,t,kl,"));
+    for plot in ["kl", "density", "ring"] {
+        for ext in ["png", "svg"] {
+            let p = out.join(format!("{plot}.{ext}"));
+            assert!(
+                std::fs::metadata(&p)
+                    .map(|m| m.len() > 1000)
+                    .unwrap_or(false),
+                "{}",
+                p.display()
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn bad_input_exits_2_and_names_the_key() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["--set", "control.kp=-1"], "control.kp"),
+        (&["--set", "control.kp=2500"], "control.kp"),
+        (
+            &["--set", "control.sensing_margin=-1"],
+            "control.sensing_margin",
+        ),
+        (&["--set", "swarm.agents=0"], "swarm.agents"),
+        (&["--set", "control.delta=4"], "control.delta"),
+        (&["--set", "control.sigma=nan"], "control.sigma"),
+        (&["--set", "control.nonsense=1"], "control.nonsense"),
+        (&["--set", "target.kind=spiral"], "target.kind"),
+    ];
+    for (args, key) in cases {
+        let out = bin()
+            .args(["run", "--engine", "inprocess", "--quiet", "--out"])
+            .arg(tmp("bad"))
+            .args(*args)
+            .output()
+            .expect("spawn");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(key),
+            "{args:?}: error does not name {key}: {err}"
+        );
+    }
+    // a malformed file and an unknown key in a file
+    let dir = tmp("files");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[control\nkp = 1").expect("write");
+    let out = bin()
+        .args(["run", "--quiet"])
+        .arg(&bad)
+        .output()
+        .expect("spawn");
+    assert_eq!(out.status.code(), Some(2));
+    let unknown = dir.join("unknown.toml");
+    std::fs::write(&unknown, "[plant]\nspeed = 3\n").expect("write");
+    let out = bin()
+        .args(["run", "--quiet"])
+        .arg(&unknown)
+        .output()
+        .expect("spawn");
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("plant.speed"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_scenario_file_loads() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).expect("scenarios/") {
+        let p = e.expect("entry").path();
+        if p.extension().and_then(|x| x.to_str()) == Some("toml") {
+            ringswarm_proto::scenario::Scenario::load(&p)
+                .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            n += 1;
+        }
+    }
+    assert!(n >= 25, "one file per paper case: found {n}");
+}
+
+#[test]
+fn experiment_writes_results_and_a_table() {
+    let out = tmp("exp");
+    let o = bin()
+        .args([
+            "experiment",
+            "kernel",
+            "--quiet",
+            "--set",
+            "plant.t_final=0.3",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("spawn");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("| kernel | G=L=0.1 local |"), "{stdout}");
+    let r = json(&out.join("results.json"));
+    let cases = r["cases"].as_array().expect("cases");
+    assert_eq!(cases.len(), 6);
+    for c in cases {
+        for k in [
+            "kp",
+            "ki",
+            "delta",
+            "d_hat",
+            "g",
+            "l",
+            "scale",
+            "sensing_margin",
+            "controller",
+        ] {
+            assert!(c["params"].get(k).is_some(), "params lacks {k}");
+        }
+        assert!(c["final_kl"].as_f64().is_some() && c["kl_at_3"].as_f64().is_some());
+    }
+    assert!(out.join("kernel.png").exists() && out.join("kernel.svg").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}
