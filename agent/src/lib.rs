@@ -6,8 +6,10 @@
 //! reads it.
 pub mod agent;
 pub mod control;
+pub mod link;
 pub mod mass;
 pub mod plant;
+pub mod process;
 pub mod sensing;
 pub mod tables;
 

@@ -4,8 +4,11 @@
 //! The coordinator never computes a control input u_i and keeps no state it cannot rebuild from
 //! the agents' latest samples (DESIGN §3).
 pub mod coordinator;
+pub mod link;
 pub mod mission;
 pub mod monitor;
+pub mod report;
+pub mod runtime;
 pub mod target;
 pub mod world;
 

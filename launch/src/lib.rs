@@ -5,5 +5,6 @@ pub mod engine;
 pub mod experiment;
 pub mod output;
 pub mod plot;
+pub mod processes;
 pub mod reference;
 pub mod report;

@@ -5,6 +5,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ringswarm_launch::engine::run_inprocess;
 use ringswarm_launch::experiment::{self, ExperimentName};
 use ringswarm_launch::output::{default_out_dir, write_run};
+use ringswarm_launch::processes::run_processes;
 use ringswarm_launch::report::Progress;
 use ringswarm_proto::scenario::{Engine, Scale, Scenario, SyncMode};
 use std::path::PathBuf;
@@ -132,11 +133,11 @@ fn bar(total: f64, quiet: bool) -> ProgressBar {
 
 fn run(args: RunArgs) -> Result<()> {
     let s = scenario_from(&args)?;
-    if s.runtime.engine == Engine::Processes || !args.faults.is_empty() {
-        anyhow::bail!(
-            "--engine processes (and --fault) need the multi-process runtime, which has not landed yet; \
-             use --engine inprocess"
-        );
+    if !args.faults.is_empty() {
+        anyhow::bail!("--fault: fault injection has not landed yet (issue 4)");
+    }
+    if s.runtime.sync == SyncMode::Free {
+        anyhow::bail!("--sync free: the free-running mode has not landed yet; use --sync lockstep");
     }
     let out = args.out.clone().unwrap_or_else(|| default_out_dir(&s.name));
     let pb = bar(s.plant.t_final, args.quiet);
@@ -147,7 +148,10 @@ fn run(args: RunArgs) -> Result<()> {
             p.t, p.t_final, p.kl, p.n_live
         ));
     };
-    let rec = run_inprocess(&s, &mut on_progress)?;
+    let rec = match s.runtime.engine {
+        Engine::Inprocess => run_inprocess(&s, &mut on_progress)?,
+        Engine::Processes => run_processes(&s, &out, &mut on_progress)?,
+    };
     pb.finish_and_clear();
     write_run(&out, &rec, s.runtime.grid).with_context(|| format!("writing {}", out.display()))?;
     let sm = &rec.summary;

@@ -63,6 +63,14 @@ pub struct Summary {
     pub min_gap_min: f64,
     pub faults: Vec<FaultRecord>,
     pub complete: bool,
+    /// The iceoryx2 namespace of a multi-process run (empty in-process).
+    pub run_id: String,
+    /// Seconds from spawning the coordinator to every agent's initial state (processes).
+    pub startup_s: f64,
+    /// Seconds from the coordinator's final report to the last child reaped (processes).
+    pub shutdown_s: f64,
+    /// Agent-ticks whose state missed the deadline (the stale state was used).
+    pub stale_agent_ticks: u64,
     /// Every parameter of the run.
     pub params: ringswarm_proto::scenario::Scenario,
 }

@@ -3,6 +3,8 @@
 //! Pure math (no IPC) so it can be tested alone, plus the wire types.
 pub mod codec;
 pub mod grid;
+pub mod guard;
+pub mod iox;
 pub mod kde;
 pub mod kernel;
 pub mod msg;

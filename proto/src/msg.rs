@@ -2,6 +2,12 @@
 //!
 //! Fixed-size messages are `#[repr(C)]` plain data so a shared-memory transport can send them
 //! zero-copy; the mission fields are grid-sized arrays and travel as a slice (or a blackboard).
+//!
+//! The `#[type_name]` strings are the type identity iceoryx2 checks when an agent opens a
+//! service the coordinator created: a process built from a different layout fails to open
+//! (`IncompatibleTypes`) instead of misreading shared memory. Bump the `/vN` suffix whenever a
+//! layout changes.
+use iceoryx2::prelude::ZeroCopySend;
 
 /// Bit flags carried by [`AgentState::flags`] and [`SectorEntry::flags`].
 pub mod flags {
@@ -13,7 +19,8 @@ pub mod flags {
 
 /// What an agent publishes every tick: its own position and mass-coordinate estimate.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("ringswarm::AgentState/v1")]
 pub struct AgentState {
     pub id: u32,
     pub flags: u32,
@@ -27,7 +34,8 @@ pub struct AgentState {
 
 /// One agent as the world's sensing reports it, inside a sector snapshot.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("ringswarm::SectorEntry/v1")]
 pub struct SectorEntry {
     pub id: u32,
     pub flags: u32,
@@ -39,7 +47,8 @@ pub struct SectorEntry {
 
 /// The clock's tick broadcast: lock-step ⇒ "states of tick `tick` are in, step now".
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("ringswarm::Tick/v1")]
 pub struct Tick {
     pub tick: u64,
     /// Scenario time t = tick · dt.
@@ -49,6 +58,31 @@ pub struct Tick {
     pub stop: u32,
     /// Version of the mission fields valid for this tick.
     pub fields_version: u64,
+}
+
+/// User header of the `fields` slice sample: the scalar part of [`MissionFields`]. The payload
+/// is the four grid arrays concatenated (`vd`, `fhat_rhod`, `pd`, `jd`, each `grid` long), so
+/// one fixed service carries fields of any grid size chosen at creation.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("ringswarm::FieldsHeader/v1")]
+pub struct FieldsHeader {
+    pub version: u64,
+    pub tick: u64,
+    /// The cut x_c.
+    pub x_c: f64,
+    pub n_live: u32,
+    /// Length of each of the four arrays in the payload.
+    pub grid: u32,
+}
+
+/// User header of a byte-blob sample (the mission parameters): the length the writer meant,
+/// so a reader can tell a truncated slice from a complete one.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("ringswarm::BlobHeader/v1")]
+pub struct BlobHeader {
+    pub len: u64,
 }
 
 /// The mission's grid fields (DESIGN §2), republished when they change.
@@ -156,4 +190,11 @@ mod tests {
             })
         ));
     }
+}
+
+/// The mission parameters, sent once as a bincode blob with history so late joiners get them:
+/// the scenario as TOML (decoded and validated by the receiver exactly like a scenario file).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MissionParams {
+    pub scenario_toml: String,
 }

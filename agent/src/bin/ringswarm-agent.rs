@@ -1,0 +1,86 @@
+//! `ringswarm-agent --id I --run RUN`: one agent process (DESIGN §5). Thin: the loop is
+//! `ringswarm_agent::process::run` over the iceoryx2 link.
+use anyhow::{Context, Result};
+use clap::Parser;
+use ringswarm_agent::link::IoxAgent;
+use ringswarm_agent::process::{self, Exit, Options};
+use ringswarm_agent::Agent;
+use ringswarm_proto::iox::RunNamespace;
+use ringswarm_proto::msg::MissionParams;
+use ringswarm_proto::scenario::Scenario;
+use std::time::Duration;
+
+#[derive(Parser, Debug)]
+#[command(name = "ringswarm-agent", about = "One ringswarm agent process")]
+struct Args {
+    /// Agent id, 0..N.
+    #[arg(long)]
+    id: u32,
+    /// Run id (the iceoryx2 namespace the launcher created).
+    #[arg(long)]
+    run: String,
+    /// Number of agents N (sizes the services it opens).
+    #[arg(long)]
+    agents: usize,
+    /// Initial position x_i(0) (default: the paper's evenly spaced layout).
+    #[arg(long, allow_hyphen_values = true)]
+    x0: Option<f64>,
+    /// Launch rank: the initial mass coordinate n_i (default: the id).
+    #[arg(long)]
+    rank: Option<i64>,
+    /// Seconds to wait for the coordinator's services.
+    #[arg(long, default_value_t = 30.0)]
+    open_timeout: f64,
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("RINGSWARM_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    ringswarm_proto::guard::arm(Duration::from_millis(200));
+    match run(Args::parse()) {
+        Ok(Exit::Stopped) => {}
+        Ok(Exit::CoordinatorLost) => {
+            eprintln!("agent: no tick from the coordinator within the grace period; stopped");
+            std::process::exit(4);
+        }
+        Err(e) => {
+            eprintln!("agent: {e:#}");
+            std::process::exit(1);
+        }
+    }
+}
+
+fn run(a: Args) -> Result<Exit> {
+    let ns = RunNamespace::new(&a.run).context("--run")?;
+    let timeout = Duration::from_secs_f64(a.open_timeout);
+    let mut link = IoxAgent::open(&ns, a.id, a.agents, timeout)
+        .with_context(|| format!("agent {}: opening run {}", a.id, a.run))?;
+    let blob = link.params(timeout).context("mission parameters")?;
+    let params: MissionParams =
+        ringswarm_proto::codec::decode(&blob).context("decoding the mission parameters")?;
+    let scenario = Scenario::from_toml_str(&params.scenario_toml).context("mission scenario")?;
+    anyhow::ensure!(
+        (a.id as usize) < scenario.swarm.agents,
+        "--id {} out of range 0..{}",
+        a.id,
+        scenario.swarm.agents
+    );
+    let x0 = a.x0.unwrap_or_else(|| {
+        ringswarm_proto::ring::evenly_spaced(scenario.swarm.agents)[a.id as usize]
+    });
+    let mut agent = Agent::new(&scenario, a.id, x0, a.rank.unwrap_or(a.id as i64));
+    let exit = process::run(&mut agent, &mut link, Options::default())
+        .with_context(|| format!("agent {}", a.id))?;
+    let st = agent.stats();
+    // one JSON line for the launcher: what this agent read
+    println!(
+        "{{\"agent\":{},\"ticks\":{},\"entries_read\":{},\"neighbours\":{},\"fields_rejected\":{}}}",
+        a.id, st.ticks, st.entries_read, st.neighbours, st.fields_rejected
+    );
+    Ok(exit)
+}

@@ -1,0 +1,639 @@
+//! The agent's side of the iceoryx2 transport (DESIGN §6): opens the services the coordinator
+//! created (see `ringswarm_coordinator::link`) and implements [`AgentLink`] on them.
+//!
+//! Sensing by sectors: the agent holds a subscriber only for the sectors it needs. iceoryx2
+//! delivers a sample to a subscriber only if the subscriber existed when the publisher sent
+//! (or last updated its connections), so a subscriber created after the world published tick
+//! k's snapshots gets nothing for tick k. The link therefore subscribes *ahead*: each
+//! [`AgentLink::publish_state`] ensures subscribers for the sector of the published position
+//! and its two neighbours (sectors are at least r_s wide, so that is a superset of what the
+//! sensing arc can touch at that position), before the world can publish the next tick. A
+//! subscriber neither requested nor covered that way for 1000 consecutive `read_sectors`
+//! calls is dropped. Connections therefore grow as N·3, not N·S.
+//!
+//! iceoryx2 ports are not `Send`: open an [`IoxAgent`] on the thread that uses it.
+use iceoryx2::node::Node;
+use iceoryx2::port::event_id::EventId;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{ipc, CallbackProgression, PortFactory as _, WaitSet};
+use iceoryx2::service::builder::event::EventOpenError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use ringswarm_proto::iox::{self, names, IoxError, RunNamespace, RunShape};
+use ringswarm_proto::msg::{
+    AgentState, BlobHeader, FieldsHeader, MissionFields, SectorEntry, Tick,
+};
+use ringswarm_proto::transport::AgentLink;
+use std::f64::consts::{PI, TAU};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+type PubSub<T, H = ()> = publish_subscribe::PortFactory<ipc::Service, T, H>;
+
+/// Pause between attempts to open a run whose services do not exist yet.
+const OPEN_RETRY: Duration = Duration::from_millis(10);
+/// Pause between polls for the mission parameters.
+const PARAMS_POLL: Duration = Duration::from_millis(10);
+/// How often an agent waiting for its parameters re-announces itself on `ready`.
+const HELLO_EVERY: Duration = Duration::from_millis(100);
+/// `read_sectors` calls after which an unused sector subscriber is dropped.
+pub const SECTOR_IDLE_CALLS: u64 = 1000;
+
+/// Counters of the agent's side of the link.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LinkStats {
+    /// Requested sectors whose newest snapshot was not of the newest tick seen (nothing was
+    /// appended for them).
+    pub missing_sectors: u64,
+    /// Sector subscribers held now, created in total, and dropped for being idle.
+    pub sector_subscribers: usize,
+    pub sector_subscribes: u64,
+    pub sector_drops: u64,
+    /// Tick samples and fields samples received.
+    pub ticks_received: u64,
+    pub fields_received: u64,
+    /// WaitSet wake-ups with an event and by timeout inside `wait_tick`.
+    pub wakeups: u64,
+    pub timeouts: u64,
+}
+
+struct SectorSlot {
+    sub: Subscriber<ipc::Service, [SectorEntry], u64>,
+    /// Copy of the newest snapshot and its tick (a `Sample` is not kept: it would hold one of
+    /// the publisher's chunks).
+    tick: Option<u64>,
+    entries: Vec<SectorEntry>,
+    /// `read_sectors` call count when the sector was last requested or prefetched.
+    used: u64,
+}
+
+/// One agent's iceoryx2 endpoint. Fields are declared ports first, factories next and the
+/// node last, so they drop in that order.
+pub struct IoxAgent {
+    waitset: WaitSet<ipc::Service>,
+    tick_listener: Listener<ipc::Service>,
+    tick_sub: Subscriber<ipc::Service, Tick, ()>,
+    fields_sub: Subscriber<ipc::Service, [f64], FieldsHeader>,
+    params_sub: Option<Subscriber<ipc::Service, [u8], BlobHeader>>,
+    state_pub: Publisher<ipc::Service, AgentState, ()>,
+    ready: Notifier<ipc::Service>,
+    slots: Vec<Option<SectorSlot>>,
+    sector_svcs: Vec<Option<PubSub<[SectorEntry], u64>>>,
+    params_svc: PubSub<[u8], BlobHeader>,
+    _services: Services,
+    node: Node<ipc::Service>,
+    ns: RunNamespace,
+    id: u32,
+    shape: RunShape,
+    newest_tick: Option<Tick>,
+    fields: Option<Arc<MissionFields>>,
+    calls: u64,
+    stats: LinkStats,
+}
+
+/// Factories kept only so the services stay open for the agent's lifetime.
+struct Services {
+    _tick: PubSub<Tick>,
+    _tick_ev: event::PortFactory<ipc::Service>,
+    _fields: PubSub<[f64], FieldsHeader>,
+    _states: PubSub<AgentState>,
+    _ready: event::PortFactory<ipc::Service>,
+}
+
+/// Whether a failed open attempt may succeed later (the coordinator is still creating).
+enum Attempt {
+    Retry(IoxError),
+    Fatal(IoxError),
+}
+
+fn pubsub_retry(e: &PublishSubscribeOpenError) -> bool {
+    matches!(
+        e,
+        PublishSubscribeOpenError::DoesNotExist
+            | PublishSubscribeOpenError::IsMarkedForDestruction
+            | PublishSubscribeOpenError::ServiceInCorruptedState
+            | PublishSubscribeOpenError::HangsInCreation
+            | PublishSubscribeOpenError::InternalFailure
+            | PublishSubscribeOpenError::Interrupt
+    )
+}
+
+fn event_retry(e: &EventOpenError) -> bool {
+    matches!(
+        e,
+        EventOpenError::DoesNotExist
+            | EventOpenError::IsMarkedForDestruction
+            | EventOpenError::ServiceInCorruptedState
+            | EventOpenError::HangsInCreation
+            | EventOpenError::InternalFailure
+            | EventOpenError::Interrupt
+    )
+}
+
+fn classify<E: std::fmt::Display>(name: &str, e: E, retry: bool) -> Attempt {
+    let err = IoxError::open(name, e);
+    if retry {
+        Attempt::Retry(err)
+    } else {
+        Attempt::Fatal(err)
+    }
+}
+
+struct Opened {
+    services: Services,
+    params_svc: PubSub<[u8], BlobHeader>,
+    shape: RunShape,
+    tick_listener: Listener<ipc::Service>,
+    tick_sub: Subscriber<ipc::Service, Tick, ()>,
+    fields_sub: Subscriber<ipc::Service, [f64], FieldsHeader>,
+    params_sub: Subscriber<ipc::Service, [u8], BlobHeader>,
+    state_pub: Publisher<ipc::Service, AgentState, ()>,
+    ready: Notifier<ipc::Service>,
+}
+
+fn try_open(
+    node: &Node<ipc::Service>,
+    ns: &RunNamespace,
+    id: u32,
+    n_agents: usize,
+) -> Result<Opened, Attempt> {
+    let fatal = Attempt::Fatal;
+    // `ready` is created last by the coordinator: once it opens, every other service exists.
+    let name = ns.service_name(names::READY);
+    let ready_ev = node
+        .service_builder(&ns.iox_service_name(names::READY).map_err(fatal)?)
+        .event()
+        .open()
+        .map_err(|e| {
+            let r = event_retry(&e);
+            classify(&name, e, r)
+        })?;
+
+    let name = ns.service_name(names::TICK);
+    let tick = node
+        .service_builder(&ns.iox_service_name(names::TICK).map_err(fatal)?)
+        .publish_subscribe::<Tick>()
+        .open_with_attributes(&RunShape::verifier(n_agents).map_err(fatal)?)
+        .map_err(|e| {
+            let r = pubsub_retry(&e);
+            classify(&name, e, r)
+        })?;
+    let shape = RunShape::from_attributes(tick.attributes()).map_err(fatal)?;
+    let tick_ev = node
+        .service_builder(&ns.iox_service_name(names::TICK).map_err(fatal)?)
+        .event()
+        .open()
+        .map_err(|e| {
+            let r = event_retry(&e);
+            classify(&format!("{name} (event)"), e, r)
+        })?;
+
+    let name = ns.service_name(names::FIELDS);
+    let fields = node
+        .service_builder(&ns.iox_service_name(names::FIELDS).map_err(fatal)?)
+        .publish_subscribe::<[f64]>()
+        .user_header::<FieldsHeader>()
+        .open()
+        .map_err(|e| {
+            let r = pubsub_retry(&e);
+            classify(&name, e, r)
+        })?;
+
+    let name = ns.service_name(names::PARAMS);
+    let params = node
+        .service_builder(&ns.iox_service_name(names::PARAMS).map_err(fatal)?)
+        .publish_subscribe::<[u8]>()
+        .user_header::<BlobHeader>()
+        .open()
+        .map_err(|e| {
+            let r = pubsub_retry(&e);
+            classify(&name, e, r)
+        })?;
+
+    let what = names::states(iox::state_bucket(id, iox::state_buckets(n_agents)));
+    let name = ns.service_name(&what);
+    let states = node
+        .service_builder(&ns.iox_service_name(&what).map_err(fatal)?)
+        .publish_subscribe::<AgentState>()
+        .open()
+        .map_err(|e| {
+            let r = pubsub_retry(&e);
+            classify(&name, e, r)
+        })?;
+
+    // Ports: failures here are not transient (e.g. more agents than the run was sized for).
+    let port = |name: &str, port: &'static str, e: &dyn std::fmt::Display| {
+        Attempt::Fatal(IoxError::port(name, port, e))
+    };
+    let tick_name = ns.service_name(names::TICK);
+    let tick_sub = tick
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port(&tick_name, "subscriber", &e))?;
+    let tick_listener = tick_ev
+        .listener_builder()
+        .create()
+        .map_err(|e| port(&tick_name, "listener", &e))?;
+    let fields_name = ns.service_name(names::FIELDS);
+    let fields_sub = fields
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port(&fields_name, "subscriber", &e))?;
+    let params_name = ns.service_name(names::PARAMS);
+    let params_sub = params
+        .subscriber_builder()
+        .create()
+        .map_err(|e| port(&params_name, "subscriber", &e))?;
+    let state_pub = states
+        .publisher_builder()
+        .max_loaned_samples(1)
+        .create()
+        .map_err(|e| port(&name, "publisher", &e))?;
+    let ready_name = ns.service_name(names::READY);
+    let ready = ready_ev
+        .notifier_builder()
+        .default_event_id(EventId::new(id as usize))
+        .create()
+        .map_err(|e| port(&ready_name, "notifier", &e))?;
+    Ok(Opened {
+        services: Services {
+            _tick: tick,
+            _tick_ev: tick_ev,
+            _fields: fields,
+            _states: states,
+            _ready: ready_ev,
+        },
+        params_svc: params,
+        shape,
+        tick_listener,
+        tick_sub,
+        fields_sub,
+        params_sub,
+        state_pub,
+        ready,
+    })
+}
+
+impl IoxAgent {
+    /// Opens agent `id`'s endpoint in the run `ns` (node `agent-<id>`), retrying every 10 ms
+    /// until the coordinator has created the services or `timeout` passed. The run must have
+    /// been created for `n_agents` agents (checked against the coordinator's attributes).
+    pub fn open(
+        ns: &RunNamespace,
+        id: u32,
+        n_agents: usize,
+        timeout: Duration,
+    ) -> Result<Self, IoxError> {
+        if id as usize >= n_agents {
+            return Err(IoxError::open(
+                &ns.service_name(names::READY),
+                format!("agent id {id} out of range 0..{n_agents}"),
+            ));
+        }
+        let deadline = Instant::now() + timeout;
+        let node = ns.node(&iox::agent_node_name(id))?;
+        let opened = loop {
+            match try_open(&node, ns, id, n_agents) {
+                Ok(o) => break o,
+                Err(Attempt::Fatal(e)) => return Err(e),
+                Err(Attempt::Retry(e)) => {
+                    let now = Instant::now();
+                    if now >= deadline {
+                        return Err(match e {
+                            IoxError::OpenService { name, reason } => IoxError::OpenService {
+                                name,
+                                reason: format!("{reason} (gave up after {timeout:?})"),
+                            },
+                            other => other,
+                        });
+                    }
+                    std::thread::sleep(OPEN_RETRY.min(deadline - now));
+                }
+            }
+        };
+        let waitset = ns.waitset(names::TICK)?;
+        let sectors = opened.shape.sectors;
+        Ok(Self {
+            waitset,
+            tick_listener: opened.tick_listener,
+            tick_sub: opened.tick_sub,
+            fields_sub: opened.fields_sub,
+            params_sub: Some(opened.params_sub),
+            state_pub: opened.state_pub,
+            ready: opened.ready,
+            slots: (0..sectors).map(|_| None).collect(),
+            sector_svcs: (0..sectors).map(|_| None).collect(),
+            params_svc: opened.params_svc,
+            _services: opened.services,
+            node,
+            ns: ns.clone(),
+            id,
+            shape: opened.shape,
+            newest_tick: None,
+            fields: None,
+            calls: 0,
+            stats: LinkStats::default(),
+        })
+    }
+
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+
+    /// N, S and M as the coordinator created the run.
+    pub fn shape(&self) -> RunShape {
+        self.shape
+    }
+
+    pub fn stats(&self) -> LinkStats {
+        LinkStats {
+            sector_subscribers: self.slots.iter().flatten().count(),
+            ..self.stats
+        }
+    }
+
+    /// The mission-parameter blob (bincode), waiting up to `timeout`.
+    ///
+    /// The blob is published once, with history; iceoryx2 hands the history to a subscriber
+    /// that joined later only when the publisher next updates its connections, which the
+    /// coordinator does on every `ready` wake-up. So while waiting, the agent announces itself
+    /// on `ready` every 100 ms and polls every 10 ms (start-up only; no event exists for it).
+    pub fn params(&mut self, timeout: Duration) -> Result<Vec<u8>, IoxError> {
+        let name = self.ns.service_name(names::PARAMS);
+        let deadline = Instant::now() + timeout;
+        let sub = match self.params_sub.take() {
+            Some(s) => s,
+            None => self
+                .params_svc
+                .subscriber_builder()
+                .create()
+                .map_err(|e| IoxError::port(&name, "subscriber", e))?,
+        };
+        let ready_name = self.ns.service_name(names::READY);
+        let mut last_hello: Option<Instant> = None;
+        loop {
+            if let Some(sample) = sub.receive().map_err(|e| IoxError::receive(&name, e))? {
+                let want = sample.user_header().len;
+                let blob = sample.payload();
+                if want != blob.len() as u64 {
+                    return Err(IoxError::receive(
+                        &name,
+                        format!("blob of {} bytes, header says {want}", blob.len()),
+                    ));
+                }
+                // The subscriber is dropped: its connection is not needed after start-up.
+                return Ok(blob.to_vec());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                self.params_sub = Some(sub);
+                return Err(IoxError::receive(
+                    &name,
+                    format!("no mission parameters within {timeout:?}"),
+                ));
+            }
+            if last_hello.is_none_or(|t| now.duration_since(t) >= HELLO_EVERY) {
+                self.ready
+                    .notify()
+                    .map_err(|e| IoxError::publish(&ready_name, e))?;
+                last_hello = Some(now);
+            }
+            std::thread::sleep(PARAMS_POLL.min(deadline - now));
+        }
+    }
+
+    /// The node's name, for logs.
+    pub fn node_name(&self) -> String {
+        self.node.name().as_str().to_string()
+    }
+
+    /// Makes sure sector `s` has a subscriber and marks it used now.
+    fn ensure_sector(&mut self, s: usize) -> Result<(), IoxError> {
+        if let Some(slot) = self.slots.get_mut(s).and_then(Option::as_mut) {
+            slot.used = self.calls;
+            return Ok(());
+        }
+        let what = names::sector(s);
+        let name = self.ns.service_name(&what);
+        if s >= self.shape.sectors {
+            return Err(IoxError::open(
+                &name,
+                format!("sector index out of range 0..{}", self.shape.sectors),
+            ));
+        }
+        if self.sector_svcs[s].is_none() {
+            let svc = self
+                .node
+                .service_builder(&self.ns.iox_service_name(&what)?)
+                .publish_subscribe::<[SectorEntry]>()
+                .user_header::<u64>()
+                .open()
+                .map_err(|e| IoxError::open(&name, e))?;
+            self.sector_svcs[s] = Some(svc);
+        }
+        let Some(svc) = &self.sector_svcs[s] else {
+            return Err(IoxError::open(&name, "service not open"));
+        };
+        let sub = svc
+            .subscriber_builder()
+            .create()
+            .map_err(|e| IoxError::port(&name, "subscriber", e))?;
+        self.slots[s] = Some(SectorSlot {
+            sub,
+            tick: None,
+            entries: Vec::new(),
+            used: self.calls,
+        });
+        self.stats.sector_subscribes += 1;
+        Ok(())
+    }
+
+    /// Subscribes ahead to every sector the sensing arc can touch from `x`: its own sector and
+    /// both neighbours (each sector is ≥ r_s wide), or all of them when S ≤ 3. Same arithmetic
+    /// as `Sectors::of`.
+    fn prefetch(&mut self, x: f64) -> Result<(), IoxError> {
+        let c = self.shape.sectors;
+        if c <= 3 {
+            for s in 0..c {
+                self.ensure_sector(s)?;
+            }
+            return Ok(());
+        }
+        let width = TAU / c as f64;
+        let own = (((x + PI) / width).floor() as usize).min(c - 1);
+        for s in [(own + c - 1) % c, own, (own + 1) % c] {
+            self.ensure_sector(s)?;
+        }
+        Ok(())
+    }
+}
+
+/// Rebuilds [`MissionFields`] from a fields sample. A payload that is not 4·grid long is passed
+/// on as an unusable sample (everything in `vd`, the rest empty) so the agent's validation
+/// rejects and counts it, like any other corrupted field.
+fn fields_from(h: &FieldsHeader, data: &[f64]) -> MissionFields {
+    let g = h.grid as usize;
+    let (vd, fhat_rhod, pd, jd) = if g > 0 && data.len() == 4 * g {
+        (
+            data[..g].to_vec(),
+            data[g..2 * g].to_vec(),
+            data[2 * g..3 * g].to_vec(),
+            data[3 * g..].to_vec(),
+        )
+    } else {
+        (data.to_vec(), Vec::new(), Vec::new(), Vec::new())
+    };
+    MissionFields {
+        version: h.version,
+        tick: h.tick,
+        x_c: h.x_c,
+        n_live: h.n_live,
+        vd,
+        fhat_rhod,
+        pd,
+        jd,
+    }
+}
+
+impl AgentLink for IoxAgent {
+    type Error = IoxError;
+
+    /// Blocks in a WaitSet on the `tick` listener until a tick newer than `after` arrives or
+    /// `timeout` passes (`Ok(None)`).
+    fn wait_tick(
+        &mut self,
+        after: Option<u64>,
+        timeout: Duration,
+    ) -> Result<Option<Tick>, IoxError> {
+        let name = self.ns.service_name(names::TICK);
+        let deadline = Instant::now() + timeout;
+        // Attached per call: the guard borrows the waitset and the listener, which a struct
+        // cannot hold without unsafe. Costs one epoll_ctl each way.
+        let guard = self
+            .waitset
+            .attach_notification(&self.tick_listener)
+            .map_err(|e| IoxError::wait(&name, e))?;
+        loop {
+            // Consume pending events *before* draining the samples: a tick sent after the
+            // drain then still has its event and wakes the wait below.
+            self.tick_listener
+                .try_wait(|_| {})
+                .map_err(|e| IoxError::wait(&name, e))?;
+            while let Some(s) = self
+                .tick_sub
+                .receive()
+                .map_err(|e| IoxError::receive(&name, e))?
+            {
+                self.newest_tick = Some(*s.payload());
+                self.stats.ticks_received += 1;
+            }
+            if let Some(t) = self.newest_tick {
+                if after.is_none_or(|a| t.tick > a) {
+                    return Ok(Some(t));
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            let mut fired = false;
+            self.waitset
+                .wait_and_process_once_with_timeout(
+                    |id| {
+                        if id.has_event_from(&guard) {
+                            fired = true;
+                        }
+                        CallbackProgression::Continue
+                    },
+                    deadline - now,
+                )
+                .map_err(|e| IoxError::wait(&name, e))?;
+            // No callback means timeout (or EINTR): both loop back to the deadline check.
+            if fired {
+                self.stats.wakeups += 1;
+            } else {
+                self.stats.timeouts += 1;
+            }
+        }
+    }
+
+    fn read_fields(&mut self, have: Option<u64>) -> Result<Option<Arc<MissionFields>>, IoxError> {
+        let name = self.ns.service_name(names::FIELDS);
+        while let Some(s) = self
+            .fields_sub
+            .receive()
+            .map_err(|e| IoxError::receive(&name, e))?
+        {
+            self.fields = Some(Arc::new(fields_from(s.user_header(), s.payload())));
+            self.stats.fields_received += 1;
+        }
+        Ok(self
+            .fields
+            .as_ref()
+            .filter(|f| have.is_none_or(|h| f.version > h))
+            .cloned())
+    }
+
+    /// Appends the newest snapshot of each requested sector, in the order requested, if it is
+    /// of the newest tick seen by `wait_tick`; otherwise appends nothing for that sector and
+    /// counts it in [`LinkStats::missing_sectors`].
+    fn read_sectors(
+        &mut self,
+        sectors: &[usize],
+        out: &mut Vec<SectorEntry>,
+    ) -> Result<(), IoxError> {
+        self.calls += 1;
+        let newest = self.newest_tick.map(|t| t.tick);
+        for &s in sectors {
+            self.ensure_sector(s)?;
+            let Some(slot) = self.slots[s].as_mut() else {
+                continue;
+            };
+            while let Some(sample) = slot
+                .sub
+                .receive()
+                .map_err(|e| IoxError::receive(&self.ns.service_name(&names::sector(s)), e))?
+            {
+                slot.tick = Some(*sample.user_header());
+                slot.entries.clear();
+                slot.entries.extend_from_slice(sample.payload());
+            }
+            if slot.tick.is_some() && slot.tick == newest {
+                out.extend_from_slice(&slot.entries);
+            } else {
+                self.stats.missing_sectors += 1;
+            }
+        }
+        for slot in self.slots.iter_mut() {
+            if slot
+                .as_ref()
+                .is_some_and(|sl| self.calls - sl.used >= SECTOR_IDLE_CALLS)
+            {
+                *slot = None;
+                self.stats.sector_drops += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Publishes the state and signals `ready` with event id = agent id. Subscribes ahead to
+    /// the sectors around the published position first (module docs), so they exist before the
+    /// world publishes the tick that needs them.
+    fn publish_state(&mut self, state: &AgentState) -> Result<(), IoxError> {
+        self.prefetch(state.x)?;
+        let name = self.ns.service_name(&names::states(iox::state_bucket(
+            self.id,
+            iox::state_buckets(self.shape.n_agents),
+        )));
+        self.state_pub
+            .send_copy(*state)
+            .map_err(|e| IoxError::publish(&name, e))?;
+        self.ready
+            .notify()
+            .map_err(|e| IoxError::publish(&self.ns.service_name(names::READY), e))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,34 @@
+//! The agent binary alone: it is built for the workspace's process tests (this file makes cargo
+//! build it as an executable), and a bad invocation fails clearly instead of hanging.
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+#[test]
+fn bad_run_id_is_a_clear_error() {
+    let out = Command::new(env!("CARGO_BIN_EXE_ringswarm-agent"))
+        .args(["--id", "0", "--run", "NOT/VALID", "--agents", "1"])
+        .output()
+        .expect("spawn");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--run"));
+}
+
+#[test]
+fn missing_coordinator_times_out_instead_of_hanging() {
+    let t0 = Instant::now();
+    let out = Command::new(env!("CARGO_BIN_EXE_ringswarm-agent"))
+        .args([
+            "--id",
+            "0",
+            "--run",
+            "nocoord",
+            "--agents",
+            "1",
+            "--open-timeout",
+            "0.5",
+        ])
+        .output()
+        .expect("spawn");
+    assert!(!out.status.success());
+    assert!(t0.elapsed() < Duration::from_secs(10));
+}

@@ -1,0 +1,548 @@
+//! The world's side of the iceoryx2 transport (DESIGN §6): the coordinator creates every
+//! service of a run, sized for N, and implements [`WorldLink`] on it.
+//!
+//! Services (names under [`RunNamespace::service_name`]):
+//! - `tick` pub/sub [`Tick`] (history 1) + `tick` event: the lock-step clock, world → agents.
+//! - `fields` pub/sub `[f64]` (4·M values) with a [`FieldsHeader`], history 1.
+//! - `params` pub/sub `[u8]` with a [`BlobHeader`], history 1: the bincode scenario.
+//! - `sector/<s>` pub/sub `[SectorEntry]` (up to N entries) with the tick as `u64` user
+//!   header, history 1: one snapshot per sector and tick.
+//! - `states/<b>` pub/sub [`AgentState`], one publisher per agent of bucket b
+//!   ([`iox::state_buckets`]): agents → world.
+//! - `ready` event, event id = agent id: "my state is published".
+//!
+//! iceoryx2 ports are not `Send`: build an [`IoxWorld`] on the thread that uses it.
+use iceoryx2::node::{Node, NodeState, NodeView};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::{ipc, CallbackProgression, WaitSet};
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use ringswarm_proto::iox::{
+    self, names, IoxError, RunNamespace, RunShape, COORDINATOR_NODE, MAX_PARAMS, SLACK,
+};
+use ringswarm_proto::msg::{
+    AgentState, BlobHeader, FieldsHeader, MissionFields, SectorEntry, Tick,
+};
+use ringswarm_proto::transport::WorldLink;
+use std::sync::Arc;
+use std::time::Instant;
+
+type PubSub<T, H = ()> = publish_subscribe::PortFactory<ipc::Service, T, H>;
+
+/// Counters of the world's side, for reports and tests.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct WorldStats {
+    /// States appended by `collect_states`.
+    pub states_collected: u64,
+    /// States drained that were not for the tick being collected (stragglers, duplicates).
+    pub states_discarded: u64,
+    /// States with an agent id outside 0..N.
+    pub states_bad_id: u64,
+    /// WaitSet wake-ups with an event, and wake-ups by timeout, inside `collect_states`.
+    pub wakeups: u64,
+    pub timeouts: u64,
+}
+
+/// The coordinator's iceoryx2 endpoint for one run.
+///
+/// Fields are declared ports first, factories next and the node last, so they drop in that
+/// order.
+pub struct IoxWorld {
+    waitset: WaitSet<ipc::Service>,
+    ready_listener: Listener<ipc::Service>,
+    tick_notifier: Notifier<ipc::Service>,
+    tick_pub: Publisher<ipc::Service, Tick, ()>,
+    fields_pub: Publisher<ipc::Service, [f64], FieldsHeader>,
+    params_pub: Publisher<ipc::Service, [u8], BlobHeader>,
+    sector_pubs: Vec<Publisher<ipc::Service, [SectorEntry], u64>>,
+    state_subs: Vec<Subscriber<ipc::Service, AgentState, ()>>,
+    _tick_svc: PubSub<Tick>,
+    _tick_ev: event::PortFactory<ipc::Service>,
+    _fields_svc: PubSub<[f64], FieldsHeader>,
+    _params_svc: PubSub<[u8], BlobHeader>,
+    _sector_svcs: Vec<PubSub<[SectorEntry], u64>>,
+    state_svcs: Vec<PubSub<AgentState>>,
+    _ready_ev: event::PortFactory<ipc::Service>,
+    _node: Node<ipc::Service>,
+    ns: RunNamespace,
+    shape: RunShape,
+    /// `seen[id] == round` ⇔ agent `id` already answered the current `collect_states` call.
+    seen: Vec<u64>,
+    round: u64,
+    dirty: Vec<bool>,
+    stats: WorldStats,
+}
+
+impl IoxWorld {
+    /// Creates every service of the run in `ns` (they must not exist yet: a stale namespace is
+    /// the janitor's job) and publishes `params_blob` with history, so agents that open later
+    /// still get it.
+    pub fn create(
+        ns: &RunNamespace,
+        n_agents: usize,
+        sectors: usize,
+        grid: usize,
+        params_blob: &[u8],
+    ) -> Result<Self, IoxError> {
+        let shape = RunShape {
+            n_agents,
+            sectors,
+            grid,
+        };
+        if n_agents == 0 || sectors == 0 || grid == 0 {
+            return Err(IoxError::create(
+                &ns.service_name(names::TICK),
+                format!("nothing to size for: {shape:?}"),
+            ));
+        }
+        if params_blob.len() > MAX_PARAMS {
+            return Err(IoxError::create(
+                &ns.service_name(names::PARAMS),
+                format!(
+                    "parameter blob of {} bytes exceeds {MAX_PARAMS}",
+                    params_blob.len()
+                ),
+            ));
+        }
+        let node = ns.node(COORDINATOR_NODE)?;
+        let n = n_agents;
+        // Every agent is one node; the coordinator one more.
+        let nodes = n + 1 + SLACK;
+
+        // Broadcast services (1 writer, N readers). Buffer 1 with safe overflow means "the
+        // newest sample", and keeps the publisher's data segment at ~2 chunks per subscriber.
+        let name = ns.service_name(names::TICK);
+        let tick_svc = node
+            .service_builder(&ns.iox_service_name(names::TICK)?)
+            .publish_subscribe::<Tick>()
+            .max_publishers(1 + SLACK)
+            .max_subscribers(n + SLACK)
+            .max_nodes(nodes)
+            .history_size(1)
+            .subscriber_max_buffer_size(1)
+            .subscriber_max_borrowed_samples(1)
+            .create_with_attributes(&shape.specifier()?)
+            .map_err(|e| IoxError::create(&name, e))?;
+        let tick_pub = tick_svc
+            .publisher_builder()
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| IoxError::port(&name, "publisher", e))?;
+        let tick_ev = node
+            .service_builder(&ns.iox_service_name(names::TICK)?)
+            .event()
+            .max_notifiers(1 + SLACK)
+            .max_listeners(n + SLACK)
+            .max_nodes(nodes)
+            .create()
+            .map_err(|e| IoxError::create(&format!("{name} (event)"), e))?;
+        let tick_notifier = tick_ev
+            .notifier_builder()
+            .create()
+            .map_err(|e| IoxError::port(&name, "notifier", e))?;
+
+        let name = ns.service_name(names::FIELDS);
+        let fields_svc = node
+            .service_builder(&ns.iox_service_name(names::FIELDS)?)
+            .publish_subscribe::<[f64]>()
+            .user_header::<FieldsHeader>()
+            .max_publishers(1 + SLACK)
+            .max_subscribers(n + SLACK)
+            .max_nodes(nodes)
+            .history_size(1)
+            .subscriber_max_buffer_size(1)
+            .subscriber_max_borrowed_samples(1)
+            .create()
+            .map_err(|e| IoxError::create(&name, e))?;
+        let fields_pub = fields_svc
+            .publisher_builder()
+            .initial_max_slice_len(4 * grid)
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| IoxError::port(&name, "publisher", e))?;
+
+        let name = ns.service_name(names::PARAMS);
+        let params_svc = node
+            .service_builder(&ns.iox_service_name(names::PARAMS)?)
+            .publish_subscribe::<[u8]>()
+            .user_header::<BlobHeader>()
+            .max_publishers(1 + SLACK)
+            .max_subscribers(n + SLACK)
+            .max_nodes(nodes)
+            .history_size(1)
+            .subscriber_max_buffer_size(1)
+            .subscriber_max_borrowed_samples(1)
+            .create()
+            .map_err(|e| IoxError::create(&name, e))?;
+        let params_pub = params_svc
+            .publisher_builder()
+            .initial_max_slice_len(params_blob.len().max(1))
+            .max_loaned_samples(1)
+            .create()
+            .map_err(|e| IoxError::port(&name, "publisher", e))?;
+        let mut sample = params_pub
+            .loan_slice_uninit(params_blob.len())
+            .map_err(|e| IoxError::publish(&name, e))?
+            .write_from_slice(params_blob);
+        *sample.user_header_mut() = BlobHeader {
+            len: params_blob.len() as u64,
+        };
+        sample.send().map_err(|e| IoxError::publish(&name, e))?;
+
+        let mut sector_svcs = Vec::with_capacity(sectors);
+        let mut sector_pubs = Vec::with_capacity(sectors);
+        for s in 0..sectors {
+            let what = names::sector(s);
+            let name = ns.service_name(&what);
+            let svc = node
+                .service_builder(&ns.iox_service_name(&what)?)
+                .publish_subscribe::<[SectorEntry]>()
+                .user_header::<u64>()
+                .max_publishers(1 + SLACK)
+                .max_subscribers(n + SLACK)
+                .max_nodes(nodes)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+                .subscriber_max_borrowed_samples(1)
+                .create()
+                .map_err(|e| IoxError::create(&name, e))?;
+            sector_pubs.push(
+                svc.publisher_builder()
+                    .initial_max_slice_len(n)
+                    .max_loaned_samples(1)
+                    .create()
+                    .map_err(|e| IoxError::port(&name, "publisher", e))?,
+            );
+            sector_svcs.push(svc);
+        }
+
+        // States: N publishers in buckets, one subscriber (the coordinator). Buffer 2 so a
+        // state published just before the next tick's state is not lost to overflow.
+        let buckets = iox::state_buckets(n);
+        let per_bucket = n.div_ceil(buckets);
+        let mut state_svcs = Vec::with_capacity(buckets);
+        let mut state_subs = Vec::with_capacity(buckets);
+        for b in 0..buckets {
+            let what = names::states(b);
+            let name = ns.service_name(&what);
+            let svc = node
+                .service_builder(&ns.iox_service_name(&what)?)
+                .publish_subscribe::<AgentState>()
+                .max_publishers(per_bucket + SLACK)
+                .max_subscribers(1 + SLACK)
+                .max_nodes(per_bucket + 1 + SLACK)
+                .history_size(0)
+                .subscriber_max_buffer_size(2)
+                .subscriber_max_borrowed_samples(1)
+                .create()
+                .map_err(|e| IoxError::create(&name, e))?;
+            state_subs.push(
+                svc.subscriber_builder()
+                    .create()
+                    .map_err(|e| IoxError::port(&name, "subscriber", e))?,
+            );
+            state_svcs.push(svc);
+        }
+
+        // The ready event comes last: an agent that can open it knows every other service
+        // exists.
+        let name = ns.service_name(names::READY);
+        let ready_ev = node
+            .service_builder(&ns.iox_service_name(names::READY)?)
+            .event()
+            .max_notifiers(n + SLACK)
+            .max_listeners(1 + SLACK)
+            .max_nodes(nodes)
+            .event_id_max_value(n)
+            .create()
+            .map_err(|e| IoxError::create(&name, e))?;
+        let ready_listener = ready_ev
+            .listener_builder()
+            .create()
+            .map_err(|e| IoxError::port(&name, "listener", e))?;
+        let waitset = ns.waitset(names::READY)?;
+
+        Ok(Self {
+            waitset,
+            ready_listener,
+            tick_notifier,
+            tick_pub,
+            fields_pub,
+            params_pub,
+            sector_pubs,
+            state_subs,
+            _tick_svc: tick_svc,
+            _tick_ev: tick_ev,
+            _fields_svc: fields_svc,
+            _params_svc: params_svc,
+            _sector_svcs: sector_svcs,
+            state_svcs,
+            _ready_ev: ready_ev,
+            _node: node,
+            ns: ns.clone(),
+            shape,
+            seen: vec![0; n],
+            round: 0,
+            dirty: vec![false; buckets],
+            stats: WorldStats::default(),
+        })
+    }
+
+    pub fn shape(&self) -> RunShape {
+        self.shape
+    }
+
+    pub fn stats(&self) -> WorldStats {
+        self.stats
+    }
+
+    /// Agents whose publisher is currently attached to the states services.
+    pub fn connected_agents(&self) -> usize {
+        use iceoryx2::prelude::PortFactory as _;
+        self.state_svcs
+            .iter()
+            .map(|s| s.dynamic_config().number_of_publishers())
+            .sum()
+    }
+
+    /// Collects states with `state.tick == state_tick` into `out` until `expect` distinct
+    /// agents answered or `deadline` passed. [`WorldLink::collect_states`] is this with
+    /// `tick + 1`; the initial states (tick 0, before any tick was published) use it directly.
+    ///
+    /// Blocks in a WaitSet on the `ready` listener; it never spins. The ids in the events say
+    /// which `states/<b>` buckets to drain, so only those are scanned.
+    pub fn collect_states_for(
+        &mut self,
+        state_tick: u64,
+        expect: usize,
+        deadline: Instant,
+        out: &mut Vec<AgentState>,
+    ) -> Result<(), IoxError> {
+        self.round += 1;
+        let round = self.round;
+        let mut got = 0usize;
+        let ready_name = self.ns.service_name(names::READY);
+        let n = self.shape.n_agents;
+        let buckets = self.state_subs.len();
+        // The guard borrows the waitset and the listener; it lives for this call only, since
+        // a struct cannot hold a borrow of itself without unsafe (attach = one epoll_ctl).
+        let guard = self
+            .waitset
+            .attach_notification(&self.ready_listener)
+            .map_err(|e| IoxError::wait(&ready_name, e))?;
+        // The first pass drains what arrived before the call: every bucket, because events
+        // consumed by an earlier call may have left states behind.
+        self.dirty.iter_mut().for_each(|d| *d = true);
+        loop {
+            // Consume the events *before* draining, so a state published after the drain
+            // leaves an event that wakes the next wait.
+            let dirty = &mut self.dirty;
+            self.ready_listener
+                .try_wait(|a| {
+                    let id = a.id.as_value();
+                    if id < n {
+                        dirty[iox::state_bucket(id as u32, buckets)] = true;
+                    }
+                })
+                .map_err(|e| IoxError::wait(&ready_name, e))?;
+            // Late joiners: a subscriber created after the last send gets the history only
+            // when the publisher updates its connections. Cheap when nothing changed.
+            self.params_pub
+                .update_connections()
+                .map_err(|e| IoxError::publish(&self.ns.service_name(names::PARAMS), e))?;
+            for (b, sub) in self.state_subs.iter().enumerate() {
+                if !std::mem::take(&mut self.dirty[b]) {
+                    continue;
+                }
+                loop {
+                    let sample = sub.receive().map_err(|e| {
+                        IoxError::receive(&self.ns.service_name(&names::states(b)), e)
+                    })?;
+                    let Some(sample) = sample else { break };
+                    let st = *sample.payload();
+                    drop(sample);
+                    let id = st.id as usize;
+                    if id >= n {
+                        self.stats.states_bad_id += 1;
+                    } else if st.tick != state_tick || self.seen[id] == round {
+                        self.stats.states_discarded += 1;
+                    } else {
+                        self.seen[id] = round;
+                        out.push(st);
+                        got += 1;
+                        self.stats.states_collected += 1;
+                    }
+                }
+            }
+            if got >= expect {
+                return Ok(());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(());
+            }
+            let mut fired = false;
+            self.waitset
+                .wait_and_process_once_with_timeout(
+                    |id| {
+                        if id.has_event_from(&guard) {
+                            fired = true;
+                        }
+                        CallbackProgression::Continue
+                    },
+                    deadline - now,
+                )
+                .map_err(|e| IoxError::wait(&ready_name, e))?;
+            // A timeout returns without calling back; an interrupted wait (EINTR) as well:
+            // both loop back to the deadline check.
+            if fired {
+                self.stats.wakeups += 1;
+            } else {
+                self.stats.timeouts += 1;
+            }
+        }
+    }
+
+    /// Ids of agents whose node is dead (process gone without cleaning up). Lists the run's
+    /// node directory: milliseconds, so call it on a deadline miss, not every tick.
+    pub fn dead_agents(&self) -> Result<Vec<u32>, IoxError> {
+        let mut dead = Vec::new();
+        Node::<ipc::Service>::list(&self.ns.config(), |state| {
+            if let NodeState::Dead(view) = &state {
+                if let Some(id) = view
+                    .details()
+                    .as_ref()
+                    .and_then(|d| iox::parse_agent_node_name(d.name().as_str()))
+                {
+                    dead.push(id);
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| self.node_err(e))?;
+        dead.sort_unstable();
+        dead.dedup();
+        Ok(dead)
+    }
+
+    /// Removes the resources of every dead node of the run (their ports leave every service,
+    /// so their slots can be reused by restarted agents). Returns how many nodes were cleaned;
+    /// a node that could not be cleaned is logged and left for the next call or the janitor.
+    pub fn cleanup_dead(&self) -> Result<usize, IoxError> {
+        let mut dead = Vec::new();
+        Node::<ipc::Service>::list(&self.ns.config(), |state| {
+            if let NodeState::Dead(view) = state {
+                dead.push(view);
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| self.node_err(e))?;
+        let mut cleaned = 0;
+        for view in dead {
+            let name = view
+                .details()
+                .as_ref()
+                .map(|d| d.name().as_str().to_string())
+                .unwrap_or_default();
+            match view.try_remove_stale_resources() {
+                Ok(()) => cleaned += 1,
+                Err(e) => tracing::warn!(node = %name, "dead node not cleaned: {e:?}"),
+            }
+        }
+        Ok(cleaned)
+    }
+
+    fn node_err(&self, e: impl std::fmt::Display) -> IoxError {
+        IoxError::Node {
+            name: format!("list of run {}", self.ns.run()),
+            reason: e.to_string(),
+        }
+    }
+}
+
+impl WorldLink for IoxWorld {
+    type Error = IoxError;
+
+    /// Writes the header and the four arrays (vd, fhat_rhod, pd, jd) as one slice.
+    fn publish_fields(&mut self, fields: &Arc<MissionFields>) -> Result<(), IoxError> {
+        let name = self.ns.service_name(names::FIELDS);
+        let grid = self.shape.grid;
+        let arrays = [&fields.vd, &fields.fhat_rhod, &fields.pd, &fields.jd];
+        if let Some(bad) = arrays.iter().find(|a| a.len() != grid) {
+            return Err(IoxError::publish(
+                &name,
+                format!(
+                    "field of {} values, service is sized for grid {grid}",
+                    bad.len()
+                ),
+            ));
+        }
+        let sample = self
+            .fields_pub
+            .loan_slice_uninit(4 * grid)
+            .map_err(|e| IoxError::publish(&name, e))?;
+        let mut sample = sample.write_from_fn(|i| arrays[i / grid][i % grid]);
+        *sample.user_header_mut() = FieldsHeader {
+            version: fields.version,
+            tick: fields.tick,
+            x_c: fields.x_c,
+            n_live: fields.n_live,
+            grid: grid as u32,
+        };
+        sample.send().map_err(|e| IoxError::publish(&name, e))?;
+        Ok(())
+    }
+
+    /// Sector snapshots first (each stamped with the tick), then the tick sample, then the
+    /// event: an agent woken by the event finds the snapshots of that tick already delivered.
+    fn publish_tick(&mut self, tick: &Tick, sectors: &[Vec<SectorEntry>]) -> Result<(), IoxError> {
+        if sectors.len() != self.sector_pubs.len() {
+            return Err(IoxError::publish(
+                &self.ns.service_name("sector"),
+                format!(
+                    "{} snapshots for {} sector services",
+                    sectors.len(),
+                    self.sector_pubs.len()
+                ),
+            ));
+        }
+        // A late joiner's fields subscriber gets the newest fields (history) now, before the
+        // tick that needs them; sends update connections themselves, so the rest is covered.
+        self.fields_pub
+            .update_connections()
+            .map_err(|e| IoxError::publish(&self.ns.service_name(names::FIELDS), e))?;
+        for (s, (publ, entries)) in self.sector_pubs.iter().zip(sectors).enumerate() {
+            let name = || self.ns.service_name(&names::sector(s));
+            let mut sample = publ
+                .loan_slice_uninit(entries.len())
+                .map_err(|e| IoxError::publish(&name(), e))?
+                .write_from_slice(entries);
+            *sample.user_header_mut() = tick.tick;
+            sample.send().map_err(|e| IoxError::publish(&name(), e))?;
+        }
+        let name = self.ns.service_name(names::TICK);
+        self.tick_pub
+            .send_copy(*tick)
+            .map_err(|e| IoxError::publish(&name, e))?;
+        self.tick_notifier
+            .notify()
+            .map_err(|e| IoxError::publish(&format!("{name} (event)"), e))?;
+        Ok(())
+    }
+
+    /// Agents publish the state for the next tick (x(k+1) after tick k), so this waits for
+    /// `state.tick == tick + 1`. `tick = u64::MAX` wraps to 0 and so selects the initial states
+    /// agents publish before any tick (the runtime's `INITIAL`).
+    fn collect_states(
+        &mut self,
+        tick: u64,
+        expect: usize,
+        deadline: Instant,
+        out: &mut Vec<AgentState>,
+    ) -> Result<(), IoxError> {
+        self.collect_states_for(tick.wrapping_add(1), expect, deadline, out)
+    }
+}

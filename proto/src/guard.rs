@@ -1,0 +1,39 @@
+//! The orphan guard: an agent or coordinator process must not outlive the launcher that
+//! started it (DESIGN §5, dora-style). Two mechanisms: the kernel's parent-death signal, and a
+//! watchdog thread that notices re-parenting (it covers the race where the parent died before
+//! `prctl` ran, and parents whose spawning thread is not the main thread).
+use std::time::Duration;
+
+/// Environment variable through which the launcher passes its pid.
+pub const PARENT_ENV: &str = "RINGSWARM_PARENT_PID";
+
+/// Arms the guard if the process was started by a launcher (`RINGSWARM_PARENT_PID` set):
+/// SIGKILL on parent death, and exit(3) within `poll` when re-parented.
+pub fn arm(poll: Duration) {
+    let Some(parent) = std::env::var(PARENT_ENV)
+        .ok()
+        .and_then(|v| v.parse::<i32>().ok())
+    else {
+        return;
+    };
+    if let Err(e) = nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL) {
+        tracing::warn!("orphan guard: prctl(PR_SET_PDEATHSIG) failed: {e}");
+    }
+    let check = move || nix::unistd::getppid().as_raw() == parent;
+    if !check() {
+        eprintln!("orphan guard: launcher {parent} is gone; exiting");
+        std::process::exit(3);
+    }
+    let spawned = std::thread::Builder::new()
+        .name("orphan-guard".into())
+        .spawn(move || loop {
+            std::thread::sleep(poll);
+            if !check() {
+                eprintln!("orphan guard: launcher {parent} is gone; exiting");
+                std::process::exit(3);
+            }
+        });
+    if let Err(e) = spawned {
+        tracing::warn!("orphan guard: cannot start the watchdog thread: {e}");
+    }
+}

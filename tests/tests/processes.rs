@@ -1,0 +1,175 @@
+//! The multi-process runtime (DESIGN §5–§7): real coordinator and agent processes over
+//! iceoryx2, against the in-process oracle.
+use ringswarm_launch::engine::run_inprocess;
+use ringswarm_launch::processes::{run_processes, run_processes_with, Binaries};
+use ringswarm_launch::report::RunRecord;
+use ringswarm_proto::scenario::Scenario;
+use std::path::PathBuf;
+
+fn scenario(sets: &[&str]) -> Scenario {
+    let mut all = vec!["runtime.engine=processes".to_string()];
+    all.extend(sets.iter().map(|s| s.to_string()));
+    Scenario::from_sources(None, &all).expect("valid scenario")
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ringswarm-proc-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn processes(s: &Scenario, name: &str) -> RunRecord {
+    let out = out_dir(name);
+    let rec = run_processes(s, &out, &mut |_| {}).expect("processes run");
+    let _ = std::fs::remove_dir_all(&out);
+    rec
+}
+
+/// Processes whose command line mentions `needle` (our children carry the run id).
+fn processes_mentioning(needle: &str) -> Vec<u32> {
+    let mut v = Vec::new();
+    if let Ok(rd) = std::fs::read_dir("/proc") {
+        for e in rd.flatten() {
+            let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+                continue;
+            };
+            if let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) {
+                if String::from_utf8_lossy(&cmd).contains(needle) {
+                    v.push(pid);
+                }
+            }
+        }
+    }
+    v
+}
+
+#[test]
+fn processes_equal_inprocess_to_1e_9() {
+    let s = scenario(&["swarm.agents=30", "plant.t_final=1"]);
+    let a = processes(&s, "equiv");
+    let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
+    assert!(a.summary.complete);
+    assert_eq!(a.summary.ticks, b.summary.ticks);
+    assert_eq!(a.summary.final_positions.len(), 30);
+    for (p, q) in a
+        .summary
+        .final_positions
+        .iter()
+        .zip(&b.summary.final_positions)
+    {
+        assert_eq!(p.0, q.0);
+        assert!(
+            (p.1 - q.1).abs() <= 1e-9,
+            "agent {}: {} vs {}",
+            p.0,
+            p.1,
+            q.1
+        );
+    }
+    assert!((a.summary.final_kl - b.summary.final_kl).abs() < 1e-9);
+}
+
+#[test]
+fn sector_sensing_reads_neighbours_not_n() {
+    let narrow = processes(
+        &scenario(&[
+            "swarm.agents=60",
+            "plant.t_final=0.3",
+            "control.delta=0.1pi",
+        ]),
+        "narrow",
+    );
+    let wide = processes(
+        &scenario(&["swarm.agents=60", "plant.t_final=0.3", "control.delta=pi"]),
+        "wide",
+    );
+    let (n, w) = (&narrow.summary, &wide.summary);
+    // full sensing: one sector, every agent reads all 60 entries
+    assert!(
+        (w.samples_received_per_agent_tick - 60.0).abs() < 1e-9,
+        "{}",
+        w.samples_received_per_agent_tick
+    );
+    // Δ = 0.1π (r_s ≈ 0.71): at most three of eight sectors, tracking the neighbours within r_s
+    assert!(
+        n.samples_received_per_agent_tick < 0.5 * 60.0,
+        "{}",
+        n.samples_received_per_agent_tick
+    );
+    assert!(n.samples_received_per_agent_tick < 2.5 * (n.neighbours_per_agent_tick + 1.0));
+}
+
+#[test]
+fn a_run_leaves_no_process_and_no_iceoryx2_file() {
+    let s = scenario(&["swarm.agents=20", "plant.t_final=0.5"]);
+    let rec = processes(&s, "clean");
+    let sm = &rec.summary;
+    assert!(sm.complete);
+    assert!(sm.final_kl < 1.0, "converging: {}", sm.final_kl);
+    assert!(!sm.run_id.is_empty());
+    assert!(
+        processes_mentioning(&sm.run_id).is_empty(),
+        "children of {} still alive",
+        sm.run_id
+    );
+    let ns = ringswarm_proto::iox::RunNamespace::new(&sm.run_id).expect("namespace");
+    assert_eq!(
+        ns.leftovers(),
+        Vec::<PathBuf>::new(),
+        "iceoryx2 files left by {}",
+        sm.run_id
+    );
+    let prefix = ns.prefix();
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.starts_with(&prefix))
+        .collect();
+    assert!(shm.is_empty(), "/dev/shm still holds {shm:?}");
+}
+
+#[test]
+fn a_crashing_agent_binary_is_a_clear_error_not_a_hang() {
+    let dir = out_dir("fakebin");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let fake = dir.join("ringswarm-agent");
+    std::fs::write(
+        &fake,
+        "#!/bin/sh\necho 'fake agent: crashing' >&2\nexit 7\n",
+    )
+    .expect("write");
+    let mut perm = std::fs::metadata(&fake).expect("meta").permissions();
+    std::os::unix::fs::PermissionsExt::set_mode(&mut perm, 0o755);
+    std::fs::set_permissions(&fake, perm).expect("chmod");
+    let real = Binaries::locate().expect("binaries built");
+    let bins = Binaries {
+        coordinator: real.coordinator,
+        agent: fake,
+    };
+    let t0 = std::time::Instant::now();
+    let err = run_processes_with(
+        &scenario(&["swarm.agents=5", "plant.t_final=0.1"]),
+        &dir.join("out"),
+        &bins,
+        &mut |_| {},
+    )
+    .expect_err("must fail");
+    assert!(t0.elapsed().as_secs() < 20, "took {:?}", t0.elapsed());
+    let msg = format!("{err:#}");
+    assert!(msg.contains("agent") && msg.contains("exited"), "{msg}");
+    let missing = Binaries {
+        coordinator: bins.coordinator.clone(),
+        agent: dir.join("does-not-exist"),
+    };
+    let err = run_processes_with(
+        &scenario(&["swarm.agents=5", "plant.t_final=0.1"]),
+        &dir.join("out2"),
+        &missing,
+        &mut |_| {},
+    )
+    .expect_err("must fail");
+    assert!(format!("{err:#}").contains("does-not-exist"), "{err:#}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
