@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 pub enum RuntimeError<E: std::error::Error + 'static> {
     #[error("transport: {0}")]
     Link(#[source] E),
-    #[error("start-up: {missing} of {expected} agents never published their initial state within {waited:?} (first missing ids: {first:?})")]
+    #[error("start-up: {missing} of {expected} agents had not published their initial state after {waited:.1?} (first missing ids: {first:?})")]
     Startup {
         missing: usize,
         expected: usize,
@@ -53,12 +53,18 @@ pub fn run<W: WorldLink>(
     let n = s.swarm.agents;
     let started = Instant::now();
     let mut buf = Vec::with_capacity(n);
-    link.collect_states(INITIAL, n, started + opts.startup_timeout, &mut buf)
-        .map_err(RuntimeError::Link)?;
+    // wait for every initial state in slices, so a stop request is honoured during start-up
     let mut seen = vec![false; n];
-    for st in buf.drain(..) {
-        if coord.ingest(st).is_ok() {
-            seen[st.id as usize] = true;
+    let mut count = 0;
+    while count < n && started.elapsed() < opts.startup_timeout && !opts.stop.load(Ordering::Relaxed) {
+        let slice = (Instant::now() + Duration::from_millis(100)).min(started + opts.startup_timeout);
+        link.collect_states(INITIAL, n - count, slice, &mut buf)
+            .map_err(RuntimeError::Link)?;
+        for st in buf.drain(..) {
+            if coord.ingest(st).is_ok() && !seen[st.id as usize] {
+                seen[st.id as usize] = true;
+                count += 1;
+            }
         }
     }
     let missing: Vec<u32> = (0..n as u32).filter(|&i| !seen[i as usize]).collect();
@@ -66,7 +72,7 @@ pub fn run<W: WorldLink>(
         return Err(RuntimeError::Startup {
             missing: missing.len(),
             expected: n,
-            waited: opts.startup_timeout,
+            waited: started.elapsed(),
             first: missing.into_iter().take(10).collect(),
         });
     }

@@ -280,7 +280,10 @@ async fn supervise(
                             if !run_started {
                                 // a missing or crashed agent before the start: no point waiting
                                 children.signal_all(Signal::SIGTERM);
-                                let _ = children.coordinator.wait().await;
+                                if tokio::time::timeout(GRACE, children.coordinator.wait()).await.is_err() {
+                                    children.signal_all(Signal::SIGKILL);
+                                    let _ = children.coordinator.wait().await;
+                                }
                                 bail!("agent {id} exited with status {status:?} before the run started; see its stderr above");
                             }
                         }

@@ -340,7 +340,7 @@ pub struct Runtime {
 impl Default for Runtime {
     fn default() -> Self {
         Runtime {
-            engine: Engine::Inprocess,
+            engine: Engine::Processes,
             sync: SyncMode::Lockstep,
             grid: 512,
             rate_hz: 1000.0,
@@ -1020,7 +1020,7 @@ mod tests {
         assert_eq!(s.name, "default");
         assert_eq!(s.swarm.agents, 100);
         assert_eq!(s.control.delta, PI);
-        assert_eq!(s.runtime.engine, Engine::Inprocess);
+        assert_eq!(s.runtime.engine, Engine::Processes);
         assert_eq!(s.w(), 1.0);
         assert!((s.kappa() - 100.0).abs() < 1e-9);
         assert!((s.sensing_radius() - (PI + 0.4)).abs() < 1e-12);

@@ -274,3 +274,61 @@ fn the_janitor_removes_runs_whose_owner_is_dead_and_keeps_live_ones() {
     live.remove_all().expect("remove");
     assert!(!base.exists(), "the last run out removes the base");
 }
+
+/// Child side of the liveness test: opens agent 1 of the run named in the environment,
+/// announces itself and waits to be killed. Does nothing unless spawned by that test.
+#[test]
+#[ignore = "helper process for a_killed_agent_is_reported_dead_and_cleaned"]
+fn helper_agent_that_waits_to_be_killed() {
+    let Ok(run) = std::env::var("RINGSWARM_IOX_HELPER_RUN") else {
+        return;
+    };
+    let ns = RunNamespace::new(&run).expect("namespace");
+    let mut link = IoxAgent::open(&ns, 1, 2, WAIT).expect("open agent");
+    link.publish_state(&ringswarm_proto::msg::AgentState {
+        id: 1,
+        ..Default::default()
+    })
+    .expect("hello");
+    // Blocks (no spinning) until SIGKILL; gives up on its own after WAIT.
+    let _ = link.wait_tick(None, WAIT);
+}
+
+#[test]
+fn a_killed_agent_is_reported_dead_and_cleaned() {
+    let ns = RunNamespace::new(&run_id("k")).expect("namespace");
+    ns.claim(std::process::id()).expect("claim");
+    let _guard = Cleanup(ns.clone());
+    let mut world = IoxWorld::create(&ns, 2, 1, 16, b"p").expect("world");
+    let mut child = std::process::Command::new(std::env::current_exe().expect("exe"))
+        .args([
+            "--ignored",
+            "--exact",
+            "helper_agent_that_waits_to_be_killed",
+            "--nocapture",
+        ])
+        .env("RINGSWARM_IOX_HELPER_RUN", ns.run())
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn helper");
+    let mut buf = Vec::new();
+    world
+        .collect_states_for(0, 1, Instant::now() + WAIT, &mut buf)
+        .expect("collect");
+    assert_eq!(buf.len(), 1, "the helper agent never announced itself");
+    assert_eq!(world.connected_agents(), 1);
+    assert!(world.dead_agents().expect("list").is_empty());
+    child.kill().expect("SIGKILL");
+    child.wait().expect("reap");
+    assert_eq!(world.dead_agents().expect("list"), vec![1]);
+    assert_eq!(world.cleanup_dead().expect("cleanup"), 1);
+    assert!(world.dead_agents().expect("list").is_empty());
+    assert_eq!(
+        world.connected_agents(),
+        0,
+        "the dead agent's publisher is gone"
+    );
+    drop(world);
+    ns.remove_all().expect("remove");
+    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
+}
