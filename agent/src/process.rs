@@ -30,6 +30,75 @@ impl Default for Options {
     }
 }
 
+/// Staleness seen by a free-running agent.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Staleness {
+    /// Own steps minus the world tick used, per step.
+    pub ticks: Vec<u64>,
+    /// Wall time from the world's publication of the tick to its use, µs, per step.
+    pub latency_us: Vec<f64>,
+}
+
+/// `--sync free`: step on the agent's own timer at `rate_hz` with the newest world data
+/// (neighbour states, world velocity, fields), whatever their age; record how stale they were.
+pub fn run_free<L: AgentLink>(
+    agent: &mut Agent,
+    link: &mut L,
+    rate_hz: f64,
+    opts: Options,
+    stale: &mut Staleness,
+) -> Result<Exit, L::Error> {
+    link.publish_state(&agent.state())?;
+    let period = Duration::from_secs_f64(1.0 / rate_hz);
+    // wait for the first world tick (blocking), then run on the timer
+    let mut last_seen = Instant::now();
+    let mut next_at = Instant::now();
+    let mut steps: u64 = 0;
+    loop {
+        let got = if steps == 0 {
+            link.wait_tick(None, opts.tick_timeout)?
+        } else {
+            next_at += period;
+            let now = Instant::now();
+            if next_at > now {
+                std::thread::sleep(next_at - now);
+            } else {
+                next_at = now;
+            }
+            link.wait_tick(None, Duration::ZERO)?
+        };
+        let Some(tick) = got else {
+            if last_seen.elapsed() > opts.coordinator_grace {
+                return Ok(Exit::CoordinatorLost);
+            }
+            continue;
+        };
+        if tick.stop != 0 {
+            return Ok(Exit::Stopped);
+        }
+        if steps == 0 {
+            next_at = Instant::now();
+        }
+        let now = ringswarm_proto::msg::now_ns();
+        // the world's tick is as fresh as its publication: a dead coordinator stops refreshing it
+        let age = Duration::from_nanos(now.saturating_sub(tick.sent_ns));
+        last_seen = Instant::now().checked_sub(age).unwrap_or_else(Instant::now);
+        stale.ticks.push(steps.saturating_sub(tick.tick));
+        if tick.sent_ns > 0 {
+            stale.latency_us.push(age.as_secs_f64() * 1e6);
+        }
+        steps += 1;
+        match agent.serve_tick(link, &tick) {
+            Ok(_) => {}
+            Err(ServeError::Link(e)) => return Err(e),
+            Err(ServeError::Step(e)) => {
+                tracing::debug!("{e}; holding position");
+                link.publish_state(&agent.state())?;
+            }
+        }
+    }
+}
+
 /// Runs the agent until the coordinator stops it or disappears.
 pub fn run<L: AgentLink>(agent: &mut Agent, link: &mut L, opts: Options) -> Result<Exit, L::Error> {
     link.publish_state(&agent.state())?;

@@ -197,6 +197,7 @@ impl Coordinator {
                 n_live,
                 stop: 0,
                 fields_version,
+                sent_ns: 0,
             },
             fields,
             sectors: &self.snapshots,

@@ -367,7 +367,10 @@ impl IoxWorld {
                     let id = st.id as usize;
                     if id >= n {
                         self.stats.states_bad_id += 1;
-                    } else if st.tick != state_tick || self.seen[id] == round {
+                    } else if (state_tick != ringswarm_proto::msg::ANY_TICK
+                        && st.tick != state_tick)
+                        || self.seen[id] == round
+                    {
                         self.stats.states_discarded += 1;
                     } else {
                         self.seen[id] = round;
@@ -543,6 +546,11 @@ impl WorldLink for IoxWorld {
         deadline: Instant,
         out: &mut Vec<AgentState>,
     ) -> Result<(), IoxError> {
-        self.collect_states_for(tick.wrapping_add(1), expect, deadline, out)
+        let state_tick = if tick == ringswarm_proto::msg::ANY_TICK {
+            tick
+        } else {
+            tick.wrapping_add(1)
+        };
+        self.collect_states_for(state_tick, expect, deadline, out)
     }
 }

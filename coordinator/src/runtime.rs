@@ -56,8 +56,12 @@ pub fn run<W: WorldLink>(
     // wait for every initial state in slices, so a stop request is honoured during start-up
     let mut seen = vec![false; n];
     let mut count = 0;
-    while count < n && started.elapsed() < opts.startup_timeout && !opts.stop.load(Ordering::Relaxed) {
-        let slice = (Instant::now() + Duration::from_millis(100)).min(started + opts.startup_timeout);
+    while count < n
+        && started.elapsed() < opts.startup_timeout
+        && !opts.stop.load(Ordering::Relaxed)
+    {
+        let slice =
+            (Instant::now() + Duration::from_millis(100)).min(started + opts.startup_timeout);
         link.collect_states(INITIAL, n - count, slice, &mut buf)
             .map_err(RuntimeError::Link)?;
         for st in buf.drain(..) {
@@ -81,6 +85,11 @@ pub fn run<W: WorldLink>(
     });
     let steps = (s.plant.t_final / s.plant.dt).round() as u64;
     let every = ((0.1 / s.plant.dt).round() as u64).max(1);
+    let free = s.runtime.sync == ringswarm_proto::scenario::SyncMode::Free;
+    // free mode: the world ticks on its own timer at runtime.rate_hz (scenario time advances
+    // dt per period: a time scale of dt·rate against the wall clock)
+    let period = Duration::from_secs_f64(1.0 / s.runtime.rate_hz);
+    let mut next_at = Instant::now();
     let run_started = Instant::now();
     let mut tick_ms = Vec::with_capacity(steps as usize);
     let mut mass_err_max = 0;
@@ -95,16 +104,43 @@ pub fn run<W: WorldLink>(
         if k % every == 0 {
             emit(obs(coord.observe(k)));
         }
+        if free {
+            next_at += period;
+            let now = Instant::now();
+            if next_at > now {
+                std::thread::sleep(next_at - now);
+            } else {
+                next_at = now;
+            }
+            // drain whatever states arrived, of any tick
+            link.collect_states(
+                ringswarm_proto::msg::ANY_TICK,
+                usize::MAX,
+                Instant::now(),
+                &mut buf,
+            )
+            .map_err(RuntimeError::Link)?;
+            for st in buf.drain(..) {
+                let _ = coord.ingest(st);
+            }
+        }
         let t0 = Instant::now();
         let out = coord.prepare_tick(k);
-        let tick = out.tick;
+        let mut tick = out.tick;
         if let Some(f) = out.fields {
             link.publish_fields(&Arc::new(f.clone()))
                 .map_err(RuntimeError::Link)?;
         }
+        tick.sent_ns = ringswarm_proto::msg::now_ns();
         link.publish_tick(&tick, out.sectors)
             .map_err(RuntimeError::Link)?;
         let expect = tick.n_live as usize;
+        if free {
+            mass_err_max = mass_err_max.max(coord.mass_error());
+            tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            k += 1;
+            continue;
+        }
         link.collect_states(k, expect, t0 + opts.deadline, &mut buf)
             .map_err(RuntimeError::Link)?;
         let mut answered = 0;

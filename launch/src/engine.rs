@@ -187,6 +187,7 @@ pub(crate) fn finish(
             startup_s: 0.0,
             shutdown_s: 0.0,
             stale_agent_ticks: 0,
+            free: None,
             params: s.clone(),
         },
         timeseries: series,

@@ -136,8 +136,8 @@ fn run(args: RunArgs) -> Result<()> {
     if !args.faults.is_empty() {
         anyhow::bail!("--fault: fault injection has not landed yet (issue 4)");
     }
-    if s.runtime.sync == SyncMode::Free {
-        anyhow::bail!("--sync free: the free-running mode has not landed yet; use --sync lockstep");
+    if s.runtime.sync == SyncMode::Free && s.runtime.engine == Engine::Inprocess {
+        anyhow::bail!("--sync free needs --engine processes (the in-process engine is lock-step by construction)");
     }
     let out = args.out.clone().unwrap_or_else(|| default_out_dir(&s.name));
     let pb = bar(s.plant.t_final, args.quiet);

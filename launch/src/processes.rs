@@ -11,7 +11,7 @@ use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::report::Report;
 use ringswarm_proto::guard::PARENT_ENV;
 use ringswarm_proto::iox::RunNamespace;
-use ringswarm_proto::scenario::Scenario;
+use ringswarm_proto::scenario::{Scenario, SyncMode};
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
@@ -194,6 +194,11 @@ async fn supervise(
     };
 
     let (xs, ranks) = initial_layout(s);
+    let free_args: Vec<String> = if s.runtime.sync == SyncMode::Free {
+        vec!["--free-rate".into(), s.runtime.rate_hz.to_string()]
+    } else {
+        Vec::new()
+    };
     let n = s.swarm.agents;
     let mut series: Vec<Observation> = Vec::new();
     let mut final_report: Option<Report> = None;
@@ -225,6 +230,7 @@ async fn supervise(
                                     .arg("--agents").arg(n.to_string())
                                     .arg("--x0").arg(format!("{:e}", xs[i]))
                                     .arg("--rank").arg(ranks[i].to_string())
+                                    .args(free_args.iter())
                                     .env(PARENT_ENV, &me)
                                     .process_group(0)
                                     .stdin(Stdio::null())
@@ -336,11 +342,17 @@ async fn supervise(
         bail!("the coordinator exited ({status}) without a final report; see its stderr above");
     };
     let (mut ticks_sum, mut entries, mut neighbours) = (0u64, 0u64, 0u64);
+    let (mut stale_mean_sum, mut stale_max, mut latencies) = (0.0, 0u64, Vec::new());
     for l in &agent_stats {
         if let Ok(v) = serde_json::from_str::<serde_json::Value>(l) {
             ticks_sum += v["ticks"].as_u64().unwrap_or(0);
             entries += v["entries_read"].as_u64().unwrap_or(0);
             neighbours += v["neighbours"].as_u64().unwrap_or(0);
+            stale_mean_sum += v["stale_ticks_mean"].as_f64().unwrap_or(0.0);
+            stale_max = stale_max.max(v["stale_ticks_max"].as_u64().unwrap_or(0));
+            if let Some(a) = v["latency_us"].as_array() {
+                latencies.extend(a.iter().filter_map(|x| x.as_f64()));
+            }
         }
     }
     let per = |v: u64| {
@@ -371,6 +383,13 @@ async fn supervise(
     rec.summary.startup_s = startup_s;
     rec.summary.shutdown_s = final_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
     rec.summary.stale_agent_ticks = stale;
+    if s.runtime.sync == SyncMode::Free {
+        rec.summary.free = Some(crate::report::FreeStats {
+            staleness_ticks_mean: stale_mean_sum / agent_stats.len().max(1) as f64,
+            staleness_ticks_max: stale_max,
+            latency_us: Percentiles::of(&latencies),
+        });
+    }
     rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);
     if !agent_failures.is_empty() {
         tracing::warn!("agents that did not exit cleanly: {agent_failures:?}");

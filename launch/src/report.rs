@@ -35,6 +35,16 @@ pub struct FaultRecord {
     pub effect: String,
 }
 
+/// Staleness of a free-running run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FreeStats {
+    /// Mean over agents of (own steps − world tick used).
+    pub staleness_ticks_mean: f64,
+    pub staleness_ticks_max: u64,
+    /// World publication → agent use, µs, pooled over agents.
+    pub latency_us: Percentiles,
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
@@ -71,6 +81,8 @@ pub struct Summary {
     pub shutdown_s: f64,
     /// Agent-ticks whose state missed the deadline (the stale state was used).
     pub stale_agent_ticks: u64,
+    /// Free-running mode only: how old the data an agent used was.
+    pub free: Option<FreeStats>,
     /// Every parameter of the run.
     pub params: ringswarm_proto::scenario::Scenario,
 }

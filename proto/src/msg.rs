@@ -58,6 +58,20 @@ pub struct Tick {
     pub stop: u32,
     /// Version of the mission fields valid for this tick.
     pub fields_version: u64,
+    /// Wall clock at publication, ns since the Unix epoch (free mode: publish→use latency).
+    pub sent_ns: u64,
+}
+
+/// `collect_states` tick that accepts a state of any tick (free-running mode drains whatever
+/// is newest).
+pub const ANY_TICK: u64 = u64::MAX - 1;
+
+/// Wall clock now, ns since the Unix epoch (0 if the clock is before it).
+pub fn now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0)
 }
 
 /// User header of the `fields` slice sample: the scalar part of [`MissionFields`]. The payload

@@ -71,15 +71,33 @@ fn processes_equal_inprocess_to_1e_9() {
 
 #[test]
 fn sector_sensing_reads_neighbours_not_n() {
-    let narrow = processes(&scenario(&["swarm.agents=60", "plant.t_final=0.1", "control.delta=0.1pi"]), "narrow");
-    let wide = processes(&scenario(&["swarm.agents=60", "plant.t_final=0.1", "control.delta=pi"]), "wide");
+    let narrow = processes(
+        &scenario(&[
+            "swarm.agents=60",
+            "plant.t_final=0.1",
+            "control.delta=0.1pi",
+        ]),
+        "narrow",
+    );
+    let wide = processes(
+        &scenario(&["swarm.agents=60", "plant.t_final=0.1", "control.delta=pi"]),
+        "wide",
+    );
     let (n, w) = (&narrow.summary, &wide.summary);
     // full sensing: one sector, every agent reads all 60 entries and senses the other 59
-    assert!((w.samples_received_per_agent_tick - 60.0).abs() < 1e-9, "{}", w.samples_received_per_agent_tick);
+    assert!(
+        (w.samples_received_per_agent_tick - 60.0).abs() < 1e-9,
+        "{}",
+        w.samples_received_per_agent_tick
+    );
     assert!((w.neighbours_per_agent_tick - 59.0).abs() < 1e-9);
     // Δ = 0.1π (r_s ≈ 0.71): three of eight sectors (≤ 3 r_s of ring for a 2 r_s arc), so the
     // entries read follow the neighbours within r_s, not N
-    assert!(n.samples_received_per_agent_tick < 0.6 * 60.0, "{}", n.samples_received_per_agent_tick);
+    assert!(
+        n.samples_received_per_agent_tick < 0.6 * 60.0,
+        "{}",
+        n.samples_received_per_agent_tick
+    );
     assert!(
         n.samples_received_per_agent_tick <= 2.0 * (n.neighbours_per_agent_tick + 1.0),
         "read {} for {} neighbours",

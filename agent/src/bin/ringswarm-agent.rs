@@ -28,6 +28,9 @@ struct Args {
     /// Launch rank: the initial mass coordinate n_i (default: the id).
     #[arg(long)]
     rank: Option<i64>,
+    /// Free-running: step on the agent's own timer at this rate (Hz) instead of lock-step.
+    #[arg(long)]
+    free_rate: Option<f64>,
     /// Seconds to wait for the coordinator's services.
     #[arg(long, default_value_t = 30.0)]
     open_timeout: f64,
@@ -74,13 +77,41 @@ fn run(a: Args) -> Result<Exit> {
         ringswarm_proto::ring::evenly_spaced(scenario.swarm.agents)[a.id as usize]
     });
     let mut agent = Agent::new(&scenario, a.id, x0, a.rank.unwrap_or(a.id as i64));
-    let exit = process::run(&mut agent, &mut link, Options::default())
-        .with_context(|| format!("agent {}", a.id))?;
+    let mut stale = process::Staleness::default();
+    let exit = match a.free_rate {
+        Some(rate) => {
+            process::run_free(&mut agent, &mut link, rate, Options::default(), &mut stale)
+        }
+        None => process::run(&mut agent, &mut link, Options::default()),
+    }
+    .with_context(|| format!("agent {}", a.id))?;
     let st = agent.stats();
-    // one JSON line for the launcher: what this agent read
+    let mean = |v: &[u64]| {
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().sum::<u64>() as f64 / v.len() as f64
+        }
+    };
+    // one JSON line for the launcher: what this agent read, and how stale it was
     println!(
-        "{{\"agent\":{},\"ticks\":{},\"entries_read\":{},\"neighbours\":{},\"fields_rejected\":{}}}",
-        a.id, st.ticks, st.entries_read, st.neighbours, st.fields_rejected
+        "{{\"agent\":{},\"ticks\":{},\"entries_read\":{},\"neighbours\":{},\"fields_rejected\":{},\"stale_ticks_mean\":{},\"stale_ticks_max\":{},\"latency_us\":{:?}}}",
+        a.id,
+        st.ticks,
+        st.entries_read,
+        st.neighbours,
+        st.fields_rejected,
+        mean(&stale.ticks),
+        stale.ticks.iter().max().copied().unwrap_or(0),
+        sample(&stale.latency_us, 200),
     );
     Ok(exit)
+}
+
+/// At most `k` evenly spread values of `v` (the launcher pools them into percentiles).
+fn sample(v: &[f64], k: usize) -> Vec<f64> {
+    if v.len() <= k {
+        return v.to_vec();
+    }
+    (0..k).map(|i| v[i * v.len() / k]).collect()
 }
