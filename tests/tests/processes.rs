@@ -180,3 +180,131 @@ fn a_crashing_agent_binary_is_a_clear_error_not_a_hang() {
     assert!(format!("{err:#}").contains("does-not-exist"), "{err:#}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn free_running_converges_and_reports_staleness() {
+    let s = scenario(&[
+        "swarm.agents=20",
+        "plant.t_final=1",
+        "runtime.sync=free",
+        "runtime.rate_hz=1000",
+    ]);
+    let rec = processes(&s, "free");
+    let sm = &rec.summary;
+    assert!(sm.complete);
+    let kl0 = sm.kl.first().map(|p| p[1]).unwrap_or(0.0);
+    assert!(
+        sm.final_kl < 0.5 * kl0,
+        "free mode must converge: {kl0} -> {}",
+        sm.final_kl
+    );
+    let free = sm.free.expect("free-mode stats");
+    assert!(
+        free.latency_us.p50 > 0.0 && free.latency_us.p50 < 1e6,
+        "{free:?}"
+    );
+}
+
+/// The launcher as a real process: Ctrl-C (SIGINT) stops cooperatively and still writes the
+/// outputs, marked incomplete; SIGKILL of the launcher takes every child with it.
+fn launcher(args: &[&str], out: &std::path::Path) -> std::process::Child {
+    let bin = ringswarm_launch::processes::binary("ringswarm").expect("ringswarm binary");
+    std::process::Command::new(bin)
+        .args(["run", "--quiet", "--out"])
+        .arg(out)
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn launcher")
+}
+
+/// Children of launcher `pid` (they carry RINGSWARM_PARENT_PID=pid in their environment).
+fn children_of(pid: u32) -> Vec<u32> {
+    let needle = format!("{}={pid}", ringswarm_proto::guard::PARENT_ENV);
+    let mut v = Vec::new();
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if let Ok(env) = std::fs::read(format!("/proc/{p}/environ")) {
+            if env.split(|&b| b == 0).any(|kv| kv == needle.as_bytes()) {
+                v.push(p);
+            }
+        }
+    }
+    v
+}
+
+fn wait_for(mut cond: impl FnMut() -> bool, secs: f64) -> bool {
+    let t0 = std::time::Instant::now();
+    while t0.elapsed().as_secs_f64() < secs {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    false
+}
+
+#[test]
+fn ctrl_c_stops_cleanly_and_keeps_partial_results() {
+    let out = out_dir("ctrlc");
+    let mut child = launcher(&["--agents", "10", "--set", "plant.t_final=1000"], &out);
+    let pid = child.id();
+    assert!(
+        wait_for(|| children_of(pid).len() >= 11, 20.0),
+        "children never started"
+    );
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(pid as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .expect("SIGINT");
+    let status = child.wait().expect("wait");
+    assert!(status.success(), "{status}");
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("summary.json")).expect("summary written"),
+    )
+    .expect("json");
+    assert_eq!(s["complete"], false);
+    assert!(s["ticks"].as_u64().unwrap_or(0) > 0);
+    assert!(out.join("timeseries.csv").exists() && out.join("kl.png").exists());
+    assert!(children_of(pid).is_empty());
+    let run = s["run_id"].as_str().unwrap_or_default().to_string();
+    let ns = ringswarm_proto::iox::RunNamespace::new(&run).expect("ns");
+    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn children_die_with_a_sigkilled_launcher() {
+    let out = out_dir("orphans");
+    let mut child = launcher(&["--agents", "10", "--set", "plant.t_final=1000"], &out);
+    let pid = child.id();
+    assert!(
+        wait_for(|| children_of(pid).len() >= 11, 20.0),
+        "children never started"
+    );
+    child.kill().expect("SIGKILL launcher");
+    let _ = child.wait();
+    assert!(
+        wait_for(|| children_of(pid).is_empty(), 1.5),
+        "orphans left: {:?}",
+        children_of(pid)
+    );
+    // the next run's janitor removes the dead run's iceoryx2 files
+    let base = ringswarm_proto::iox::RunNamespace::base();
+    ringswarm_proto::iox::sweep_stale(&base).expect("sweep");
+    for e in std::fs::read_dir(&base).into_iter().flatten().flatten() {
+        let owner = std::fs::read_to_string(e.path().join("owner.pid")).unwrap_or_default();
+        assert_ne!(
+            owner.trim(),
+            pid.to_string(),
+            "the dead launcher's run {:?} survived the janitor",
+            e.path()
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
