@@ -188,6 +188,7 @@ pub(crate) fn finish(
             shutdown_s: 0.0,
             stale_agent_ticks: 0,
             free: None,
+            resources: None,
             params: s.clone(),
         },
         timeseries: series,

@@ -1,5 +1,6 @@
 //! ringswarm-launch: the `ringswarm` CLI as a library — engines, the paper-grid reference,
 //! experiments and the output contract (DESIGN §5, §9, §10).
+pub mod bench;
 pub mod bus;
 pub mod engine;
 pub mod experiment;

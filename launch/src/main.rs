@@ -28,6 +28,29 @@ enum Command {
     Run(RunArgs),
     /// Run one of the paper's experiments (DESIGN §9) and print its table.
     Experiment(ExperimentArgs),
+    /// Benchmarks: `lockstep` (multi-process tick cost vs N, against the in-process engine).
+    Bench(BenchArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct BenchArgs {
+    /// lockstep
+    name: String,
+    /// Comma-separated swarm sizes.
+    #[arg(long, value_delimiter = ',', default_value = "100,1000")]
+    agents: Vec<usize>,
+    /// Runs per size (medians are reported).
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    /// Scenario time per run.
+    #[arg(long, default_value_t = 0.5)]
+    t_final: f64,
+    /// KEY=VALUE applied to every run.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+    /// Output directory (default runs/<timestamp>-bench-<name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug, Default)]
@@ -89,6 +112,7 @@ fn main() -> ExitCode {
     let result = match cli.command.unwrap_or(Command::Run(RunArgs::default())) {
         Command::Run(a) => run(a),
         Command::Experiment(a) => run_experiment(a),
+        Command::Bench(a) => run_bench(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -177,4 +201,20 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| default_out_dir(&format!("experiment-{}", args.name)));
     experiment::run(args.name, args.scale, &args.sets, &out, args.quiet)
+}
+
+fn run_bench(a: BenchArgs) -> Result<()> {
+    anyhow::ensure!(
+        a.name == "lockstep",
+        "bench: unknown benchmark `{}` (allowed: lockstep)",
+        a.name
+    );
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| default_out_dir(&format!("bench-{}", a.name)));
+    let b = ringswarm_launch::bench::lockstep(&a.agents, a.repeats, a.t_final, &a.sets, &out)?;
+    print!("{}", ringswarm_launch::bench::table(&b));
+    println!("-> {}", out.display());
+    Ok(())
 }

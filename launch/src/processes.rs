@@ -211,6 +211,7 @@ async fn supervise(
     let mut coordinator_done = false;
     let mut startup_s = 0.0;
     let mut final_at: Option<Instant> = None;
+    let mut resources = None;
 
     loop {
         if coordinator_done && agents_exited >= children.agents.len() {
@@ -257,6 +258,16 @@ async fn supervise(
                         Ok(Report::Started { startup_s: st }) => {
                             run_started = true;
                             startup_s = st;
+                            let c = children.coordinator.id().map(ringswarm_proto::guard::resources).unwrap_or_default();
+                            let a = children.agents.first().map(|&(_, p)| ringswarm_proto::guard::resources(p)).unwrap_or_default();
+                            let total = children.agents.iter().map(|&(_, p)| ringswarm_proto::guard::resources(p).1).sum();
+                            resources = Some(crate::report::Resources {
+                                coordinator_fds: c.0,
+                                coordinator_rss_kb: c.1,
+                                agent_fds: a.0,
+                                agent_rss_kb: a.1,
+                                agents_rss_kb_total: total,
+                            });
                         }
                         Ok(Report::Obs { tick, t, kl, min_gap, mass_err, n_live }) => {
                             progress(Progress { t, t_final: s.plant.t_final, kl, n_live });
@@ -383,6 +394,7 @@ async fn supervise(
     rec.summary.startup_s = startup_s;
     rec.summary.shutdown_s = final_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
     rec.summary.stale_agent_ticks = stale;
+    rec.summary.resources = resources;
     if s.runtime.sync == SyncMode::Free {
         rec.summary.free = Some(crate::report::FreeStats {
             staleness_ticks_mean: stale_mean_sum / agent_stats.len().max(1) as f64,

@@ -35,6 +35,17 @@ pub struct FaultRecord {
     pub effect: String,
 }
 
+/// Descriptors and resident memory (kB) of the coordinator and of agent 0.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Resources {
+    pub coordinator_fds: usize,
+    pub coordinator_rss_kb: u64,
+    pub agent_fds: usize,
+    pub agent_rss_kb: u64,
+    /// Σ RSS over every agent, kB.
+    pub agents_rss_kb_total: u64,
+}
+
 /// Staleness of a free-running run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct FreeStats {
@@ -81,6 +92,8 @@ pub struct Summary {
     pub shutdown_s: f64,
     /// Agent-ticks whose state missed the deadline (the stale state was used).
     pub stale_agent_ticks: u64,
+    /// Processes only: descriptors and resident memory sampled once the run started.
+    pub resources: Option<Resources>,
     /// Free-running mode only: how old the data an agent used was.
     pub free: Option<FreeStats>,
     /// Every parameter of the run.

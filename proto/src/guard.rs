@@ -37,3 +37,35 @@ pub fn arm(poll: Duration) {
         tracing::warn!("orphan guard: cannot start the watchdog thread: {e}");
     }
 }
+
+/// Raises the soft RLIMIT_NOFILE to the hard limit: the coordinator holds a few descriptors per
+/// agent (≈ 5–8 at N = 1000), the default soft limit of 1024 is not enough.
+pub fn raise_fd_limit() {
+    use nix::sys::resource::{getrlimit, setrlimit, Resource};
+    match getrlimit(Resource::RLIMIT_NOFILE) {
+        Ok((soft, hard)) if soft < hard => {
+            if let Err(e) = setrlimit(Resource::RLIMIT_NOFILE, hard, hard) {
+                tracing::warn!("cannot raise RLIMIT_NOFILE from {soft} to {hard}: {e}");
+            }
+        }
+        Ok(_) => {}
+        Err(e) => tracing::warn!("getrlimit(RLIMIT_NOFILE): {e}"),
+    }
+}
+
+/// Open descriptors and resident memory (kB) of a process, from /proc.
+pub fn resources(pid: u32) -> (usize, u64) {
+    let fds = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|d| d.count())
+        .unwrap_or(0);
+    let rss = std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmRSS:"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|v| v.parse().ok())
+        })
+        .unwrap_or(0);
+    (fds, rss)
+}

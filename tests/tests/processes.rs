@@ -308,3 +308,25 @@ fn children_die_with_a_sigkilled_launcher() {
     }
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The default scenario (N = 100, 6000 ticks) as 100 processes equals the in-process run to
+/// 1e-9 rad. Long (~25 s): `cargo test --release -p ringswarm-tests --test processes -- --ignored`.
+#[test]
+#[ignore]
+fn default_scenario_processes_equal_inprocess() {
+    let s = scenario(&[]);
+    let a = processes(&s, "equiv-default");
+    let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
+    let worst = a
+        .summary
+        .final_positions
+        .iter()
+        .zip(&b.summary.final_positions)
+        .map(|(p, q)| (p.1 - q.1).abs())
+        .fold(0.0, f64::max);
+    assert!(worst <= 1e-9, "max |Δx| = {worst}");
+    println!(
+        "default scenario: max |x_processes - x_inprocess| = {worst:e}, final KL {}",
+        a.summary.final_kl
+    );
+}

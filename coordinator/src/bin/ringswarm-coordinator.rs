@@ -45,6 +45,7 @@ fn main() {
         .with_writer(std::io::stderr)
         .init();
     ringswarm_proto::guard::arm(Duration::from_millis(200));
+    ringswarm_proto::guard::raise_fd_limit();
     if let Err(e) = run(Args::parse()) {
         eprintln!("coordinator: {e:#}");
         std::process::exit(1);
