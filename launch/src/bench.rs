@@ -104,7 +104,11 @@ pub fn lockstep(
         let s = Scenario::from_sources(None, &all)?;
         let runs: Vec<RunRecord> = (0..repeats.max(1))
             .map(|r| {
-                run_processes(&s, &out.join(format!("n{n}-r{r}")), &mut |_| {})
+                // per-run outputs go to a scratch directory; bench.json keeps the figures
+                let scratch = std::env::temp_dir().join(format!("ringswarm-bench-{}-n{n}-r{r}", std::process::id()));
+                let rec = run_processes(&s, &scratch, &mut |_| {});
+                let _ = std::fs::remove_dir_all(&scratch);
+                rec
                     .with_context(|| format!("N = {n}, repeat {r}"))
             })
             .collect::<Result<_>>()?;
