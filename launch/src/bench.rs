@@ -105,11 +105,11 @@ pub fn lockstep(
         let runs: Vec<RunRecord> = (0..repeats.max(1))
             .map(|r| {
                 // per-run outputs go to a scratch directory; bench.json keeps the figures
-                let scratch = std::env::temp_dir().join(format!("ringswarm-bench-{}-n{n}-r{r}", std::process::id()));
+                let scratch = std::env::temp_dir()
+                    .join(format!("ringswarm-bench-{}-n{n}-r{r}", std::process::id()));
                 let rec = run_processes(&s, &scratch, &mut |_| {});
                 let _ = std::fs::remove_dir_all(&scratch);
-                rec
-                    .with_context(|| format!("N = {n}, repeat {r}"))
+                rec.with_context(|| format!("N = {n}, repeat {r}"))
             })
             .collect::<Result<_>>()?;
         let base = run_inprocess(&s, &mut |_| {})?;
