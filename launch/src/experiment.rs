@@ -4,7 +4,7 @@ use crate::engine::run_inprocess;
 use crate::plot::{line_plot, points_plot, Series, YScale};
 use crate::report::RunRecord;
 use anyhow::{Context, Result};
-use ringswarm_proto::scenario::{ControllerKind, MassCoordinate, Scale, Scenario};
+use ringswarm_proto::scenario::{ControllerKind, Scale, Scenario};
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::Path;
@@ -390,9 +390,4 @@ fn variant(c: &CaseResult) -> String {
     } else {
         c.params.controller.clone()
     }
-}
-
-#[allow(dead_code)]
-fn oracle(s: &Scenario) -> Scenario {
-    with(s, |s| s.control.mass_coordinate = MassCoordinate::Oracle)
 }

@@ -142,8 +142,9 @@ pub fn run_paper_grid_with(
     let mut v = Vec::new();
     let mut state = mission.compute(0.0, 0, n_live);
     // no mass coordinate in the grid law: ingest exact counts so the monitor reports 0 error
+    let cuts = Mission::new(s);
     let ingest = |coord: &mut Coordinator, xs: &[f64], tick: u64| -> Result<()> {
-        let x_c = Mission::new(s).cut(tick as f64 * dt);
+        let x_c = cuts.cut(tick as f64 * dt);
         let exact = ringswarm_coordinator::monitor::exact_counts(xs, x_c);
         for (i, &x) in xs.iter().enumerate() {
             coord

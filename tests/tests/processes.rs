@@ -330,3 +330,58 @@ fn default_scenario_processes_equal_inprocess() {
         a.summary.final_kl
     );
 }
+
+/// CPU ticks (utime + stime) a process has used, from /proc/<pid>/stat.
+fn cpu_ticks(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // fields after the command name (which may hold spaces) start after the last ')'
+    let rest = stat.rsplit_once(')').map(|(_, r)| r).unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let get = |i: usize| f.get(i).and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+    get(11) + get(12)
+}
+
+#[test]
+fn idle_agents_do_not_spin() {
+    let out = out_dir("idle");
+    let mut child = launcher(&["--agents", "5", "--set", "plant.t_final=1000"], &out);
+    let pid = child.id();
+    assert!(
+        wait_for(|| children_of(pid).len() >= 6, 20.0),
+        "children never started"
+    );
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    // freeze the coordinator: the agents now wait for a tick that does not come
+    let kids = children_of(pid);
+    let coord = kids
+        .iter()
+        .copied()
+        .find(|&p| {
+            std::fs::read(format!("/proc/{p}/cmdline"))
+                .map(|c| String::from_utf8_lossy(&c).contains("ringswarm-coordinator"))
+                .unwrap_or(false)
+        })
+        .expect("coordinator");
+    let agents: Vec<u32> = kids.into_iter().filter(|&p| p != coord).collect();
+    let stop = |sig| {
+        nix::sys::signal::kill(nix::unistd::Pid::from_raw(coord as i32), sig).expect("signal")
+    };
+    stop(nix::sys::signal::Signal::SIGSTOP);
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let before: u64 = agents.iter().map(|&p| cpu_ticks(p)).sum();
+    std::thread::sleep(std::time::Duration::from_secs(2));
+    let after: u64 = agents.iter().map(|&p| cpu_ticks(p)).sum();
+    stop(nix::sys::signal::Signal::SIGCONT);
+    child.kill().expect("kill launcher");
+    let _ = child.wait();
+    // 5 agents × 2 s at 100 ticks/s would be 1000 ticks if they spun; allow 2 % of one core
+    assert!(
+        after - before <= 20,
+        "idle agents used {} CPU ticks in 2 s",
+        after - before
+    );
+    assert!(wait_for(|| children_of(pid).is_empty(), 2.0));
+    let base = ringswarm_proto::iox::RunNamespace::base();
+    let _ = ringswarm_proto::iox::sweep_stale(&base);
+    let _ = std::fs::remove_dir_all(&out);
+}
