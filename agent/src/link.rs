@@ -18,7 +18,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::{ipc, CallbackProgression, PortFactory as _, WaitSet};
+use iceoryx2::prelude::{ipc, PortFactory as _};
 use iceoryx2::service::builder::event::EventOpenError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
@@ -55,7 +55,7 @@ pub struct LinkStats {
     /// Tick samples and fields samples received.
     pub ticks_received: u64,
     pub fields_received: u64,
-    /// WaitSet wake-ups with an event and by timeout inside `wait_tick`.
+    /// Listener wake-ups with an event and by timeout inside `wait_tick`.
     pub wakeups: u64,
     pub timeouts: u64,
 }
@@ -73,7 +73,6 @@ struct SectorSlot {
 /// One agent's iceoryx2 endpoint. Fields are declared ports first, factories next and the
 /// node last, so they drop in that order.
 pub struct IoxAgent {
-    waitset: WaitSet<ipc::Service>,
     tick_listener: Listener<ipc::Service>,
     tick_sub: Subscriber<ipc::Service, Tick, ()>,
     fields_sub: Subscriber<ipc::Service, [f64], FieldsHeader>,
@@ -314,10 +313,8 @@ impl IoxAgent {
                 }
             }
         };
-        let waitset = ns.waitset(names::TICK)?;
         let sectors = opened.shape.sectors;
         Ok(Self {
-            waitset,
             tick_listener: opened.tick_listener,
             tick_sub: opened.tick_sub,
             fields_sub: opened.fields_sub,
@@ -501,7 +498,7 @@ fn fields_from(h: &FieldsHeader, data: &[f64]) -> MissionFields {
 impl AgentLink for IoxAgent {
     type Error = IoxError;
 
-    /// Blocks in a WaitSet on the `tick` listener until a tick newer than `after` arrives or
+    /// Blocks on the `tick` listener (a timed wait, no spinning) until a tick newer than `after` arrives or
     /// `timeout` passes (`Ok(None)`).
     fn wait_tick(
         &mut self,
@@ -510,12 +507,6 @@ impl AgentLink for IoxAgent {
     ) -> Result<Option<Tick>, IoxError> {
         let name = self.ns.service_name(names::TICK);
         let deadline = Instant::now() + timeout;
-        // Attached per call: the guard borrows the waitset and the listener, which a struct
-        // cannot hold without unsafe. Costs one epoll_ctl each way.
-        let guard = self
-            .waitset
-            .attach_notification(&self.tick_listener)
-            .map_err(|e| IoxError::wait(&name, e))?;
         loop {
             // Consume pending events *before* draining the samples: a tick sent after the
             // drain then still has its event and wakes the wait below.
@@ -539,19 +530,13 @@ impl AgentLink for IoxAgent {
             if now >= deadline {
                 return Ok(None);
             }
-            let mut fired = false;
-            self.waitset
-                .wait_and_process_once_with_timeout(
-                    |id| {
-                        if id.has_event_from(&guard) {
-                            fired = true;
-                        }
-                        CallbackProgression::Continue
-                    },
-                    deadline - now,
-                )
-                .map_err(|e| IoxError::wait(&name, e))?;
-            // No callback means timeout (or EINTR): both loop back to the deadline check.
+            // Block on the listener itself (one blocking receive with a timeout): cheaper than a
+            // WaitSet attach/wait/detach per tick, and as idle.
+            let fired = self
+                .tick_listener
+                .timed_wait(|_| {}, deadline - now)
+                .map_err(|e| IoxError::wait(&name, e))?
+                > 0;
             if fired {
                 self.stats.wakeups += 1;
             } else {

@@ -18,7 +18,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::{ipc, CallbackProgression, WaitSet};
+use iceoryx2::prelude::{ipc, CallbackProgression};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use ringswarm_proto::iox::{
     self, names, IoxError, RunNamespace, RunShape, COORDINATOR_NODE, MAX_PARAMS, SLACK,
@@ -41,7 +41,7 @@ pub struct WorldStats {
     pub states_discarded: u64,
     /// States with an agent id outside 0..N.
     pub states_bad_id: u64,
-    /// WaitSet wake-ups with an event, and wake-ups by timeout, inside `collect_states`.
+    /// Listener wake-ups with an event, and wake-ups by timeout, inside `collect_states`.
     pub wakeups: u64,
     pub timeouts: u64,
 }
@@ -51,7 +51,6 @@ pub struct WorldStats {
 /// Fields are declared ports first, factories next and the node last, so they drop in that
 /// order.
 pub struct IoxWorld {
-    waitset: WaitSet<ipc::Service>,
     ready_listener: Listener<ipc::Service>,
     tick_notifier: Notifier<ipc::Service>,
     tick_pub: Publisher<ipc::Service, Tick, ()>,
@@ -263,10 +262,8 @@ impl IoxWorld {
             .listener_builder()
             .create()
             .map_err(|e| IoxError::port(&name, "listener", e))?;
-        let waitset = ns.waitset(names::READY)?;
 
         Ok(Self {
-            waitset,
             ready_listener,
             tick_notifier,
             tick_pub,
@@ -312,7 +309,7 @@ impl IoxWorld {
     /// agents answered or `deadline` passed. [`WorldLink::collect_states`] is this with
     /// `tick + 1`; the initial states (tick 0, before any tick was published) use it directly.
     ///
-    /// Blocks in a WaitSet on the `ready` listener; it never spins. The ids in the events say
+    /// Blocks on the `ready` listener (a timed wait); it never spins. The ids in the events say
     /// which `states/<b>` buckets to drain, so only those are scanned.
     pub fn collect_states_for(
         &mut self,
@@ -327,12 +324,6 @@ impl IoxWorld {
         let ready_name = self.ns.service_name(names::READY);
         let n = self.shape.n_agents;
         let buckets = self.state_subs.len();
-        // The guard borrows the waitset and the listener; it lives for this call only, since
-        // a struct cannot hold a borrow of itself without unsafe (attach = one epoll_ctl).
-        let guard = self
-            .waitset
-            .attach_notification(&self.ready_listener)
-            .map_err(|e| IoxError::wait(&ready_name, e))?;
         // The first pass drains what arrived before the call: every bucket, because events
         // consumed by an earlier call may have left states behind.
         self.dirty.iter_mut().for_each(|d| *d = true);
@@ -387,20 +378,21 @@ impl IoxWorld {
             if now >= deadline {
                 return Ok(());
             }
-            let mut fired = false;
-            self.waitset
-                .wait_and_process_once_with_timeout(
-                    |id| {
-                        if id.has_event_from(&guard) {
-                            fired = true;
+            // Block on the listener itself; the ids it delivers mark their buckets dirty.
+            let dirty = &mut self.dirty;
+            let fired = self
+                .ready_listener
+                .timed_wait(
+                    |a| {
+                        let id = a.id.as_value();
+                        if id < n {
+                            dirty[iox::state_bucket(id as u32, buckets)] = true;
                         }
-                        CallbackProgression::Continue
                     },
                     deadline - now,
                 )
-                .map_err(|e| IoxError::wait(&ready_name, e))?;
-            // A timeout returns without calling back; an interrupted wait (EINTR) as well:
-            // both loop back to the deadline check.
+                .map_err(|e| IoxError::wait(&ready_name, e))?
+                > 0;
             if fired {
                 self.stats.wakeups += 1;
             } else {
