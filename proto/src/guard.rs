@@ -69,3 +69,15 @@ pub fn resources(pid: u32) -> (usize, u64) {
         .unwrap_or(0);
     (fds, rss)
 }
+
+/// Logs to stderr at the level in `RINGSWARM_LOG` (default `warn`): the same set-up for the
+/// launcher, the coordinator and every agent.
+pub fn init_logs() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("RINGSWARM_LOG")
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}

@@ -37,13 +37,7 @@ struct Args {
 }
 
 fn main() {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("RINGSWARM_LOG")
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    ringswarm_proto::guard::init_logs();
     ringswarm_proto::guard::arm(Duration::from_millis(200));
     ringswarm_proto::guard::raise_fd_limit();
     if let Err(e) = run(Args::parse()) {
