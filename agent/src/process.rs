@@ -49,22 +49,15 @@ pub fn run_free<L: AgentLink>(
     stale: &mut Staleness,
 ) -> Result<Exit, L::Error> {
     link.publish_state(&agent.state())?;
-    let period = Duration::from_secs_f64(1.0 / rate_hz);
     // wait for the first world tick (blocking), then run on the timer
     let mut last_seen = Instant::now();
-    let mut next_at = Instant::now();
+    let mut pacer = ringswarm_proto::clock::Pacer::new(rate_hz);
     let mut steps: u64 = 0;
     loop {
         let got = if steps == 0 {
             link.wait_tick(None, opts.tick_timeout)?
         } else {
-            next_at += period;
-            let now = Instant::now();
-            if next_at > now {
-                std::thread::sleep(next_at - now);
-            } else {
-                next_at = now;
-            }
+            pacer.wait();
             link.wait_tick(None, Duration::ZERO)?
         };
         let Some(tick) = got else {
@@ -77,7 +70,7 @@ pub fn run_free<L: AgentLink>(
             return Ok(Exit::Stopped);
         }
         if steps == 0 {
-            next_at = Instant::now();
+            pacer.restart();
         }
         let now = ringswarm_proto::msg::now_ns();
         // the world's tick is as fresh as its publication: a dead coordinator stops refreshing it

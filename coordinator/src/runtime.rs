@@ -72,7 +72,8 @@ pub fn run<W: WorldLink>(
         }
     }
     let missing: Vec<u32> = (0..n as u32).filter(|&i| !seen[i as usize]).collect();
-    if !missing.is_empty() {
+    // stopped during start-up: no error, the loop below ends at once and reports what there is
+    if !missing.is_empty() && !opts.stop.load(Ordering::Relaxed) {
         return Err(RuntimeError::Startup {
             missing: missing.len(),
             expected: n,
@@ -88,8 +89,7 @@ pub fn run<W: WorldLink>(
     let free = s.runtime.sync == ringswarm_proto::scenario::SyncMode::Free;
     // free mode: the world ticks on its own timer at runtime.rate_hz (scenario time advances
     // dt per period: a time scale of dt·rate against the wall clock)
-    let period = Duration::from_secs_f64(1.0 / s.runtime.rate_hz);
-    let mut next_at = Instant::now();
+    let mut pacer = ringswarm_proto::clock::Pacer::new(s.runtime.rate_hz);
     let run_started = Instant::now();
     let mut tick_ms = Vec::with_capacity(steps as usize);
     let mut mass_err_max = 0;
@@ -105,13 +105,7 @@ pub fn run<W: WorldLink>(
             emit(obs(coord.observe(k)));
         }
         if free {
-            next_at += period;
-            let now = Instant::now();
-            if next_at > now {
-                std::thread::sleep(next_at - now);
-            } else {
-                next_at = now;
-            }
+            pacer.wait();
             // drain whatever states arrived, of any tick
             link.collect_states(
                 ringswarm_proto::msg::ANY_TICK,

@@ -208,6 +208,8 @@ async fn supervise(
     let mut agent_failures: Vec<(u32, Option<i32>)> = Vec::new();
     let mut agents_exited = 0usize;
     let mut interrupts = 0;
+    let mut terminate =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
     let mut coordinator_done = false;
     let mut startup_s = 0.0;
     let mut final_at: Option<Instant> = None;
@@ -307,7 +309,13 @@ async fn supervise(
                     }
                 }
             }
-            _ = tokio::signal::ctrl_c() => {
+            _ = async {
+                // Ctrl-C, or SIGTERM from whoever runs us: the same staged, cooperative stop
+                match terminate.as_mut() {
+                    Some(t) => tokio::select! { _ = tokio::signal::ctrl_c() => {}, _ = t.recv() => {} },
+                    None => { let _ = tokio::signal::ctrl_c().await; }
+                }
+            } => {
                 interrupts += 1;
                 if interrupts == 1 {
                     eprintln!("\nstopping (Ctrl-C again to kill)…");

@@ -1,6 +1,7 @@
 //! ringswarm-proto: what every process of a ringswarm run agrees on.
 //!
 //! Pure math (no IPC) so it can be tested alone, plus the wire types.
+pub mod clock;
 pub mod codec;
 pub mod grid;
 pub mod guard;
