@@ -6,7 +6,7 @@ use crate::control::{ControlOutput, LocalLaw};
 use crate::mass;
 use crate::plant;
 use crate::sensing::Neighbourhood;
-use ringswarm_proto::msg::{AgentState, FieldError, MissionFields, SectorEntry, Tick};
+use ringswarm_proto::msg::{flags, AgentState, FieldError, MissionFields, SectorEntry, Tick};
 use ringswarm_proto::scenario::{MassCoordinate, Scenario};
 use ringswarm_proto::sectors::Sectors;
 use ringswarm_proto::transport::AgentLink;
@@ -29,6 +29,8 @@ pub struct AgentStats {
     /// Σ neighbours within r_s.
     pub neighbours: u64,
     pub fields_rejected: u64,
+    /// Mission-parameter blobs that failed to decode (the last good one is kept).
+    pub params_rejected: u64,
 }
 
 #[derive(Debug, Clone)]
@@ -50,6 +52,9 @@ pub struct Agent {
     grid: usize,
     stats: AgentStats,
     last: Option<ControlOutput>,
+    /// (Re)joining (DESIGN §8): publishes [`flags::JOINING`] until its first step.
+    joining: bool,
+    w: f64,
 }
 
 impl Agent {
@@ -74,7 +79,40 @@ impl Agent {
             grid: scenario.runtime.grid,
             stats: AgentStats::default(),
             last: None,
+            joining: false,
+            w: scenario.w(),
         }
+    }
+
+    /// A late joiner at `x0` (its body enters the ring there): it announces itself with
+    /// [`flags::JOINING`] and guesses its mass coordinate from the mission, n_i ≈ P^d(x_i)/w − ½
+    /// (the desired mass behind it), until the relay corrects it.
+    pub fn joining_at(scenario: &Scenario, id: u32, x0: f64) -> Self {
+        let mut a = Self::new(scenario, id, x0, 0);
+        a.joining = true;
+        a
+    }
+
+    /// A restarted agent: the process lost its state, its body is where it was. It reads its
+    /// position and last mass coordinate from its own entry in the world's snapshot (what its
+    /// sensors see), then the relay re-estimates the mass coordinate from its neighbours.
+    pub fn restarted(scenario: &Scenario, id: u32) -> Self {
+        let mut a = Self::new(scenario, id, f64::NAN, 0);
+        a.joining = true;
+        a
+    }
+
+    pub fn is_joining(&self) -> bool {
+        self.joining
+    }
+
+    /// Counts a mission-parameter blob that failed to decode.
+    pub fn reject_params(&mut self) {
+        self.stats.params_rejected += 1;
+    }
+
+    pub fn mass(&self) -> i64 {
+        self.mass
     }
 
     pub fn id(&self) -> u32 {
@@ -97,16 +135,22 @@ impl Agent {
     pub fn state(&self) -> AgentState {
         AgentState {
             id: self.id,
-            flags: 0,
+            flags: if self.joining { flags::JOINING } else { 0 },
             tick: self.tick,
             x: self.x,
             mass: self.mass,
         }
     }
 
-    /// The sectors the sensing arc touches now (re-evaluated every tick as the agent moves).
+    /// The sectors the sensing arc touches now (re-evaluated every tick as the agent moves);
+    /// every sector while a restarted agent looks for its own entry.
     pub fn wanted_sectors(&self, out: &mut Vec<usize>) {
-        self.sectors.touched(self.x, self.radius, out);
+        if self.x.is_finite() {
+            self.sectors.touched(self.x, self.radius, out);
+        } else {
+            out.clear();
+            out.extend(0..self.sectors.count());
+        }
     }
 
     /// Applies a mission sample after validation; a bad one is counted and dropped, the last
@@ -135,6 +179,16 @@ impl Agent {
                 tick: tick.tick,
             })?;
         let v_world = own.v_world;
+        if self.joining {
+            if !self.x.is_finite() {
+                // restarted: the world's record of the body and of its last estimate
+                self.x = own.x;
+                self.mass = own.mass;
+            } else {
+                let grid = ringswarm_proto::grid::Grid::new(fields.pd.len());
+                self.mass = (grid.interp(&fields.pd, self.x) / self.w - 0.5).round() as i64;
+            }
+        }
         let nbhd = match self.nbhd.take() {
             Some(old) => old.sense_reusing(self.id, self.x, self.radius, entries),
             None => Neighbourhood::sense(self.id, self.x, self.radius, entries),
@@ -154,6 +208,7 @@ impl Agent {
         self.stats.neighbours += nbhd.len() as u64;
         self.last = Some(out);
         self.nbhd = Some(nbhd);
+        self.joining = false;
         Ok(self.state())
     }
 }

@@ -372,17 +372,11 @@ impl IoxAgent {
         let ready_name = self.ns.service_name(names::READY);
         let mut last_hello: Option<Instant> = None;
         loop {
-            if let Some(sample) = sub.receive().map_err(|e| IoxError::receive(&name, e))? {
-                let want = sample.user_header().len;
-                let blob = sample.payload();
-                if want != blob.len() as u64 {
-                    return Err(IoxError::receive(
-                        &name,
-                        format!("blob of {} bytes, header says {want}", blob.len()),
-                    ));
-                }
-                // The subscriber is dropped: its connection is not needed after start-up.
-                return Ok(blob.to_vec());
+            if let Some(blob) = blob_of(&sub, &name)? {
+                // kept: a restarted coordinator republishes, and a corrupted blob must not
+                // replace the good one (`read_params`)
+                self.params_sub = Some(sub);
+                return Ok(blob);
             }
             let now = Instant::now();
             if now >= deadline {
@@ -466,6 +460,26 @@ impl IoxAgent {
         }
         Ok(())
     }
+}
+
+/// The newest blob on the params subscriber, if any. A sample whose length disagrees with its
+/// header comes back empty: it cannot decode, so the caller rejects and counts it.
+fn blob_of(
+    sub: &Subscriber<ipc::Service, [u8], BlobHeader>,
+    name: &str,
+) -> Result<Option<Vec<u8>>, IoxError> {
+    let mut newest = None;
+    while let Some(sample) = sub.receive().map_err(|e| IoxError::receive(name, e))? {
+        let want = sample.user_header().len;
+        let blob = sample.payload();
+        newest = Some(if want == blob.len() as u64 {
+            blob.to_vec()
+        } else {
+            tracing::warn!("{name}: blob of {} bytes, header says {want}", blob.len());
+            Vec::new()
+        });
+    }
+    Ok(newest)
 }
 
 /// Rebuilds [`MissionFields`] from a fields sample. A payload that is not 4·grid long is passed
@@ -602,6 +616,14 @@ impl AgentLink for IoxAgent {
             }
         }
         Ok(())
+    }
+
+    /// A blob published on `params` since the last call (a truncated one comes back empty).
+    fn read_params(&mut self) -> Result<Option<Vec<u8>>, IoxError> {
+        match &self.params_sub {
+            Some(sub) => blob_of(sub, &self.ns.service_name(names::PARAMS)),
+            None => Ok(None),
+        }
     }
 
     /// Publishes the state and signals `ready` with event id = agent id. Subscribes ahead to

@@ -1,6 +1,11 @@
-//! The agent's process loop (DESIGN §5, §7), over any transport: publish the initial state,
-//! then block for each tick, serve it, publish. Never spins: `wait_tick` blocks.
+//! The agent's process loop (DESIGN §5, §7, §8), over any transport: publish the initial
+//! state, then block for each tick, serve it, publish. Never spins: `wait_tick` blocks.
+//!
+//! Without a coordinator (DESIGN §8) an agent holds its position and republishes its state
+//! every [`Options::tick_timeout`] (so a restarted coordinator gets the agents' latest samples
+//! without waiting for a tick); after [`Options::coordinator_grace`] it stops by itself.
 use crate::agent::{Agent, ServeError, StepError};
+use ringswarm_proto::msg::MissionParams;
 use ringswarm_proto::transport::AgentLink;
 use std::time::{Duration, Instant};
 
@@ -13,19 +18,39 @@ pub enum Exit {
     CoordinatorLost,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Options {
-    /// How long one wait for a tick blocks before re-checking the grace.
+    /// How long one wait for a tick blocks before the agent republishes its state (heartbeat)
+    /// and re-checks the grace.
     pub tick_timeout: Duration,
-    /// Ticks absent this long ⇒ the coordinator is considered gone.
+    /// Ticks absent this long ⇒ the coordinator is considered gone (`runtime.coordinator_grace`).
     pub coordinator_grace: Duration,
+    /// Free mode: own steps on the same world tick before holding (`runtime.max_staleness`).
+    pub max_staleness: u64,
+    /// The mission parameters the agent runs with (encoded), to tell a republished blob from a
+    /// changed or corrupted one.
+    pub params: Vec<u8>,
 }
 
 impl Default for Options {
     fn default() -> Self {
         Self {
-            tick_timeout: Duration::from_millis(500),
-            coordinator_grace: Duration::from_secs(10),
+            tick_timeout: Duration::from_millis(250),
+            coordinator_grace: Duration::from_secs(5),
+            max_staleness: 200,
+            params: Vec::new(),
+        }
+    }
+}
+
+impl Options {
+    /// The scenario's timing; `params` the blob the agent started from.
+    pub fn for_scenario(s: &ringswarm_proto::scenario::Scenario, params: Vec<u8>) -> Self {
+        Self {
+            coordinator_grace: Duration::from_secs_f64(s.runtime.coordinator_grace),
+            max_staleness: s.runtime.max_staleness,
+            params,
+            ..Self::default()
         }
     }
 }
@@ -37,10 +62,41 @@ pub struct Staleness {
     pub ticks: Vec<u64>,
     /// Wall time from the world's publication of the tick to its use, µs, per step.
     pub latency_us: Vec<f64>,
+    /// Steps skipped (position held) because the world's data was older than the bound.
+    pub held: u64,
+}
+
+/// Checks a republished parameter blob: one that does not decode is counted and dropped (the
+/// agent keeps the one it has); a valid one that differs cannot be applied mid-run and is
+/// logged.
+fn check_params<L: AgentLink>(
+    agent: &mut Agent,
+    link: &mut L,
+    opts: &Options,
+) -> Result<(), L::Error> {
+    if let Some(blob) = link.read_params()? {
+        match ringswarm_proto::codec::decode::<MissionParams>(&blob) {
+            Err(e) => {
+                agent.reject_params();
+                tracing::warn!(
+                    agent = agent.id(),
+                    "rejected a mission-parameter blob: {e}; keeping the last good one"
+                );
+            }
+            Ok(_) if blob != opts.params && !opts.params.is_empty() => tracing::warn!(
+                agent = agent.id(),
+                "mission parameters changed mid-run; keeping the ones this agent started with"
+            ),
+            Ok(_) => {}
+        }
+    }
+    Ok(())
 }
 
 /// `--sync free`: step on the agent's own timer at `rate_hz` with the newest world data
-/// (neighbour states, world velocity, fields), whatever their age; record how stale they were.
+/// (neighbour states, world velocity, fields), whatever their age, up to
+/// [`Options::max_staleness`] steps on the same world tick; then hold. Records how stale the
+/// data was.
 pub fn run_free<L: AgentLink>(
     agent: &mut Agent,
     link: &mut L,
@@ -51,8 +107,11 @@ pub fn run_free<L: AgentLink>(
     link.publish_state(&agent.state())?;
     // wait for the first world tick (blocking), then run on the timer
     let mut last_seen = Instant::now();
+    let mut last_publish = Instant::now();
     let mut pacer = ringswarm_proto::clock::Pacer::new(rate_hz);
     let mut steps: u64 = 0;
+    let mut world_tick = None;
+    let mut same_tick = 0u64;
     loop {
         let got = if steps == 0 {
             link.wait_tick(None, opts.tick_timeout)?
@@ -64,6 +123,7 @@ pub fn run_free<L: AgentLink>(
             if last_seen.elapsed() > opts.coordinator_grace {
                 return Ok(Exit::CoordinatorLost);
             }
+            link.publish_state(&agent.state())?;
             continue;
         };
         if tick.stop != 0 {
@@ -76,11 +136,31 @@ pub fn run_free<L: AgentLink>(
         // the world's tick is as fresh as its publication: a dead coordinator stops refreshing it
         let age = Duration::from_nanos(now.saturating_sub(tick.sent_ns));
         last_seen = Instant::now().checked_sub(age).unwrap_or_else(Instant::now);
+        if last_seen.elapsed() > opts.coordinator_grace {
+            return Ok(Exit::CoordinatorLost);
+        }
+        if world_tick == Some(tick.tick) {
+            same_tick += 1;
+        } else {
+            world_tick = Some(tick.tick);
+            same_tick = 0;
+        }
+        if same_tick >= opts.max_staleness {
+            // the world's data is too old to move on: hold, and say so now and then
+            stale.held += 1;
+            if last_publish.elapsed() >= opts.tick_timeout {
+                link.publish_state(&agent.state())?;
+                last_publish = Instant::now();
+            }
+            continue;
+        }
         stale.ticks.push(steps.saturating_sub(tick.tick));
         if tick.sent_ns > 0 {
             stale.latency_us.push(age.as_secs_f64() * 1e6);
         }
         steps += 1;
+        check_params(agent, link, &opts)?;
+        last_publish = Instant::now();
         match agent.serve_tick(link, &tick) {
             Ok(_) => {}
             Err(ServeError::Link(e)) => return Err(e),
@@ -102,6 +182,8 @@ pub fn run<L: AgentLink>(agent: &mut Agent, link: &mut L, opts: Options) -> Resu
             if last_seen.elapsed() > opts.coordinator_grace {
                 return Ok(Exit::CoordinatorLost);
             }
+            // hold, and republish: a straggling world or a restarted coordinator needs it
+            link.publish_state(&agent.state())?;
             continue;
         };
         last_seen = Instant::now();
@@ -109,6 +191,7 @@ pub fn run<L: AgentLink>(agent: &mut Agent, link: &mut L, opts: Options) -> Resu
         if tick.stop != 0 {
             return Ok(Exit::Stopped);
         }
+        check_params(agent, link, &opts)?;
         match agent.serve_tick(link, &tick) {
             Ok(_) => {}
             Err(ServeError::Link(e)) => return Err(e),
@@ -116,7 +199,11 @@ pub fn run<L: AgentLink>(agent: &mut Agent, link: &mut L, opts: Options) -> Resu
                 e @ (StepError::NoFields(_) | StepError::NotInSnapshot { .. }),
             )) => {
                 // hold position and answer with the current state, so the world keeps us
-                tracing::warn!("{e}; holding position");
+                if agent.is_joining() {
+                    tracing::debug!("{e}; joining");
+                } else {
+                    tracing::warn!("{e}; holding position");
+                }
                 link.publish_state(&agent.state())?;
             }
         }

@@ -7,7 +7,7 @@ use crate::mission::{Mission, MissionState};
 use crate::monitor;
 use crate::world::World;
 use ringswarm_proto::kde::VonMises;
-use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick};
+use ringswarm_proto::msg::{flags, AgentState, MissionFields, SectorEntry, Tick};
 use ringswarm_proto::scenario::{MassCoordinate, Scenario};
 use ringswarm_proto::sectors::Sectors;
 
@@ -18,6 +18,20 @@ pub enum IngestError {
     Id { id: u32, n: usize },
     #[error("agent {id}: position {x} is not in [-pi, pi)")]
     Position { id: u32, x: f64 },
+    #[error("agent {id} joins without a position and the world has none on record")]
+    UnknownPosition { id: u32 },
+}
+
+/// What [`Coordinator::ingest`] did with a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ingested {
+    /// The agent's newest sample.
+    Updated,
+    /// Older than the one kept, or from an agent not live that is not (re)joining: ignored.
+    Ignored,
+    /// The agent's first sample (start-up, a late joiner) or a (re)joining agent
+    /// ([`flags::JOINING`]) that was not live: it is live now.
+    Joined,
 }
 
 /// What one tick publishes.
@@ -94,20 +108,63 @@ impl Coordinator {
     }
 
     /// Takes an agent's newest sample (the coordinator's only input about positions).
-    pub fn ingest(&mut self, s: AgentState) -> Result<(), IngestError> {
+    ///
+    /// A sample from an agent that is not live is ignored unless it carries
+    /// [`flags::JOINING`]: a late joiner (its position given) or a restarted agent, whose
+    /// process lost its state: it sends a non-finite x and the world puts it back where its
+    /// body was last seen (the agents own their positions; the world remembers the last one
+    /// each published).
+    pub fn ingest(&mut self, s: AgentState) -> Result<Ingested, IngestError> {
         let n = self.latest.len();
+        let id = s.id as usize;
         let slot = self
             .latest
-            .get_mut(s.id as usize)
+            .get_mut(id)
             .ok_or(IngestError::Id { id: s.id, n })?;
+        let joining = s.flags & flags::JOINING != 0;
+        if joining && !s.x.is_finite() {
+            let Some(old) = slot.as_mut() else {
+                return Err(IngestError::UnknownPosition { id: s.id });
+            };
+            // a live agent restarted before anyone noticed it: its body stays where it was
+            old.flags = flags::JOINING;
+            let was_live = std::mem::replace(&mut self.live[id], true);
+            return Ok(if was_live {
+                Ingested::Updated
+            } else {
+                Ingested::Joined
+            });
+        }
         if !(s.x.is_finite() && (-std::f64::consts::PI..std::f64::consts::PI).contains(&s.x)) {
             return Err(IngestError::Position { id: s.id, x: s.x });
         }
-        match slot {
-            Some(old) if old.tick > s.tick => {}
-            _ => *slot = Some(s),
+        let fresh = !self.live[id] || slot.is_none();
+        if !self.live[id] && !joining {
+            return Ok(Ingested::Ignored);
         }
-        Ok(())
+        match slot {
+            Some(old) if old.tick > s.tick && !joining && !fresh => Ok(Ingested::Ignored),
+            _ => {
+                *slot = Some(s);
+                self.live[id] = true;
+                Ok(if fresh {
+                    Ingested::Joined
+                } else {
+                    Ingested::Updated
+                })
+            }
+        }
+    }
+
+    /// Whether agent `id` is live (part of N_live).
+    pub fn is_live(&self, id: u32) -> bool {
+        self.live.get(id as usize).copied().unwrap_or(false)
+    }
+
+    /// Starts the fields' version counter at `epoch`·2³²: a restarted coordinator's fields
+    /// must be newer than its predecessor's, or agents would reject them as stale.
+    pub fn set_epoch(&mut self, epoch: u32) {
+        self.mission.set_version_base((epoch as u64) << 32);
     }
 
     /// Marks an agent dead (or alive again): ρ^d is rescaled to N_live from the next tick.

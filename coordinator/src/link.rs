@@ -12,16 +12,17 @@
 //! - `ready` event, event id = agent id: "my state is published".
 //!
 //! iceoryx2 ports are not `Send`: build an [`IoxWorld`] on the thread that uses it.
-use iceoryx2::node::{Node, NodeState, NodeView};
+use iceoryx2::node::Node;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::{ipc, CallbackProgression};
+use iceoryx2::prelude::ipc;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use ringswarm_proto::iox::{
-    self, names, IoxError, RunNamespace, RunShape, COORDINATOR_NODE, MAX_PARAMS, SLACK,
+    self, names, AgentLiveness, IoxError, RunNamespace, RunShape, COORDINATOR_NODE, MAX_PARAMS,
+    SLACK,
 };
 use ringswarm_proto::msg::{
     AgentState, BlobHeader, FieldsHeader, MissionFields, SectorEntry, Tick,
@@ -39,6 +40,8 @@ pub struct WorldStats {
     pub states_collected: u64,
     /// States drained that were not for the tick being collected (stragglers, duplicates).
     pub states_discarded: u64,
+    /// States of earlier ticks passed on by `collect_states` (stragglers, joining agents).
+    pub states_late: u64,
     /// States with an agent id outside 0..N.
     pub states_bad_id: u64,
     /// Listener wake-ups with an event, and wake-ups by timeout, inside `collect_states`.
@@ -86,6 +89,46 @@ impl IoxWorld {
         grid: usize,
         params_blob: &[u8],
     ) -> Result<Self, IoxError> {
+        Self::build(ns, n_agents, sectors, grid, params_blob, false)
+    }
+
+    /// A restarted coordinator (DESIGN §8): removes the dead nodes' ports (the previous
+    /// coordinator's among them), then opens the services the agents still hold (creating
+    /// any that vanished) with fresh ports. Agents' subscribers connect to the new publishers
+    /// on their first send; their states reach the new subscribers from their next publish
+    /// (agents republish while they wait for a tick).
+    pub fn resume(
+        ns: &RunNamespace,
+        n_agents: usize,
+        sectors: usize,
+        grid: usize,
+        params_blob: &[u8],
+    ) -> Result<Self, IoxError> {
+        let cleaned = ns.cleanup_dead_nodes()?;
+        tracing::info!("resume: cleaned dead nodes {cleaned:?}");
+        Self::build(ns, n_agents, sectors, grid, params_blob, true)
+    }
+
+    fn build(
+        ns: &RunNamespace,
+        n_agents: usize,
+        sectors: usize,
+        grid: usize,
+        params_blob: &[u8],
+        resume: bool,
+    ) -> Result<Self, IoxError> {
+        // `create()` for a new run, `open_or_create()` for a resumed one.
+        macro_rules! make {
+            ($builder:expr, $name:expr) => {
+                if resume {
+                    $builder
+                        .open_or_create()
+                        .map_err(|e| IoxError::create(&$name, e))
+                } else {
+                    $builder.create().map_err(|e| IoxError::create(&$name, e))
+                }
+            };
+        }
         let shape = RunShape {
             n_agents,
             sectors,
@@ -122,40 +165,48 @@ impl IoxWorld {
             .max_nodes(nodes)
             .history_size(1)
             .subscriber_max_buffer_size(1)
-            .subscriber_max_borrowed_samples(1)
-            .create_with_attributes(&shape.specifier()?)
-            .map_err(|e| IoxError::create(&name, e))?;
+            .subscriber_max_borrowed_samples(1);
+        let tick_svc = if resume {
+            tick_svc
+                .open_with_attributes(&RunShape::verifier(n)?)
+                .map_err(|e| IoxError::open(&name, e))?
+        } else {
+            tick_svc
+                .create_with_attributes(&shape.specifier()?)
+                .map_err(|e| IoxError::create(&name, e))?
+        };
         let tick_pub = tick_svc
             .publisher_builder()
             .max_loaned_samples(1)
             .create()
             .map_err(|e| IoxError::port(&name, "publisher", e))?;
-        let tick_ev = node
-            .service_builder(&ns.iox_service_name(names::TICK)?)
-            .event()
-            .max_notifiers(1 + SLACK)
-            .max_listeners(n + SLACK)
-            .max_nodes(nodes)
-            .create()
-            .map_err(|e| IoxError::create(&format!("{name} (event)"), e))?;
+        let tick_ev = make!(
+            node.service_builder(&ns.iox_service_name(names::TICK)?)
+                .event()
+                .max_notifiers(1 + SLACK)
+                .max_listeners(n + SLACK)
+                .max_nodes(nodes),
+            format!("{name} (event)")
+        )?;
         let tick_notifier = tick_ev
             .notifier_builder()
             .create()
             .map_err(|e| IoxError::port(&name, "notifier", e))?;
 
         let name = ns.service_name(names::FIELDS);
-        let fields_svc = node
-            .service_builder(&ns.iox_service_name(names::FIELDS)?)
-            .publish_subscribe::<[f64]>()
-            .user_header::<FieldsHeader>()
-            .max_publishers(1 + SLACK)
-            .max_subscribers(n + SLACK)
-            .max_nodes(nodes)
-            .history_size(1)
-            .subscriber_max_buffer_size(1)
-            .subscriber_max_borrowed_samples(1)
-            .create()
-            .map_err(|e| IoxError::create(&name, e))?;
+        let fields_svc = make!(
+            node.service_builder(&ns.iox_service_name(names::FIELDS)?)
+
+                .publish_subscribe::<[f64]>()
+                .user_header::<FieldsHeader>()
+                .max_publishers(1 + SLACK)
+                .max_subscribers(n + SLACK)
+                .max_nodes(nodes)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+                .subscriber_max_borrowed_samples(1),
+            name
+        )?;
         let fields_pub = fields_svc
             .publisher_builder()
             .initial_max_slice_len(4 * grid)
@@ -164,18 +215,19 @@ impl IoxWorld {
             .map_err(|e| IoxError::port(&name, "publisher", e))?;
 
         let name = ns.service_name(names::PARAMS);
-        let params_svc = node
-            .service_builder(&ns.iox_service_name(names::PARAMS)?)
-            .publish_subscribe::<[u8]>()
-            .user_header::<BlobHeader>()
-            .max_publishers(1 + SLACK)
-            .max_subscribers(n + SLACK)
-            .max_nodes(nodes)
-            .history_size(1)
-            .subscriber_max_buffer_size(1)
-            .subscriber_max_borrowed_samples(1)
-            .create()
-            .map_err(|e| IoxError::create(&name, e))?;
+        let params_svc = make!(
+            node.service_builder(&ns.iox_service_name(names::PARAMS)?)
+
+                .publish_subscribe::<[u8]>()
+                .user_header::<BlobHeader>()
+                .max_publishers(1 + SLACK)
+                .max_subscribers(n + SLACK)
+                .max_nodes(nodes)
+                .history_size(1)
+                .subscriber_max_buffer_size(1)
+                .subscriber_max_borrowed_samples(1),
+            name
+        )?;
         let params_pub = params_svc
             .publisher_builder()
             .initial_max_slice_len(params_blob.len().max(1))
@@ -196,18 +248,19 @@ impl IoxWorld {
         for s in 0..sectors {
             let what = names::sector(s);
             let name = ns.service_name(&what);
-            let svc = node
-                .service_builder(&ns.iox_service_name(&what)?)
-                .publish_subscribe::<[SectorEntry]>()
-                .user_header::<u64>()
-                .max_publishers(1 + SLACK)
-                .max_subscribers(n + SLACK)
-                .max_nodes(nodes)
-                .history_size(1)
-                .subscriber_max_buffer_size(1)
-                .subscriber_max_borrowed_samples(1)
-                .create()
-                .map_err(|e| IoxError::create(&name, e))?;
+            let svc = make!(
+                node.service_builder(&ns.iox_service_name(&what)?)
+
+                    .publish_subscribe::<[SectorEntry]>()
+                    .user_header::<u64>()
+                    .max_publishers(1 + SLACK)
+                    .max_subscribers(n + SLACK)
+                    .max_nodes(nodes)
+                    .history_size(1)
+                    .subscriber_max_buffer_size(1)
+                    .subscriber_max_borrowed_samples(1),
+                name
+            )?;
             sector_pubs.push(
                 svc.publisher_builder()
                     .initial_max_slice_len(n)
@@ -227,17 +280,18 @@ impl IoxWorld {
         for b in 0..buckets {
             let what = names::states(b);
             let name = ns.service_name(&what);
-            let svc = node
-                .service_builder(&ns.iox_service_name(&what)?)
-                .publish_subscribe::<AgentState>()
-                .max_publishers(per_bucket + SLACK)
-                .max_subscribers(1 + SLACK)
-                .max_nodes(per_bucket + 1 + SLACK)
-                .history_size(0)
-                .subscriber_max_buffer_size(2)
-                .subscriber_max_borrowed_samples(1)
-                .create()
-                .map_err(|e| IoxError::create(&name, e))?;
+            let svc = make!(
+                node.service_builder(&ns.iox_service_name(&what)?)
+
+                    .publish_subscribe::<AgentState>()
+                    .max_publishers(per_bucket + SLACK)
+                    .max_subscribers(1 + SLACK)
+                    .max_nodes(per_bucket + 1 + SLACK)
+                    .history_size(0)
+                    .subscriber_max_buffer_size(2)
+                    .subscriber_max_borrowed_samples(1),
+                name
+            )?;
             state_subs.push(
                 svc.subscriber_builder()
                     .create()
@@ -249,15 +303,16 @@ impl IoxWorld {
         // The ready event comes last: an agent that can open it knows every other service
         // exists.
         let name = ns.service_name(names::READY);
-        let ready_ev = node
-            .service_builder(&ns.iox_service_name(names::READY)?)
-            .event()
-            .max_notifiers(n + SLACK)
-            .max_listeners(1 + SLACK)
-            .max_nodes(nodes)
-            .event_id_max_value(n)
-            .create()
-            .map_err(|e| IoxError::create(&name, e))?;
+        let ready_ev = make!(
+            node.service_builder(&ns.iox_service_name(names::READY)?)
+
+                .event()
+                .max_notifiers(n + SLACK)
+                .max_listeners(1 + SLACK)
+                .max_nodes(nodes)
+                .event_id_max_value(n),
+            name
+        )?;
         let ready_listener = ready_ev
             .listener_builder()
             .create()
@@ -306,7 +361,8 @@ impl IoxWorld {
     }
 
     /// Collects states with `state.tick == state_tick` into `out` until `expect` distinct
-    /// agents answered or `deadline` passed. [`WorldLink::collect_states`] is this with
+    /// agents answered or `deadline` passed. States of earlier ticks are appended too (not
+    /// counted): a straggler's catch-up or a joining agent's first state. [`WorldLink::collect_states`] is this with
     /// `tick + 1`; the initial states (tick 0, before any tick was published) use it directly.
     ///
     /// Blocks on the `ready` listener (a timed wait); it never spins. The ids in the events say
@@ -358,8 +414,14 @@ impl IoxWorld {
                     let id = st.id as usize;
                     if id >= n {
                         self.stats.states_bad_id += 1;
-                    } else if (state_tick != ringswarm_proto::msg::ANY_TICK
-                        && st.tick != state_tick)
+                    } else if state_tick != ringswarm_proto::msg::ANY_TICK
+                        && st.tick < state_tick
+                    {
+                        // a straggler catching up, or a (re)joining agent: passed on (its
+                        // position is the newest the world has), not counted as an answer
+                        self.stats.states_late += 1;
+                        out.push(st);
+                    } else if st.tick != state_tick && state_tick != ringswarm_proto::msg::ANY_TICK
                         || self.seen[id] == round
                     {
                         self.stats.states_discarded += 1;
@@ -398,62 +460,6 @@ impl IoxWorld {
             } else {
                 self.stats.timeouts += 1;
             }
-        }
-    }
-
-    /// Ids of agents whose node is dead (process gone without cleaning up). Lists the run's
-    /// node directory: milliseconds, so call it on a deadline miss, not every tick.
-    pub fn dead_agents(&self) -> Result<Vec<u32>, IoxError> {
-        let mut dead = Vec::new();
-        Node::<ipc::Service>::list(&self.ns.config(), |state| {
-            if let NodeState::Dead(view) = &state {
-                if let Some(id) = view
-                    .details()
-                    .as_ref()
-                    .and_then(|d| iox::parse_agent_node_name(d.name().as_str()))
-                {
-                    dead.push(id);
-                }
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(|e| self.node_err(e))?;
-        dead.sort_unstable();
-        dead.dedup();
-        Ok(dead)
-    }
-
-    /// Removes the resources of every dead node of the run (their ports leave every service,
-    /// so their slots can be reused by restarted agents). Returns how many nodes were cleaned;
-    /// a node that could not be cleaned is logged and left for the next call or the janitor.
-    pub fn cleanup_dead(&self) -> Result<usize, IoxError> {
-        let mut dead = Vec::new();
-        Node::<ipc::Service>::list(&self.ns.config(), |state| {
-            if let NodeState::Dead(view) = state {
-                dead.push(view);
-            }
-            CallbackProgression::Continue
-        })
-        .map_err(|e| self.node_err(e))?;
-        let mut cleaned = 0;
-        for view in dead {
-            let name = view
-                .details()
-                .as_ref()
-                .map(|d| d.name().as_str().to_string())
-                .unwrap_or_default();
-            match view.try_remove_stale_resources() {
-                Ok(()) => cleaned += 1,
-                Err(e) => tracing::warn!(node = %name, "dead node not cleaned: {e:?}"),
-            }
-        }
-        Ok(cleaned)
-    }
-
-    fn node_err(&self, e: impl std::fmt::Display) -> IoxError {
-        IoxError::Node {
-            name: format!("list of run {}", self.ns.run()),
-            reason: e.to_string(),
         }
     }
 }
@@ -544,5 +550,13 @@ impl WorldLink for IoxWorld {
             tick.wrapping_add(1)
         };
         self.collect_states_for(state_tick, expect, deadline, out)
+    }
+
+    fn agent_liveness(&mut self) -> Result<Option<AgentLiveness>, IoxError> {
+        self.ns.agent_liveness().map(Some)
+    }
+
+    fn cleanup_dead(&mut self) -> Result<usize, IoxError> {
+        self.ns.cleanup_dead_nodes().map(|v| v.len())
     }
 }

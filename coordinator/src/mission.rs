@@ -62,6 +62,11 @@ impl Mission {
         }
     }
 
+    /// Versions continue above `base` (see `Coordinator::set_epoch`).
+    pub fn set_version_base(&mut self, base: u64) {
+        self.version = self.version.max(base);
+    }
+
     /// Whether fields computed for (`n_live`, tick) would differ from the last published ones.
     pub fn needs_update(&self, n_live: u32, tick: u64) -> bool {
         match self.last {

@@ -17,6 +17,19 @@ pub enum Report {
         mass_err: i64,
         n_live: u32,
     },
+    /// Tick `tick` is about to be published; the launcher may inject faults now (lock-step
+    /// and free both wait for its go-ahead, see `ringswarm-coordinator --marks`).
+    Mark { tick: u64, t: f64 },
+    /// A restarted coordinator took over at `tick` from the samples of `agents` agents.
+    Resumed { tick: u64, t: f64, agents: usize },
+    /// Something happened to agents (DESIGN §8); `n_live` is N_live afterwards.
+    Agents {
+        event: AgentEvent,
+        ids: Vec<u32>,
+        tick: u64,
+        t: f64,
+        n_live: u32,
+    },
     /// The run ended (completely or not).
     Final {
         complete: bool,
@@ -33,6 +46,20 @@ pub enum Report {
         rho: Vec<f64>,
         rho_d: Vec<f64>,
     },
+}
+
+/// What the coordinator noticed about agents.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AgentEvent {
+    /// Missing at the deadline and their process is gone: removed from N_live, cleaned.
+    Dead,
+    /// Missing at the deadline but alive (e.g. SIGSTOPped): their last state is reused.
+    Straggler,
+    /// Stragglers that answered a tick again.
+    Rejoined,
+    /// First sample of a late joiner or a restarted agent: live again.
+    Joined,
 }
 
 impl Report {

@@ -1,9 +1,21 @@
-//! The coordinator's lock-step loop over any transport (DESIGN §7): agents publish x(k) ⇒ the
-//! world collects them (deadline per tick; a straggler's last state is reused) ⇒ publishes the
-//! fields, the sector snapshots and tick k+1 ⇒ agents step.
-use crate::coordinator::Coordinator;
-use crate::report::Report;
+//! The coordinator's loop over any transport (DESIGN §7, §8): agents publish x(k) ⇒ the world
+//! collects them (deadline per tick) ⇒ publishes the fields, the sector snapshots and tick k+1
+//! ⇒ agents step.
+//!
+//! Faults (DESIGN §8) are handled here, transport-agnostically:
+//! - an agent missing at the deadline is checked through the transport's liveness: a dead one
+//!   leaves N_live (ρ^d is rescaled from the next tick) and its resources are cleaned; a live
+//!   one (e.g. SIGSTOPped) becomes a *straggler*: its last state is reused and the lock-step no
+//!   longer waits for it, until it answers a tick again;
+//! - a (re)joining agent ([`ringswarm_proto::msg::flags::JOINING`]) becomes live on its first
+//!   sample;
+//! - a restarted coordinator ([`Options::resume`]) rebuilds from the agents' latest samples
+//!   and continues at their newest tick.
+use crate::coordinator::{Coordinator, Ingested};
+use crate::report::{AgentEvent, Report};
+use ringswarm_proto::msg::{AgentState, ANY_TICK};
 use ringswarm_proto::transport::WorldLink;
+use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -19,6 +31,8 @@ pub enum RuntimeError<E: std::error::Error + 'static> {
         waited: Duration,
         first: Vec<u32>,
     },
+    #[error("resume: no agent published a state within {0:.1?}; nothing to resume from")]
+    NothingToResume(Duration),
 }
 
 #[derive(Debug, Clone)]
@@ -29,10 +43,23 @@ pub struct Options {
     pub startup_timeout: Duration,
     /// Set by a signal handler: finish the current tick, stop the agents, report.
     pub stop: Arc<AtomicBool>,
+    /// Ticks before which the loop reports [`Report::Mark`] and calls the mark hook (the
+    /// launcher injects its faults there).
+    pub marks: BTreeSet<u64>,
+    /// A restarted coordinator: wait for whichever agents are alive, continue at their tick.
+    pub resume: bool,
+    /// Agents that start later (`swarm.late_join`): not waited for at start-up.
+    pub late: BTreeSet<u32>,
 }
 
 /// `collect_states` tick argument that selects the initial states (tick 0).
 pub const INITIAL: u64 = u64::MAX;
+
+/// At a deadline, more than this fraction of the expected agents missing (all alive) means
+/// the machine is slow, not that they straggle: the tick waits one more deadline (at most
+/// [`SLOW_ROUNDS`] times) before marking anyone.
+const SLOW_FRACTION: f64 = 0.25;
+const SLOW_ROUNDS: u32 = 10;
 
 /// Nearest-rank percentile of a sorted slice.
 pub fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -42,59 +69,46 @@ pub fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
 }
 
-/// Runs the scenario's ticks; reports through `emit`.
+/// Bookkeeping of one run: who straggles, what was counted.
+struct Faults {
+    stragglers: BTreeSet<u32>,
+    stale: u64,
+    dead: u64,
+}
+
+/// Runs the scenario's ticks; reports through `emit`; `mark(tick, t)` is called at each of
+/// [`Options::marks`] after its `Mark` report (it may block while faults are injected).
 pub fn run<W: WorldLink>(
     coord: &mut Coordinator,
     link: &mut W,
     opts: &Options,
     emit: &mut dyn FnMut(Report),
+    mark: &mut dyn FnMut(u64, f64),
 ) -> Result<(), RuntimeError<W::Error>> {
     let s = coord.scenario().clone();
-    let n = s.swarm.agents;
+    let dt = s.plant.dt;
     let started = Instant::now();
-    let mut buf = Vec::with_capacity(n);
-    // wait for every initial state in slices, so a stop request is honoured during start-up
-    let mut seen = vec![false; n];
-    let mut count = 0;
-    while count < n
-        && started.elapsed() < opts.startup_timeout
-        && !opts.stop.load(Ordering::Relaxed)
-    {
-        let slice =
-            (Instant::now() + Duration::from_millis(100)).min(started + opts.startup_timeout);
-        link.collect_states(INITIAL, n - count, slice, &mut buf)
-            .map_err(RuntimeError::Link)?;
-        for st in buf.drain(..) {
-            if coord.ingest(st).is_ok() && !seen[st.id as usize] {
-                seen[st.id as usize] = true;
-                count += 1;
-            }
-        }
-    }
-    let missing: Vec<u32> = (0..n as u32).filter(|&i| !seen[i as usize]).collect();
-    // stopped during start-up: no error, the loop below ends at once and reports what there is
-    if !missing.is_empty() && !opts.stop.load(Ordering::Relaxed) {
-        return Err(RuntimeError::Startup {
-            missing: missing.len(),
-            expected: n,
-            waited: started.elapsed(),
-            first: missing.into_iter().take(10).collect(),
-        });
-    }
+    let mut buf = Vec::with_capacity(s.swarm.agents);
+    let k0 = startup(coord, link, opts, &mut buf, emit)?;
     emit(Report::Started {
         startup_s: started.elapsed().as_secs_f64(),
     });
-    let steps = (s.plant.t_final / s.plant.dt).round() as u64;
-    let every = ((0.1 / s.plant.dt).round() as u64).max(1);
+    let steps = (s.plant.t_final / dt).round() as u64;
+    let every = ((0.1 / dt).round() as u64).max(1);
     let free = s.runtime.sync == ringswarm_proto::scenario::SyncMode::Free;
     // free mode: the world ticks on its own timer at runtime.rate_hz (scenario time advances
     // dt per period: a time scale of dt·rate against the wall clock)
     let mut pacer = ringswarm_proto::clock::Pacer::new(s.runtime.rate_hz);
     let run_started = Instant::now();
-    let mut tick_ms = Vec::with_capacity(steps as usize);
+    let mut tick_ms = Vec::with_capacity(steps.saturating_sub(k0) as usize);
     let mut mass_err_max = 0;
-    let mut stale = 0u64;
-    let mut k = 0;
+    let mut faults = Faults {
+        stragglers: BTreeSet::new(),
+        stale: 0,
+        dead: 0,
+    };
+    let mut answered = vec![false; s.swarm.agents];
+    let mut k = k0;
     let mut complete = true;
     while k < steps {
         if opts.stop.load(Ordering::Relaxed) {
@@ -102,20 +116,26 @@ pub fn run<W: WorldLink>(
             break;
         }
         if k % every == 0 {
-            emit(obs(coord.observe(k)));
+            if k > k0 || !opts.resume {
+                emit(obs(coord.observe(k)));
+            }
+            // stragglers that died meanwhile, and (free mode) anyone who died
+            check_liveness(coord, link, k, free, &mut faults, emit)?;
+        }
+        if opts.marks.contains(&k) {
+            emit(Report::Mark {
+                tick: k,
+                t: k as f64 * dt,
+            });
+            mark(k, k as f64 * dt);
         }
         if free {
             pacer.wait();
             // drain whatever states arrived, of any tick
-            link.collect_states(
-                ringswarm_proto::msg::ANY_TICK,
-                usize::MAX,
-                Instant::now(),
-                &mut buf,
-            )
-            .map_err(RuntimeError::Link)?;
+            link.collect_states(ANY_TICK, usize::MAX, Instant::now(), &mut buf)
+                .map_err(RuntimeError::Link)?;
             for st in buf.drain(..) {
-                let _ = coord.ingest(st);
+                ingest(coord, st, k, emit);
             }
         }
         let t0 = Instant::now();
@@ -128,22 +148,28 @@ pub fn run<W: WorldLink>(
         tick.sent_ns = ringswarm_proto::msg::now_ns();
         link.publish_tick(&tick, out.sectors)
             .map_err(RuntimeError::Link)?;
-        let expect = tick.n_live as usize;
         if free {
             mass_err_max = mass_err_max.max(coord.mass_error());
             tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
             k += 1;
             continue;
         }
-        link.collect_states(k, expect, t0 + opts.deadline, &mut buf)
-            .map_err(RuntimeError::Link)?;
-        let mut answered = 0;
-        for st in buf.drain(..) {
-            if st.tick == k + 1 && coord.ingest(st).is_ok() {
-                answered += 1;
-            }
-        }
-        stale += expect.saturating_sub(answered) as u64;
+        // the first tick of a run pays the lazy connection set-up: give it the start-up time
+        let deadline = if k == k0 {
+            opts.startup_timeout
+        } else {
+            opts.deadline
+        };
+        collect_tick(
+            coord,
+            link,
+            k,
+            deadline,
+            &mut answered,
+            &mut faults,
+            &mut buf,
+            emit,
+        )?;
         mass_err_max = mass_err_max.max(coord.mass_error());
         tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         k += 1;
@@ -167,7 +193,7 @@ pub fn run<W: WorldLink>(
         tick_ms_p99: percentile(&tick_ms, 0.99),
         tick_ms_max: tick_ms.last().copied().unwrap_or(0.0),
         mass_err_max,
-        stale,
+        stale: faults.stale,
         final_positions: coord.live_states().map(|st| (st.id, st.x)).collect(),
         rho: coord.density(),
         rho_d: coord
@@ -176,6 +202,262 @@ pub fn run<W: WorldLink>(
             .unwrap_or_default(),
     });
     Ok(())
+}
+
+/// Waits for the initial states and returns the first tick to run. A fresh run waits for every
+/// agent but the late joiners; a resumed one for the agents whose processes are alive, and
+/// continues at the newest tick among their states.
+fn startup<W: WorldLink>(
+    coord: &mut Coordinator,
+    link: &mut W,
+    opts: &Options,
+    buf: &mut Vec<AgentState>,
+    emit: &mut dyn FnMut(Report),
+) -> Result<u64, RuntimeError<W::Error>> {
+    let n = coord.scenario().swarm.agents;
+    let started = Instant::now();
+    let expected: BTreeSet<u32> = if opts.resume {
+        match link.agent_liveness().map_err(RuntimeError::Link)? {
+            Some(l) => l.alive.into_iter().filter(|&i| (i as usize) < n).collect(),
+            None => (0..n as u32).collect(),
+        }
+    } else {
+        (0..n as u32).filter(|i| !opts.late.contains(i)).collect()
+    };
+    let tick = if opts.resume { ANY_TICK } else { INITIAL };
+    let mut seen = BTreeSet::new();
+    let mut newest = 0;
+    // in slices, so a stop request is honoured during start-up
+    while seen.len() < expected.len()
+        && started.elapsed() < opts.startup_timeout
+        && !opts.stop.load(Ordering::Relaxed)
+    {
+        let slice =
+            (Instant::now() + Duration::from_millis(100)).min(started + opts.startup_timeout);
+        link.collect_states(tick, expected.len() - seen.len(), slice, buf)
+            .map_err(RuntimeError::Link)?;
+        for st in buf.drain(..) {
+            if coord.ingest(st).is_ok() {
+                newest = newest.max(st.tick);
+                seen.insert(st.id);
+            }
+        }
+    }
+    if opts.resume {
+        if seen.is_empty() && !opts.stop.load(Ordering::Relaxed) {
+            return Err(RuntimeError::NothingToResume(started.elapsed()));
+        }
+        emit(Report::Resumed {
+            tick: newest,
+            t: newest as f64 * coord.scenario().plant.dt,
+            agents: seen.len(),
+        });
+        return Ok(newest);
+    }
+    let missing: Vec<u32> = expected.difference(&seen).copied().collect();
+    // stopped during start-up: no error, the loop ends at once and reports what there is
+    if !missing.is_empty() && !opts.stop.load(Ordering::Relaxed) {
+        return Err(RuntimeError::Startup {
+            missing: missing.len(),
+            expected: expected.len(),
+            waited: started.elapsed(),
+            first: missing.into_iter().take(10).collect(),
+        });
+    }
+    Ok(0)
+}
+
+/// Ingests one sample; reports an agent that joined.
+fn ingest(coord: &mut Coordinator, st: AgentState, k: u64, emit: &mut dyn FnMut(Report)) -> bool {
+    match coord.ingest(st) {
+        Ok(Ingested::Joined) => {
+            emit(event(coord, AgentEvent::Joined, vec![st.id], k));
+            true
+        }
+        Ok(Ingested::Updated) => true,
+        Ok(Ingested::Ignored) => false,
+        Err(e) => {
+            tracing::warn!("{e}");
+            false
+        }
+    }
+}
+
+/// Lock-step: collects the answers to tick `k` from every live agent that is not a straggler,
+/// until the deadline; then sorts the missing ones into dead and stragglers.
+#[allow(clippy::too_many_arguments)]
+fn collect_tick<W: WorldLink>(
+    coord: &mut Coordinator,
+    link: &mut W,
+    k: u64,
+    deadline: Duration,
+    answered: &mut [bool],
+    faults: &mut Faults,
+    buf: &mut Vec<AgentState>,
+    emit: &mut dyn FnMut(Report),
+) -> Result<(), RuntimeError<W::Error>> {
+    let expected: Vec<u32> = coord
+        .live_states()
+        .map(|st| st.id)
+        .filter(|id| !faults.stragglers.contains(id))
+        .collect();
+    // nobody to wait for but stragglers: wait (one deadline) for any of them, so scenario time
+    // keeps the deadline's pace instead of racing
+    let only_stragglers = expected.is_empty() && !faults.stragglers.is_empty();
+    answered.iter_mut().for_each(|a| *a = false);
+    let mut got = 0usize;
+    let mut rejoined = Vec::new();
+    let mut rounds = 0;
+    loop {
+        let until = Instant::now() + deadline;
+        while got < expected.len() || (only_stragglers && rejoined.is_empty()) {
+            link.collect_states(k, (expected.len() - got).max(1), until, buf)
+                .map_err(RuntimeError::Link)?;
+            for st in buf.drain(..) {
+                let id = st.id as usize;
+                if !ingest(coord, st, k, emit) || st.tick != k + 1 || id >= answered.len() {
+                    continue;
+                }
+                if !std::mem::replace(&mut answered[id], true) {
+                    if faults.stragglers.remove(&st.id) {
+                        rejoined.push(st.id);
+                    } else {
+                        got += 1;
+                    }
+                }
+            }
+            if Instant::now() >= until {
+                break;
+            }
+        }
+        if got >= expected.len() {
+            break;
+        }
+        let missing: Vec<u32> = expected
+            .iter()
+            .copied()
+            .filter(|&i| !answered[i as usize])
+            .collect();
+        let dead = dead_among(link, &missing)?;
+        let slow = (missing.len() - dead.len()) as f64 > SLOW_FRACTION * expected.len() as f64;
+        rounds += 1;
+        if slow && dead.is_empty() && rounds < SLOW_ROUNDS {
+            tracing::warn!(
+                tick = k,
+                "{} of {} agents late after {deadline:?}: waiting once more",
+                missing.len(),
+                expected.len()
+            );
+            continue;
+        }
+        let stragglers: Vec<u32> = missing
+            .iter()
+            .copied()
+            .filter(|i| dead.binary_search(i).is_err())
+            .collect();
+        remove_dead(coord, link, &dead, k, faults, emit)?;
+        if !stragglers.is_empty() {
+            faults.stragglers.extend(&stragglers);
+            emit(event(coord, AgentEvent::Straggler, stragglers, k));
+        }
+        break;
+    }
+    if !rejoined.is_empty() {
+        emit(event(coord, AgentEvent::Rejoined, rejoined, k));
+    }
+    let answers = answered.iter().filter(|&&a| a).count() as u64;
+    faults.stale += (coord.n_live() as u64).saturating_sub(answers);
+    Ok(())
+}
+
+/// Of `ids`, those whose process is dead (sorted).
+fn dead_among<W: WorldLink>(link: &mut W, ids: &[u32]) -> Result<Vec<u32>, RuntimeError<W::Error>> {
+    if ids.is_empty() {
+        return Ok(Vec::new());
+    }
+    let Some(l) = link.agent_liveness().map_err(RuntimeError::Link)? else {
+        return Ok(Vec::new());
+    };
+    let mut dead: Vec<u32> = ids.iter().copied().filter(|&i| !l.is_alive(i)).collect();
+    dead.sort_unstable();
+    Ok(dead)
+}
+
+/// Takes dead agents out of N_live (ρ^d follows from the next tick) and cleans their
+/// resources.
+fn remove_dead<W: WorldLink>(
+    coord: &mut Coordinator,
+    link: &mut W,
+    dead: &[u32],
+    k: u64,
+    faults: &mut Faults,
+    emit: &mut dyn FnMut(Report),
+) -> Result<(), RuntimeError<W::Error>> {
+    if dead.is_empty() {
+        return Ok(());
+    }
+    for &id in dead {
+        coord.set_live(id, false);
+        faults.stragglers.remove(&id);
+    }
+    faults.dead += dead.len() as u64;
+    emit(event(coord, AgentEvent::Dead, dead.to_vec(), k));
+    let cleaned = link.cleanup_dead().map_err(RuntimeError::Link)?;
+    tracing::info!(tick = k, "agents {dead:?} dead; {cleaned} dead nodes cleaned");
+    Ok(())
+}
+
+/// Between ticks, every 0.1 time units: stragglers that died since (lock-step), or any live
+/// agent that died (free mode, which has no deadline to notice a silence by); and free-mode
+/// stragglers, whose newest state lags the world by more than `runtime.max_staleness` ticks.
+fn check_liveness<W: WorldLink>(
+    coord: &mut Coordinator,
+    link: &mut W,
+    k: u64,
+    free: bool,
+    faults: &mut Faults,
+    emit: &mut dyn FnMut(Report),
+) -> Result<(), RuntimeError<W::Error>> {
+    let suspects: Vec<u32> = if free {
+        coord.live_states().map(|st| st.id).collect()
+    } else {
+        faults.stragglers.iter().copied().collect()
+    };
+    let dead = dead_among(link, &suspects)?;
+    remove_dead(coord, link, &dead, k, faults, emit)?;
+    if free {
+        let lag = coord.scenario().runtime.max_staleness;
+        let (mut late, mut back) = (Vec::new(), Vec::new());
+        for st in coord.live_states() {
+            let behind = st.tick + lag < k;
+            match (behind, faults.stragglers.contains(&st.id)) {
+                (true, false) => late.push(st.id),
+                (false, true) => back.push(st.id),
+                _ => {}
+            }
+        }
+        for id in &back {
+            faults.stragglers.remove(id);
+        }
+        faults.stragglers.extend(&late);
+        if !late.is_empty() {
+            emit(event(coord, AgentEvent::Straggler, late, k));
+        }
+        if !back.is_empty() {
+            emit(event(coord, AgentEvent::Rejoined, back, k));
+        }
+    }
+    Ok(())
+}
+
+fn event(coord: &Coordinator, kind: AgentEvent, ids: Vec<u32>, k: u64) -> Report {
+    Report::Agents {
+        event: kind,
+        ids,
+        tick: k,
+        t: k as f64 * coord.scenario().plant.dt,
+        n_live: coord.n_live(),
+    }
 }
 
 fn obs(o: crate::coordinator::Observation) -> Report {

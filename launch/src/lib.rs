@@ -2,10 +2,13 @@
 //! experiments and the output contract (DESIGN §5, §9, §10).
 pub mod bench;
 pub mod bus;
+pub mod effects;
 pub mod engine;
 pub mod experiment;
+pub mod fault;
 pub mod output;
 pub mod plot;
+pub mod preflight;
 pub mod processes;
 pub mod reference;
 pub mod report;

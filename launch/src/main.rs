@@ -5,7 +5,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use ringswarm_launch::engine::run_inprocess;
 use ringswarm_launch::experiment::{self, ExperimentName};
 use ringswarm_launch::output::{default_out_dir, write_run};
-use ringswarm_launch::processes::run_processes;
+use ringswarm_launch::fault::FaultSpec;
+use ringswarm_launch::processes::{run_processes_with, Binaries};
 use ringswarm_launch::report::Progress;
 use ringswarm_proto::scenario::{Engine, Scale, Scenario, SyncMode};
 use std::path::PathBuf;
@@ -114,6 +115,8 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             if e.downcast_ref::<ringswarm_proto::scenario::ScenarioError>()
                 .is_some()
+                || e.downcast_ref::<ringswarm_launch::fault::FaultError>()
+                    .is_some()
             {
                 ExitCode::from(EXIT_USAGE)
             } else {
@@ -151,11 +154,29 @@ fn bar(total: f64, quiet: bool) -> ProgressBar {
 
 fn run(args: RunArgs) -> Result<()> {
     let s = scenario_from(&args)?;
-    if !args.faults.is_empty() {
-        anyhow::bail!("--fault: fault injection has not landed yet (issue 4)");
-    }
-    if s.runtime.sync == SyncMode::Free && s.runtime.engine == Engine::Inprocess {
-        anyhow::bail!("--sync free needs --engine processes (the in-process engine is lock-step by construction)");
+    let faults = args
+        .faults
+        .iter()
+        .map(|f| f.parse::<FaultSpec>())
+        .collect::<Result<Vec<_>, _>>()?;
+    // checked before anything starts: a bad plan is bad input (exit 2)
+    ringswarm_launch::fault::plan(&faults, s.swarm.agents, s.plant.t_final, s.runtime.seed)?;
+    if s.runtime.engine == Engine::Inprocess {
+        let usage = |what: &str| ringswarm_proto::scenario::ScenarioError::Invalid {
+            key: "runtime.engine".into(),
+            reason: format!("inprocess: {what} needs --engine processes"),
+        };
+        if s.runtime.sync == SyncMode::Free {
+            return Err(usage("--sync free (the in-process engine is lock-step by construction)").into());
+        }
+        if !faults.is_empty() {
+            return Err(usage("--fault (faults are real signals to real processes)").into());
+        }
+        if s.swarm.late_join > 0 {
+            return Err(usage("swarm.late_join (late joiners are processes started later)").into());
+        }
+    } else {
+        ringswarm_launch::preflight::check(&s)?;
     }
     let out = args.out.clone().unwrap_or_else(|| default_out_dir(&s.name));
     let pb = bar(s.plant.t_final, args.quiet);
@@ -168,11 +189,33 @@ fn run(args: RunArgs) -> Result<()> {
     };
     let rec = match s.runtime.engine {
         Engine::Inprocess => run_inprocess(&s, &mut on_progress)?,
-        Engine::Processes => run_processes(&s, &out, &mut on_progress)?,
+        Engine::Processes => run_processes_with(
+            &s,
+            &out,
+            &Binaries::locate()?,
+            &faults,
+            &mut on_progress,
+        )?,
     };
     pb.finish_and_clear();
     write_run(&out, &rec, s.runtime.grid).with_context(|| format!("writing {}", out.display()))?;
     let sm = &rec.summary;
+    for f in &sm.faults {
+        let e = &f.effect;
+        println!(
+            "fault {}: {} at t={}, live after {}, KL before {} peak {} after {}",
+            f.spec,
+            e.detected_as,
+            e.detected_at.map_or("-".into(), |t| format!("{t:.3}")),
+            e.live_after.map_or("-".into(), |n| n.to_string()),
+            fmt_kl(e.kl_before),
+            fmt_kl(e.kl_peak),
+            fmt_kl(e.kl_after),
+        );
+    }
+    if let Some(n) = &sm.note {
+        println!("incomplete: {n}");
+    }
     println!(
         "{}: {} agents ({} live), {} controller, {} scale, final KL {:.4}, {} ticks in {:.2} s (tick p50 {:.3} ms) -> {}",
         sm.scenario,
@@ -187,6 +230,10 @@ fn run(args: RunArgs) -> Result<()> {
         out.display()
     );
     Ok(())
+}
+
+fn fmt_kl(v: Option<f64>) -> String {
+    v.map_or("-".into(), |k| format!("{k:.4}"))
 }
 
 fn run_experiment(args: ExperimentArgs) -> Result<()> {

@@ -31,8 +31,9 @@ impl Percentiles {
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct FaultRecord {
     pub spec: String,
-    pub applied_at: f64,
-    pub effect: String,
+    /// Scenario time of its first signal (`null`: never applied, the run ended first).
+    pub applied_at: Option<f64>,
+    pub effect: crate::effects::FaultEffect,
 }
 
 /// Descriptors and resident memory (kB) of the coordinator and of agent 0.
@@ -84,6 +85,12 @@ pub struct Summary {
     pub min_gap_min: f64,
     pub faults: Vec<FaultRecord>,
     pub complete: bool,
+    /// Why the run did not complete, when it did not (e.g. the coordinator was lost).
+    pub note: Option<String>,
+    /// Mission-field samples and parameter blobs the agents rejected (wrong size, NaN/inf,
+    /// stale version; undecodable), summed over agents: never applied.
+    pub fields_rejected: u64,
+    pub params_rejected: u64,
     /// The iceoryx2 namespace of a multi-process run (empty in-process).
     pub run_id: String,
     /// Seconds from spawning the coordinator to every agent's initial state (processes).

@@ -14,7 +14,7 @@
 //!   liveness check and in the janitor, never inside agents or the tick loop (upstream races
 //!   #1578, #1880 hit concurrent cleanups).
 use iceoryx2::config::Config;
-use iceoryx2::node::{Node, NodeBuilder, NodeState};
+use iceoryx2::node::{Node, NodeBuilder, NodeState, NodeView};
 use iceoryx2::prelude::{
     ipc, AttributeSet, AttributeSpecifier, AttributeVerifier, CallbackProgression, FileName,
     NodeName, SemanticString, ServiceName, SignalHandlingMode, WaitSet, WaitSetBuilder,
@@ -173,6 +173,21 @@ pub fn parse_agent_node_name(name: &str) -> Option<u32> {
         return None;
     }
     digits.parse().ok()
+}
+
+/// Agent ids of a run by node state ([`RunNamespace::agent_liveness`]), each sorted.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct AgentLiveness {
+    pub alive: Vec<u32>,
+    pub dead: Vec<u32>,
+    /// Dead nodes of any kind (agents, a previous coordinator), cleaned or not.
+    pub dead_nodes: usize,
+}
+
+impl AgentLiveness {
+    pub fn is_alive(&self, id: u32) -> bool {
+        self.alive.binary_search(&id).is_ok()
+    }
 }
 
 /// Everything that can go wrong on the iceoryx2 transport; each variant names the service
@@ -430,6 +445,80 @@ impl RunNamespace {
         // Fails (harmlessly) while other runs live there.
         let _ = std::fs::remove_dir(&self.base);
         Ok(removed)
+    }
+
+    /// The agents of this run by node state (DESIGN §8): `alive` has a node that is alive (or
+    /// cannot be inspected); `dead` has only dead nodes (the process is gone without cleaning
+    /// up; a SIGSTOPped process stays alive). A restarted agent has a dead and an alive node: it
+    /// is alive. Lists the node directory (milliseconds): call it on a deadline miss.
+    pub fn agent_liveness(&self) -> Result<AgentLiveness, IoxError> {
+        let mut alive = Vec::new();
+        let mut dead = Vec::new();
+        let mut dead_nodes = 0;
+        Node::<ipc::Service>::list(&self.config, |state| {
+            let (list, details) = match &state {
+                NodeState::Alive(v) => (&mut alive, v.details().clone()),
+                NodeState::Dead(v) => {
+                    dead_nodes += 1;
+                    (&mut dead, v.details().clone())
+                }
+                NodeState::Inaccessible(_) | NodeState::Undefined(_) => {
+                    return CallbackProgression::Continue
+                }
+            };
+            if let Some(id) = details
+                .as_ref()
+                .and_then(|d| parse_agent_node_name(d.name().as_str()))
+            {
+                list.push(id);
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| IoxError::Node {
+            name: format!("list of run {}", self.run),
+            reason: e.to_string(),
+        })?;
+        alive.sort_unstable();
+        alive.dedup();
+        dead.sort_unstable();
+        dead.dedup();
+        dead.retain(|id| alive.binary_search(id).is_err());
+        Ok(AgentLiveness {
+            alive,
+            dead,
+            dead_nodes,
+        })
+    }
+
+    /// Removes the resources of every dead node of the run: their ports leave every service,
+    /// so the slots can be reused by restarted agents or a restarted coordinator. Returns the
+    /// names of the nodes cleaned; one that could not be cleaned is logged and left for the
+    /// next call or the janitor.
+    pub fn cleanup_dead_nodes(&self) -> Result<Vec<String>, IoxError> {
+        let mut dead = Vec::new();
+        Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Dead(view) = state {
+                dead.push(view);
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| IoxError::Node {
+            name: format!("list of run {}", self.run),
+            reason: e.to_string(),
+        })?;
+        let mut cleaned = Vec::new();
+        for view in dead {
+            let name = view
+                .details()
+                .as_ref()
+                .map(|d| d.name().as_str().to_string())
+                .unwrap_or_default();
+            match view.try_remove_stale_resources() {
+                Ok(()) => cleaned.push(name),
+                Err(e) => tracing::warn!(node = %name, "dead node not cleaned: {e:?}"),
+            }
+        }
+        Ok(cleaned)
     }
 
     /// Whether any node of this run is alive (or cannot be inspected, which counts as alive).

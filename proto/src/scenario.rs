@@ -196,6 +196,11 @@ pub struct Swarm {
     pub agents: usize,
     /// `swarm.scale`: interaction scale, `count` (w = 1) or `mean-field` (w = 1/N).
     pub scale: Scale,
+    /// `swarm.late_join`: how many agents (the highest ids) are started only at
+    /// `swarm.late_join_at`, at their slot of the initial layout; in 0..N.
+    pub late_join: usize,
+    /// `swarm.late_join_at`: scenario time the late agents start, in [0, t_final).
+    pub late_join_at: f64,
 }
 
 impl Default for Swarm {
@@ -203,6 +208,8 @@ impl Default for Swarm {
         Swarm {
             agents: 100,
             scale: Scale::Count,
+            late_join: 0,
+            late_join_at: 1.0,
         }
     }
 }
@@ -335,6 +342,16 @@ pub struct Runtime {
     pub rate_hz: f64,
     /// `runtime.seed`: seed for every random choice (e.g. `--fault kill:agents=K`), ≤ 2^63 − 1.
     pub seed: u64,
+    /// `runtime.deadline_ms`: lock-step deadline per tick, wall ms, in [1, 60000]. An agent
+    /// whose state is not in by then is checked for liveness: dead ⇒ removed, alive ⇒ a
+    /// straggler whose last state is reused until it answers again.
+    pub deadline_ms: f64,
+    /// `runtime.coordinator_grace`: wall seconds an agent holds its position without a tick
+    /// before it stops by itself (the coordinator is considered gone), in [0.5, 3600].
+    pub coordinator_grace: f64,
+    /// `runtime.max_staleness`: free mode, own steps an agent keeps moving on the same world
+    /// tick (stale neighbours, velocity, fields) before it holds its position, in 1..=1000000.
+    pub max_staleness: u64,
 }
 
 impl Default for Runtime {
@@ -345,6 +362,9 @@ impl Default for Runtime {
             grid: 512,
             rate_hz: 1000.0,
             seed: 0,
+            deadline_ms: 200.0,
+            coordinator_grace: 5.0,
+            max_staleness: 200,
         }
     }
 }
@@ -395,6 +415,8 @@ impl Scenario {
         "name",
         "swarm.agents",
         "swarm.scale",
+        "swarm.late_join",
+        "swarm.late_join_at",
         "plant.dt",
         "plant.t_final",
         "plant.kernel.g",
@@ -421,6 +443,9 @@ impl Scenario {
         "runtime.grid",
         "runtime.rate_hz",
         "runtime.seed",
+        "runtime.deadline_ms",
+        "runtime.coordinator_grace",
+        "runtime.max_staleness",
     ];
 
     /// Parse a TOML document and validate it. Missing keys take their defaults.
@@ -486,12 +511,27 @@ impl Scenario {
         if !(1..=10_000).contains(&n) {
             return Err(out_of_range("swarm.agents", n, "1..=10000"));
         }
+        if self.swarm.late_join >= n {
+            return Err(out_of_range(
+                "swarm.late_join",
+                self.swarm.late_join,
+                format!("0..{n} (fewer than swarm.agents = {n}: someone must start at t = 0)"),
+            ));
+        }
 
         // plant
         let p = &self.plant;
         range("plant.dt", p.dt, Lo::Open(0.0), Hi::Closed(0.1))?;
         range("plant.t_final", p.t_final, Lo::Open(0.0), Hi::Closed(1e5))?;
         check_kernel("plant.kernel", &p.kernel)?;
+        if self.swarm.late_join > 0 {
+            range(
+                "swarm.late_join_at",
+                self.swarm.late_join_at,
+                Lo::Closed(0.0),
+                Hi::Open(p.t_final),
+            )?;
+        }
 
         // target
         let t = &self.target;
@@ -575,6 +615,25 @@ impl Scenario {
                 "runtime.seed",
                 r.seed,
                 "0..=9223372036854775807 (a TOML integer)",
+            ));
+        }
+        range(
+            "runtime.deadline_ms",
+            r.deadline_ms,
+            Lo::Closed(1.0),
+            Hi::Closed(60_000.0),
+        )?;
+        range(
+            "runtime.coordinator_grace",
+            r.coordinator_grace,
+            Lo::Closed(0.5),
+            Hi::Closed(3600.0),
+        )?;
+        if !(1..=1_000_000).contains(&r.max_staleness) {
+            return Err(out_of_range(
+                "runtime.max_staleness",
+                r.max_staleness,
+                "1..=1000000",
             ));
         }
         Ok(())

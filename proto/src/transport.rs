@@ -2,6 +2,7 @@
 //!
 //! Implemented by the in-memory bus (`--engine inprocess`), by iceoryx2 shared memory, and by a
 //! Unix-socket baseline; the agent and coordinator logic is the same over all of them.
+use crate::iox::AgentLiveness;
 use crate::msg::{AgentState, MissionFields, SectorEntry, Tick};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -27,6 +28,11 @@ pub trait AgentLink {
     ) -> Result<(), Self::Error>;
     /// Publishes the agent's state.
     fn publish_state(&mut self, state: &AgentState) -> Result<(), Self::Error>;
+    /// A mission-parameter blob published since the last call (a restarted coordinator
+    /// republishes it; a corrupted one must be rejected by the caller). In-memory: never.
+    fn read_params(&mut self) -> Result<Option<Vec<u8>>, Self::Error> {
+        Ok(None)
+    }
 }
 
 /// The world's (coordinator's) side.
@@ -40,7 +46,8 @@ pub trait WorldLink {
         sectors: &[Vec<SectorEntry>],
     ) -> Result<(), Self::Error>;
     /// Collects states published for `tick` into `out` until `expect` distinct agents answered
-    /// or `deadline` passed.
+    /// or `deadline` passed. States of earlier ticks (stragglers catching up, joining agents)
+    /// may be appended too; they do not count towards `expect`.
     fn collect_states(
         &mut self,
         tick: u64,
@@ -48,4 +55,13 @@ pub trait WorldLink {
         deadline: Instant,
         out: &mut Vec<AgentState>,
     ) -> Result<(), Self::Error>;
+    /// Which agents' processes are alive, if the transport can tell (DESIGN §8: iceoryx2 node
+    /// liveness; a SIGSTOPped process is alive). `None`: everyone is (in-memory transport).
+    fn agent_liveness(&mut self) -> Result<Option<AgentLiveness>, Self::Error> {
+        Ok(None)
+    }
+    /// Releases what dead agents left behind (their ports); returns how many were cleaned.
+    fn cleanup_dead(&mut self) -> Result<usize, Self::Error> {
+        Ok(0)
+    }
 }

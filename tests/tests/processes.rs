@@ -160,6 +160,7 @@ fn a_crashing_agent_binary_is_a_clear_error_not_a_hang() {
         &scenario(&["swarm.agents=5", "plant.t_final=0.1"]),
         &dir.join("out"),
         &bins,
+        &[],
         &mut |_| {},
     )
     .expect_err("must fail");
@@ -174,6 +175,7 @@ fn a_crashing_agent_binary_is_a_clear_error_not_a_hang() {
         &scenario(&["swarm.agents=5", "plant.t_final=0.1"]),
         &dir.join("out2"),
         &missing,
+        &[],
         &mut |_| {},
     )
     .expect_err("must fail");

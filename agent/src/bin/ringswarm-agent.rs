@@ -34,6 +34,10 @@ struct Args {
     /// Seconds to wait for the coordinator's services.
     #[arg(long, default_value_t = 30.0)]
     open_timeout: f64,
+    /// (Re)join a running swarm (DESIGN §8): with `--x0`, a late joiner entering there;
+    /// without, a restarted agent that takes its position from the world's snapshot.
+    #[arg(long)]
+    join: bool,
 }
 
 fn main() {
@@ -57,9 +61,21 @@ fn run(a: Args) -> Result<Exit> {
     let timeout = Duration::from_secs_f64(a.open_timeout);
     let mut link = IoxAgent::open(&ns, a.id, a.agents, timeout)
         .with_context(|| format!("agent {}: opening run {}", a.id, a.run))?;
-    let blob = link.params(timeout).context("mission parameters")?;
-    let params: MissionParams =
-        ringswarm_proto::codec::decode(&blob).context("decoding the mission parameters")?;
+    // a blob that does not decode is counted and the agent waits for a good one
+    let started = std::time::Instant::now();
+    let mut rejected = 0;
+    let (blob, params) = loop {
+        let left = timeout.saturating_sub(started.elapsed());
+        let blob = link.params(left).context("mission parameters")?;
+        match ringswarm_proto::codec::decode::<MissionParams>(&blob) {
+            Ok(p) => break (blob, p),
+            Err(e) if started.elapsed() < timeout => {
+                rejected += 1;
+                tracing::warn!("agent {}: rejected a mission-parameter blob: {e}", a.id);
+            }
+            Err(e) => return Err(e).context("decoding the mission parameters"),
+        }
+    };
     let scenario = Scenario::from_toml_str(&params.scenario_toml).context("mission scenario")?;
     anyhow::ensure!(
         (a.id as usize) < scenario.swarm.agents,
@@ -67,16 +83,24 @@ fn run(a: Args) -> Result<Exit> {
         a.id,
         scenario.swarm.agents
     );
-    let x0 = a.x0.unwrap_or_else(|| {
-        ringswarm_proto::ring::evenly_spaced(scenario.swarm.agents)[a.id as usize]
-    });
-    let mut agent = Agent::new(&scenario, a.id, x0, a.rank.unwrap_or(a.id as i64));
+    let mut agent = match (a.join, a.x0) {
+        (true, Some(x0)) => Agent::joining_at(&scenario, a.id, x0),
+        (true, None) => Agent::restarted(&scenario, a.id),
+        (false, x0) => {
+            let x0 = x0.unwrap_or_else(|| {
+                ringswarm_proto::ring::evenly_spaced(scenario.swarm.agents)[a.id as usize]
+            });
+            Agent::new(&scenario, a.id, x0, a.rank.unwrap_or(a.id as i64))
+        }
+    };
+    for _ in 0..rejected {
+        agent.reject_params();
+    }
+    let opts = Options::for_scenario(&scenario, blob);
     let mut stale = process::Staleness::default();
     let exit = match a.free_rate {
-        Some(rate) => {
-            process::run_free(&mut agent, &mut link, rate, Options::default(), &mut stale)
-        }
-        None => process::run(&mut agent, &mut link, Options::default()),
+        Some(rate) => process::run_free(&mut agent, &mut link, rate, opts, &mut stale),
+        None => process::run(&mut agent, &mut link, opts),
     }
     .with_context(|| format!("agent {}", a.id))?;
     let st = agent.stats();
@@ -88,13 +112,22 @@ fn run(a: Args) -> Result<Exit> {
         }
     };
     // one JSON line for the launcher: what this agent read, and how stale it was
+    let x = agent.x();
     println!(
-        "{{\"agent\":{},\"ticks\":{},\"entries_read\":{},\"neighbours\":{},\"fields_rejected\":{},\"stale_ticks_mean\":{},\"stale_ticks_max\":{},\"latency_us\":{:?}}}",
+        "{{\"agent\":{},\"exit\":\"{}\",\"x\":{},\"mass\":{},\"ticks\":{},\"entries_read\":{},\"neighbours\":{},\"fields_rejected\":{},\"params_rejected\":{},\"held\":{},\"stale_ticks_mean\":{},\"stale_ticks_max\":{},\"latency_us\":{:?}}}",
         a.id,
+        match exit {
+            Exit::Stopped => "stopped",
+            Exit::CoordinatorLost => "coordinator-lost",
+        },
+        if x.is_finite() { x.to_string() } else { "null".into() },
+        agent.mass(),
         st.ticks,
         st.entries_read,
         st.neighbours,
         st.fields_rejected,
+        st.params_rejected,
+        stale.held,
         mean(&stale.ticks),
         stale.ticks.iter().max().copied().unwrap_or(0),
         sample(&stale.latency_us, 200),

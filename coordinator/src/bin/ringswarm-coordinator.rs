@@ -28,12 +28,50 @@ struct Args {
     /// Scenario TOML.
     #[arg(long)]
     scenario: PathBuf,
-    /// Per-tick deadline for the agents' states, ms.
-    #[arg(long, default_value_t = 1000)]
-    deadline_ms: u64,
+    /// Per-tick deadline for the agents' states, ms (default: the scenario's
+    /// `runtime.deadline_ms`).
+    #[arg(long)]
+    deadline_ms: Option<f64>,
     /// Seconds to wait for every agent's initial state.
     #[arg(long, default_value_t = 60.0)]
     startup_timeout: f64,
+    /// Scenario times (comma-separated) at which to report a `mark` and wait for a line on
+    /// stdin before going on: the launcher injects faults there.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    marks: Vec<f64>,
+    /// Take over a run whose coordinator died: open its services, rebuild from the agents'
+    /// latest samples.
+    #[arg(long)]
+    resume: bool,
+    /// Incarnation number (0 for the first coordinator of a run): fields versions start at
+    /// epoch·2³² so agents take the new ones.
+    #[arg(long, default_value_t = 0)]
+    epoch: u32,
+    /// Seconds to wait at a mark for the launcher's go-ahead.
+    #[arg(long, default_value_t = 10.0)]
+    mark_timeout: f64,
+}
+
+/// Reads go-ahead lines from stdin on a thread (std has no timed read); the channel closes at
+/// EOF, and a closed channel means "nobody is there to wait for".
+fn go_aheads() -> std::sync::mpsc::Receiver<()> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    let spawned = std::thread::Builder::new()
+        .name("stdin".into())
+        .spawn(move || {
+            let mut line = String::new();
+            let stdin = std::io::stdin();
+            while matches!(stdin.read_line(&mut line), Ok(n) if n > 0) {
+                line.clear();
+                if tx.send(()).is_err() {
+                    break;
+                }
+            }
+        });
+    if let Err(e) = spawned {
+        tracing::warn!("cannot read stdin: {e}; marks will not wait");
+    }
+    rx
 }
 
 fn main() {
@@ -66,15 +104,50 @@ fn run(a: Args) -> Result<()> {
     .context("encoding the mission parameters")?;
     let n = scenario.swarm.agents;
     let sectors = Sectors::for_radius(scenario.sensing_radius()).count();
-    let mut link = IoxWorld::create(&ns, n, sectors, scenario.runtime.grid, &blob)
-        .with_context(|| format!("creating the services of run {}", a.run))?;
+    let grid = scenario.runtime.grid;
+    let mut link = if a.resume {
+        IoxWorld::resume(&ns, n, sectors, grid, &blob)
+            .with_context(|| format!("resuming run {}", a.run))?
+    } else {
+        IoxWorld::create(&ns, n, sectors, grid, &blob)
+            .with_context(|| format!("creating the services of run {}", a.run))?
+    };
     emit(Report::Ready { agents: n, sectors });
     let mut coord = Coordinator::new(&scenario);
+    coord.set_epoch(a.epoch);
+    let dt = scenario.plant.dt;
+    let deadline_ms = a.deadline_ms.unwrap_or(scenario.runtime.deadline_ms);
+    anyhow::ensure!(
+        deadline_ms.is_finite() && deadline_ms >= 1.0,
+        "--deadline-ms {deadline_ms}: allowed [1, 60000]"
+    );
+    let late = scenario.swarm.late_join;
     let opts = Options {
-        deadline: Duration::from_millis(a.deadline_ms),
+        deadline: Duration::from_secs_f64(deadline_ms.min(60_000.0) / 1e3),
         startup_timeout: Duration::from_secs_f64(a.startup_timeout),
         stop,
+        marks: a
+            .marks
+            .iter()
+            .filter(|t| t.is_finite() && **t >= 0.0)
+            .map(|t| (t / dt).round() as u64)
+            .collect(),
+        resume: a.resume,
+        late: ((n - late) as u32..n as u32).collect(),
     };
-    runtime::run(&mut coord, &mut link, &opts, &mut emit).context("lock-step run")?;
+    let go = if opts.marks.is_empty() {
+        None
+    } else {
+        Some(go_aheads())
+    };
+    let wait = Duration::from_secs_f64(a.mark_timeout.clamp(0.0, 3600.0));
+    let mut mark = |tick: u64, _t: f64| {
+        if let Some(rx) = &go {
+            if let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(wait) {
+                tracing::warn!(tick, "no go-ahead from the launcher within {wait:?}; going on");
+            }
+        }
+    };
+    runtime::run(&mut coord, &mut link, &opts, &mut emit, &mut mark).context("run")?;
     Ok(())
 }

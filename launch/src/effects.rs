@@ -1,0 +1,197 @@
+//! What each injected fault did (DESIGN §8, §10 `faults: [{spec, applied_at, effect}]`): the
+//! signals the launcher sent, what the coordinator noticed and when, and the KL and
+//! mass-coordinate error around it, from the run's monitor series.
+use crate::fault::{FaultSpec, Planned, Step};
+use ringswarm_coordinator::coordinator::Observation;
+use ringswarm_coordinator::report::AgentEvent;
+use serde::Serialize;
+use std::time::Instant;
+
+/// Re-converged: KL back within this factor of its value before the fault…
+pub const RECONVERGED_FACTOR: f64 = 1.1;
+/// …or this much above it, whichever is larger (a converged KL of ~0.01 moves by noise).
+pub const RECONVERGED_SLACK: f64 = 1e-3;
+
+/// One fault's outcome.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct FaultEffect {
+    /// "t=2.000 SIGKILL agent 3", in order.
+    pub signals: Vec<String>,
+    /// Agents the fault hit.
+    pub agents: Vec<u32>,
+    /// What the coordinator concluded: dead | straggler | resumed (a new coordinator took
+    /// over) | none.
+    pub detected_as: String,
+    /// Scenario time of that conclusion, and wall ms from the first signal to it.
+    pub detected_at: Option<f64>,
+    pub detection_ms: Option<f64>,
+    /// N_live right after detection.
+    pub live_after: Option<u32>,
+    /// Scenario time at which the agents answered again (joined or rejoined).
+    pub rejoined_at: Option<f64>,
+    /// KL at the last sample before the fault, its maximum until the next fault (or the end),
+    /// and at the end of the run.
+    pub kl_before: Option<f64>,
+    pub kl_peak: Option<f64>,
+    pub kl_after: Option<f64>,
+    /// First sample after the peak with KL ≤ max(1.1·kl_before, kl_before + 0.001).
+    pub reconverged_at: Option<f64>,
+    /// max |n_i − n_i^exact| after the fault, and the first sample after it where it is 0 again.
+    pub mass_err_peak: i64,
+    pub mass_repaired_at: Option<f64>,
+}
+
+/// A coordinator report about agents, as the launcher received it.
+#[derive(Debug, Clone)]
+pub struct Noticed {
+    pub event: AgentEvent,
+    pub ids: Vec<u32>,
+    pub t: f64,
+    pub n_live: u32,
+    pub at: Instant,
+}
+
+/// Everything the supervisor saw of the faults, turned into [`FaultEffect`]s at the end.
+#[derive(Debug, Default)]
+pub struct FaultLog {
+    /// (planned step, wall time it was applied).
+    applied: Vec<(Planned, Instant)>,
+    noticed: Vec<Noticed>,
+    /// (scenario time, wall time) of each coordinator take-over.
+    resumed: Vec<(f64, Instant)>,
+}
+
+impl FaultLog {
+    pub fn applied(&mut self, p: Planned) {
+        tracing::info!("fault: t={:.3} {}", p.t, p.step);
+        self.applied.push((p, Instant::now()));
+    }
+
+    pub fn noticed(&mut self, n: Noticed) {
+        self.noticed.push(n);
+    }
+
+    pub fn resumed(&mut self, t: f64) {
+        self.resumed.push((t, Instant::now()));
+    }
+
+    /// One (scenario time of the first signal — `None` if the fault was never applied, e.g.
+    /// the run ended first —, effect) per spec, in spec order.
+    pub fn effects(
+        &self,
+        specs: &[FaultSpec],
+        series: &[Observation],
+    ) -> Vec<(Option<f64>, FaultEffect)> {
+        (0..specs.len())
+            .map(|f| {
+                let at = self
+                    .applied
+                    .iter()
+                    .find(|(p, _)| p.fault == f)
+                    .map(|(p, _)| p.t);
+                (at, self.effect_of(f, specs, series))
+            })
+            .collect()
+    }
+
+    fn effect_of(&self, f: usize, specs: &[FaultSpec], series: &[Observation]) -> FaultEffect {
+        let steps: Vec<&(Planned, Instant)> =
+            self.applied.iter().filter(|(p, _)| p.fault == f).collect();
+        let mut e = FaultEffect {
+            detected_as: "none".into(),
+            ..FaultEffect::default()
+        };
+        let Some(&&(first, first_at)) = steps.first() else {
+            return e;
+        };
+        e.signals = steps
+            .iter()
+            .map(|(p, _)| format!("t={:.3} {}", p.t, p.step))
+            .collect();
+        let mut agents: Vec<u32> = steps.iter().filter_map(|(p, _)| agent_of(p.step)).collect();
+        agents.sort_unstable();
+        agents.dedup();
+        let coordinator = agents.is_empty();
+        e.agents = agents.clone();
+        let hits = |n: &Noticed| n.ids.iter().any(|i| agents.binary_search(i).is_ok());
+        if coordinator {
+            if let Some(&(t, at)) = self.resumed.iter().find(|(_, at)| *at >= first_at) {
+                e.detected_as = "resumed".into();
+                e.detected_at = Some(t);
+                e.detection_ms = Some(at.duration_since(first_at).as_secs_f64() * 1e3);
+            }
+        } else if let Some(n) = self.noticed.iter().find(|n| {
+            n.at >= first_at && matches!(n.event, AgentEvent::Dead | AgentEvent::Straggler) && hits(n)
+        }) {
+            e.detected_as = match n.event {
+                AgentEvent::Dead => "dead",
+                _ => "straggler",
+            }
+            .into();
+            e.detected_at = Some(n.t);
+            e.detection_ms = Some(n.at.duration_since(first_at).as_secs_f64() * 1e3);
+            e.live_after = Some(n.n_live);
+        }
+        if !coordinator {
+            e.rejoined_at = self
+                .noticed
+                .iter()
+                .filter(|n| {
+                    n.at >= first_at
+                        && matches!(n.event, AgentEvent::Joined | AgentEvent::Rejoined)
+                        && hits(n)
+                })
+                .map(|n| n.t)
+                .last();
+        }
+        // the KL window: from the fault to the next fault's start (or the end)
+        let t0 = first.t;
+        let next = specs
+            .iter()
+            .enumerate()
+            .filter(|&(g, _)| g != f)
+            .filter_map(|(g, _)| {
+                self.applied
+                    .iter()
+                    .find(|(p, _)| p.fault == g)
+                    .map(|(p, _)| p.t)
+            })
+            .filter(|&t| t > t0)
+            .fold(f64::INFINITY, f64::min);
+        e.kl_before = series.iter().rev().find(|o| o.t <= t0).map(|o| o.kl);
+        let window: Vec<&Observation> = series
+            .iter()
+            .filter(|o| o.t > t0 && o.t <= next)
+            .collect();
+        let peak = window
+            .iter()
+            .copied()
+            .filter(|o| o.kl.is_finite())
+            .max_by(|a, b| a.kl.total_cmp(&b.kl));
+        e.kl_peak = peak.map(|o| o.kl);
+        e.kl_after = series.last().map(|o| o.kl);
+        if let (Some(before), Some(peak)) = (e.kl_before, peak) {
+            let bound = (RECONVERGED_FACTOR * before).max(before + RECONVERGED_SLACK);
+            e.reconverged_at = window
+                .iter()
+                .find(|o| o.t >= peak.t && o.kl <= bound)
+                .map(|o| o.t);
+        }
+        e.mass_err_peak = window.iter().map(|o| o.mass_err).max().unwrap_or(0);
+        let from = e.detected_at.unwrap_or(t0);
+        e.mass_repaired_at = window
+            .iter()
+            .find(|o| o.t > from && o.mass_err == 0)
+            .map(|o| o.t);
+        e
+    }
+}
+
+fn agent_of(s: Step) -> Option<u32> {
+    match s {
+        Step::KillAgent(i) | Step::StopAgent(i) | Step::ContAgent(i) | Step::SpawnAgent(i) => {
+            Some(i)
+        }
+        _ => None,
+    }
+}
