@@ -14,7 +14,7 @@
 //! iceoryx2 ports are not `Send`: open an [`IoxAgent`] on the thread that uses it.
 use iceoryx2::node::Node;
 use iceoryx2::port::event_id::EventId;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -524,9 +524,10 @@ impl AgentLink for IoxAgent {
         loop {
             // Consume pending events *before* draining the samples: a tick sent after the
             // drain then still has its event and wakes the wait below.
-            self.tick_listener
-                .try_wait(|_| {})
-                .map_err(|e| IoxError::wait(&name, e))?;
+            match self.tick_listener.try_wait(|_| {}) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(IoxError::wait(&name, e)),
+            }
             while let Some(s) = self
                 .tick_sub
                 .receive()
@@ -546,11 +547,13 @@ impl AgentLink for IoxAgent {
             }
             // Block on the listener itself (one blocking receive with a timeout): cheaper than a
             // WaitSet attach/wait/detach per tick, and as idle.
-            let fired = self
-                .tick_listener
-                .timed_wait(|_| {}, deadline - now)
-                .map_err(|e| IoxError::wait(&name, e))?
-                > 0;
+            // a signal (SIGSTOP/SIGCONT of this process, a straggler fault) interrupts the
+            // wait: that is a spurious wake-up, not an error
+            let fired = match self.tick_listener.timed_wait(|_| {}, deadline - now) {
+                Ok(n) => n > 0,
+                Err(ListenerWaitError::InterruptSignal) => false,
+                Err(e) => return Err(IoxError::wait(&name, e)),
+            };
             if fired {
                 self.stats.wakeups += 1;
             } else {

@@ -13,7 +13,7 @@
 //!
 //! iceoryx2 ports are not `Send`: build an [`IoxWorld`] on the thread that uses it.
 use iceoryx2::node::Node;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -387,14 +387,16 @@ impl IoxWorld {
             // Consume the events *before* draining, so a state published after the drain
             // leaves an event that wakes the next wait.
             let dirty = &mut self.dirty;
-            self.ready_listener
-                .try_wait(|a| {
+            let polled = self.ready_listener.try_wait(|a| {
                     let id = a.id.as_value();
                     if id < n {
                         dirty[iox::state_bucket(id as u32, buckets)] = true;
                     }
-                })
-                .map_err(|e| IoxError::wait(&ready_name, e))?;
+                });
+            match polled {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(IoxError::wait(&ready_name, e)),
+            }
             // Late joiners: a subscriber created after the last send gets the history only
             // when the publisher updates its connections. Cheap when nothing changed.
             self.params_pub
@@ -442,19 +444,21 @@ impl IoxWorld {
             }
             // Block on the listener itself; the ids it delivers mark their buckets dirty.
             let dirty = &mut self.dirty;
-            let fired = self
-                .ready_listener
-                .timed_wait(
-                    |a| {
-                        let id = a.id.as_value();
-                        if id < n {
-                            dirty[iox::state_bucket(id as u32, buckets)] = true;
-                        }
-                    },
-                    deadline - now,
-                )
-                .map_err(|e| IoxError::wait(&ready_name, e))?
-                > 0;
+            // a signal (SIGSTOP/SIGCONT of this process) interrupts the wait: a spurious
+            // wake-up, not an error
+            let fired = match self.ready_listener.timed_wait(
+                |a| {
+                    let id = a.id.as_value();
+                    if id < n {
+                        dirty[iox::state_bucket(id as u32, buckets)] = true;
+                    }
+                },
+                deadline - now,
+            ) {
+                Ok(n) => n > 0,
+                Err(ListenerWaitError::InterruptSignal) => false,
+                Err(e) => return Err(IoxError::wait(&ready_name, e)),
+            };
             if fired {
                 self.stats.wakeups += 1;
             } else {

@@ -7,7 +7,7 @@ use ringswarm_coordinator::report::AgentEvent;
 use serde::Serialize;
 use std::time::Instant;
 
-/// Re-converged: KL back within this factor of its value before the fault…
+/// Re-converged: KL stays within this factor of the value it settles at…
 pub const RECONVERGED_FACTOR: f64 = 1.1;
 /// …or this much above it, whichever is larger (a converged KL of ~0.01 moves by noise).
 pub const RECONVERGED_SLACK: f64 = 1e-3;
@@ -34,7 +34,8 @@ pub struct FaultEffect {
     pub kl_before: Option<f64>,
     pub kl_peak: Option<f64>,
     pub kl_after: Option<f64>,
-    /// First sample after the peak with KL ≤ max(1.1·kl_before, kl_before + 0.001).
+    /// First sample after the peak from which KL stays ≤ max(1.1·K, K + 0.001), K the KL where
+    /// the fault's window ends (the next fault, or the end of the run).
     pub reconverged_at: Option<f64>,
     /// max |n_i − n_i^exact| after the fault, and the first sample after it where it is 0 again.
     pub mass_err_peak: i64,
@@ -114,7 +115,13 @@ impl FaultLog {
         let coordinator = agents.is_empty();
         e.agents = agents.clone();
         let hits = |n: &Noticed| n.ids.iter().any(|i| agents.binary_search(i).is_ok());
-        if coordinator {
+        let stop_only = steps
+            .iter()
+            .all(|(p, _)| matches!(p.step, Step::StopCoordinator | Step::ContCoordinator));
+        if coordinator && stop_only {
+            // nobody detects a stopped coordinator: the agents hold until it runs again
+            e.detected_as = "held".into();
+        } else if coordinator {
             if let Some(&(t, at)) = self.resumed.iter().find(|(_, at)| *at >= first_at) {
                 e.detected_as = "resumed".into();
                 e.detected_at = Some(t);
@@ -136,13 +143,13 @@ impl FaultLog {
             e.rejoined_at = self
                 .noticed
                 .iter()
-                .filter(|n| {
+                .rev()
+                .find(|n| {
                     n.at >= first_at
                         && matches!(n.event, AgentEvent::Joined | AgentEvent::Rejoined)
                         && hits(n)
                 })
-                .map(|n| n.t)
-                .last();
+                .map(|n| n.t);
         }
         // the KL window: from the fault to the next fault's start (or the end)
         let t0 = first.t;
@@ -170,12 +177,16 @@ impl FaultLog {
             .max_by(|a, b| a.kl.total_cmp(&b.kl));
         e.kl_peak = peak.map(|o| o.kl);
         e.kl_after = series.last().map(|o| o.kl);
-        if let (Some(before), Some(peak)) = (e.kl_before, peak) {
-            let bound = (RECONVERGED_FACTOR * before).max(before + RECONVERGED_SLACK);
-            e.reconverged_at = window
-                .iter()
-                .find(|o| o.t >= peak.t && o.kl <= bound)
-                .map(|o| o.t);
+        // settled: from here on KL stays within 10 % (or 0.001) of where the window ends —
+        // not of the pre-fault value, since a smaller swarm settles higher (a rougher KDE)
+        if let (Some(peak), Some(end)) = (peak, window.last()) {
+            let bound = (RECONVERGED_FACTOR * end.kl).max(end.kl + RECONVERGED_SLACK);
+            let after_peak: Vec<&&Observation> = window.iter().filter(|o| o.t >= peak.t).collect();
+            let last_above = after_peak.iter().rposition(|o| o.kl > bound);
+            e.reconverged_at = match last_above {
+                None => after_peak.first().map(|o| o.t),
+                Some(i) => after_peak.get(i + 1).map(|o| o.t),
+            };
         }
         e.mass_err_peak = window.iter().map(|o| o.mass_err).max().unwrap_or(0);
         let from = e.detected_at.unwrap_or(t0);

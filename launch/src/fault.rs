@@ -468,6 +468,7 @@ pub fn random_specs(n_agents: usize, t_final: f64, count: usize, seed: u64) -> V
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 

@@ -612,7 +612,10 @@ impl<'a> Supervisor<'a> {
                             if let Some(l) = stats {
                                 self.agent_stats.entry(id).or_default().push(l);
                             }
-                            if status != Some(0) && !self.killed.contains(&pid) {
+                            // exit 4: the agent stopped by itself after losing the coordinator
+                            let expected = self.killed.contains(&pid)
+                                || (status == Some(4) && lost_at.is_some());
+                            if status != Some(0) && !expected {
                                 self.agent_failures.push((id, status));
                                 if !self.run_started {
                                     // a missing or crashed agent before the start: no point waiting
@@ -856,6 +859,7 @@ impl<'a> Supervisor<'a> {
                 staleness_ticks_mean: stale_mean_sum / lines.len().max(1) as f64,
                 staleness_ticks_max: stale_max,
                 latency_us: Percentiles::of(&latencies),
+                held_steps: lines.iter().map(|v| v["held"].as_u64().unwrap_or(0)).sum(),
             });
         }
         rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);

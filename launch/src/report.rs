@@ -55,6 +55,9 @@ pub struct FreeStats {
     pub staleness_ticks_max: u64,
     /// World publication → agent use, µs, pooled over agents.
     pub latency_us: Percentiles,
+    /// Steps agents skipped, holding their position, because the world's data was older than
+    /// `runtime.max_staleness` ticks (e.g. while the coordinator was down); Σ over agents.
+    pub held_steps: u64,
 }
 
 /// `summary.json`.
