@@ -33,11 +33,11 @@
 //! `t_final` 0.3–3 for the sector cases):
 //!
 //! - coordinator peak descriptors, S = 1: 437 at N = 50, 1652 at N = 200, 3270 at N = 400, i.e.
-//!   8·N + 3·⌈N/32⌉ + 31 exactly. Per agent: 5 `.connection` files (tick, fields, params,
-//!   the agent's sector subscribers, the agent's state publisher), its state publisher's
-//!   `.data` segment, one `.event_mgmt` and one unix socket (the tick event's listener);
-//!   per `states/<b>` bucket and per sector service 3 (`.dynamic`, `.port_tag`, `.data`).
-//!   S = 2 and S = 3 add exactly 1 and 2 per agent (1856, 2060 at N = 200). The peak is
+//!   8·N + 3·⌈N/32⌉ + 31 exactly. Per agent: one `.connection` file per publisher–subscriber
+//!   pair with that agent (4 + L, so 5 at S = 1), the `.data` segment of its state
+//!   publisher, one `.event_mgmt` and one unix socket (event notification); per `states/<b>`
+//!   bucket and per sector service 3 (`.dynamic`, `.port_tag`, `.data`). S = 2 and S = 3 add
+//!   exactly 1 and 2 per agent (1856, 2060 at N = 200). The peak is
 //!   reached after the lazy connection set-up of the first ticks and held to the end; the
 //!   `resources.coordinator_fds` of `summary.json` is sampled at start and is lower.
 //!   (An earlier build needed ~2.1 per agent; the costs follow the services, re-measure when
@@ -58,7 +58,7 @@
 //!   a moving target at M = 65536 touched 2 chunks of the 2 MiB fields segment (+4.16 MB), so
 //!   the touched data segments are counted as 3 chunks each of fields and sector snapshots.
 //! - memory: an agent's `Private_Dirty` is 3008 kB (`smaps_rollup`), `MemAvailable` dropped
-//!   by 0.30 GB at N = 100 and 1.08 GB at N = 400: 3.3 MB per agent (with page tables and
+//!   by 0.30 GB at N = 100 and 1.08–1.13 GB at N = 400: 3.3 MB per agent (with page tables and
 //!   kernel stacks) + 64 MiB for the coordinator and the launcher.
 //!
 //! Checked against the real failures, by lowering one process's limit with `prlimit --pid`
@@ -76,9 +76,9 @@ use std::path::{Path, PathBuf};
 /// The schema's own cap on `swarm.agents` (validated in `Scenario::validate`): never allow more.
 pub const SCHEMA_MAX_AGENTS: usize = 10_000;
 
-/// Descriptors the coordinator holds per agent besides its sector links: 5 connections minus
-/// the sector one (4), the agent's state `.data`, one `.event_mgmt`, one socket (measured
-/// 8 per agent at S = 1 = 7 + L(1)).
+/// Descriptors the coordinator holds per agent besides its sector links: 4 connections, the
+/// agent's state `.data`, one `.event_mgmt`, one socket (measured 8 per agent at S = 1,
+/// 7 + L(1)).
 pub const COORD_FDS_PER_AGENT: u64 = 7;
 /// Coordinator descriptors per sector link of an agent (one `.connection`).
 pub const COORD_FDS_PER_LINK: u64 = 1;
@@ -158,9 +158,9 @@ pub struct Machine {
     pub shm_free_bytes: u64,
     /// Free inodes of the `/dev/shm` tmpfs.
     pub shm_free_inodes: u64,
-    /// Tasks that can still be created: the tightest of [`Machine::pids_source`].
+    /// Tasks (threads) that can still be created, under the tightest task limit.
     pub pids_available: u64,
-    /// Which task limit gives [`Machine::pids_available`].
+    /// Which task limit that is.
     pub pids_source: &'static str,
     /// `MemAvailable`, or less if a memory cgroup leaves less.
     pub mem_available_bytes: u64,
@@ -438,6 +438,7 @@ impl Machine {
 
 /// Free bytes and inodes of the filesystem at `dir`. A tmpfs mounted without a size (or inode)
 /// limit reports 0 blocks (inodes): that is unlimited, not full.
+#[allow(clippy::unnecessary_cast)] // fsblkcnt_t and c_ulong are 32 bits on some targets
 fn shm_free(dir: &Path) -> (u64, u64) {
     match nix::sys::statvfs::statvfs(dir) {
         Ok(st) => {

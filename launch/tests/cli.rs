@@ -82,6 +82,45 @@ fn run_writes_the_output_contract() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// Bad faults and impossible combinations are bad input too: exit 2, the error names the part,
+/// and nothing was started (no output directory, well under a second).
+#[test]
+fn bad_faults_exit_2_before_anything_starts() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["--fault", "kill:agent=200@1"], "agent id 200"),
+        (&["--fault", "explode:agent=1@1"], "explode"),
+        (&["--fault", "kill:agent=1"], "@"),
+        (&["--fault", "kill:agents=5@9"], "t_final"),
+        (&["--fault", "stop:coordinator@1"], "coordinator"),
+        (&["--fault", "kill:agents=0@1"], "count"),
+        (
+            &["--engine", "inprocess", "--fault", "kill:agent=1@1"],
+            "runtime.engine",
+        ),
+        (&["--set", "runtime.deadline_ms=0"], "runtime.deadline_ms"),
+        (&["--set", "swarm.late_join=100"], "swarm.late_join"),
+        (
+            &["--set", "runtime.coordinator_grace=0"],
+            "runtime.coordinator_grace",
+        ),
+    ];
+    for (args, part) in cases {
+        let out_dir = tmp("badfault");
+        let t0 = std::time::Instant::now();
+        let out = bin()
+            .args(["run", "--quiet", "--out"])
+            .arg(&out_dir)
+            .args(*args)
+            .output()
+            .expect("spawn");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(part), "{args:?}: error does not name {part}: {err}");
+        assert!(!out_dir.exists(), "{args:?}: something was started");
+        assert!(t0.elapsed().as_secs_f64() < 2.0, "{args:?}");
+    }
+}
+
 #[test]
 fn bad_input_exits_2_and_names_the_key() {
     let cases: &[(&[&str], &str)] = &[

@@ -196,7 +196,7 @@ fn run(s: &Scenario, tag: &str, inject: bool) -> (Vec<(u32, f64)>, Vec<AgentOut>
                 Bad::Inf => data[2 * g + g / 2] = f64::INFINITY,
                 Bad::Stale(v) => {
                     data[..g].iter_mut().for_each(|y| *y *= 10.0);
-                    h.version = v;
+                    h.version = 99 + v;
                 }
                 Bad::RandomParams | Bad::ParamsLen => {
                     let (bytes, len) = if bad == Bad::ParamsLen {
