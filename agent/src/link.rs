@@ -88,7 +88,6 @@ pub struct IoxAgent {
     id: u32,
     shape: RunShape,
     newest_tick: Option<Tick>,
-    fields: Option<Arc<MissionFields>>,
     calls: u64,
     stats: LinkStats,
 }
@@ -330,7 +329,6 @@ impl IoxAgent {
             id,
             shape: opened.shape,
             newest_tick: None,
-            fields: None,
             calls: 0,
             stats: LinkStats::default(),
         })
@@ -562,21 +560,21 @@ impl AgentLink for IoxAgent {
         }
     }
 
-    fn read_fields(&mut self, have: Option<u64>) -> Result<Option<Arc<MissionFields>>, IoxError> {
+    /// The newest fields sample received since the last call, whatever its version: each
+    /// sample is handed out once, so a corrupted or stale one is validated (and counted) once,
+    /// by the agent, and never replaces the good one it holds.
+    fn read_fields(&mut self, _have: Option<u64>) -> Result<Option<Arc<MissionFields>>, IoxError> {
         let name = self.ns.service_name(names::FIELDS);
+        let mut newest = None;
         while let Some(s) = self
             .fields_sub
             .receive()
             .map_err(|e| IoxError::receive(&name, e))?
         {
-            self.fields = Some(Arc::new(fields_from(s.user_header(), s.payload())));
+            newest = Some(Arc::new(fields_from(s.user_header(), s.payload())));
             self.stats.fields_received += 1;
         }
-        Ok(self
-            .fields
-            .as_ref()
-            .filter(|f| have.is_none_or(|h| f.version > h))
-            .cloned())
+        Ok(newest)
     }
 
     /// Appends the newest snapshot of each requested sector, in the order requested, if it is

@@ -196,7 +196,6 @@ impl IoxWorld {
         let name = ns.service_name(names::FIELDS);
         let fields_svc = make!(
             node.service_builder(&ns.iox_service_name(names::FIELDS)?)
-
                 .publish_subscribe::<[f64]>()
                 .user_header::<FieldsHeader>()
                 .max_publishers(1 + SLACK)
@@ -217,7 +216,6 @@ impl IoxWorld {
         let name = ns.service_name(names::PARAMS);
         let params_svc = make!(
             node.service_builder(&ns.iox_service_name(names::PARAMS)?)
-
                 .publish_subscribe::<[u8]>()
                 .user_header::<BlobHeader>()
                 .max_publishers(1 + SLACK)
@@ -250,7 +248,6 @@ impl IoxWorld {
             let name = ns.service_name(&what);
             let svc = make!(
                 node.service_builder(&ns.iox_service_name(&what)?)
-
                     .publish_subscribe::<[SectorEntry]>()
                     .user_header::<u64>()
                     .max_publishers(1 + SLACK)
@@ -282,7 +279,6 @@ impl IoxWorld {
             let name = ns.service_name(&what);
             let svc = make!(
                 node.service_builder(&ns.iox_service_name(&what)?)
-
                     .publish_subscribe::<AgentState>()
                     .max_publishers(per_bucket + SLACK)
                     .max_subscribers(1 + SLACK)
@@ -305,7 +301,6 @@ impl IoxWorld {
         let name = ns.service_name(names::READY);
         let ready_ev = make!(
             node.service_builder(&ns.iox_service_name(names::READY)?)
-
                 .event()
                 .max_notifiers(n + SLACK)
                 .max_listeners(1 + SLACK)
@@ -388,11 +383,11 @@ impl IoxWorld {
             // leaves an event that wakes the next wait.
             let dirty = &mut self.dirty;
             let polled = self.ready_listener.try_wait(|a| {
-                    let id = a.id.as_value();
-                    if id < n {
-                        dirty[iox::state_bucket(id as u32, buckets)] = true;
-                    }
-                });
+                let id = a.id.as_value();
+                if id < n {
+                    dirty[iox::state_bucket(id as u32, buckets)] = true;
+                }
+            });
             match polled {
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
                 Err(e) => return Err(IoxError::wait(&ready_name, e)),
@@ -416,9 +411,7 @@ impl IoxWorld {
                     let id = st.id as usize;
                     if id >= n {
                         self.stats.states_bad_id += 1;
-                    } else if state_tick != ringswarm_proto::msg::ANY_TICK
-                        && st.tick < state_tick
-                    {
+                    } else if state_tick != ringswarm_proto::msg::ANY_TICK && st.tick < state_tick {
                         // a straggler catching up, or a (re)joining agent: passed on (its
                         // position is the newest the world has), not counted as an answer
                         self.stats.states_late += 1;

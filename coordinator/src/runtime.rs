@@ -403,7 +403,10 @@ fn remove_dead<W: WorldLink>(
     faults.dead += dead.len() as u64;
     emit(event(coord, AgentEvent::Dead, dead.to_vec(), k));
     let cleaned = link.cleanup_dead().map_err(RuntimeError::Link)?;
-    tracing::info!(tick = k, "agents {dead:?} dead; {cleaned} dead nodes cleaned");
+    tracing::info!(
+        tick = k,
+        "agents {dead:?} dead; {cleaned} dead nodes cleaned"
+    );
     Ok(())
 }
 

@@ -102,6 +102,7 @@ pub fn lockstep(
         ];
         all.extend_from_slice(sets);
         let s = Scenario::from_sources(None, &all)?;
+        crate::preflight::check(&s)?;
         let runs: Vec<RunRecord> = (0..repeats.max(1))
             .map(|r| {
                 // per-run outputs go to a scratch directory; bench.json keeps the figures

@@ -128,7 +128,9 @@ impl FaultLog {
                 e.detection_ms = Some(at.duration_since(first_at).as_secs_f64() * 1e3);
             }
         } else if let Some(n) = self.noticed.iter().find(|n| {
-            n.at >= first_at && matches!(n.event, AgentEvent::Dead | AgentEvent::Straggler) && hits(n)
+            n.at >= first_at
+                && matches!(n.event, AgentEvent::Dead | AgentEvent::Straggler)
+                && hits(n)
         }) {
             e.detected_as = match n.event {
                 AgentEvent::Dead => "dead",
@@ -166,10 +168,7 @@ impl FaultLog {
             .filter(|&t| t > t0)
             .fold(f64::INFINITY, f64::min);
         e.kl_before = series.iter().rev().find(|o| o.t <= t0).map(|o| o.kl);
-        let window: Vec<&Observation> = series
-            .iter()
-            .filter(|o| o.t > t0 && o.t <= next)
-            .collect();
+        let window: Vec<&Observation> = series.iter().filter(|o| o.t > t0 && o.t <= next).collect();
         let peak = window
             .iter()
             .copied()

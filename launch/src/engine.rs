@@ -197,5 +197,6 @@ pub(crate) fn finish(
         timeseries: series,
         rho,
         rho_d,
+        error: None,
     }
 }

@@ -4,8 +4,8 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use ringswarm_launch::engine::run_inprocess;
 use ringswarm_launch::experiment::{self, ExperimentName};
-use ringswarm_launch::output::{default_out_dir, write_run};
 use ringswarm_launch::fault::FaultSpec;
+use ringswarm_launch::output::{default_out_dir, write_run};
 use ringswarm_launch::processes::{run_processes_with, Binaries};
 use ringswarm_launch::report::Progress;
 use ringswarm_proto::scenario::{Engine, Scale, Scenario, SyncMode};
@@ -103,6 +103,8 @@ const EXIT_USAGE: u8 = 2;
 
 fn main() -> ExitCode {
     ringswarm_proto::guard::init_logs();
+    // one stdout pipe and one pidfd per agent: the default soft limit (1024) would cap N
+    ringswarm_proto::guard::raise_fd_limit();
     let cli = Cli::parse();
     let result = match cli.command.unwrap_or(Command::Run(RunArgs::default())) {
         Command::Run(a) => run(a),
@@ -167,7 +169,9 @@ fn run(args: RunArgs) -> Result<()> {
             reason: format!("inprocess: {what} needs --engine processes"),
         };
         if s.runtime.sync == SyncMode::Free {
-            return Err(usage("--sync free (the in-process engine is lock-step by construction)").into());
+            return Err(
+                usage("--sync free (the in-process engine is lock-step by construction)").into(),
+            );
         }
         if !faults.is_empty() {
             return Err(usage("--fault (faults are real signals to real processes)").into());
@@ -189,16 +193,16 @@ fn run(args: RunArgs) -> Result<()> {
     };
     let rec = match s.runtime.engine {
         Engine::Inprocess => run_inprocess(&s, &mut on_progress)?,
-        Engine::Processes => run_processes_with(
-            &s,
-            &out,
-            &Binaries::locate()?,
-            &faults,
-            &mut on_progress,
-        )?,
+        Engine::Processes => {
+            run_processes_with(&s, &out, &Binaries::locate()?, &faults, &mut on_progress)?
+        }
     };
     pb.finish_and_clear();
     write_run(&out, &rec, s.runtime.grid).with_context(|| format!("writing {}", out.display()))?;
+    if let Some(e) = &rec.error {
+        // what was measured is written; the run still failed
+        anyhow::bail!("{e} (partial results in {})", out.display());
+    }
     let sm = &rec.summary;
     for f in &sm.faults {
         let e = &f.effect;

@@ -84,7 +84,6 @@ impl Binaries {
     }
 }
 
-
 /// Runs the scenario as processes; `out` receives `scenario.toml`.
 pub fn run_processes(
     s: &Scenario,
@@ -121,8 +120,10 @@ pub fn run_processes_with(
     let result = rt.block_on(async {
         let mut sup = Supervisor::new(s, &ns, out, bins, plan, progress)?;
         let r = sup.run().await;
-        // whatever happened, no child outlives the run
+        // whatever happened, no child outlives the run, and none is still running when the
+        // run's files are removed (it could create more)
         sup.kill_all();
+        sup.reap(Duration::from_secs(2)).await;
         let rec = r?;
         Ok::<_, anyhow::Error>(sup.record(rec, faults))
     });
@@ -141,8 +142,14 @@ pub fn run_processes_with(
 }
 
 enum Event {
-    Line { epoch: u32, line: String },
-    CoordinatorExit { epoch: u32, status: Option<i32> },
+    Line {
+        epoch: u32,
+        line: String,
+    },
+    CoordinatorExit {
+        epoch: u32,
+        status: Option<i32>,
+    },
     Agent {
         id: u32,
         pid: u32,
@@ -155,6 +162,8 @@ enum Event {
 struct Ended {
     final_report: Option<Report>,
     note: Option<String>,
+    /// The coordinator failed on its own (not by a fault, not Ctrl-C).
+    failed: bool,
 }
 
 /// One running coordinator incarnation.
@@ -343,7 +352,8 @@ impl<'a> Supervisor<'a> {
             }
         }
         if self.s.runtime.sync == SyncMode::Free {
-            cmd.arg("--free-rate").arg(self.s.runtime.rate_hz.to_string());
+            cmd.arg("--free-rate")
+                .arg(self.s.runtime.rate_hz.to_string());
         }
         let mut child = cmd
             .env(PARENT_ENV, &self.me)
@@ -391,6 +401,30 @@ impl<'a> Supervisor<'a> {
     fn signal_all(&self, sig: Signal) {
         self.signal_coordinator(sig);
         self.signal_agents(sig);
+    }
+
+    /// Agent process `pid` (id `id`) exited, saying `stats` last.
+    fn reaped(&mut self, id: u32, pid: u32, stats: Option<String>) {
+        self.running = self.running.saturating_sub(1);
+        if self.agents.get(&id) == Some(&pid) {
+            self.agents.remove(&id);
+        }
+        if let Some(l) = stats {
+            self.agent_stats.entry(id).or_default().push(l);
+        }
+    }
+
+    /// Waits (up to `limit`) until every child was reaped; keeps their last lines.
+    async fn reap(&mut self, limit: Duration) {
+        let until = Instant::now() + limit;
+        while (self.running > 0 || self.coordinator.is_some()) && Instant::now() < until {
+            match tokio::time::timeout_at(until.into(), self.rx.recv()).await {
+                Ok(Some(Event::Agent { id, pid, stats, .. })) => self.reaped(id, pid, stats),
+                Ok(Some(Event::CoordinatorExit { .. })) => self.coordinator = None,
+                Ok(Some(Event::Line { .. })) => {}
+                _ => break,
+            }
+        }
     }
 
     /// Last resort, on every exit path: SIGKILL to every child not reaped yet (reaped ones
@@ -520,6 +554,7 @@ impl<'a> Supervisor<'a> {
         self.spawn_coordinator(false)?;
         let mut final_report: Option<Report> = None;
         let mut note = None;
+        let mut failed = false;
         let mut agents_started = false;
         let mut interrupts = 0;
         let mut terminate =
@@ -589,6 +624,7 @@ impl<'a> Supervisor<'a> {
                                 self.coordinator = None;
                                 if final_report.is_none() && !self.respawn_pending() {
                                     let on_purpose = pid.is_some_and(|p| self.killed.contains(&p));
+                                    failed |= !on_purpose && interrupts == 0;
                                     let why = if on_purpose { "killed by a fault" } else { "exited" };
                                     note = Some(format!(
                                         "the coordinator {why} (status {status:?}) at tick {} without a final report; agents held and stopped by themselves",
@@ -605,13 +641,7 @@ impl<'a> Supervisor<'a> {
                             }
                         }
                         Event::Agent { id, pid, status, stats } => {
-                            self.running = self.running.saturating_sub(1);
-                            if self.agents.get(&id) == Some(&pid) {
-                                self.agents.remove(&id);
-                            }
-                            if let Some(l) = stats {
-                                self.agent_stats.entry(id).or_default().push(l);
-                            }
+                            self.reaped(id, pid, stats);
                             // exit 4: the agent stopped by itself after losing the coordinator
                             let expected = self.killed.contains(&pid)
                                 || (status == Some(4) && lost_at.is_some());
@@ -679,7 +709,11 @@ impl<'a> Supervisor<'a> {
                 }
             }
         }
-        Ok(Ended { final_report, note })
+        Ok(Ended {
+            final_report,
+            note,
+            failed,
+        })
     }
 
     /// Staged stop: whoever is still here gets SIGTERM, then SIGKILL; their last lines are
@@ -690,15 +724,7 @@ impl<'a> Supervisor<'a> {
         let until = Instant::now() + GRACE;
         while self.running > 0 && Instant::now() < until {
             match tokio::time::timeout_at(until.into(), self.rx.recv()).await {
-                Ok(Some(Event::Agent { id, pid, stats, .. })) => {
-                    self.running = self.running.saturating_sub(1);
-                    if self.agents.get(&id) == Some(&pid) {
-                        self.agents.remove(&id);
-                    }
-                    if let Some(l) = stats {
-                        self.agent_stats.entry(id).or_default().push(l);
-                    }
-                }
+                Ok(Some(Event::Agent { id, pid, stats, .. })) => self.reaped(id, pid, stats),
                 Ok(Some(_)) => {}
                 _ => break,
             }
@@ -707,14 +733,7 @@ impl<'a> Supervisor<'a> {
         tokio::time::sleep(Duration::from_millis(100)).await;
         while let Ok(ev) = self.rx.try_recv() {
             match ev {
-                Event::Agent { id, pid, stats, .. } => {
-                    if self.agents.get(&id) == Some(&pid) {
-                        self.agents.remove(&id);
-                    }
-                    if let Some(l) = stats {
-                        self.agent_stats.entry(id).or_default().push(l);
-                    }
-                }
+                Event::Agent { id, pid, stats, .. } => self.reaped(id, pid, stats),
                 Event::CoordinatorExit { .. } => self.coordinator = None,
                 Event::Line { .. } => {}
             }
@@ -840,6 +859,9 @@ impl<'a> Supervisor<'a> {
             }
         };
         rec.summary.complete = complete;
+        if ended.failed {
+            rec.error = ended.note.clone();
+        }
         rec.summary.note = ended.note;
         rec.summary.run_id = self.ns.run().to_string();
         rec.summary.startup_s = self.startup_s;
@@ -874,7 +896,10 @@ impl<'a> Supervisor<'a> {
             })
             .collect();
         if !self.agent_failures.is_empty() {
-            tracing::warn!("agents that did not exit cleanly: {:?}", self.agent_failures);
+            tracing::warn!(
+                "agents that did not exit cleanly: {:?}",
+                self.agent_failures
+            );
         }
         tracing::info!("start-up {:.2} s", self.startup_s);
         rec
@@ -903,7 +928,10 @@ fn density_of(s: &Scenario, positions: &[(u32, f64)], k: u64) -> (Vec<f64>, Vec<
         }
     }
     c.observe(k);
-    let rho_d = c.mission_state().map(|m| m.rho_d.clone()).unwrap_or_default();
+    let rho_d = c
+        .mission_state()
+        .map(|m| m.rho_d.clone())
+        .unwrap_or_default();
     (c.density(), rho_d)
 }
 

@@ -118,6 +118,9 @@ pub struct RunRecord {
     /// Final KDE and target on the grid.
     pub rho: Vec<f64>,
     pub rho_d: Vec<f64>,
+    /// Set when the run failed (e.g. the coordinator crashed, not by a fault): the record
+    /// holds what was measured and the CLI exits non-zero after writing it.
+    pub error: Option<String>,
 }
 
 /// Progress shown while a run goes.

@@ -115,7 +115,10 @@ fn bad_faults_exit_2_before_anything_starts() {
             .expect("spawn");
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.contains(part), "{args:?}: error does not name {part}: {err}");
+        assert!(
+            err.contains(part),
+            "{args:?}: error does not name {part}: {err}"
+        );
         assert!(!out_dir.exists(), "{args:?}: something was started");
         assert!(t0.elapsed().as_secs_f64() < 2.0, "{args:?}");
     }

@@ -15,7 +15,6 @@ fn prlimit() -> Option<PathBuf> {
 }
 
 #[test]
-#[ignore = "needs preflight::check wired into main"]
 fn too_many_agents_for_the_fd_limit_exit_2_and_nothing_starts() {
     let Some(prlimit) = prlimit() else {
         eprintln!("skipped: no prlimit(1) on the PATH");

@@ -125,7 +125,7 @@ pub enum FieldError {
     GridSize { got: usize, expected: usize },
     #[error("mission fields: non-finite value in {field} at index {index}")]
     NonFinite { field: &'static str, index: usize },
-    #[error("mission fields: version {got} is older than the applied {applied}")]
+    #[error("mission fields: stale version {got}, not newer than the applied {applied}")]
     Stale { got: u64, applied: u64 },
     #[error("mission fields: cut x_c = {0} outside [-pi, pi)")]
     Cut(f64),
@@ -133,10 +133,10 @@ pub enum FieldError {
 
 impl MissionFields {
     /// Accepts a sample only if every array has the grid's size, all values are finite and the
-    /// version is not older than the one already applied.
+    /// version is newer than the one already applied (an equal version is a duplicate or a forgery).
     pub fn validate(&self, grid: usize, applied_version: Option<u64>) -> Result<(), FieldError> {
         if let Some(a) = applied_version {
-            if self.version < a {
+            if self.version <= a {
                 return Err(FieldError::Stale {
                     got: self.version,
                     applied: a,

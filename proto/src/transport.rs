@@ -17,7 +17,10 @@ pub trait AgentLink {
         after: Option<u64>,
         timeout: Duration,
     ) -> Result<Option<Tick>, Self::Error>;
-    /// The newest mission fields, if their version is newer than `have`.
+    /// Mission fields to consider: the newest sample received since the last call whatever its
+    /// version (iceoryx2: each sample once, so the caller's validation counts a stale or
+    /// corrupted one once), or, for a transport that only holds the current fields (the
+    /// in-memory bus), those if newer than `have`.
     fn read_fields(&mut self, have: Option<u64>)
         -> Result<Option<Arc<MissionFields>>, Self::Error>;
     /// Appends the current snapshot of each listed sector to `out`.

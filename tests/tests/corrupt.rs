@@ -22,33 +22,27 @@ use std::time::{Duration, Instant};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Bad {
-    /// Header says `grid`, the payload is one value short of 4·grid.
     ShortPayload,
-    /// Header and payload agree on grid/2, the run's grid is `grid`.
     WrongGrid,
-    /// A NaN in V^d.
     Nan,
-    /// +inf in P^d.
     Inf,
-    /// Finite but wrong values (V^d × 10) under an old version: applied, it would move agents.
     Stale(u64),
-    /// Random bytes as the parameter blob.
     RandomParams,
-    /// The good blob, but its header claims one byte more.
     ParamsLen,
 }
 
-/// (tick, corruption). Field samples carry versions 2, 3, … (newer than the coordinator's 1)
-/// unless stale. Injection starts at tick 20: every agent has applied version 1 by then.
+/// (tick, corruption), sent before that tick. Field samples are a copy of the coordinator's
+/// (version 1) with versions 2, 3, … unless stale; injection starts at tick 20, when every agent
+/// has applied version 1.
 const PLAN: [(u64, Bad); 8] = [
-    (20, Bad::ShortPayload),
-    (40, Bad::WrongGrid),
-    (60, Bad::Nan),
-    (80, Bad::Inf),
-    (100, Bad::Stale(1)),
-    (120, Bad::Stale(0)),
-    (140, Bad::RandomParams),
-    (160, Bad::ParamsLen),
+    (20, Bad::ShortPayload),  // header grid M, payload 4M − 1 values
+    (40, Bad::WrongGrid),     // header and payload agree on M/2, the run's grid is M
+    (60, Bad::Nan),           // a NaN in V^d
+    (80, Bad::Inf),           // +inf in P^d
+    (100, Bad::Stale(1)),     // V^d × 10 (finite: applied, it would move the agents), old version
+    (120, Bad::Stale(0)),     // the same, version 0
+    (140, Bad::RandomParams), // 200 bytes that do not decode
+    (160, Bad::ParamsLen),    // the good blob, its header claiming one byte more
 ];
 
 fn run_id(tag: &str) -> String {
@@ -142,21 +136,14 @@ fn run(s: &Scenario, tag: &str, inject: bool) -> (Vec<(u32, f64)>, Vec<AgentOut>
         let (xs, ranks) = initial_layout(s);
         for i in 0..n {
             let log = std::fs::File::create(tmp.join(format!("{i}.log"))).expect("log file");
+            let args = format!(
+                "--id {i} --run {} --agents {n} --x0 {:e} --rank {}",
+                ns.run(),
+                xs[i],
+                ranks[i]
+            );
             let child = Command::new(&bins.agent)
-                .args([
-                    "--id",
-                    &i.to_string(),
-                    "--run",
-                    ns.run(),
-                    "--agents",
-                    &n.to_string(),
-                ])
-                .args([
-                    "--x0",
-                    &format!("{:e}", xs[i]),
-                    "--rank",
-                    &ranks[i].to_string(),
-                ])
+                .args(args.split(' '))
                 .env(PARENT_ENV, std::process::id().to_string())
                 .env("RINGSWARM_LOG", "warn")
                 .process_group(0)
@@ -196,20 +183,14 @@ fn run(s: &Scenario, tag: &str, inject: bool) -> (Vec<(u32, f64)>, Vec<AgentOut>
                 Bad::Inf => data[2 * g + g / 2] = f64::INFINITY,
                 Bad::Stale(v) => {
                     data[..g].iter_mut().for_each(|y| *y *= 10.0);
-                    h.version = 99 + v;
+                    h.version = v;
                 }
                 Bad::RandomParams | Bad::ParamsLen => {
                     let (bytes, len) = if bad == Bad::ParamsLen {
                         (blob.clone(), blob.len() as u64 + 1)
                     } else {
-                        let mut r = 0x9e37_79b9_7f4a_7c15_u64;
-                        let b: Vec<u8> = (0..200)
-                            .map(|_| {
-                                r ^= r << 13;
-                                r ^= r >> 7;
-                                r ^= r << 17;
-                                r as u8
-                            })
+                        let b: Vec<u8> = (0..200u32)
+                            .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
                             .collect();
                         assert!(
                             codec::decode::<MissionParams>(&b).is_err(),
@@ -268,15 +249,10 @@ fn run(s: &Scenario, tag: &str, inject: bool) -> (Vec<(u32, f64)>, Vec<AgentOut>
         assert!(out.status.success(), "agent {i}: {:?}\n{log}", out.status);
         let line = String::from_utf8_lossy(&out.stdout);
         let v: serde_json::Value = serde_json::from_str(line.trim()).expect("agent JSON line");
-        let num = |k: &str| {
-            v[k].as_u64()
-                .unwrap_or_else(|| panic!("agent {i}: {k} in {v}"))
-        };
-        assert_eq!(v["agent"].as_u64(), Some(i as u64));
+        let num = |k: &str| v[k].as_u64().expect(k);
+        assert_eq!(num("agent"), i as u64);
         agents.push(AgentOut {
-            x: v["x"]
-                .as_f64()
-                .unwrap_or_else(|| panic!("agent {i}: x in {v}")),
+            x: v["x"].as_f64().expect("x"),
             ticks: num("ticks"),
             fields_rejected: num("fields_rejected"),
             params_rejected: num("params_rejected"),
@@ -285,50 +261,31 @@ fn run(s: &Scenario, tag: &str, inject: bool) -> (Vec<(u32, f64)>, Vec<AgentOut>
     }
     let _ = std::fs::remove_dir_all(&tmp);
     drop(guard);
-    assert!(
-        ns.leftovers().is_empty(),
-        "left in /dev/shm: {:?}",
-        ns.leftovers()
-    );
+    let left = ns.leftovers();
+    assert!(left.is_empty(), "left in /dev/shm: {left:?}");
     (finals.expect("final report"), agents)
 }
 
-/// `fields_rejected` as the agent counts it today (agent/src/link.rs `read_fields`,
-/// agent/src/agent.rs `serve_tick`): the link keeps the newest sample and hands it back on every
-/// tick while its version is newer than the applied one, and the agent validates (and counts)
-/// it again each tick; a sample not newer than the applied version (stale) is dropped by the
-/// link before validation, uncounted, and ends the re-counting of the bad one before it. In
-/// lock-step every agent serves every tick and reads the sample sent at the mark before it, so
-/// this is exact: 4 bad samples × 20 ticks each = 80. (Counted once per sample, stale included,
-/// it would be 6.)
-fn expected_fields_rejected(steps: u64) -> u64 {
-    let mut newest_is_bad = false;
-    (0..steps)
-        .map(|k| {
-            match PLAN.iter().find(|p| p.0 == k).map(|p| p.1) {
-                Some(Bad::Stale(_)) => newest_is_bad = false,
-                Some(Bad::RandomParams | Bad::ParamsLen) | None => {}
-                Some(_) => newest_is_bad = true,
-            }
-            newest_is_bad as u64
-        })
-        .sum()
+/// `fields_rejected` as the agent counts it: the link hands each received sample out once and
+/// the agent validates it once, so every bad field sample of the plan counts once — the stale
+/// ones (version not newer than the applied one) included.
+fn expected_fields_rejected() -> u64 {
+    PLAN.iter()
+        .filter(|p| !matches!(p.1, Bad::RandomParams | Bad::ParamsLen))
+        .count() as u64
 }
 
 #[test]
 fn corrupted_fields_and_params_are_counted_and_never_applied() {
     let started = Instant::now();
-    let sets = [
-        "swarm.agents=4".to_string(),
-        "plant.t_final=0.3".to_string(),
-    ];
+    let sets = ["swarm.agents=4", "plant.t_final=0.3"].map(String::from);
     let s = Scenario::from_sources(None, &sets).expect("scenario");
     let steps = (s.plant.t_final / s.plant.dt).round() as u64;
     assert!(PLAN.iter().all(|p| p.0 < steps));
     let (clean_final, clean) = run(&s, "c", false);
     let (bad_final, bad) = run(&s, "b", true);
-    let want = expected_fields_rejected(steps);
-    assert_eq!(want, 80);
+    let want = expected_fields_rejected();
+    assert_eq!(want, 6);
     for (i, (c, b)) in clean.iter().zip(&bad).enumerate() {
         eprintln!(
             "agent {i}: clean rejected {}/{}, corrupt run rejected fields {} params {}, ticks {}, \
@@ -348,41 +305,34 @@ fn corrupted_fields_and_params_are_counted_and_never_applied() {
         assert_eq!((c.ticks, b.ticks), (steps, steps), "agent {i}");
         assert_eq!(b.fields_rejected, want, "agent {i}\n{}", b.log);
         // the random blob and the blob whose header disagrees, once each
-        assert_eq!(b.params_rejected, 2, "agent {i}\n{}", b.log);
-        // each rejected for its own reason: grid size (short payload, wrong grid: 20 ticks
-        // each), non-finite (NaN, inf); never the cut or anything else
-        let count = |needle: &str| b.log.matches(needle).count() as u64;
-        assert_eq!(
-            count("rejected mission fields"),
-            want,
-            "agent {i}\n{}",
-            b.log
-        );
-        assert_eq!(count("grid size"), 40, "agent {i}\n{}", b.log);
-        assert_eq!(count("non-finite value in vd"), 20, "agent {i}\n{}", b.log);
-        assert_eq!(count("non-finite value in pd"), 20, "agent {i}\n{}", b.log);
-        assert_eq!(count("rejected a mission-parameter blob"), 2, "agent {i}");
-        assert_eq!(
-            count("header says"),
-            1,
-            "agent {i}: the length check\n{}",
-            b.log
-        );
+        assert_eq!(b.params_rejected, 2, "agent {i}");
+        // each rejected once, for its own reason (agents log every rejection): grid size for
+        // the short payload and the wrong grid, non-finite for NaN and inf, stale for two
+        let reasons = [
+            ("rejected mission fields", want),
+            ("grid size", 2),
+            ("non-finite value in vd", 1),
+            ("non-finite value in pd", 1),
+            ("stale", 2),
+            ("rejected a mission-parameter blob", 2),
+            ("header says", 1),
+        ];
+        for (needle, n) in reasons {
+            let got = b.log.matches(needle).count() as u64;
+            assert_eq!(got, n, "agent {i}: {needle:?}\n{}", b.log);
+        }
         // nothing corrupted was applied: the corrupt run ends where the clean one ends
         assert!((c.x - b.x).abs() <= 1e-12, "agent {i}: {} vs {}", c.x, b.x);
     }
+    // the runs did move the agents, so equal positions mean something
+    let (x0, _) = initial_layout(&s);
+    assert!(clean.iter().zip(&x0).all(|(c, x)| (c.x - x).abs() > 1e-3));
     assert_eq!(clean_final.len(), s.swarm.agents);
     assert_eq!(bad_final.len(), s.swarm.agents);
-    for ((ia, xa), (ib, xb)) in clean_final.iter().zip(&bad_final) {
+    for (((ia, xa), (ib, xb)), c) in clean_final.iter().zip(&bad_final).zip(&clean) {
         assert_eq!(ia, ib);
-        assert!(
-            (xa - xb).abs() <= 1e-12,
-            "coordinator, agent {ia}: {xa} vs {xb}"
-        );
-        assert!(
-            (xa - clean[*ia as usize].x).abs() <= 1e-12,
-            "agent {ia} vs coordinator"
-        );
+        assert!((xa - xb).abs() <= 1e-12, "coordinator, {ia}: {xa} vs {xb}");
+        assert!((xa - c.x).abs() <= 1e-12, "coordinator vs agent {ia}");
     }
     eprintln!("wall {:.2} s", started.elapsed().as_secs_f64());
 }

@@ -80,12 +80,23 @@ fn agent_death_is_detected_rescaled_and_survivors_reconverge() {
     assert_eq!(sm.agents_live, 32);
     assert_eq!(sm.final_positions.len(), 32);
     for o in &rec.timeseries {
-        assert_eq!(o.n_live, if o.t <= 2.0 + 1e-9 { 40 } else { 32 }, "t={}", o.t);
+        assert_eq!(
+            o.n_live,
+            if o.t <= 2.0 + 1e-9 { 40 } else { 32 },
+            "t={}",
+            o.t
+        );
     }
     let s32 = scenario(&["swarm.agents=32", "plant.t_final=4"]);
-    let clean = run_inprocess(&s32, &mut |_| {}).expect("clean").summary.final_kl;
+    let clean = run_inprocess(&s32, &mut |_| {})
+        .expect("clean")
+        .summary
+        .final_kl;
     let after = sm.final_kl;
-    assert!(after < 1.2 * clean, "KL {after} vs a clean 32-agent swarm {clean}");
+    assert!(
+        after < 1.2 * clean,
+        "KL {after} vs a clean 32-agent swarm {clean}"
+    );
     assert!(f.effect.kl_peak.expect("peak") > f.effect.kl_before.expect("before"));
     assert!(f.effect.reconverged_at.is_some());
     assert!(f.effect.mass_repaired_at.is_some(), "{:?}", f.effect);
@@ -184,10 +195,21 @@ fn coordinator_lost_agents_stop_by_themselves_and_results_are_kept() {
         let rec = run(&s, &["kill:coordinator@0.5"], &format!("coord-lost-{sync}"));
         let sm = &rec.summary;
         assert!(!sm.complete, "{sync}");
-        assert!(sm.note.as_deref().unwrap_or("").contains("coordinator"), "{sync}");
+        assert!(
+            sm.note.as_deref().unwrap_or("").contains("coordinator"),
+            "{sync}"
+        );
         // within the grace (1 s) + the launcher's own grace (2 s) + start-up
-        assert!(t0.elapsed().as_secs_f64() < 8.0, "{sync}: {:?}", t0.elapsed());
-        assert_eq!(sm.final_positions.len(), 10, "{sync}: positions from the agents");
+        assert!(
+            t0.elapsed().as_secs_f64() < 8.0,
+            "{sync}: {:?}",
+            t0.elapsed()
+        );
+        assert_eq!(
+            sm.final_positions.len(),
+            10,
+            "{sync}: positions from the agents"
+        );
         assert!(!rec.rho.is_empty() && rec.rho.iter().all(|r| r.is_finite()));
         let last = rec.timeseries.last().expect("series").t;
         assert!(close(last, 0.5, 0.11), "{sync}: last sample at {last}");

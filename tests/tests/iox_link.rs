@@ -98,7 +98,7 @@ fn run_over_iox(s: &Scenario, ns: &RunNamespace) -> IoxRun {
                 }
                 tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
             }
-            assert!(link.dead_agents().expect("list").is_empty());
+            assert!(ns.agent_liveness().expect("list").dead.is_empty());
             let out = coord.prepare_tick(steps);
             let mut stop = out.tick;
             stop.stop = 1;
@@ -317,12 +317,14 @@ fn a_killed_agent_is_reported_dead_and_cleaned() {
         .expect("collect");
     assert_eq!(buf.len(), 1, "the helper agent never announced itself");
     assert_eq!(world.connected_agents(), 1);
-    assert!(world.dead_agents().expect("list").is_empty());
+    let live = ns.agent_liveness().expect("list");
+    assert_eq!((live.alive.as_slice(), live.dead.len()), (&[1][..], 0));
     child.kill().expect("SIGKILL");
     child.wait().expect("reap");
-    assert_eq!(world.dead_agents().expect("list"), vec![1]);
+    let live = ns.agent_liveness().expect("list");
+    assert_eq!((live.alive.len(), live.dead.as_slice()), (0, &[1][..]));
     assert_eq!(world.cleanup_dead().expect("cleanup"), 1);
-    assert!(world.dead_agents().expect("list").is_empty());
+    assert!(ns.agent_liveness().expect("list").dead.is_empty());
     assert_eq!(
         world.connected_agents(),
         0,

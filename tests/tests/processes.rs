@@ -45,7 +45,12 @@ fn processes_mentioning(needle: &str) -> Vec<u32> {
 
 #[test]
 fn processes_equal_inprocess_to_1e_9() {
-    let s = scenario(&["swarm.agents=30", "plant.t_final=1"]);
+    // a generous deadline: equality holds as long as no agent straggles on a loaded machine
+    let s = scenario(&[
+        "swarm.agents=30",
+        "plant.t_final=1",
+        "runtime.deadline_ms=10000",
+    ]);
     let a = processes(&s, "equiv");
     let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
     assert!(a.summary.complete);
@@ -316,7 +321,7 @@ fn children_die_with_a_sigkilled_launcher() {
 #[test]
 #[ignore]
 fn default_scenario_processes_equal_inprocess() {
-    let s = scenario(&[]);
+    let s = scenario(&["runtime.deadline_ms=10000"]);
     let a = processes(&s, "equiv-default");
     let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
     let worst = a

@@ -144,7 +144,10 @@ fn run(a: Args) -> Result<()> {
     let mut mark = |tick: u64, _t: f64| {
         if let Some(rx) = &go {
             if let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(wait) {
-                tracing::warn!(tick, "no go-ahead from the launcher within {wait:?}; going on");
+                tracing::warn!(
+                    tick,
+                    "no go-ahead from the launcher within {wait:?}; going on"
+                );
             }
         }
     };
