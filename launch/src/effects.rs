@@ -64,7 +64,7 @@ pub struct FaultLog {
 
 impl FaultLog {
     pub fn applied(&mut self, p: Planned) {
-        tracing::info!("fault: t={:.3} {}", p.t, p.step);
+        tracing::warn!("fault: t={:.3} {}", p.t, p.step);
         self.applied.push((p, Instant::now()));
     }
 

@@ -599,7 +599,7 @@ impl<'a> Supervisor<'a> {
                                     self.go_ahead().await;
                                 }
                                 Ok(Report::Agents { event, ids, t, n_live, .. }) => {
-                                    tracing::info!("coordinator: agents {ids:?} {event:?} at t={t:.3}, {n_live} live");
+                                    tracing::warn!("coordinator: agents {ids:?} {event:?} at t={t:.3}, {n_live} live");
                                     self.log.noticed(Noticed { event, ids, t, n_live, at: Instant::now() });
                                 }
                                 Ok(Report::Resumed { tick, t, agents }) => {

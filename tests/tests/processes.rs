@@ -285,6 +285,65 @@ fn ctrl_c_stops_cleanly_and_keeps_partial_results() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// A coordinator that dies on its own (SIGKILL from outside, not a `--fault`): the agents hold
+/// and stop by themselves after `runtime.coordinator_grace`, the launcher writes what was
+/// measured (`complete: false`, a note) and exits non-zero.
+#[test]
+fn a_crashed_coordinator_keeps_partial_results_and_fails_the_run() {
+    let out = out_dir("coordcrash");
+    let mut child = launcher(
+        &[
+            "--agents",
+            "8",
+            "--set",
+            "plant.t_final=1000",
+            "--set",
+            "runtime.coordinator_grace=1",
+        ],
+        &out,
+    );
+    let pid = child.id();
+    assert!(
+        wait_for(|| children_of(pid).len() >= 9, 20.0),
+        "children never started"
+    );
+    std::thread::sleep(std::time::Duration::from_millis(700));
+    let coord = children_of(pid)
+        .into_iter()
+        .find(|&p| {
+            std::fs::read(format!("/proc/{p}/cmdline"))
+                .map(|c| String::from_utf8_lossy(&c).contains("ringswarm-coordinator"))
+                .unwrap_or(false)
+        })
+        .expect("coordinator");
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(coord as i32),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("SIGKILL");
+    let t0 = std::time::Instant::now();
+    let status = child.wait().expect("wait");
+    assert_eq!(status.code(), Some(1), "{status}");
+    // the agents' grace (1 s) plus the launcher's
+    assert!(t0.elapsed().as_secs_f64() < 6.0, "{:?}", t0.elapsed());
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("summary.json")).expect("summary written"),
+    )
+    .expect("json");
+    assert_eq!(s["complete"], false);
+    assert!(
+        s["note"].as_str().unwrap_or("").contains("coordinator"),
+        "{s}"
+    );
+    assert_eq!(s["final_positions"].as_array().map(Vec::len), Some(8));
+    assert!(out.join("timeseries.csv").exists() && out.join("kl.png").exists());
+    assert!(children_of(pid).is_empty());
+    let run = s["run_id"].as_str().unwrap_or_default().to_string();
+    let ns = ringswarm_proto::iox::RunNamespace::new(&run).expect("ns");
+    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 #[test]
 fn children_die_with_a_sigkilled_launcher() {
     let out = out_dir("orphans");
@@ -297,8 +356,8 @@ fn children_die_with_a_sigkilled_launcher() {
     child.kill().expect("SIGKILL launcher");
     let _ = child.wait();
     assert!(
-        wait_for(|| children_of(pid).is_empty(), 1.5),
-        "orphans left: {:?}",
+        wait_for(|| children_of(pid).is_empty(), 1.0),
+        "orphans left after 1 s: {:?}",
         children_of(pid)
     );
     // the next run's janitor removes the dead run's iceoryx2 files
