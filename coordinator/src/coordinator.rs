@@ -53,6 +53,9 @@ pub struct Observation {
     pub min_gap: f64,
     /// max_i |n_i − n_i^exact| over live agents.
     pub mass_err: i64,
+    /// The same, maximum over every tick since the previous sample (what the relay repaired
+    /// between two samples, e.g. after agents died or joined).
+    pub mass_err_window: i64,
     pub n_live: u32,
 }
 
@@ -74,6 +77,8 @@ pub struct Coordinator {
     /// Exact mass coordinates at the last prepared tick, by id (−1: not live).
     exact: Vec<i64>,
     exact_tick: u64,
+    /// max of [`Coordinator::record_mass_error`] since the last [`Coordinator::observe`].
+    mass_err_window: i64,
 }
 
 impl Coordinator {
@@ -96,6 +101,7 @@ impl Coordinator {
             published_version: 0,
             exact: vec![-1; n],
             exact_tick: 0,
+            mass_err_window: 0,
         }
     }
 
@@ -289,6 +295,13 @@ impl Coordinator {
             .unwrap_or(0)
     }
 
+    /// [`Coordinator::mass_error`] of this tick, kept for the next sample's window maximum.
+    pub fn record_mass_error(&mut self) -> i64 {
+        let e = self.mass_error();
+        self.mass_err_window = self.mass_err_window.max(e);
+        e
+    }
+
     /// Monitor sample from the latest states (call after the agents answered tick−1).
     pub fn observe(&mut self, tick: u64) -> Observation {
         let t = tick as f64 * self.scenario.plant.dt;
@@ -309,12 +322,14 @@ impl Coordinator {
             .map(|(s, &e)| (s.mass - e).abs())
             .max()
             .unwrap_or(0);
+        let mass_err_window = std::mem::take(&mut self.mass_err_window).max(mass_err);
         Observation {
             tick,
             t,
             kl,
             min_gap: monitor::min_gap(&xs),
             mass_err,
+            mass_err_window,
             n_live,
         }
     }

@@ -15,6 +15,9 @@ pub enum Report {
         kl: f64,
         min_gap: f64,
         mass_err: i64,
+        /// max per-tick mass-coordinate error since the previous sample
+        #[serde(default)]
+        mass_err_window: i64,
         n_live: u32,
     },
     /// Tick `tick` is about to be published; the launcher may inject faults now (lock-step
@@ -56,6 +59,9 @@ pub enum AgentEvent {
     Dead,
     /// Missing at the deadline but alive (e.g. SIGSTOPped): their last state is reused.
     Straggler,
+    /// Missing at the deadline, and a new process for the same id is alive (restarted): waited
+    /// for like a straggler until it joins.
+    Restarted,
     /// Stragglers that answered a tick again.
     Rejoined,
     /// First sample of a late joiner or a restarted agent: live again.

@@ -149,7 +149,7 @@ pub fn run<W: WorldLink>(
         link.publish_tick(&tick, out.sectors)
             .map_err(RuntimeError::Link)?;
         if free {
-            mass_err_max = mass_err_max.max(coord.mass_error());
+            mass_err_max = mass_err_max.max(coord.record_mass_error());
             tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
             k += 1;
             continue;
@@ -170,7 +170,7 @@ pub fn run<W: WorldLink>(
             &mut buf,
             emit,
         )?;
-        mass_err_max = mass_err_max.max(coord.mass_error());
+        mass_err_max = mass_err_max.max(coord.record_mass_error());
         tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         k += 1;
     }
@@ -338,7 +338,7 @@ fn collect_tick<W: WorldLink>(
             .copied()
             .filter(|&i| !answered[i as usize])
             .collect();
-        let dead = dead_among(link, &missing)?;
+        let (dead, restarted) = dead_among(link, &missing)?;
         let slow = (missing.len() - dead.len()) as f64 > SLOW_FRACTION * expected.len() as f64;
         rounds += 1;
         if slow && dead.is_empty() && rounds < SLOW_ROUNDS {
@@ -350,15 +350,24 @@ fn collect_tick<W: WorldLink>(
             );
             continue;
         }
-        let stragglers: Vec<u32> = missing
+        let (restarts, stragglers): (Vec<u32>, Vec<u32>) = missing
             .iter()
             .copied()
             .filter(|i| dead.binary_search(i).is_err())
-            .collect();
+            .partition(|i| restarted.binary_search(i).is_ok());
         remove_dead(coord, link, &dead, k, faults, emit)?;
-        if !stragglers.is_empty() {
-            faults.stragglers.extend(&stragglers);
-            emit(event(coord, AgentEvent::Straggler, stragglers, k));
+        for (kind, ids) in [
+            (AgentEvent::Straggler, stragglers),
+            (AgentEvent::Restarted, restarts),
+        ] {
+            if !ids.is_empty() {
+                faults.stragglers.extend(&ids);
+                emit(event(coord, kind, ids, k));
+            }
+        }
+        if !restarted.is_empty() {
+            // the old processes' ports
+            link.cleanup_dead().map_err(RuntimeError::Link)?;
         }
         break;
     }
@@ -370,17 +379,26 @@ fn collect_tick<W: WorldLink>(
     Ok(())
 }
 
-/// Of `ids`, those whose process is dead (sorted).
-fn dead_among<W: WorldLink>(link: &mut W, ids: &[u32]) -> Result<Vec<u32>, RuntimeError<W::Error>> {
+/// (dead, restarted) ids, each sorted.
+type Verdict = (Vec<u32>, Vec<u32>);
+
+/// Of `ids`, those whose process is dead, and those that run in a new process (restarted).
+fn dead_among<W: WorldLink>(link: &mut W, ids: &[u32]) -> Result<Verdict, RuntimeError<W::Error>> {
     if ids.is_empty() {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), Vec::new()));
     }
     let Some(l) = link.agent_liveness().map_err(RuntimeError::Link)? else {
-        return Ok(Vec::new());
+        return Ok((Vec::new(), Vec::new()));
     };
     let mut dead: Vec<u32> = ids.iter().copied().filter(|&i| !l.is_alive(i)).collect();
     dead.sort_unstable();
-    Ok(dead)
+    let mut restarted: Vec<u32> = ids
+        .iter()
+        .copied()
+        .filter(|i| l.restarted.binary_search(i).is_ok())
+        .collect();
+    restarted.sort_unstable();
+    Ok((dead, restarted))
 }
 
 /// Takes dead agents out of N_live (ρ^d follows from the next tick) and cleans their
@@ -426,7 +444,7 @@ fn check_liveness<W: WorldLink>(
     } else {
         faults.stragglers.iter().copied().collect()
     };
-    let dead = dead_among(link, &suspects)?;
+    let (dead, _) = dead_among(link, &suspects)?;
     remove_dead(coord, link, &dead, k, faults, emit)?;
     if free {
         let lag = coord.scenario().runtime.max_staleness;
@@ -470,6 +488,7 @@ fn obs(o: crate::coordinator::Observation) -> Report {
         kl: o.kl,
         min_gap: o.min_gap,
         mass_err: o.mass_err,
+        mass_err_window: o.mass_err_window,
         n_live: o.n_live,
     }
 }

@@ -19,8 +19,9 @@ pub struct FaultEffect {
     pub signals: Vec<String>,
     /// Agents the fault hit.
     pub agents: Vec<u32>,
-    /// What the coordinator concluded: dead | straggler | resumed (a new coordinator took
-    /// over) | none.
+    /// What the coordinator concluded: dead | straggler | restarted (missing, and a new
+    /// process for the id is already alive) | resumed (a new coordinator took over) | held (a
+    /// stopped coordinator: the agents held) | none.
     pub detected_as: String,
     /// Scenario time of that conclusion, and wall ms from the first signal to it.
     pub detected_at: Option<f64>,
@@ -37,7 +38,8 @@ pub struct FaultEffect {
     /// First sample after the peak from which KL stays ≤ max(1.1·K, K + 0.001), K the KL where
     /// the fault's window ends (the next fault, or the end of the run).
     pub reconverged_at: Option<f64>,
-    /// max |n_i − n_i^exact| after the fault, and the first sample after it where it is 0 again.
+    /// max |n_i − n_i^exact| over the ticks after the fault, and the first sample from which it
+    /// stayed 0 (`None`: it never went wrong, or was never repaired).
     pub mass_err_peak: i64,
     pub mass_repaired_at: Option<f64>,
 }
@@ -187,12 +189,21 @@ impl FaultLog {
                 Some(i) => after_peak.get(i + 1).map(|o| o.t),
             };
         }
-        e.mass_err_peak = window.iter().map(|o| o.mass_err).max().unwrap_or(0);
-        let from = e.detected_at.unwrap_or(t0);
-        e.mass_repaired_at = window
+        // the per-tick error (window maxima), not only the error at the samples: the relay
+        // repairs within a few ticks
+        e.mass_err_peak = window
             .iter()
-            .find(|o| o.t > from && o.mass_err == 0)
-            .map(|o| o.t);
+            .map(|o| o.mass_err.max(o.mass_err_window))
+            .max()
+            .unwrap_or(0);
+        let from = e.detected_at.unwrap_or(t0);
+        let settled = window
+            .iter()
+            .rposition(|o| o.mass_err_window > 0 || o.mass_err > 0);
+        e.mass_repaired_at = match settled {
+            None => None,
+            Some(i) => window.get(i + 1).filter(|o| o.t > from).map(|o| o.t),
+        };
         e
     }
 }

@@ -83,7 +83,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
         for st in states.drain(..) {
             coord.ingest(st).context("agent state")?;
         }
-        mass_err_max = mass_err_max.max(coord.mass_error());
+        mass_err_max = mass_err_max.max(coord.record_mass_error());
         tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
     }
     record(&mut coord, steps, s, &mut series, progress);

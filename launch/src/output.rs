@@ -47,12 +47,15 @@ pub fn write_run(dir: &Path, rec: &RunRecord, grid: usize) -> Result<()> {
     let mut f = std::io::BufWriter::new(
         std::fs::File::create(&csv).with_context(|| format!("creating {}", csv.display()))?,
     );
-    writeln!(f, "tick,t,kl,min_gap,mass_coord_error,agents_live")?;
+    writeln!(
+        f,
+        "tick,t,kl,min_gap,mass_coord_error,agents_live,mass_coord_error_window"
+    )?;
     for o in &rec.timeseries {
         writeln!(
             f,
-            "{},{},{},{},{},{}",
-            o.tick, o.t, o.kl, o.min_gap, o.mass_err, o.n_live
+            "{},{},{},{},{},{},{}",
+            o.tick, o.t, o.kl, o.min_gap, o.mass_err, o.n_live, o.mass_err_window
         )?;
     }
     f.flush()

@@ -588,10 +588,10 @@ impl<'a> Supervisor<'a> {
                                     self.startup_s = startup_s;
                                     self.sample_resources();
                                 }
-                                Ok(Report::Obs { tick, t, kl, min_gap, mass_err, n_live }) => {
+                                Ok(Report::Obs { tick, t, kl, min_gap, mass_err, mass_err_window, n_live }) => {
                                     self.last_tick = self.last_tick.max(tick);
                                     (self.progress)(Progress { t, t_final: self.s.plant.t_final, kl, n_live });
-                                    self.series.push(Observation { tick, t, kl, min_gap, mass_err, n_live });
+                                    self.series.push(Observation { tick, t, kl, min_gap, mass_err, mass_err_window, n_live });
                                 }
                                 Ok(Report::Mark { tick, t }) => {
                                     self.last_tick = self.last_tick.max(tick);

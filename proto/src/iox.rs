@@ -182,6 +182,8 @@ pub struct AgentLiveness {
     pub dead: Vec<u32>,
     /// Dead nodes of any kind (agents, a previous coordinator), cleaned or not.
     pub dead_nodes: usize,
+    /// Alive agents that also left a dead node (a new process for the same id: restarted).
+    pub restarted: Vec<u32>,
 }
 
 impl AgentLiveness {
@@ -482,11 +484,17 @@ impl RunNamespace {
         alive.dedup();
         dead.sort_unstable();
         dead.dedup();
+        let restarted: Vec<u32> = dead
+            .iter()
+            .copied()
+            .filter(|id| alive.binary_search(id).is_ok())
+            .collect();
         dead.retain(|id| alive.binary_search(id).is_err());
         Ok(AgentLiveness {
             alive,
             dead,
             dead_nodes,
+            restarted,
         })
     }
 

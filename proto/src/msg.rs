@@ -185,7 +185,12 @@ mod tests {
 
     #[test]
     fn bad_fields_are_rejected() {
-        assert!(ok_fields().validate(8, Some(3)).is_ok());
+        assert!(ok_fields().validate(8, Some(2)).is_ok());
+        // an equal version is a duplicate (or a forgery), not news
+        assert!(matches!(
+            ok_fields().validate(8, Some(3)),
+            Err(FieldError::Stale { .. })
+        ));
         assert!(matches!(
             ok_fields().validate(16, None),
             Err(FieldError::GridSize { .. })

@@ -56,15 +56,18 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol
 }
 
-/// Item 2: SIGKILL of 8 of 40 agents at t = 2. The coordinator notices at that tick's deadline,
-/// N_live drops to 32 (ρ^d rescaled), and the survivors re-converge. Bound: with σ = 0.1 the
-/// KDE of fewer agents is rougher, so the floor a converged swarm reaches rises as N falls
-/// (measured: 0.0164 for 40 agents, 0.0201 for 32 at t = 4). The survivors start from a swarm
-/// that matched the old target, so by t = 4 they must be within 20 % of what a fault-free
+/// Item 2: SIGKILL of 8 of 40 agents at t = 2, with limited sensing (Δ = 0.2π, K_p = 100) so
+/// the relay's mass coordinates are at stake: with Δ = π every agent sees the cut and counts
+/// directly. The coordinator notices at that tick's deadline, N_live drops to 32 (ρ^d
+/// rescaled), the relay repairs the mass coordinates, and the survivors re-converge. Bound: with
+/// σ = 0.1 the KDE of fewer agents is rougher, so the floor a converged swarm reaches rises as N
+/// falls (measured: 0.0159 for 40 agents, 0.0199 for 32 at t = 4). The survivors start from a
+/// swarm that matched the old target, so by t = 4 they must be within 20 % of what a fault-free
 /// 32-agent swarm reaches (measured in-process, the oracle); measured: equal to 3 digits.
 #[test]
 fn agent_death_is_detected_rescaled_and_survivors_reconverge() {
-    let s = scenario(&["swarm.agents=40", "plant.t_final=4"]);
+    let law = ["control.kp=100", "control.delta=0.2pi"];
+    let s = scenario(&["swarm.agents=40", "plant.t_final=4", law[0], law[1]]);
     let rec = run(&s, &["kill:agents=8@2.0"], "death");
     let sm = &rec.summary;
     assert!(sm.complete);
@@ -87,7 +90,7 @@ fn agent_death_is_detected_rescaled_and_survivors_reconverge() {
             o.t
         );
     }
-    let s32 = scenario(&["swarm.agents=32", "plant.t_final=4"]);
+    let s32 = scenario(&["swarm.agents=32", "plant.t_final=4", law[0], law[1]]);
     let clean = run_inprocess(&s32, &mut |_| {})
         .expect("clean")
         .summary
@@ -99,8 +102,14 @@ fn agent_death_is_detected_rescaled_and_survivors_reconverge() {
     );
     assert!(f.effect.kl_peak.expect("peak") > f.effect.kl_before.expect("before"));
     assert!(f.effect.reconverged_at.is_some());
-    assert!(f.effect.mass_repaired_at.is_some(), "{:?}", f.effect);
-    assert_eq!(rec.timeseries.last().map(|o| o.mass_err), Some(0));
+    // the survivors' counts were wrong right after the deaths, and the relay repaired them
+    assert!(f.effect.mass_err_peak > 0, "{:?}", f.effect);
+    let repaired = f.effect.mass_repaired_at.expect("repaired");
+    assert!(
+        repaired <= 2.5,
+        "mass coordinates repaired only at t = {repaired}"
+    );
+    assert_eq!(rec.timeseries.last().map(|o| o.mass_err_window), Some(0));
 }
 
 /// Item 3: SIGSTOP of one agent for half a time unit. Lock-step goes on after one deadline with
@@ -221,8 +230,9 @@ fn coordinator_lost_agents_stop_by_themselves_and_results_are_kept() {
 }
 
 /// Item 9: a soak — 50 agents, 20 random kills, stops and restarts (runtime.seed picks them).
-/// The run must finish, apply every fault, end with every agent live again (each fault is
-/// undone before the end), and leave nothing behind.
+/// The run must finish, apply every fault and see each (noticed by the coordinator, or a new
+/// process back within the deadline), end with every agent live again (each fault is undone
+/// before the end), and leave nothing behind.
 #[test]
 fn soak_twenty_random_faults() {
     let s = scenario(&["swarm.agents=50", "plant.t_final=3", "runtime.seed=7"]);
@@ -235,7 +245,13 @@ fn soak_twenty_random_faults() {
     assert_eq!(sm.faults.len(), 20);
     for f in &sm.faults {
         assert!(f.applied_at.is_some(), "{} never applied", f.spec);
-        assert_ne!(f.effect.detected_as, "none", "{}: {:?}", f.spec, f.effect);
+        // noticed, or a restart so quick that the new process answered within the deadline
+        assert!(
+            f.effect.detected_as != "none" || f.effect.rejoined_at.is_some(),
+            "{}: {:?}",
+            f.spec,
+            f.effect
+        );
     }
     assert_eq!(sm.agents_live, 50, "{specs:?}");
     assert!(sm.final_kl.is_finite());
