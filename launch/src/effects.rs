@@ -131,11 +131,15 @@ impl FaultLog {
             }
         } else if let Some(n) = self.noticed.iter().find(|n| {
             n.at >= first_at
-                && matches!(n.event, AgentEvent::Dead | AgentEvent::Straggler)
+                && matches!(
+                    n.event,
+                    AgentEvent::Dead | AgentEvent::Straggler | AgentEvent::Restarted
+                )
                 && hits(n)
         }) {
             e.detected_as = match n.event {
                 AgentEvent::Dead => "dead",
+                AgentEvent::Restarted => "restarted",
                 _ => "straggler",
             }
             .into();
@@ -214,5 +218,68 @@ fn agent_of(s: Step) -> Option<u32> {
             Some(i)
         }
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn obs(t: f64, kl: f64, window: i64, n_live: u32) -> Observation {
+        Observation {
+            tick: (t * 1000.0).round() as u64,
+            t,
+            kl,
+            min_gap: 0.1,
+            mass_err: 0,
+            mass_err_window: window,
+            n_live,
+        }
+    }
+
+    #[test]
+    fn a_death_is_measured_from_the_series_and_the_reports() {
+        let spec: FaultSpec = "kill:agent=3@2.0".parse().expect("spec");
+        let mut log = FaultLog::default();
+        log.applied(Planned {
+            t: 2.0,
+            step: Step::KillAgent(3),
+            fault: 0,
+        });
+        log.noticed(Noticed {
+            event: AgentEvent::Dead,
+            ids: vec![3],
+            t: 2.0,
+            n_live: 9,
+            at: Instant::now(),
+        });
+        // before, a peak, a slow settling above the old level, then flat
+        let series = [
+            obs(1.9, 0.010, 0, 10),
+            obs(2.0, 0.010, 0, 10),
+            obs(2.1, 0.050, 4, 9),
+            obs(2.2, 0.030, 1, 9),
+            obs(2.3, 0.0125, 0, 9),
+            obs(2.4, 0.0121, 0, 9),
+            obs(2.5, 0.0120, 0, 9),
+        ];
+        let out = log.effects(std::slice::from_ref(&spec), &series);
+        let (at, e) = &out[0];
+        assert_eq!(*at, Some(2.0));
+        assert_eq!(e.detected_as, "dead");
+        assert_eq!((e.detected_at, e.live_after), (Some(2.0), Some(9)));
+        assert_eq!((e.kl_before, e.kl_peak), (Some(0.010), Some(0.050)));
+        // settles at 0.0120: within max(10 %, 0.001) from t = 2.3 on, though above 0.010
+        assert_eq!(e.reconverged_at, Some(2.3));
+        assert_eq!((e.mass_err_peak, e.mass_repaired_at), (4, Some(2.3)));
+    }
+
+    #[test]
+    fn a_fault_never_applied_has_no_effect() {
+        let spec: FaultSpec = "stop:agent=1@5.0..5.5".parse().expect("spec");
+        let out = FaultLog::default().effects(&[spec], &[obs(1.0, 0.1, 0, 4)]);
+        assert_eq!(out[0].0, None);
+        assert_eq!(out[0].1.detected_as, "none");
+        assert!(out[0].1.signals.is_empty());
     }
 }

@@ -16,7 +16,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use nix::sys::signal::{killpg, Signal};
 use nix::unistd::Pid;
 use ringswarm_coordinator::coordinator::{Coordinator, Observation};
-use ringswarm_coordinator::report::Report;
+use ringswarm_coordinator::report::{AgentEvent, Report};
 use ringswarm_proto::guard::PARENT_ENV;
 use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::msg::AgentState;
@@ -592,6 +592,9 @@ impl<'a> Supervisor<'a> {
                                     self.last_tick = self.last_tick.max(tick);
                                     (self.progress)(Progress { t, t_final: self.s.plant.t_final, kl, n_live });
                                     self.series.push(Observation { tick, t, kl, min_gap, mass_err, mass_err_window, n_live });
+                                    if self.series.len() % 10 == 0 {
+                                        self.sample_peak();
+                                    }
                                 }
                                 Ok(Report::Mark { tick, t }) => {
                                     self.last_tick = self.last_tick.max(tick);
@@ -599,7 +602,11 @@ impl<'a> Supervisor<'a> {
                                     self.go_ahead().await;
                                 }
                                 Ok(Report::Agents { event, ids, t, n_live, .. }) => {
-                                    tracing::warn!("coordinator: agents {ids:?} {event:?} at t={t:.3}, {n_live} live");
+                                    if matches!(event, AgentEvent::Joined | AgentEvent::Rejoined) {
+                                        tracing::info!("coordinator: agents {ids:?} {event:?} at t={t:.3}, {n_live} live");
+                                    } else {
+                                        tracing::warn!("coordinator: agents {ids:?} {event:?} at t={t:.3}, {n_live} live");
+                                    }
                                     self.log.noticed(Noticed { event, ids, t, n_live, at: Instant::now() });
                                 }
                                 Ok(Report::Resumed { tick, t, agents }) => {
@@ -738,6 +745,17 @@ impl<'a> Supervisor<'a> {
                 Event::Line { .. } => {}
             }
         }
+    }
+
+    /// The coordinator's descriptors and memory grow after the first ticks (lazy connections):
+    /// keep their maximum over the run, sampled every 1 time unit.
+    fn sample_peak(&mut self) {
+        let (Some(r), Some(c)) = (self.resources.as_mut(), self.coordinator.as_ref()) else {
+            return;
+        };
+        let (fds, rss) = ringswarm_proto::guard::resources(c.pid);
+        r.coordinator_fds = r.coordinator_fds.max(fds);
+        r.coordinator_rss_kb = r.coordinator_rss_kb.max(rss);
     }
 
     fn sample_resources(&mut self) {

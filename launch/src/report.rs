@@ -36,7 +36,8 @@ pub struct FaultRecord {
     pub effect: crate::effects::FaultEffect,
 }
 
-/// Descriptors and resident memory (kB) of the coordinator and of agent 0.
+/// Descriptors and resident memory (kB) of the coordinator (the maximum over the run) and of
+/// one agent (at start).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Resources {
     pub coordinator_fds: usize,

@@ -150,6 +150,11 @@ fn restart_and_late_join_rejoin_the_swarm() {
     let sm = &rec.summary;
     assert!(sm.complete);
     let e = &sm.faults[0].effect;
+    // a new process for id 5 is alive by the deadline (or even answered within it)
+    assert!(
+        matches!(e.detected_as.as_str(), "restarted" | "none"),
+        "{e:?}"
+    );
     let back = e.rejoined_at.expect("rejoined");
     assert!((0.5..0.6).contains(&back), "rejoined at {back}");
     for o in &rec.timeseries {
