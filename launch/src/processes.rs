@@ -592,7 +592,7 @@ impl<'a> Supervisor<'a> {
                                     self.last_tick = self.last_tick.max(tick);
                                     (self.progress)(Progress { t, t_final: self.s.plant.t_final, kl, n_live });
                                     self.series.push(Observation { tick, t, kl, min_gap, mass_err, mass_err_window, n_live });
-                                    if self.series.len() % 10 == 0 {
+                                    if self.series.len().is_multiple_of(10) {
                                         self.sample_peak();
                                     }
                                 }
