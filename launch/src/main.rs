@@ -4,7 +4,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use ringswarm_launch::engine::run_inprocess;
 use ringswarm_launch::experiment::{self, ExperimentName};
-use ringswarm_launch::fault::FaultSpec;
+use ringswarm_launch::fault::{FaultSpec, Target};
 use ringswarm_launch::output::{default_out_dir, write_run};
 use ringswarm_launch::processes::{run_processes_with, Binaries};
 use ringswarm_launch::report::Progress;
@@ -163,6 +163,26 @@ fn run(args: RunArgs) -> Result<()> {
         .collect::<Result<Vec<_>, _>>()?;
     // checked before anything starts: a bad plan is bad input (exit 2)
     ringswarm_launch::fault::plan(&faults, s.swarm.agents, s.plant.t_final, s.runtime.seed)?;
+    for f in &faults {
+        // a coordinator outage lasts (T2 − T)/(dt·rate_hz) wall seconds (see `processes`)
+        let outage = f
+            .until
+            .map(|t2| (t2 - f.at) / (s.plant.dt * s.runtime.rate_hz));
+        if let (Target::Coordinator, Some(w)) = (f.target, outage) {
+            if w >= s.runtime.coordinator_grace {
+                return Err(ringswarm_proto::scenario::ScenarioError::Invalid {
+                    key: "runtime.coordinator_grace".into(),
+                    reason: format!(
+                        "--fault {:?}: the coordinator would be away {w:.2} s, the agents give up \
+                         after {} s; raise runtime.coordinator_grace or shorten the outage \
+                         (or drop `..T2` to test agents stopping by themselves)",
+                        f.text, s.runtime.coordinator_grace
+                    ),
+                }
+                .into());
+            }
+        }
+    }
     if s.runtime.engine == Engine::Inprocess {
         let usage = |what: &str| ringswarm_proto::scenario::ScenarioError::Invalid {
             key: "runtime.engine".into(),

@@ -103,6 +103,14 @@ fn bad_faults_exit_2_before_anything_starts() {
             &["--set", "runtime.coordinator_grace=0"],
             "runtime.coordinator_grace",
         ),
+        (
+            &["--set", "runtime.deadline_ms=6000"],
+            "runtime.deadline_ms",
+        ),
+        (
+            &["--fault", "kill:coordinator@0.5..6"],
+            "runtime.coordinator_grace",
+        ),
     ];
     for (args, part) in cases {
         let out_dir = tmp("badfault");

@@ -629,6 +629,16 @@ impl Scenario {
             Lo::Closed(0.5),
             Hi::Closed(3600.0),
         )?;
+        if r.deadline_ms >= 1e3 * r.coordinator_grace {
+            return Err(ScenarioError::Invalid {
+                key: "runtime.deadline_ms".into(),
+                reason: format!(
+                    "{} ms must be shorter than runtime.coordinator_grace = {} s: agents waiting \
+                     for a tick through one deadline would give up on the coordinator",
+                    r.deadline_ms, r.coordinator_grace
+                ),
+            });
+        }
         if !(1..=1_000_000).contains(&r.max_staleness) {
             return Err(out_of_range(
                 "runtime.max_staleness",

@@ -49,7 +49,7 @@ fn processes_equal_inprocess_to_1e_9() {
     let s = scenario(&[
         "swarm.agents=30",
         "plant.t_final=1",
-        "runtime.deadline_ms=10000",
+        "runtime.deadline_ms=4000",
     ]);
     let a = processes(&s, "equiv");
     let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
@@ -380,7 +380,7 @@ fn children_die_with_a_sigkilled_launcher() {
 #[test]
 #[ignore]
 fn default_scenario_processes_equal_inprocess() {
-    let s = scenario(&["runtime.deadline_ms=10000"]);
+    let s = scenario(&["runtime.deadline_ms=4000"]);
     let a = processes(&s, "equiv-default");
     let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
     let worst = a
