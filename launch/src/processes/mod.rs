@@ -1,0 +1,265 @@
+//! `--engine processes`: the coordinator and N agents as OS processes over iceoryx2, supervised
+//! with tokio (DESIGN §5): each child leads its own process group and carries the orphan guard;
+//! the stop is staged (stop tick from the coordinator, grace, SIGTERM to every group, SIGKILL);
+//! Ctrl-C once stops cooperatively (partial results are still written), twice kills.
+//!
+//! Faults (DESIGN §8, `--fault`) are injected here with real signals: the coordinator reports a
+//! `mark` before each tick at which a fault is due and waits for the launcher's go-ahead on its
+//! stdin, so a fault lands exactly between two ticks. The coordinator's own outage and stop
+//! cannot be timed by it, so they are timed by the wall clock: T2 − T scenario time units last
+//! (T2 − T)/(dt·runtime.rate_hz) seconds (the nominal pace of the world).
+mod children;
+mod events;
+mod inject;
+mod record;
+
+use crate::effects::FaultLog;
+use crate::fault::{FaultSpec, Planned};
+use crate::report::{Progress, RunRecord};
+use anyhow::{anyhow, Context, Result};
+use ringswarm_coordinator::coordinator::Observation;
+use ringswarm_coordinator::report::Report;
+use ringswarm_proto::iox::RunNamespace;
+use ringswarm_proto::scenario::Scenario;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use tokio::process::ChildStdin;
+use tokio::sync::mpsc;
+
+/// Grace between the stop tick and SIGTERM, and between SIGTERM and SIGKILL.
+pub const GRACE: Duration = Duration::from_secs(2);
+
+/// Where the child binaries are: `RINGSWARM_BIN_DIR`, else next to the running executable
+/// (and its parent, for test binaries in `target/<profile>/deps`).
+pub fn binary(name: &str) -> Result<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Ok(d) = std::env::var("RINGSWARM_BIN_DIR") {
+        dirs.push(PathBuf::from(d));
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        if let Some(d) = exe.parent() {
+            dirs.push(d.to_path_buf());
+            if let Some(p) = d.parent() {
+                dirs.push(p.to_path_buf());
+            }
+        }
+    }
+    dirs.iter()
+        .map(|d| d.join(name))
+        .find(|p| p.is_file())
+        .ok_or_else(|| {
+            anyhow!(
+                "cannot find the `{name}` binary in {dirs:?}: build the workspace \
+                 (cargo build --release) or set RINGSWARM_BIN_DIR"
+            )
+        })
+}
+
+/// A short unique run id, [a-z0-9]{≤16}.
+pub fn run_id() -> String {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.subsec_nanos())
+        .unwrap_or(0);
+    format!("r{:x}{:x}", std::process::id() & 0xfffff, nanos & 0xffffff)
+}
+
+/// The two child executables.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Binaries {
+    pub coordinator: PathBuf,
+    pub agent: PathBuf,
+}
+
+impl Binaries {
+    /// Found with [`binary`].
+    pub fn locate() -> Result<Self> {
+        Ok(Self {
+            coordinator: binary("ringswarm-coordinator")?,
+            agent: binary("ringswarm-agent")?,
+        })
+    }
+}
+
+/// Runs the scenario as processes; `out` receives `scenario.toml`.
+pub fn run_processes(
+    s: &Scenario,
+    out: &Path,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<RunRecord> {
+    run_processes_with(s, out, &Binaries::locate()?, &[], progress)
+}
+
+/// [`run_processes`] with explicit child binaries and faults to inject.
+pub fn run_processes_with(
+    s: &Scenario,
+    out: &Path,
+    bins: &Binaries,
+    faults: &[FaultSpec],
+    progress: &mut dyn FnMut(Progress),
+) -> Result<RunRecord> {
+    let plan = crate::fault::plan(faults, s.swarm.agents, s.plant.t_final, s.runtime.seed)?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the supervisor runtime")?;
+    let base = RunNamespace::base();
+    match ringswarm_proto::iox::sweep_stale(&base) {
+        Ok(removed) if !removed.is_empty() => {
+            tracing::info!("janitor removed stale runs {removed:?}")
+        }
+        Ok(_) => {}
+        Err(e) => tracing::warn!("janitor: {e}"),
+    }
+    let ns = RunNamespace::new(&run_id()).context("run namespace")?;
+    ns.claim(std::process::id())
+        .context("claiming the run namespace")?;
+    let result = rt.block_on(async {
+        let mut sup = Supervisor::new(s, &ns, out, bins, plan, progress)?;
+        let r = sup.run().await;
+        // whatever happened, no child outlives the run, and none is still running when the
+        // run's files are removed (it could create more)
+        sup.kill_all();
+        sup.reap(Duration::from_secs(2)).await;
+        let rec = r?;
+        Ok::<_, anyhow::Error>(sup.record(rec, faults))
+    });
+    if let Err(e) = ns.remove_all() {
+        tracing::warn!("removing run {}: {e}", ns.run());
+    }
+    let left = ns.leftovers();
+    if !left.is_empty() {
+        tracing::warn!(
+            "run {} left {} iceoryx2 files: {left:?}",
+            ns.run(),
+            left.len()
+        );
+    }
+    result
+}
+
+enum Event {
+    Line {
+        epoch: u32,
+        line: String,
+    },
+    CoordinatorExit {
+        epoch: u32,
+        status: Option<i32>,
+    },
+    Agent {
+        id: u32,
+        pid: u32,
+        status: Option<i32>,
+        stats: Option<String>,
+    },
+}
+
+/// How the supervision ended, before the record is built.
+struct Ended {
+    final_report: Option<Report>,
+    note: Option<String>,
+    /// The coordinator failed on its own (not by a fault, not Ctrl-C).
+    failed: bool,
+}
+
+/// One running coordinator incarnation.
+struct CoordinatorProc {
+    pid: u32,
+    epoch: u32,
+    stdin: Option<ChildStdin>,
+}
+
+struct Supervisor<'a> {
+    s: &'a Scenario,
+    ns: &'a RunNamespace,
+    bins: &'a Binaries,
+    scenario_file: PathBuf,
+    me: String,
+    tx: mpsc::UnboundedSender<Event>,
+    rx: mpsc::UnboundedReceiver<Event>,
+    progress: &'a mut dyn FnMut(Progress),
+    started: Instant,
+    coordinator: Option<CoordinatorProc>,
+    epoch: u32,
+    /// Current process of each agent id (pid = pgid).
+    agents: BTreeMap<u32, u32>,
+    /// Agent processes spawned and not yet reaped.
+    running: usize,
+    /// Agents (and the coordinator) the launcher SIGSTOPped and has not continued.
+    stopped: BTreeSet<u32>,
+    coordinator_stopped: bool,
+    /// Pids the launcher killed on purpose (their exit status is not a failure).
+    killed: BTreeSet<u32>,
+    plan: Vec<Planned>,
+    done: Vec<bool>,
+    log: FaultLog,
+    /// Wall-clock timers for the coordinator's own faults: (when, plan index).
+    timers: Vec<(Instant, usize)>,
+    late_spawned: bool,
+    series: Vec<Observation>,
+    agent_stats: BTreeMap<u32, Vec<String>>,
+    agent_failures: Vec<(u32, Option<i32>)>,
+    run_started: bool,
+    startup_s: f64,
+    final_at: Option<Instant>,
+    resources: Option<crate::report::Resources>,
+    last_tick: u64,
+}
+
+impl<'a> Supervisor<'a> {
+    fn new(
+        s: &'a Scenario,
+        ns: &'a RunNamespace,
+        out: &Path,
+        bins: &'a Binaries,
+        plan: Vec<Planned>,
+        progress: &'a mut dyn FnMut(Progress),
+    ) -> Result<Self> {
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let scenario_file = out.join("scenario.toml");
+        std::fs::write(&scenario_file, s.to_toml_string())
+            .with_context(|| format!("writing {}", scenario_file.display()))?;
+        let (tx, rx) = mpsc::unbounded_channel::<Event>();
+        let done = vec![false; plan.len()];
+        Ok(Self {
+            s,
+            ns,
+            bins,
+            scenario_file,
+            me: std::process::id().to_string(),
+            tx,
+            rx,
+            progress,
+            started: Instant::now(),
+            coordinator: None,
+            epoch: 0,
+            agents: BTreeMap::new(),
+            running: 0,
+            stopped: BTreeSet::new(),
+            coordinator_stopped: false,
+            killed: BTreeSet::new(),
+            plan,
+            done,
+            log: FaultLog::default(),
+            timers: Vec::new(),
+            late_spawned: false,
+            series: Vec::new(),
+            agent_stats: BTreeMap::new(),
+            agent_failures: Vec::new(),
+            run_started: false,
+            startup_s: 0.0,
+            final_at: None,
+            resources: None,
+            last_tick: 0,
+        })
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Spawn {
+    Launch,
+    Late,
+    Restart,
+}

@@ -1,0 +1,183 @@
+//! The run's record: from the coordinator's final report, or from what was measured when it
+//! never came.
+use super::{Ended, Supervisor};
+use crate::engine::finish;
+use crate::fault::FaultSpec;
+use crate::report::{Percentiles, RunRecord};
+use ringswarm_coordinator::coordinator::Coordinator;
+use ringswarm_coordinator::report::Report;
+use ringswarm_proto::msg::AgentState;
+use ringswarm_proto::scenario::{Scenario, SyncMode};
+
+impl Supervisor<'_> {
+    /// The run's record: from the coordinator's final report, or — when it never came (the
+    /// coordinator was lost) — from the monitor series and the agents' own last words.
+    pub(super) fn record(&mut self, ended: Ended, specs: &[FaultSpec]) -> RunRecord {
+        let s = self.s;
+        let lines: Vec<serde_json::Value> = self
+            .agent_stats
+            .values()
+            .flatten()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect();
+        let (mut ticks_sum, mut entries, mut neighbours) = (0u64, 0u64, 0u64);
+        let (mut stale_mean_sum, mut stale_max, mut latencies) = (0.0, 0u64, Vec::new());
+        for v in &lines {
+            ticks_sum += v["ticks"].as_u64().unwrap_or(0);
+            entries += v["entries_read"].as_u64().unwrap_or(0);
+            neighbours += v["neighbours"].as_u64().unwrap_or(0);
+            stale_mean_sum += v["stale_ticks_mean"].as_f64().unwrap_or(0.0);
+            stale_max = stale_max.max(v["stale_ticks_max"].as_u64().unwrap_or(0));
+            if let Some(a) = v["latency_us"].as_array() {
+                latencies.extend(a.iter().filter_map(|x| x.as_f64()));
+            }
+        }
+        let per = |v: u64| {
+            if ticks_sum > 0 {
+                v as f64 / ticks_sum as f64
+            } else {
+                0.0
+            }
+        };
+        let wall = self.started.elapsed().as_secs_f64();
+        let (mut rec, complete, stale, mass_err_max) = match ended.final_report {
+            Some(Report::Final {
+                complete,
+                ticks,
+                wall_s: _,
+                tick_ms_p50,
+                tick_ms_p99,
+                tick_ms_max,
+                mass_err_max,
+                stale,
+                final_positions,
+                rho,
+                rho_d,
+            }) => (
+                finish(
+                    s,
+                    "processes",
+                    std::mem::take(&mut self.series),
+                    final_positions,
+                    ticks,
+                    wall,
+                    Percentiles {
+                        p50: tick_ms_p50,
+                        p99: tick_ms_p99,
+                        max: tick_ms_max,
+                    },
+                    (per(entries), per(neighbours)),
+                    rho,
+                    rho_d,
+                ),
+                complete,
+                stale,
+                mass_err_max,
+            ),
+            _ => {
+                // the newest line of each agent that said where it is
+                let mut positions: Vec<(u32, f64)> = self
+                    .agent_stats
+                    .iter()
+                    .filter_map(|(&id, ls)| {
+                        let v: serde_json::Value = serde_json::from_str(ls.last()?).ok()?;
+                        Some((id, v["x"].as_f64()?))
+                    })
+                    .collect();
+                positions.sort_by_key(|p| p.0);
+                let (rho, rho_d) = density_of(s, &positions, self.last_tick);
+                (
+                    finish(
+                        s,
+                        "processes",
+                        std::mem::take(&mut self.series),
+                        positions,
+                        self.last_tick,
+                        wall,
+                        Percentiles::default(),
+                        (per(entries), per(neighbours)),
+                        rho,
+                        rho_d,
+                    ),
+                    false,
+                    0,
+                    0,
+                )
+            }
+        };
+        rec.summary.complete = complete;
+        if ended.failed {
+            rec.error = ended.note.clone();
+        }
+        rec.summary.note = ended.note;
+        rec.summary.run_id = self.ns.run().to_string();
+        rec.summary.startup_s = self.startup_s;
+        rec.summary.shutdown_s = self.final_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
+        rec.summary.stale_agent_ticks = stale;
+        rec.summary.resources = self.resources;
+        rec.summary.fields_rejected = lines
+            .iter()
+            .map(|v| v["fields_rejected"].as_u64().unwrap_or(0))
+            .sum();
+        rec.summary.params_rejected = lines
+            .iter()
+            .map(|v| v["params_rejected"].as_u64().unwrap_or(0))
+            .sum();
+        if s.runtime.sync == SyncMode::Free {
+            rec.summary.free = Some(crate::report::FreeStats {
+                staleness_ticks_mean: stale_mean_sum / lines.len().max(1) as f64,
+                staleness_ticks_max: stale_max,
+                latency_us: Percentiles::of(&latencies),
+                held_steps: lines.iter().map(|v| v["held"].as_u64().unwrap_or(0)).sum(),
+            });
+        }
+        rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);
+        let effects = self.log.effects(specs, &rec.timeseries);
+        rec.summary.faults = specs
+            .iter()
+            .zip(effects)
+            .map(|(f, (applied_at, effect))| crate::report::FaultRecord {
+                spec: f.text.clone(),
+                applied_at,
+                effect,
+            })
+            .collect();
+        if !self.agent_failures.is_empty() {
+            tracing::warn!(
+                "agents that did not exit cleanly: {:?}",
+                self.agent_failures
+            );
+        }
+        tracing::info!("start-up {:.2} s", self.startup_s);
+        rec
+    }
+}
+
+/// KDE and target for `positions` at tick `k`, as the coordinator would have reported them.
+fn density_of(s: &Scenario, positions: &[(u32, f64)], k: u64) -> (Vec<f64>, Vec<f64>) {
+    let mut c = Coordinator::new(s);
+    let mut have = vec![false; s.swarm.agents];
+    for &(id, x) in positions {
+        let st = AgentState {
+            id,
+            x,
+            ..AgentState::default()
+        };
+        if c.ingest(st).is_ok() {
+            if let Some(h) = have.get_mut(id as usize) {
+                *h = true;
+            }
+        }
+    }
+    for (id, h) in have.iter().enumerate() {
+        if !h {
+            c.set_live(id as u32, false);
+        }
+    }
+    c.observe(k);
+    let rho_d = c
+        .mission_state()
+        .map(|m| m.rho_d.clone())
+        .unwrap_or_default();
+    (c.density(), rho_d)
+}
