@@ -186,6 +186,9 @@ pub fn run<L: AgentLink>(agent: &mut Agent, link: &mut L, opts: Options) -> Resu
             link.publish_state(&agent.state())?;
             continue;
         };
+        // after a long gap (this process was stopped, or the world was), the newest tick and
+        // the newest snapshots may be one tick apart for a moment: holding once is expected
+        let woke = last_seen.elapsed() > opts.tick_timeout;
         last_seen = Instant::now();
         last = Some(tick.tick);
         if tick.stop != 0 {
@@ -199,8 +202,8 @@ pub fn run<L: AgentLink>(agent: &mut Agent, link: &mut L, opts: Options) -> Resu
                 e @ (StepError::NoFields(_) | StepError::NotInSnapshot { .. }),
             )) => {
                 // hold position and answer with the current state, so the world keeps us
-                if agent.is_joining() {
-                    tracing::debug!("{e}; joining");
+                if agent.is_joining() || woke {
+                    tracing::debug!("{e}; joining or just woken");
                 } else {
                     tracing::warn!("{e}; holding position");
                 }

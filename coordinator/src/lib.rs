@@ -5,6 +5,7 @@
 //! the agents' latest samples (DESIGN §3).
 pub mod coordinator;
 pub mod link;
+pub mod liveness;
 pub mod mission;
 pub mod monitor;
 pub mod report;

@@ -2,7 +2,7 @@
 //! collects them (deadline per tick) ⇒ publishes the fields, the sector snapshots and tick k+1
 //! ⇒ agents step.
 //!
-//! Faults (DESIGN §8) are handled here, transport-agnostically:
+//! Faults (DESIGN §8) are handled here and in [`crate::liveness`], transport-agnostically:
 //! - an agent missing at the deadline is checked through the transport's liveness: a dead one
 //!   leaves N_live (ρ^d is rescaled from the next tick) and its resources are cleaned; a live
 //!   one (e.g. SIGSTOPped) becomes a *straggler*: its last state is reused and the lock-step no
@@ -11,7 +11,8 @@
 //!   sample;
 //! - a restarted coordinator ([`Options::resume`]) rebuilds from the agents' latest samples
 //!   and continues at their newest tick.
-use crate::coordinator::{Coordinator, Ingested};
+use crate::coordinator::Coordinator;
+use crate::liveness::{check_liveness, dead_among, event, ingest, remove_dead, Faults};
 use crate::report::{AgentEvent, Report};
 use ringswarm_proto::msg::{AgentState, ANY_TICK};
 use ringswarm_proto::transport::WorldLink;
@@ -67,13 +68,6 @@ pub fn percentile(sorted: &[f64], p: f64) -> f64 {
         return 0.0;
     }
     sorted[((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
-}
-
-/// Bookkeeping of one run: who straggles, what was counted.
-struct Faults {
-    stragglers: BTreeSet<u32>,
-    stale: u64,
-    dead: u64,
 }
 
 /// Runs the scenario's ticks; reports through `emit`; `mark(tick, t)` is called at each of
@@ -267,22 +261,6 @@ fn startup<W: WorldLink>(
     Ok(0)
 }
 
-/// Ingests one sample; reports an agent that joined.
-fn ingest(coord: &mut Coordinator, st: AgentState, k: u64, emit: &mut dyn FnMut(Report)) -> bool {
-    match coord.ingest(st) {
-        Ok(Ingested::Joined) => {
-            emit(event(coord, AgentEvent::Joined, vec![st.id], k));
-            true
-        }
-        Ok(Ingested::Updated) => true,
-        Ok(Ingested::Ignored) => false,
-        Err(e) => {
-            tracing::warn!("{e}");
-            false
-        }
-    }
-}
-
 /// Lock-step: collects the answers to tick `k` from every live agent that is not a straggler,
 /// until the deadline; then sorts the missing ones into dead and stragglers.
 #[allow(clippy::too_many_arguments)]
@@ -377,108 +355,6 @@ fn collect_tick<W: WorldLink>(
     let answers = answered.iter().filter(|&&a| a).count() as u64;
     faults.stale += (coord.n_live() as u64).saturating_sub(answers);
     Ok(())
-}
-
-/// (dead, restarted) ids, each sorted.
-type Verdict = (Vec<u32>, Vec<u32>);
-
-/// Of `ids`, those whose process is dead, and those that run in a new process (restarted).
-fn dead_among<W: WorldLink>(link: &mut W, ids: &[u32]) -> Result<Verdict, RuntimeError<W::Error>> {
-    if ids.is_empty() {
-        return Ok((Vec::new(), Vec::new()));
-    }
-    let Some(l) = link.agent_liveness().map_err(RuntimeError::Link)? else {
-        return Ok((Vec::new(), Vec::new()));
-    };
-    let mut dead: Vec<u32> = ids.iter().copied().filter(|&i| !l.is_alive(i)).collect();
-    dead.sort_unstable();
-    let mut restarted: Vec<u32> = ids
-        .iter()
-        .copied()
-        .filter(|i| l.restarted.binary_search(i).is_ok())
-        .collect();
-    restarted.sort_unstable();
-    Ok((dead, restarted))
-}
-
-/// Takes dead agents out of N_live (ρ^d follows from the next tick) and cleans their
-/// resources.
-fn remove_dead<W: WorldLink>(
-    coord: &mut Coordinator,
-    link: &mut W,
-    dead: &[u32],
-    k: u64,
-    faults: &mut Faults,
-    emit: &mut dyn FnMut(Report),
-) -> Result<(), RuntimeError<W::Error>> {
-    if dead.is_empty() {
-        return Ok(());
-    }
-    for &id in dead {
-        coord.set_live(id, false);
-        faults.stragglers.remove(&id);
-    }
-    faults.dead += dead.len() as u64;
-    emit(event(coord, AgentEvent::Dead, dead.to_vec(), k));
-    let cleaned = link.cleanup_dead().map_err(RuntimeError::Link)?;
-    tracing::info!(
-        tick = k,
-        "agents {dead:?} dead; {cleaned} dead nodes cleaned"
-    );
-    Ok(())
-}
-
-/// Between ticks, every 0.1 time units: stragglers that died since (lock-step), or any live
-/// agent that died (free mode, which has no deadline to notice a silence by); and free-mode
-/// stragglers, whose newest state lags the world by more than `runtime.max_staleness` ticks.
-fn check_liveness<W: WorldLink>(
-    coord: &mut Coordinator,
-    link: &mut W,
-    k: u64,
-    free: bool,
-    faults: &mut Faults,
-    emit: &mut dyn FnMut(Report),
-) -> Result<(), RuntimeError<W::Error>> {
-    let suspects: Vec<u32> = if free {
-        coord.live_states().map(|st| st.id).collect()
-    } else {
-        faults.stragglers.iter().copied().collect()
-    };
-    let (dead, _) = dead_among(link, &suspects)?;
-    remove_dead(coord, link, &dead, k, faults, emit)?;
-    if free {
-        let lag = coord.scenario().runtime.max_staleness;
-        let (mut late, mut back) = (Vec::new(), Vec::new());
-        for st in coord.live_states() {
-            let behind = st.tick + lag < k;
-            match (behind, faults.stragglers.contains(&st.id)) {
-                (true, false) => late.push(st.id),
-                (false, true) => back.push(st.id),
-                _ => {}
-            }
-        }
-        for id in &back {
-            faults.stragglers.remove(id);
-        }
-        faults.stragglers.extend(&late);
-        if !late.is_empty() {
-            emit(event(coord, AgentEvent::Straggler, late, k));
-        }
-        if !back.is_empty() {
-            emit(event(coord, AgentEvent::Rejoined, back, k));
-        }
-    }
-    Ok(())
-}
-
-fn event(coord: &Coordinator, kind: AgentEvent, ids: Vec<u32>, k: u64) -> Report {
-    Report::Agents {
-        event: kind,
-        ids,
-        tick: k,
-        t: k as f64 * coord.scenario().plant.dt,
-        n_live: coord.n_live(),
-    }
 }
 
 fn obs(o: crate::coordinator::Observation) -> Report {

@@ -191,6 +191,49 @@ fn coordinator_restart_resumes_where_it_died() {
     assert!(dx < 1e-9, "max |dx| = {dx}");
 }
 
+/// Item 5, SIGSTOP variant: nobody can notice a frozen coordinator but the agents, who hold;
+/// after SIGCONT the lock-step goes on from the same tick, so the run equals the oracle.
+#[test]
+fn a_stopped_coordinator_is_held_and_lock_step_resumes_exactly() {
+    let s = scenario(&["swarm.agents=20", "plant.t_final=2"]);
+    let rec = run(&s, &["stop:coordinator@0.5..0.8"], "coord-stop");
+    let sm = &rec.summary;
+    assert!(sm.complete, "{:?}", sm.note);
+    assert_eq!(sm.faults[0].effect.detected_as, "held");
+    let oracle = run_inprocess(&s, &mut |_| {}).expect("oracle");
+    let dx = sm
+        .final_positions
+        .iter()
+        .zip(&oracle.summary.final_positions)
+        .map(|(a, b)| ringswarm_proto::ring::wrap(a.1 - b.1).abs())
+        .fold(0.0, f64::max);
+    assert!(dx < 1e-9, "max |dx| = {dx}");
+}
+
+/// Item 3 in free mode: there is no deadline, so a stopped agent is a straggler once its newest
+/// state lags the world by `runtime.max_staleness` ticks (checked every 0.1 time units), and is
+/// back once it catches up after SIGCONT.
+#[test]
+fn free_mode_straggler_is_noticed_by_its_lag() {
+    let s = scenario(&[
+        "swarm.agents=20",
+        "plant.t_final=2",
+        "runtime.sync=free",
+        "runtime.max_staleness=100",
+    ]);
+    let rec = run(&s, &["stop:agent=3@0.5..1.0"], "free-straggler");
+    let sm = &rec.summary;
+    assert!(sm.complete);
+    let e = &sm.faults[0].effect;
+    assert_eq!(e.detected_as, "straggler", "{e:?}");
+    let at = e.detected_at.expect("detected");
+    // lag 100 ticks = 0.1, plus up to one 0.1 check period (and scheduling)
+    assert!(at > 0.5 && at <= 0.8 + 1e-9, "detected at {at}");
+    let back = e.rejoined_at.expect("rejoined");
+    assert!((1.0..=1.3).contains(&back), "back at {back}");
+    assert_eq!(sm.agents_live, 20);
+}
+
 /// Items 5 and 8: the coordinator is killed for good. Lock-step agents hold and stop by
 /// themselves after `runtime.coordinator_grace`; free-running ones keep moving on their last
 /// data for `runtime.max_staleness` steps, then hold, then stop. The launcher still writes
@@ -243,6 +286,8 @@ fn soak_twenty_random_faults() {
     let s = scenario(&["swarm.agents=50", "plant.t_final=3", "runtime.seed=7"]);
     let specs = random_specs(50, 3.0, 20, 7);
     assert_eq!(specs.len(), 20);
+    // to replay a failure: ringswarm run --agents 50 --set plant.t_final=3 --set runtime.seed=7 --fault …
+    eprintln!("soak faults: {}", specs.join(" "));
     let refs: Vec<&str> = specs.iter().map(String::as_str).collect();
     let rec = run(&s, &refs, "soak");
     let sm = &rec.summary;
