@@ -16,9 +16,11 @@ pub enum Exit {
     Stopped,
     /// No tick for longer than the coordinator grace: the agent holds its position and exits.
     CoordinatorLost,
+    /// SIGTERM/SIGINT ([`Options::stop`]): the loop ended between two ticks.
+    Signalled,
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct Options {
     /// How long one wait for a tick blocks before the agent republishes its state (heartbeat)
     /// and re-checks the grace.
@@ -30,6 +32,8 @@ pub struct Options {
     /// The mission parameters the agent runs with (encoded), to tell a republished blob from a
     /// changed or corrupted one.
     pub params: Vec<u8>,
+    /// Set by a signal handler: stop between two ticks (the caller then reports its counters).
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl Default for Options {
@@ -39,11 +43,18 @@ impl Default for Options {
             coordinator_grace: Duration::from_secs(5),
             max_staleness: 200,
             params: Vec::new(),
+            stop: None,
         }
     }
 }
 
 impl Options {
+    fn stopped(&self) -> bool {
+        self.stop
+            .as_ref()
+            .is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed))
+    }
+
     /// The scenario's timing; `params` the blob the agent started from.
     pub fn for_scenario(s: &ringswarm_proto::scenario::Scenario, params: Vec<u8>) -> Self {
         Self {
@@ -113,6 +124,9 @@ pub fn run_free<L: AgentLink>(
     let mut world_tick = None;
     let mut same_tick = 0u64;
     loop {
+        if opts.stopped() {
+            return Ok(Exit::Signalled);
+        }
         let got = if steps == 0 {
             link.wait_tick(None, opts.tick_timeout)?
         } else {
@@ -178,6 +192,9 @@ pub fn run<L: AgentLink>(agent: &mut Agent, link: &mut L, opts: Options) -> Resu
     let mut last: Option<u64> = None;
     let mut last_seen = Instant::now();
     loop {
+        if opts.stopped() {
+            return Ok(Exit::Signalled);
+        }
         let Some(tick) = link.wait_tick(last, opts.tick_timeout)? else {
             if last_seen.elapsed() > opts.coordinator_grace {
                 return Ok(Exit::CoordinatorLost);

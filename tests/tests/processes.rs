@@ -344,6 +344,59 @@ fn a_crashed_coordinator_keeps_partial_results_and_fails_the_run() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// Ctrl-C while the coordinator is down (killed by a fault, agents holding): the launcher
+/// stops the agents with SIGTERM, they leave their loop and report where they are, and the
+/// outputs hold every agent's position.
+#[test]
+fn ctrl_c_during_a_coordinator_outage_keeps_every_position() {
+    let out = out_dir("ctrlc-outage");
+    let mut child = launcher(
+        &[
+            "--agents",
+            "6",
+            "--set",
+            "plant.t_final=1000",
+            "--set",
+            "runtime.coordinator_grace=60",
+            "--fault",
+            "kill:coordinator@0.3",
+        ],
+        &out,
+    );
+    let pid = child.id();
+    assert!(
+        wait_for(|| children_of(pid).len() >= 7, 20.0),
+        "children never started"
+    );
+    // the coordinator is gone once only the 6 agents are left
+    assert!(
+        wait_for(|| children_of(pid).len() == 6, 20.0),
+        "the coordinator was not killed"
+    );
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(pid as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .expect("SIGINT");
+    let status = child.wait().expect("wait");
+    assert!(status.success(), "{status}");
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("summary.json")).expect("summary written"),
+    )
+    .expect("json");
+    assert_eq!(s["complete"], false);
+    assert_eq!(
+        s["final_positions"].as_array().map(Vec::len),
+        Some(6),
+        "{s}"
+    );
+    assert!(children_of(pid).is_empty());
+    let run = s["run_id"].as_str().unwrap_or_default().to_string();
+    let ns = ringswarm_proto::iox::RunNamespace::new(&run).expect("ns");
+    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 #[test]
 fn children_die_with_a_sigkilled_launcher() {
     let out = out_dir("orphans");

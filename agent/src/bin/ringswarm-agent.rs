@@ -44,7 +44,7 @@ fn main() {
     ringswarm_proto::guard::init_logs();
     ringswarm_proto::guard::arm(Duration::from_millis(200));
     match run(Args::parse()) {
-        Ok(Exit::Stopped) => {}
+        Ok(Exit::Stopped | Exit::Signalled) => {}
         Ok(Exit::CoordinatorLost) => {
             eprintln!("agent: no tick from the coordinator within the grace period; stopped");
             std::process::exit(4);
@@ -96,7 +96,16 @@ fn run(a: Args) -> Result<Exit> {
     for _ in 0..rejected {
         agent.reject_params();
     }
-    let opts = Options::for_scenario(&scenario, blob);
+    // SIGTERM (the launcher's staged stop) or SIGINT: leave the loop between two ticks and still
+    // print the counters and the position
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        signal_hook::flag::register(sig, stop.clone()).context("installing signal handlers")?;
+    }
+    let opts = Options {
+        stop: Some(stop),
+        ..Options::for_scenario(&scenario, blob)
+    };
     let mut stale = process::Staleness::default();
     let exit = match a.free_rate {
         Some(rate) => process::run_free(&mut agent, &mut link, rate, opts, &mut stale),
@@ -119,6 +128,7 @@ fn run(a: Args) -> Result<Exit> {
         match exit {
             Exit::Stopped => "stopped",
             Exit::CoordinatorLost => "coordinator-lost",
+            Exit::Signalled => "signalled",
         },
         if x.is_finite() { x.to_string() } else { "null".into() },
         agent.mass(),
