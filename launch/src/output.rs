@@ -62,6 +62,27 @@ pub fn write_run(dir: &Path, rec: &RunRecord, grid: usize) -> Result<()> {
         .with_context(|| format!("writing {}", csv.display()))?;
 
     let s = &rec.summary;
+    let mut kl = vec![Series {
+        label: if s.faults.is_empty() {
+            String::new()
+        } else {
+            format!("KL ({} → {} live)", s.agents, s.agents_live)
+        },
+        points: s.kl.iter().map(|p| (p[0], p[1])).collect(),
+    }];
+    // each applied fault as a vertical line across the KL range, labelled with its spec
+    let finite = s.kl.iter().map(|p| p[1]).filter(|k| k.is_finite() && *k > 0.0);
+    let (lo, hi) = finite.fold((f64::INFINITY, 0.0f64), |(l, h), k| (l.min(k), h.max(k)));
+    if lo < hi {
+        for f in &s.faults {
+            if let Some(t) = f.applied_at {
+                kl.push(Series {
+                    label: f.spec.clone(),
+                    points: vec![(t, lo), (t, hi)],
+                });
+            }
+        }
+    }
     line_plot(
         &dir.join("kl"),
         &format!(
@@ -70,10 +91,7 @@ pub fn write_run(dir: &Path, rec: &RunRecord, grid: usize) -> Result<()> {
         ),
         "t",
         "D_KL(ρ̂ ‖ ρ̂^d)",
-        &[Series {
-            label: String::new(),
-            points: s.kl.iter().map(|p| (p[0], p[1])).collect(),
-        }],
+        &kl,
         YScale::Log,
     )?;
     let g = Grid::new(grid);
