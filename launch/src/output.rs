@@ -71,7 +71,10 @@ pub fn write_run(dir: &Path, rec: &RunRecord, grid: usize) -> Result<()> {
         points: s.kl.iter().map(|p| (p[0], p[1])).collect(),
     }];
     // each applied fault as a vertical line across the KL range, labelled with its spec
-    let finite = s.kl.iter().map(|p| p[1]).filter(|k| k.is_finite() && *k > 0.0);
+    let finite =
+        s.kl.iter()
+            .map(|p| p[1])
+            .filter(|k| k.is_finite() && *k > 0.0);
     let (lo, hi) = finite.fold((f64::INFINITY, 0.0f64), |(l, h), k| (l.min(k), h.max(k)));
     if lo < hi {
         for f in &s.faults {
