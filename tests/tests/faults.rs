@@ -52,6 +52,14 @@ fn assert_clean(run_id: &str) {
     assert!(alive.is_empty(), "processes left: {alive:?}");
 }
 
+/// max |x_a − x_b| (wrapped) over agents, in id order.
+fn max_dx(a: &[(u32, f64)], b: &[(u32, f64)]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(a, b)| ringswarm_proto::ring::wrap(a.1 - b.1).abs())
+        .fold(0.0, f64::max)
+}
+
 fn close(a: f64, b: f64, tol: f64) -> bool {
     (a - b).abs() <= tol
 }
@@ -182,12 +190,7 @@ fn coordinator_restart_resumes_where_it_died() {
     assert!(close(e.detected_at.expect("resumed"), 1.0, 1e-9));
     let oracle = run_inprocess(&s, &mut |_| {}).expect("oracle");
     assert_eq!(sm.final_positions.len(), 20);
-    let dx = sm
-        .final_positions
-        .iter()
-        .zip(&oracle.summary.final_positions)
-        .map(|(a, b)| ringswarm_proto::ring::wrap(a.1 - b.1).abs())
-        .fold(0.0, f64::max);
+    let dx = max_dx(&sm.final_positions, &oracle.summary.final_positions);
     assert!(dx < 1e-9, "max |dx| = {dx}");
 }
 
@@ -201,12 +204,7 @@ fn a_stopped_coordinator_is_held_and_lock_step_resumes_exactly() {
     assert!(sm.complete, "{:?}", sm.note);
     assert_eq!(sm.faults[0].effect.detected_as, "held");
     let oracle = run_inprocess(&s, &mut |_| {}).expect("oracle");
-    let dx = sm
-        .final_positions
-        .iter()
-        .zip(&oracle.summary.final_positions)
-        .map(|(a, b)| ringswarm_proto::ring::wrap(a.1 - b.1).abs())
-        .fold(0.0, f64::max);
+    let dx = max_dx(&sm.final_positions, &oracle.summary.final_positions);
     assert!(dx < 1e-9, "max |dx| = {dx}");
 }
 

@@ -243,6 +243,34 @@ fn children_of(pid: u32) -> Vec<u32> {
     v
 }
 
+/// The coordinator among a launcher's children.
+fn coordinator_among(kids: &[u32]) -> u32 {
+    kids.iter()
+        .copied()
+        .find(|&p| {
+            std::fs::read(format!("/proc/{p}/cmdline"))
+                .map(|c| String::from_utf8_lossy(&c).contains("ringswarm-coordinator"))
+                .unwrap_or(false)
+        })
+        .expect("coordinator")
+}
+
+/// The `summary.json` a launcher wrote into `out`.
+fn summary_in(out: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(
+        &std::fs::read_to_string(out.join("summary.json")).expect("summary written"),
+    )
+    .expect("json")
+}
+
+/// Launcher `pid` left no child and its run (named in `summary`) no iceoryx2 file.
+fn assert_left_nothing(pid: u32, summary: &serde_json::Value) {
+    assert!(children_of(pid).is_empty());
+    let run = summary["run_id"].as_str().unwrap_or_default().to_string();
+    let ns = ringswarm_proto::iox::RunNamespace::new(&run).expect("ns");
+    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
+}
+
 fn wait_for(mut cond: impl FnMut() -> bool, secs: f64) -> bool {
     let t0 = std::time::Instant::now();
     while t0.elapsed().as_secs_f64() < secs {
@@ -271,17 +299,11 @@ fn ctrl_c_stops_cleanly_and_keeps_partial_results() {
     .expect("SIGINT");
     let status = child.wait().expect("wait");
     assert!(status.success(), "{status}");
-    let s: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.join("summary.json")).expect("summary written"),
-    )
-    .expect("json");
+    let s = summary_in(&out);
     assert_eq!(s["complete"], false);
     assert!(s["ticks"].as_u64().unwrap_or(0) > 0);
     assert!(out.join("timeseries.csv").exists() && out.join("kl.png").exists());
-    assert!(children_of(pid).is_empty());
-    let run = s["run_id"].as_str().unwrap_or_default().to_string();
-    let ns = ringswarm_proto::iox::RunNamespace::new(&run).expect("ns");
-    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
+    assert_left_nothing(pid, &s);
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -308,14 +330,7 @@ fn a_crashed_coordinator_keeps_partial_results_and_fails_the_run() {
         "children never started"
     );
     std::thread::sleep(std::time::Duration::from_millis(700));
-    let coord = children_of(pid)
-        .into_iter()
-        .find(|&p| {
-            std::fs::read(format!("/proc/{p}/cmdline"))
-                .map(|c| String::from_utf8_lossy(&c).contains("ringswarm-coordinator"))
-                .unwrap_or(false)
-        })
-        .expect("coordinator");
+    let coord = coordinator_among(&children_of(pid));
     nix::sys::signal::kill(
         nix::unistd::Pid::from_raw(coord as i32),
         nix::sys::signal::Signal::SIGKILL,
@@ -326,10 +341,7 @@ fn a_crashed_coordinator_keeps_partial_results_and_fails_the_run() {
     assert_eq!(status.code(), Some(1), "{status}");
     // the agents' grace (1 s) plus the launcher's
     assert!(t0.elapsed().as_secs_f64() < 6.0, "{:?}", t0.elapsed());
-    let s: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.join("summary.json")).expect("summary written"),
-    )
-    .expect("json");
+    let s = summary_in(&out);
     assert_eq!(s["complete"], false);
     assert!(
         s["note"].as_str().unwrap_or("").contains("coordinator"),
@@ -337,10 +349,7 @@ fn a_crashed_coordinator_keeps_partial_results_and_fails_the_run() {
     );
     assert_eq!(s["final_positions"].as_array().map(Vec::len), Some(8));
     assert!(out.join("timeseries.csv").exists() && out.join("kl.png").exists());
-    assert!(children_of(pid).is_empty());
-    let run = s["run_id"].as_str().unwrap_or_default().to_string();
-    let ns = ringswarm_proto::iox::RunNamespace::new(&run).expect("ns");
-    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
+    assert_left_nothing(pid, &s);
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -380,20 +389,14 @@ fn ctrl_c_during_a_coordinator_outage_keeps_every_position() {
     .expect("SIGINT");
     let status = child.wait().expect("wait");
     assert!(status.success(), "{status}");
-    let s: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(out.join("summary.json")).expect("summary written"),
-    )
-    .expect("json");
+    let s = summary_in(&out);
     assert_eq!(s["complete"], false);
     assert_eq!(
         s["final_positions"].as_array().map(Vec::len),
         Some(6),
         "{s}"
     );
-    assert!(children_of(pid).is_empty());
-    let run = s["run_id"].as_str().unwrap_or_default().to_string();
-    let ns = ringswarm_proto::iox::RunNamespace::new(&run).expect("ns");
-    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
+    assert_left_nothing(pid, &s);
     let _ = std::fs::remove_dir_all(&out);
 }
 
@@ -472,15 +475,7 @@ fn idle_agents_do_not_spin() {
     std::thread::sleep(std::time::Duration::from_millis(300));
     // freeze the coordinator: the agents now wait for a tick that does not come
     let kids = children_of(pid);
-    let coord = kids
-        .iter()
-        .copied()
-        .find(|&p| {
-            std::fs::read(format!("/proc/{p}/cmdline"))
-                .map(|c| String::from_utf8_lossy(&c).contains("ringswarm-coordinator"))
-                .unwrap_or(false)
-        })
-        .expect("coordinator");
+    let coord = coordinator_among(&kids);
     let agents: Vec<u32> = kids.into_iter().filter(|&p| p != coord).collect();
     let stop = |sig| {
         nix::sys::signal::kill(nix::unistd::Pid::from_raw(coord as i32), sig).expect("signal")

@@ -174,23 +174,9 @@ impl Supervisor<'_> {
     pub(super) async fn staged_stop(&mut self) {
         self.signal_all(Signal::SIGCONT);
         self.signal_all(Signal::SIGTERM);
-        let until = Instant::now() + GRACE;
-        while self.running > 0 && Instant::now() < until {
-            match tokio::time::timeout_at(until.into(), self.rx.recv()).await {
-                Ok(Some(Event::Agent { id, pid, stats, .. })) => self.reaped(id, pid, stats),
-                Ok(Some(_)) => {}
-                _ => break,
-            }
-        }
+        self.reap(GRACE).await;
         self.signal_all(Signal::SIGKILL);
-        tokio::time::sleep(Duration::from_millis(100)).await;
-        while let Ok(ev) = self.rx.try_recv() {
-            match ev {
-                Event::Agent { id, pid, stats, .. } => self.reaped(id, pid, stats),
-                Event::CoordinatorExit { .. } => self.coordinator = None,
-                Event::Line { .. } => {}
-            }
-        }
+        self.reap(Duration::from_millis(500)).await;
     }
 
     /// The coordinator's descriptors and memory grow after the first ticks (lazy connections):
