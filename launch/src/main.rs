@@ -2,6 +2,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use ringswarm_launch::bench;
 use ringswarm_launch::engine::run_inprocess;
 use ringswarm_launch::experiment::{self, ExperimentName};
 use ringswarm_launch::fault::{FaultSpec, Target};
@@ -29,29 +30,41 @@ enum Command {
     Run(RunArgs),
     /// Run one of the paper's experiments (DESIGN §9) and print its table.
     Experiment(ExperimentArgs),
-    /// Benchmarks: `lockstep` (multi-process tick cost vs N, against the in-process engine).
+    /// Benchmarks (`lockstep`, `latency`, `scaling`, `engine`), each against a baseline measured
+    /// in the same invocation.
     Bench(BenchArgs),
 }
 
 #[derive(clap::Args, Debug)]
 struct BenchArgs {
-    /// lockstep
-    name: String,
-    /// Comma-separated swarm sizes.
-    #[arg(long, value_delimiter = ',', default_value = "100,1000")]
-    agents: Vec<usize>,
-    /// Runs per size (medians are reported).
-    #[arg(long, default_value_t = 3)]
-    repeats: usize,
-    /// Scenario time per run.
-    #[arg(long, default_value_t = 0.5)]
-    t_final: f64,
-    /// KEY=VALUE applied to every run.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    sets: Vec<String>,
+    #[command(subcommand)]
+    bench: BenchCommand,
     /// Output directory (default runs/<timestamp>-bench-<name>).
-    #[arg(long)]
+    #[arg(long, global = true)]
     out: Option<PathBuf>,
+}
+
+#[derive(Subcommand, Debug)]
+enum BenchCommand {
+    /// Multi-process lock-step tick vs N, against the in-process engine.
+    Lockstep(bench::lockstep::Args),
+    /// One-hop publish→receive latency per message kind and transport, against raw datagrams.
+    Latency(bench::latency::Args),
+    /// Lock-step tick over N × Δ × transport, with the in-process engine and the event-only floor.
+    Scaling(bench::scaling::Args),
+    /// The in-process engine's ticks per second up to N = 10⁴.
+    Engine(bench::engine::Args),
+}
+
+impl BenchCommand {
+    fn name(&self) -> &'static str {
+        match self {
+            BenchCommand::Lockstep(_) => "lockstep",
+            BenchCommand::Latency(_) => "latency",
+            BenchCommand::Scaling(_) => "scaling",
+            BenchCommand::Engine(_) => "engine",
+        }
+    }
 }
 
 #[derive(clap::Args, Debug, Default)]
@@ -269,17 +282,16 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
 }
 
 fn run_bench(a: BenchArgs) -> Result<()> {
-    anyhow::ensure!(
-        a.name == "lockstep",
-        "bench: unknown benchmark `{}` (allowed: lockstep)",
-        a.name
-    );
     let out = a
         .out
         .clone()
-        .unwrap_or_else(|| default_out_dir(&format!("bench-{}", a.name)));
-    let b = ringswarm_launch::bench::lockstep(&a.agents, a.repeats, a.t_final, &a.sets, &out)?;
-    print!("{}", ringswarm_launch::bench::table(&b));
+        .unwrap_or_else(|| default_out_dir(&format!("bench-{}", a.bench.name())));
+    match &a.bench {
+        BenchCommand::Lockstep(b) => bench::lockstep::run(b, &out)?,
+        BenchCommand::Latency(b) => bench::latency::run(b, &out)?,
+        BenchCommand::Scaling(b) => bench::scaling::run(b, &out)?,
+        BenchCommand::Engine(b) => bench::engine::run(b, &out)?,
+    }
     println!("-> {}", out.display());
     Ok(())
 }

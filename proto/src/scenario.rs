@@ -159,6 +159,16 @@ kebab_enum! {
 }
 
 kebab_enum! {
+    /// What carries the messages between processes (`--engine processes`).
+    pub enum Transport {
+        /// iceoryx2 shared memory (zero-copy; the default).
+        Iceoryx2 => "iceoryx2",
+        /// Unix-domain stream sockets with length-prefixed bincode frames (the baseline).
+        Uds => "uds",
+    }
+}
+
+kebab_enum! {
     /// Timing of agent updates (§7).
     pub enum SyncMode {
         /// Barrier per tick; equals the in-process run.
@@ -336,6 +346,8 @@ pub struct Runtime {
     pub engine: Engine,
     /// `runtime.sync`: lockstep (barrier per tick) | free (own timers).
     pub sync: SyncMode,
+    /// `runtime.transport`: iceoryx2 (shared memory) | uds (Unix sockets, the baseline).
+    pub transport: Transport,
     /// `runtime.grid`: M, points of the grid for fields and KL, in [16, 65536].
     pub grid: usize,
     /// `runtime.rate_hz`: r, agent loop rate in `free` sync, in (0, 100000] Hz.
@@ -359,6 +371,7 @@ impl Default for Runtime {
         Runtime {
             engine: Engine::Processes,
             sync: SyncMode::Lockstep,
+            transport: Transport::Iceoryx2,
             grid: 512,
             rate_hz: 1000.0,
             seed: 0,
@@ -440,6 +453,7 @@ impl Scenario {
         "disturbance.t_on",
         "runtime.engine",
         "runtime.sync",
+        "runtime.transport",
         "runtime.grid",
         "runtime.rate_hz",
         "runtime.seed",

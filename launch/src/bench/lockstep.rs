@@ -1,6 +1,7 @@
 //! `ringswarm bench lockstep`: lock-step tick cost of the multi-process runtime against the
 //! in-process engine on the same scenario, in the same invocation (the baseline), repeated;
-//! every figure is a median over repeats of per-run medians/percentiles (DESIGN §10).
+//! every figure is a median over repeats of per-run medians/percentiles.
+use super::{median, Machine};
 use crate::engine::run_inprocess;
 use crate::plot::{points_plot, Series, YScale};
 use crate::processes::run_processes;
@@ -9,43 +10,6 @@ use anyhow::{Context, Result};
 use ringswarm_proto::scenario::Scenario;
 use serde::Serialize;
 use std::path::Path;
-
-#[derive(Debug, Clone, Serialize)]
-pub struct Machine {
-    pub cpu: String,
-    pub cores: usize,
-    pub kernel: String,
-    pub rustc: String,
-}
-
-impl Machine {
-    pub fn detect() -> Self {
-        let cpu = std::fs::read_to_string("/proc/cpuinfo")
-            .ok()
-            .and_then(|s| {
-                s.lines()
-                    .find(|l| l.starts_with("model name"))
-                    .and_then(|l| l.split(':').nth(1))
-                    .map(|v| v.trim().to_string())
-            })
-            .unwrap_or_default();
-        let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
-            .map(|s| s.trim().to_string())
-            .unwrap_or_default();
-        let rustc = std::process::Command::new("rustc")
-            .arg("--version")
-            .output()
-            .ok()
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-            .unwrap_or_default();
-        Self {
-            cpu,
-            cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
-            kernel,
-            rustc,
-        }
-    }
-}
 
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchRow {
@@ -75,14 +39,6 @@ pub struct Bench {
     pub machine: Machine,
     pub t_final: f64,
     pub rows: Vec<BenchRow>,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Runs the lock-step benchmark for each N.
@@ -148,12 +104,7 @@ pub fn lockstep(
         t_final,
         rows,
     };
-    std::fs::create_dir_all(out)?;
-    std::fs::write(
-        out.join("bench.json"),
-        serde_json::to_string_pretty(&bench)?,
-    )
-    .with_context(|| format!("writing {}", out.join("bench.json").display()))?;
+    super::write_json(out, &bench)?;
     let pts =
         |f: &dyn Fn(&BenchRow) -> f64| bench.rows.iter().map(|r| (r.agents as f64, f(r))).collect();
     points_plot(
@@ -183,8 +134,8 @@ pub fn lockstep(
 /// A Markdown table of the benchmark.
 pub fn table(b: &Bench) -> String {
     let mut t = format!(
-        "machine: {} ({} cores), kernel {}, {}\n\n| N | ticks | tick p50 ms | p99 | max | in-process p50 | ratio | start-up s | shutdown s | coord fds | agent fds | coord RSS MB | agents RSS MB |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
-        b.machine.cpu, b.machine.cores, b.machine.kernel, b.machine.rustc
+        "{}\n\n| N | ticks | tick p50 ms | p99 | max | in-process p50 | ratio | start-up s | shutdown s | coord fds | agent fds | coord RSS MB | agents RSS MB |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        b.machine.line()
     );
     for r in &b.rows {
         t.push_str(&format!(
@@ -205,4 +156,28 @@ pub fn table(b: &Bench) -> String {
         ));
     }
     t
+}
+
+/// Flags of `ringswarm bench lockstep`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct Args {
+    /// Comma-separated swarm sizes.
+    #[arg(long, value_delimiter = ',', default_value = "100,1000")]
+    pub agents: Vec<usize>,
+    /// Runs per size (medians are reported).
+    #[arg(long, default_value_t = 3)]
+    pub repeats: usize,
+    /// Scenario time per run.
+    #[arg(long, default_value_t = 0.5)]
+    pub t_final: f64,
+    /// KEY=VALUE applied to every run.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
+
+/// Runs the benchmark into `out` and prints its table.
+pub fn run(a: &Args, out: &Path) -> Result<()> {
+    let b = lockstep(&a.agents, a.repeats, a.t_final, &a.sets, out)?;
+    print!("{}", table(&b));
+    Ok(())
 }
