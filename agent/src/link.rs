@@ -22,7 +22,7 @@ use iceoryx2::prelude::{ipc, PortFactory as _};
 use iceoryx2::service::builder::event::EventOpenError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
-use ringswarm_proto::iox::{self, names, IoxError, RunNamespace, RunShape};
+use ringswarm_proto::iox::{self, names, IoxError, RunNamespace, RunShape, Services};
 use ringswarm_proto::msg::{
     AgentState, BlobHeader, FieldsHeader, MissionFields, SectorEntry, Tick,
 };
@@ -82,7 +82,7 @@ pub struct IoxAgent {
     slots: Vec<Option<SectorSlot>>,
     sector_svcs: Vec<Option<PubSub<[SectorEntry], u64>>>,
     params_svc: PubSub<[u8], BlobHeader>,
-    _services: Services,
+    _services: Factories,
     node: Node<ipc::Service>,
     ns: RunNamespace,
     id: u32,
@@ -93,7 +93,7 @@ pub struct IoxAgent {
 }
 
 /// Factories kept only so the services stay open for the agent's lifetime.
-struct Services {
+struct Factories {
     _tick: PubSub<Tick>,
     _tick_ev: event::PortFactory<ipc::Service>,
     _fields: PubSub<[f64], FieldsHeader>,
@@ -141,7 +141,7 @@ fn classify<E: std::fmt::Display>(name: &str, e: E, retry: bool) -> Attempt {
 }
 
 struct Opened {
-    services: Services,
+    services: Factories,
     params_svc: PubSub<[u8], BlobHeader>,
     shape: RunShape,
     tick_listener: Listener<ipc::Service>,
@@ -159,74 +159,67 @@ fn try_open(
     n_agents: usize,
 ) -> Result<Opened, Attempt> {
     let fatal = Attempt::Fatal;
+    let svc = Services::for_agents(n_agents);
+    // Opening: a service that does not exist yet (or is half created) may appear later.
+    let pubsub = |name: String| {
+        move |e: PublishSubscribeOpenError| {
+            let r = pubsub_retry(&e);
+            classify(&name, e, r)
+        }
+    };
+    let event = |name: String| {
+        move |e: EventOpenError| {
+            let r = event_retry(&e);
+            classify(&name, e, r)
+        }
+    };
     // `ready` is created last by the coordinator: once it opens, every other service exists.
-    let name = ns.service_name(names::READY);
-    let ready_ev = node
-        .service_builder(&ns.iox_service_name(names::READY).map_err(fatal)?)
-        .event()
+    let spec = svc.ready();
+    let ready_ev = spec
+        .builder(node, ns)
+        .map_err(fatal)?
         .open()
-        .map_err(|e| {
-            let r = event_retry(&e);
-            classify(&name, e, r)
-        })?;
-
-    let name = ns.service_name(names::TICK);
-    let tick = node
-        .service_builder(&ns.iox_service_name(names::TICK).map_err(fatal)?)
-        .publish_subscribe::<Tick>()
+        .map_err(event(spec.name(ns)))?;
+    let spec = svc.tick();
+    let tick_name = spec.name(ns);
+    let tick = spec
+        .builder(node, ns)
+        .map_err(fatal)?
         .open_with_attributes(&RunShape::verifier(n_agents).map_err(fatal)?)
-        .map_err(|e| {
-            let r = pubsub_retry(&e);
-            classify(&name, e, r)
-        })?;
+        .map_err(pubsub(tick_name.clone()))?;
     let shape = RunShape::from_attributes(tick.attributes()).map_err(fatal)?;
-    let tick_ev = node
-        .service_builder(&ns.iox_service_name(names::TICK).map_err(fatal)?)
-        .event()
+    let spec = svc.tick_event();
+    let tick_ev = spec
+        .builder(node, ns)
+        .map_err(fatal)?
         .open()
-        .map_err(|e| {
-            let r = event_retry(&e);
-            classify(&format!("{name} (event)"), e, r)
-        })?;
-
-    let name = ns.service_name(names::FIELDS);
-    let fields = node
-        .service_builder(&ns.iox_service_name(names::FIELDS).map_err(fatal)?)
-        .publish_subscribe::<[f64]>()
-        .user_header::<FieldsHeader>()
+        .map_err(event(format!("{} (event)", spec.name(ns))))?;
+    let spec = svc.fields();
+    let fields_name = spec.name(ns);
+    let fields = spec
+        .builder(node, ns)
+        .map_err(fatal)?
         .open()
-        .map_err(|e| {
-            let r = pubsub_retry(&e);
-            classify(&name, e, r)
-        })?;
-
-    let name = ns.service_name(names::PARAMS);
-    let params = node
-        .service_builder(&ns.iox_service_name(names::PARAMS).map_err(fatal)?)
-        .publish_subscribe::<[u8]>()
-        .user_header::<BlobHeader>()
+        .map_err(pubsub(fields_name.clone()))?;
+    let spec = svc.params();
+    let params_name = spec.name(ns);
+    let params = spec
+        .builder(node, ns)
+        .map_err(fatal)?
         .open()
-        .map_err(|e| {
-            let r = pubsub_retry(&e);
-            classify(&name, e, r)
-        })?;
-
-    let what = names::states(iox::state_bucket(id, iox::state_buckets(n_agents)));
-    let name = ns.service_name(&what);
-    let states = node
-        .service_builder(&ns.iox_service_name(&what).map_err(fatal)?)
-        .publish_subscribe::<AgentState>()
+        .map_err(pubsub(params_name.clone()))?;
+    let spec = svc.states(iox::state_bucket(id, iox::state_buckets(n_agents)));
+    let states_name = spec.name(ns);
+    let states = spec
+        .builder(node, ns)
+        .map_err(fatal)?
         .open()
-        .map_err(|e| {
-            let r = pubsub_retry(&e);
-            classify(&name, e, r)
-        })?;
+        .map_err(pubsub(states_name.clone()))?;
 
     // Ports: failures here are not transient (e.g. more agents than the run was sized for).
     let port = |name: &str, port: &'static str, e: &dyn std::fmt::Display| {
         Attempt::Fatal(IoxError::port(name, port, e))
     };
-    let tick_name = ns.service_name(names::TICK);
     let tick_sub = tick
         .subscriber_builder()
         .create()
@@ -235,12 +228,10 @@ fn try_open(
         .listener_builder()
         .create()
         .map_err(|e| port(&tick_name, "listener", &e))?;
-    let fields_name = ns.service_name(names::FIELDS);
     let fields_sub = fields
         .subscriber_builder()
         .create()
         .map_err(|e| port(&fields_name, "subscriber", &e))?;
-    let params_name = ns.service_name(names::PARAMS);
     let params_sub = params
         .subscriber_builder()
         .create()
@@ -249,15 +240,14 @@ fn try_open(
         .publisher_builder()
         .max_loaned_samples(1)
         .create()
-        .map_err(|e| port(&name, "publisher", &e))?;
-    let ready_name = ns.service_name(names::READY);
+        .map_err(|e| port(&states_name, "publisher", &e))?;
     let ready = ready_ev
         .notifier_builder()
         .default_event_id(EventId::new(id as usize))
         .create()
-        .map_err(|e| port(&ready_name, "notifier", &e))?;
+        .map_err(|e| port(&svc.ready().name(ns), "notifier", &e))?;
     Ok(Opened {
-        services: Services {
+        services: Factories {
             _tick: tick,
             _tick_ev: tick_ev,
             _fields: fields,
@@ -414,11 +404,9 @@ impl IoxAgent {
             ));
         }
         if self.sector_svcs[s].is_none() {
-            let svc = self
-                .node
-                .service_builder(&self.ns.iox_service_name(&what)?)
-                .publish_subscribe::<[SectorEntry]>()
-                .user_header::<u64>()
+            let svc = Services::for_agents(self.shape.n_agents)
+                .sector(s)
+                .builder(&self.node, &self.ns)?
                 .open()
                 .map_err(|e| IoxError::open(&name, e))?;
             self.sector_svcs[s] = Some(svc);

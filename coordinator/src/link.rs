@@ -21,8 +21,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::ipc;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use ringswarm_proto::iox::{
-    self, names, AgentLiveness, IoxError, RunNamespace, RunShape, COORDINATOR_NODE, MAX_PARAMS,
-    SLACK,
+    self, names, AgentLiveness, IoxError, RunNamespace, RunShape, Services, COORDINATOR_NODE,
+    MAX_PARAMS,
 };
 use ringswarm_proto::msg::{
     AgentState, BlobHeader, FieldsHeader, MissionFields, SectorEntry, Tick,
@@ -117,18 +117,6 @@ impl IoxWorld {
         params_blob: &[u8],
         resume: bool,
     ) -> Result<Self, IoxError> {
-        // `create()` for a new run, `open_or_create()` for a resumed one.
-        macro_rules! make {
-            ($builder:expr, $name:expr) => {
-                if resume {
-                    $builder
-                        .open_or_create()
-                        .map_err(|e| IoxError::create(&$name, e))
-                } else {
-                    $builder.create().map_err(|e| IoxError::create(&$name, e))
-                }
-            };
-        }
         let shape = RunShape {
             n_agents,
             sectors,
@@ -150,28 +138,36 @@ impl IoxWorld {
             ));
         }
         let node = ns.node(COORDINATOR_NODE)?;
+        // `create()` for a new run, `open_or_create()` for a resumed one; the spec (name, types,
+        // sizes) is the one agents open with (`iox::services`).
+        macro_rules! make {
+            ($spec:expr) => {{
+                let spec = &$spec;
+                let b = spec.builder(&node, ns)?;
+                if resume {
+                    b.open_or_create()
+                        .map_err(|e| IoxError::create(&spec.name(ns), e))
+                } else {
+                    b.create().map_err(|e| IoxError::create(&spec.name(ns), e))
+                }
+            }};
+        }
         let n = n_agents;
-        // Every agent is one node; the coordinator one more.
-        let nodes = n + 1 + SLACK;
+        let svc = Services::for_agents(n);
+        let port = |spec_name: String, port: &'static str| {
+            move |e: &dyn std::fmt::Display| IoxError::port(&spec_name, port, e)
+        };
 
-        // Broadcast services (1 writer, N readers). Buffer 1 with safe overflow means "the
-        // newest sample", and keeps the publisher's data segment at ~2 chunks per subscriber.
-        let name = ns.service_name(names::TICK);
-        let tick_svc = node
-            .service_builder(&ns.iox_service_name(names::TICK)?)
-            .publish_subscribe::<Tick>()
-            .max_publishers(1 + SLACK)
-            .max_subscribers(n + SLACK)
-            .max_nodes(nodes)
-            .history_size(1)
-            .subscriber_max_buffer_size(1)
-            .subscriber_max_borrowed_samples(1);
+        // The tick service carries the run's shape as attributes; a resumed coordinator
+        // checks them instead.
+        let spec = svc.tick();
+        let name = spec.name(ns);
         let tick_svc = if resume {
-            tick_svc
+            spec.builder(&node, ns)?
                 .open_with_attributes(&RunShape::verifier(n)?)
                 .map_err(|e| IoxError::open(&name, e))?
         } else {
-            tick_svc
+            spec.builder(&node, ns)?
                 .create_with_attributes(&shape.specifier()?)
                 .map_err(|e| IoxError::create(&name, e))?
         };
@@ -179,59 +175,29 @@ impl IoxWorld {
             .publisher_builder()
             .max_loaned_samples(1)
             .create()
-            .map_err(|e| IoxError::port(&name, "publisher", e))?;
-        let tick_ev = make!(
-            node.service_builder(&ns.iox_service_name(names::TICK)?)
-                .event()
-                .max_notifiers(1 + SLACK)
-                .max_listeners(n + SLACK)
-                .max_nodes(nodes),
-            format!("{name} (event)")
-        )?;
+            .map_err(|e| port(name.clone(), "publisher")(&e))?;
+        let tick_ev = make!(svc.tick_event())?;
         let tick_notifier = tick_ev
             .notifier_builder()
             .create()
-            .map_err(|e| IoxError::port(&name, "notifier", e))?;
+            .map_err(|e| port(name.clone(), "notifier")(&e))?;
 
-        let name = ns.service_name(names::FIELDS);
-        let fields_svc = make!(
-            node.service_builder(&ns.iox_service_name(names::FIELDS)?)
-                .publish_subscribe::<[f64]>()
-                .user_header::<FieldsHeader>()
-                .max_publishers(1 + SLACK)
-                .max_subscribers(n + SLACK)
-                .max_nodes(nodes)
-                .history_size(1)
-                .subscriber_max_buffer_size(1)
-                .subscriber_max_borrowed_samples(1),
-            name
-        )?;
+        let fields_svc = make!(svc.fields())?;
         let fields_pub = fields_svc
             .publisher_builder()
             .initial_max_slice_len(4 * grid)
             .max_loaned_samples(1)
             .create()
-            .map_err(|e| IoxError::port(&name, "publisher", e))?;
+            .map_err(|e| port(svc.fields().name(ns), "publisher")(&e))?;
 
-        let name = ns.service_name(names::PARAMS);
-        let params_svc = make!(
-            node.service_builder(&ns.iox_service_name(names::PARAMS)?)
-                .publish_subscribe::<[u8]>()
-                .user_header::<BlobHeader>()
-                .max_publishers(1 + SLACK)
-                .max_subscribers(n + SLACK)
-                .max_nodes(nodes)
-                .history_size(1)
-                .subscriber_max_buffer_size(1)
-                .subscriber_max_borrowed_samples(1),
-            name
-        )?;
+        let name = svc.params().name(ns);
+        let params_svc = make!(svc.params())?;
         let params_pub = params_svc
             .publisher_builder()
             .initial_max_slice_len(params_blob.len().max(1))
             .max_loaned_samples(1)
             .create()
-            .map_err(|e| IoxError::port(&name, "publisher", e))?;
+            .map_err(|e| port(name.clone(), "publisher")(&e))?;
         let mut sample = params_pub
             .loan_slice_uninit(params_blob.len())
             .map_err(|e| IoxError::publish(&name, e))?
@@ -244,74 +210,42 @@ impl IoxWorld {
         let mut sector_svcs = Vec::with_capacity(sectors);
         let mut sector_pubs = Vec::with_capacity(sectors);
         for s in 0..sectors {
-            let what = names::sector(s);
-            let name = ns.service_name(&what);
-            let svc = make!(
-                node.service_builder(&ns.iox_service_name(&what)?)
-                    .publish_subscribe::<[SectorEntry]>()
-                    .user_header::<u64>()
-                    .max_publishers(1 + SLACK)
-                    .max_subscribers(n + SLACK)
-                    .max_nodes(nodes)
-                    .history_size(1)
-                    .subscriber_max_buffer_size(1)
-                    .subscriber_max_borrowed_samples(1),
-                name
-            )?;
+            let spec = svc.sector(s);
+            let sector = make!(spec)?;
             sector_pubs.push(
-                svc.publisher_builder()
+                sector
+                    .publisher_builder()
                     .initial_max_slice_len(n)
                     .max_loaned_samples(1)
                     .create()
-                    .map_err(|e| IoxError::port(&name, "publisher", e))?,
+                    .map_err(|e| port(spec.name(ns), "publisher")(&e))?,
             );
-            sector_svcs.push(svc);
+            sector_svcs.push(sector);
         }
 
-        // States: N publishers in buckets, one subscriber (the coordinator). Buffer 2 so a
-        // state published just before the next tick's state is not lost to overflow.
+        // States: N publishers in buckets, one subscriber (the coordinator).
         let buckets = iox::state_buckets(n);
-        let per_bucket = n.div_ceil(buckets);
         let mut state_svcs = Vec::with_capacity(buckets);
         let mut state_subs = Vec::with_capacity(buckets);
         for b in 0..buckets {
-            let what = names::states(b);
-            let name = ns.service_name(&what);
-            let svc = make!(
-                node.service_builder(&ns.iox_service_name(&what)?)
-                    .publish_subscribe::<AgentState>()
-                    .max_publishers(per_bucket + SLACK)
-                    .max_subscribers(1 + SLACK)
-                    .max_nodes(per_bucket + 1 + SLACK)
-                    .history_size(0)
-                    .subscriber_max_buffer_size(2)
-                    .subscriber_max_borrowed_samples(1),
-                name
-            )?;
+            let spec = svc.states(b);
+            let states = make!(spec)?;
             state_subs.push(
-                svc.subscriber_builder()
+                states
+                    .subscriber_builder()
                     .create()
-                    .map_err(|e| IoxError::port(&name, "subscriber", e))?,
+                    .map_err(|e| port(spec.name(ns), "subscriber")(&e))?,
             );
-            state_svcs.push(svc);
+            state_svcs.push(states);
         }
 
         // The ready event comes last: an agent that can open it knows every other service
         // exists.
-        let name = ns.service_name(names::READY);
-        let ready_ev = make!(
-            node.service_builder(&ns.iox_service_name(names::READY)?)
-                .event()
-                .max_notifiers(n + SLACK)
-                .max_listeners(1 + SLACK)
-                .max_nodes(nodes)
-                .event_id_max_value(n),
-            name
-        )?;
+        let ready_ev = make!(svc.ready())?;
         let ready_listener = ready_ev
             .listener_builder()
             .create()
-            .map_err(|e| IoxError::port(&name, "listener", e))?;
+            .map_err(|e| port(svc.ready().name(ns), "listener")(&e))?;
 
         Ok(Self {
             ready_listener,

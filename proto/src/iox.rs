@@ -13,6 +13,10 @@
 //! - The three dead-node cleanup flags are off: cleanup happens in the coordinator on a
 //!   liveness check and in the janitor, never inside agents or the tick loop (upstream races
 //!   #1578, #1880 hit concurrent cleanups).
+pub mod services;
+
+pub use services::{EventSpec, PubSubSpec, Services};
+
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder, NodeState, NodeView};
 use iceoryx2::prelude::{

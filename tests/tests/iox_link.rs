@@ -240,13 +240,20 @@ fn an_agent_waits_for_the_coordinator_and_times_out_without_one() {
     let waited = t0.elapsed();
     assert!(waited >= Duration::from_millis(100), "{waited:?}");
     assert!(err.contains("ringswarm/ready"), "{err}");
-    // A world for 4 agents refuses an agent that believes in 5 (attribute check).
+    // A world for 4 agents refuses an agent that believes in 5: both sides size the services
+    // from one spec, so the first service it opens (`ready`) is already too small for it, and
+    // that is fatal at once, not retried until the timeout.
     let world = IoxWorld::create(&ns, 4, 1, 16, b"p").expect("world");
-    let err = match IoxAgent::open(&ns, 0, 5, Duration::from_millis(50)) {
+    let t0 = Instant::now();
+    let err = match IoxAgent::open(&ns, 0, 5, Duration::from_secs(5)) {
         Ok(_) => panic!("opened a run sized for another N"),
         Err(e) => e.to_string(),
     };
-    assert!(err.contains("ringswarm/tick"), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(2), "{:?}", t0.elapsed());
+    assert!(
+        err.contains("ringswarm/ready") && err.contains("Notifiers"),
+        "{err}"
+    );
     drop(world);
 }
 
