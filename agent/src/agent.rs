@@ -55,6 +55,8 @@ pub struct Agent {
     /// (Re)joining (DESIGN §8): publishes [`flags::JOINING`] until its first step.
     joining: bool,
     w: f64,
+    /// How long the last `serve_tick`'s publish took (the tick breakdown's "publish").
+    last_publish: std::time::Duration,
 }
 
 impl Agent {
@@ -81,6 +83,7 @@ impl Agent {
             last: None,
             joining: false,
             w: scenario.w(),
+            last_publish: std::time::Duration::ZERO,
         }
     }
 
@@ -127,6 +130,11 @@ impl Agent {
     pub fn last_output(&self) -> Option<ControlOutput> {
         self.last
     }
+    /// How long the last [`Agent::serve_tick`] spent publishing its state.
+    pub fn last_publish(&self) -> std::time::Duration {
+        self.last_publish
+    }
+
     pub fn fields_version(&self) -> Option<u64> {
         self.fields.as_ref().map(|f| f.version)
     }
@@ -249,7 +257,9 @@ impl Agent {
         self.wanted = wanted;
         self.entries = entries;
         let state = result?;
+        let t0 = std::time::Instant::now();
         link.publish_state(&state).map_err(ServeError::Link)?;
+        self.last_publish = t0.elapsed();
         Ok(state)
     }
 }

@@ -10,6 +10,7 @@ pub mod link;
 pub mod mass;
 pub mod plant;
 pub mod process;
+pub mod report;
 pub mod sensing;
 pub mod tables;
 

@@ -6,6 +6,7 @@
 //! without waiting for a tick); after [`Options::coordinator_grace`] it stops by itself.
 use crate::agent::{Agent, ServeError, StepError};
 use ringswarm_proto::msg::MissionParams;
+use ringswarm_proto::stats::DurationHist;
 use ringswarm_proto::transport::AgentLink;
 use std::time::{Duration, Instant};
 
@@ -26,7 +27,11 @@ pub struct Options {
     /// and re-checks the grace.
     pub tick_timeout: Duration,
     /// Ticks absent this long ⇒ the coordinator is considered gone (`runtime.coordinator_grace`).
+    /// Counted from the last tick the agent saw: before the first one, start-up (hundreds of
+    /// processes opening their services) may take longer, and [`Options::startup_grace`] applies.
     pub coordinator_grace: Duration,
+    /// How long the agent waits for the first tick at all.
+    pub startup_grace: Duration,
     /// Free mode: own steps on the same world tick before holding (`runtime.max_staleness`).
     pub max_staleness: u64,
     /// The mission parameters the agent runs with (encoded), to tell a republished blob from a
@@ -41,6 +46,7 @@ impl Default for Options {
         Self {
             tick_timeout: Duration::from_millis(250),
             coordinator_grace: Duration::from_secs(5),
+            startup_grace: Duration::from_secs(60),
             max_staleness: 200,
             params: Vec::new(),
             stop: None,
@@ -186,8 +192,52 @@ pub fn run_free<L: AgentLink>(
     }
 }
 
-/// Runs the agent until the coordinator stops it or disappears.
-pub fn run<L: AgentLink>(agent: &mut Agent, link: &mut L, opts: Options) -> Result<Exit, L::Error> {
+/// Where a lock-step agent's ticks go ([`crate::report::AgentTiming`]), recorded without
+/// allocating.
+#[derive(Debug, Clone, Default)]
+pub struct Timing {
+    pub wake: DurationHist,
+    pub work: DurationHist,
+    pub publish: DurationHist,
+    pub answer: DurationHist,
+    /// CPU time at the first tick, and the CPU time spent serving ticks since.
+    cpu_at_first: Option<Duration>,
+    pub cpu: Duration,
+}
+
+impl Timing {
+    pub fn report(&self) -> crate::report::AgentTiming {
+        crate::report::AgentTiming {
+            wake: self.wake.summary(),
+            work: self.work.summary(),
+            publish: self.publish.summary(),
+            answer: self.answer.summary(),
+            cpu_s: self.cpu.as_secs_f64(),
+        }
+    }
+}
+
+/// Runs the agent until the coordinator stops it or disappears; records where each tick's
+/// time went into `timing` (the CPU time once, at the end: no system call per tick for it).
+pub fn run<L: AgentLink>(
+    agent: &mut Agent,
+    link: &mut L,
+    opts: Options,
+    timing: &mut Timing,
+) -> Result<Exit, L::Error> {
+    let r = run_loop(agent, link, opts, timing);
+    if let Some(c0) = timing.cpu_at_first {
+        timing.cpu = ringswarm_proto::stats::process_cpu().saturating_sub(c0);
+    }
+    r
+}
+
+fn run_loop<L: AgentLink>(
+    agent: &mut Agent,
+    link: &mut L,
+    opts: Options,
+    timing: &mut Timing,
+) -> Result<Exit, L::Error> {
     link.publish_state(&agent.state())?;
     let mut last: Option<u64> = None;
     let mut last_seen = Instant::now();
@@ -196,7 +246,12 @@ pub fn run<L: AgentLink>(agent: &mut Agent, link: &mut L, opts: Options) -> Resu
             return Ok(Exit::Signalled);
         }
         let Some(tick) = link.wait_tick(last, opts.tick_timeout)? else {
-            if last_seen.elapsed() > opts.coordinator_grace {
+            let grace = if last.is_some() {
+                opts.coordinator_grace
+            } else {
+                opts.startup_grace.max(opts.coordinator_grace)
+            };
+            if last_seen.elapsed() > grace {
                 return Ok(Exit::CoordinatorLost);
             }
             // hold, and republish: a straggling world or a restarted coordinator needs it
@@ -211,9 +266,24 @@ pub fn run<L: AgentLink>(agent: &mut Agent, link: &mut L, opts: Options) -> Resu
         if tick.stop != 0 {
             return Ok(Exit::Stopped);
         }
+        let woke_ns = ringswarm_proto::msg::now_ns();
+        let t0 = Instant::now();
+        timing
+            .cpu_at_first
+            .get_or_insert_with(ringswarm_proto::stats::process_cpu);
         check_params(agent, link, &opts)?;
         match agent.serve_tick(link, &tick) {
-            Ok(_) => {}
+            Ok(_) => {
+                if tick.sent_ns > 0 && !woke {
+                    let publish = agent.last_publish();
+                    timing.wake.record_ns(woke_ns.saturating_sub(tick.sent_ns));
+                    timing.work.record(t0.elapsed().saturating_sub(publish));
+                    timing.publish.record(publish);
+                    timing
+                        .answer
+                        .record_ns(ringswarm_proto::msg::now_ns().saturating_sub(tick.sent_ns));
+                }
+            }
             Err(ServeError::Link(e)) => return Err(e),
             Err(ServeError::Step(
                 e @ (StepError::NoFields(_) | StepError::NotInSnapshot { .. }),

@@ -1,4 +1,5 @@
 //! What the coordinator process tells its launcher: one JSON object per line on stdout.
+use ringswarm_proto::stats::Summary;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -48,7 +49,23 @@ pub enum Report {
         final_positions: Vec<(u32, f64)>,
         rho: Vec<f64>,
         rho_d: Vec<f64>,
+        /// Where the coordinator's part of each lock-step tick went.
+        #[serde(default)]
+        timing: Option<CoordinatorTiming>,
     },
+}
+
+/// The coordinator's side of a lock-step tick, wall time per tick.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct CoordinatorTiming {
+    /// The world (interactions, disturbance), the sector snapshots and the fields.
+    pub prepare: Summary,
+    /// Publishing fields, snapshots and the tick, and notifying every agent (the fan-out).
+    pub publish: Summary,
+    /// Tick published → every expected state in (the agents' part and the drain).
+    pub collect: Summary,
+    /// CPU seconds (user + system) of the coordinator during the tick loop.
+    pub cpu_s: f64,
 }
 
 /// What the coordinator noticed about agents.

@@ -13,8 +13,9 @@
 //!   and continues at their newest tick.
 use crate::coordinator::Coordinator;
 use crate::liveness::{check_liveness, dead_among, event, ingest, remove_dead, Faults};
-use crate::report::{AgentEvent, Report};
+use crate::report::{AgentEvent, CoordinatorTiming, Report};
 use ringswarm_proto::msg::{AgentState, ANY_TICK};
+use ringswarm_proto::stats::DurationHist;
 use ringswarm_proto::transport::WorldLink;
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -102,6 +103,12 @@ pub fn run<W: WorldLink>(
         dead: 0,
     };
     let mut answered = vec![false; s.swarm.agents];
+    let (mut t_prepare, mut t_publish, mut t_collect) = (
+        DurationHist::new(),
+        DurationHist::new(),
+        DurationHist::new(),
+    );
+    let cpu0 = ringswarm_proto::stats::process_cpu();
     let mut k = k0;
     let mut complete = true;
     while k < steps {
@@ -134,6 +141,7 @@ pub fn run<W: WorldLink>(
         }
         let t0 = Instant::now();
         let out = coord.prepare_tick(k);
+        let t1 = Instant::now();
         let mut tick = out.tick;
         if let Some(f) = out.fields {
             link.publish_fields(&Arc::new(f.clone()))
@@ -142,6 +150,9 @@ pub fn run<W: WorldLink>(
         tick.sent_ns = ringswarm_proto::msg::now_ns();
         link.publish_tick(&tick, out.sectors)
             .map_err(RuntimeError::Link)?;
+        let t2 = Instant::now();
+        t_prepare.record(t1 - t0);
+        t_publish.record(t2 - t1);
         if free {
             mass_err_max = mass_err_max.max(coord.record_mass_error());
             tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
@@ -164,6 +175,7 @@ pub fn run<W: WorldLink>(
             &mut buf,
             emit,
         )?;
+        t_collect.record(t2.elapsed());
         mass_err_max = mass_err_max.max(coord.record_mass_error());
         tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
         k += 1;
@@ -194,6 +206,14 @@ pub fn run<W: WorldLink>(
             .mission_state()
             .map(|m| m.rho_d.clone())
             .unwrap_or_default(),
+        timing: Some(CoordinatorTiming {
+            prepare: t_prepare.summary(),
+            publish: t_publish.summary(),
+            collect: t_collect.summary(),
+            cpu_s: ringswarm_proto::stats::process_cpu()
+                .saturating_sub(cpu0)
+                .as_secs_f64(),
+        }),
     });
     Ok(())
 }

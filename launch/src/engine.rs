@@ -192,6 +192,7 @@ pub(crate) fn finish(
             stale_agent_ticks: 0,
             free: None,
             resources: None,
+            timing: None,
             params: s.clone(),
         },
         timeseries: series,

@@ -1,6 +1,7 @@
 //! What a run reports (DESIGN §10): the `summary.json` record and the series behind the CSV
 //! and the plots.
 use ringswarm_coordinator::coordinator::Observation;
+use ringswarm_proto::stats::Summary as StatSummary;
 use serde::Serialize;
 
 /// Median, 99th percentile and maximum of a sample (nearest-rank).
@@ -61,6 +62,32 @@ pub struct FreeStats {
     pub held_steps: u64,
 }
 
+/// Where a lock-step tick's wall time goes (processes engine), from timestamps taken inside
+/// the run. Coordinator stages are percentiles over ticks; agent stages are the median over
+/// agents of each agent's own p50 and p99 (`max_us`: the largest over agents, `count`: agents).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct TickBreakdown {
+    /// World velocities, sector snapshots, fields.
+    pub coordinator_prepare: StatSummary,
+    /// Fields, snapshots and tick published, every agent notified (the fan-out).
+    pub coordinator_publish: StatSummary,
+    /// Tick published → every expected state collected.
+    pub coordinator_collect: StatSummary,
+    /// Tick published → the agent runs with it.
+    pub agent_wake: StatSummary,
+    /// The agent's reads, law and integration.
+    pub agent_work: StatSummary,
+    /// The agent's state publish + `ready` notify.
+    pub agent_publish: StatSummary,
+    /// Tick published → the agent's state published.
+    pub agent_answer: StatSummary,
+    /// CPU seconds during the tick loop: the coordinator, and Σ over agents.
+    pub coordinator_cpu_s: f64,
+    pub agents_cpu_s: f64,
+    /// (coordinator + agents CPU) / (agents × ticks), µs.
+    pub cpu_us_per_agent_tick: f64,
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Summary {
@@ -107,6 +134,8 @@ pub struct Summary {
     pub resources: Option<Resources>,
     /// Free-running mode only: how old the data an agent used was.
     pub free: Option<FreeStats>,
+    /// Processes, lock-step: where a tick's time goes, from timestamps taken inside the run.
+    pub timing: Option<TickBreakdown>,
     /// Every parameter of the run.
     pub params: ringswarm_proto::scenario::Scenario,
 }

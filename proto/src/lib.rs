@@ -12,4 +12,5 @@ pub mod msg;
 pub mod ring;
 pub mod scenario;
 pub mod sectors;
+pub mod stats;
 pub mod transport;

@@ -4,6 +4,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use ringswarm_agent::link::IoxAgent;
 use ringswarm_agent::process::{self, Exit, Options};
+use ringswarm_agent::report::{ExitKind, ExitReport};
 use ringswarm_agent::Agent;
 use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::msg::MissionParams;
@@ -107,9 +108,10 @@ fn run(a: Args) -> Result<Exit> {
         ..Options::for_scenario(&scenario, blob)
     };
     let mut stale = process::Staleness::default();
+    let mut timing = process::Timing::default();
     let exit = match a.free_rate {
         Some(rate) => process::run_free(&mut agent, &mut link, rate, opts, &mut stale),
-        None => process::run(&mut agent, &mut link, opts),
+        None => process::run(&mut agent, &mut link, opts, &mut timing),
     }
     .with_context(|| format!("agent {}", a.id))?;
     let st = agent.stats();
@@ -120,28 +122,28 @@ fn run(a: Args) -> Result<Exit> {
             v.iter().sum::<u64>() as f64 / v.len() as f64
         }
     };
-    // one JSON line for the launcher: what this agent read, and how stale it was
-    let x = agent.x();
-    println!(
-        "{{\"agent\":{},\"exit\":\"{}\",\"x\":{},\"mass\":{},\"ticks\":{},\"entries_read\":{},\"neighbours\":{},\"fields_rejected\":{},\"params_rejected\":{},\"held\":{},\"stale_ticks_mean\":{},\"stale_ticks_max\":{},\"latency_us\":{:?}}}",
-        a.id,
-        match exit {
-            Exit::Stopped => "stopped",
-            Exit::CoordinatorLost => "coordinator-lost",
-            Exit::Signalled => "signalled",
+    // one JSON line for the launcher: what this agent read, how stale it was, where its ticks went
+    let report = ExitReport {
+        agent: a.id,
+        exit: match exit {
+            Exit::Stopped => ExitKind::Stopped,
+            Exit::CoordinatorLost => ExitKind::CoordinatorLost,
+            Exit::Signalled => ExitKind::Signalled,
         },
-        if x.is_finite() { x.to_string() } else { "null".into() },
-        agent.mass(),
-        st.ticks,
-        st.entries_read,
-        st.neighbours,
-        st.fields_rejected,
-        st.params_rejected,
-        stale.held,
-        mean(&stale.ticks),
-        stale.ticks.iter().max().copied().unwrap_or(0),
-        sample(&stale.latency_us, 200),
-    );
+        x: Some(agent.x()).filter(|x| x.is_finite()),
+        mass: agent.mass(),
+        ticks: st.ticks,
+        entries_read: st.entries_read,
+        neighbours: st.neighbours,
+        fields_rejected: st.fields_rejected,
+        params_rejected: st.params_rejected,
+        held: stale.held,
+        stale_ticks_mean: mean(&stale.ticks),
+        stale_ticks_max: stale.ticks.iter().max().copied().unwrap_or(0),
+        latency_us: sample(&stale.latency_us, 200),
+        timing: (!timing.answer.is_empty()).then(|| timing.report()),
+    };
+    println!("{}", report.line());
     Ok(exit)
 }
 

@@ -3,34 +3,35 @@
 use super::{Ended, Supervisor};
 use crate::engine::finish;
 use crate::fault::FaultSpec;
-use crate::report::{Percentiles, RunRecord};
+use crate::report::{Percentiles, RunRecord, TickBreakdown};
+use ringswarm_agent::report::{AgentTiming, ExitReport};
 use ringswarm_coordinator::coordinator::Coordinator;
+use ringswarm_coordinator::report::CoordinatorTiming;
 use ringswarm_coordinator::report::Report;
 use ringswarm_proto::msg::AgentState;
 use ringswarm_proto::scenario::{Scenario, SyncMode};
+use ringswarm_proto::stats::Summary as StatSummary;
 
 impl Supervisor<'_> {
     /// The run's record: from the coordinator's final report, or — when it never came (the
     /// coordinator was lost) — from the monitor series and the agents' own last words.
     pub(super) fn record(&mut self, ended: Ended, specs: &[FaultSpec]) -> RunRecord {
         let s = self.s;
-        let lines: Vec<serde_json::Value> = self
+        let lines: Vec<ExitReport> = self
             .agent_stats
             .values()
             .flatten()
-            .filter_map(|l| serde_json::from_str(l).ok())
+            .filter_map(|l| parse_exit(l))
             .collect();
         let (mut ticks_sum, mut entries, mut neighbours) = (0u64, 0u64, 0u64);
         let (mut stale_mean_sum, mut stale_max, mut latencies) = (0.0, 0u64, Vec::new());
         for v in &lines {
-            ticks_sum += v["ticks"].as_u64().unwrap_or(0);
-            entries += v["entries_read"].as_u64().unwrap_or(0);
-            neighbours += v["neighbours"].as_u64().unwrap_or(0);
-            stale_mean_sum += v["stale_ticks_mean"].as_f64().unwrap_or(0.0);
-            stale_max = stale_max.max(v["stale_ticks_max"].as_u64().unwrap_or(0));
-            if let Some(a) = v["latency_us"].as_array() {
-                latencies.extend(a.iter().filter_map(|x| x.as_f64()));
-            }
+            ticks_sum += v.ticks;
+            entries += v.entries_read;
+            neighbours += v.neighbours;
+            stale_mean_sum += v.stale_ticks_mean;
+            stale_max = stale_max.max(v.stale_ticks_max);
+            latencies.extend_from_slice(&v.latency_us);
         }
         let per = |v: u64| {
             if ticks_sum > 0 {
@@ -40,7 +41,7 @@ impl Supervisor<'_> {
             }
         };
         let wall = self.started.elapsed().as_secs_f64();
-        let (mut rec, complete, stale, mass_err_max) = match ended.final_report {
+        let (mut rec, complete, stale, mass_err_max, coord_timing) = match ended.final_report {
             Some(Report::Final {
                 complete,
                 ticks,
@@ -53,6 +54,7 @@ impl Supervisor<'_> {
                 final_positions,
                 rho,
                 rho_d,
+                timing,
             }) => (
                 finish(
                     s,
@@ -73,16 +75,14 @@ impl Supervisor<'_> {
                 complete,
                 stale,
                 mass_err_max,
+                timing,
             ),
             _ => {
                 // the newest line of each agent that said where it is
                 let mut positions: Vec<(u32, f64)> = self
                     .agent_stats
                     .iter()
-                    .filter_map(|(&id, ls)| {
-                        let v: serde_json::Value = serde_json::from_str(ls.last()?).ok()?;
-                        Some((id, v["x"].as_f64()?))
-                    })
+                    .filter_map(|(&id, ls)| Some((id, parse_exit(ls.last()?)?.x?)))
                     .collect();
                 positions.sort_by_key(|p| p.0);
                 let (rho, rho_d) = density_of(s, &positions, self.last_tick);
@@ -102,6 +102,7 @@ impl Supervisor<'_> {
                     false,
                     0,
                     0,
+                    None,
                 )
             }
         };
@@ -115,20 +116,17 @@ impl Supervisor<'_> {
         rec.summary.shutdown_s = self.final_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
         rec.summary.stale_agent_ticks = stale;
         rec.summary.resources = self.resources;
-        rec.summary.fields_rejected = lines
-            .iter()
-            .map(|v| v["fields_rejected"].as_u64().unwrap_or(0))
-            .sum();
-        rec.summary.params_rejected = lines
-            .iter()
-            .map(|v| v["params_rejected"].as_u64().unwrap_or(0))
-            .sum();
+        rec.summary.fields_rejected = lines.iter().map(|v| v.fields_rejected).sum();
+        rec.summary.params_rejected = lines.iter().map(|v| v.params_rejected).sum();
+        if let Some(c) = coord_timing {
+            rec.summary.timing = Some(breakdown(&c, &lines, rec.summary.ticks));
+        }
         if s.runtime.sync == SyncMode::Free {
             rec.summary.free = Some(crate::report::FreeStats {
                 staleness_ticks_mean: stale_mean_sum / lines.len().max(1) as f64,
                 staleness_ticks_max: stale_max,
                 latency_us: Percentiles::of(&latencies),
-                held_steps: lines.iter().map(|v| v["held"].as_u64().unwrap_or(0)).sum(),
+                held_steps: lines.iter().map(|v| v.held).sum(),
             });
         }
         rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);
@@ -150,6 +148,46 @@ impl Supervisor<'_> {
         }
         tracing::info!("start-up {:.2} s", self.startup_s);
         rec
+    }
+}
+
+/// An agent's exit line ([`ExitReport`], its only stdout line; logs go to stderr). One that
+/// does not parse is ignored, and logged at debug level.
+fn parse_exit(line: &str) -> Option<ExitReport> {
+    match serde_json::from_str(line) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            tracing::debug!("agent line not understood ({e}): {line}");
+            None
+        }
+    }
+}
+
+/// The tick breakdown from the coordinator's timing and each agent's.
+fn breakdown(c: &CoordinatorTiming, lines: &[ExitReport], ticks: u64) -> TickBreakdown {
+    let agents: Vec<AgentTiming> = lines.iter().filter_map(|l| l.timing).collect();
+    let pool = |f: &dyn Fn(&AgentTiming) -> StatSummary| {
+        let all: Vec<StatSummary> = agents.iter().map(f).collect();
+        StatSummary {
+            p50_us: crate::bench::median(all.iter().map(|s| s.p50_us).collect()),
+            p99_us: crate::bench::median(all.iter().map(|s| s.p99_us).collect()),
+            max_us: all.iter().map(|s| s.max_us).fold(0.0, f64::max),
+            count: all.len() as u64,
+        }
+    };
+    let agents_cpu_s: f64 = agents.iter().map(|a| a.cpu_s).sum();
+    let agent_ticks = (agents.len() as u64 * ticks).max(1) as f64;
+    TickBreakdown {
+        coordinator_prepare: c.prepare,
+        coordinator_publish: c.publish,
+        coordinator_collect: c.collect,
+        agent_wake: pool(&|a| a.wake),
+        agent_work: pool(&|a| a.work),
+        agent_publish: pool(&|a| a.publish),
+        agent_answer: pool(&|a| a.answer),
+        coordinator_cpu_s: c.cpu_s,
+        agents_cpu_s,
+        cpu_us_per_agent_tick: (c.cpu_s + agents_cpu_s) * 1e6 / agent_ticks,
     }
 }
 

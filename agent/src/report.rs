@@ -1,0 +1,59 @@
+//! What an agent process tells its launcher when it exits: one JSON line on stdout, written
+//! and read through this one type.
+use ringswarm_proto::stats::Summary;
+use serde::{Deserialize, Serialize};
+
+/// How the agent's loop ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ExitKind {
+    Stopped,
+    CoordinatorLost,
+    Signalled,
+}
+
+/// Where one agent's lock-step ticks went (wall time, from the world's publication of a tick).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct AgentTiming {
+    /// Tick published by the world → this agent running with it (the fan-out and the wake-up).
+    pub wake: Summary,
+    /// Fields, sector reads, the law and the integration.
+    pub work: Summary,
+    /// Publishing the state and signalling `ready`.
+    pub publish: Summary,
+    /// Tick published → this agent's state published.
+    pub answer: Summary,
+    /// CPU seconds (user + system) of this process while it served ticks.
+    pub cpu_s: f64,
+}
+
+/// The exit line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExitReport {
+    pub agent: u32,
+    pub exit: ExitKind,
+    /// Final position (`null` if it is not finite).
+    pub x: Option<f64>,
+    pub mass: i64,
+    pub ticks: u64,
+    pub entries_read: u64,
+    pub neighbours: u64,
+    pub fields_rejected: u64,
+    pub params_rejected: u64,
+    /// Free mode: steps held because the world's data was too old.
+    pub held: u64,
+    pub stale_ticks_mean: f64,
+    pub stale_ticks_max: u64,
+    /// Free mode: a sample of publish→use latencies, µs (the launcher pools them).
+    pub latency_us: Vec<f64>,
+    #[serde(default)]
+    pub timing: Option<AgentTiming>,
+}
+
+impl ExitReport {
+    /// One line of JSON (a non-finite number cannot occur: `x` is an option, the rest are
+    /// counters and means of counters).
+    pub fn line(&self) -> String {
+        serde_json::to_string(self).unwrap_or_else(|e| format!("{{\"error\":\"{e}\"}}"))
+    }
+}
