@@ -54,6 +54,12 @@ enum BenchCommand {
     Scaling(bench::scaling::Args),
     /// The in-process engine's ticks per second up to N = 10⁴.
     Engine(bench::engine::Args),
+    /// (internal) the event-only lock-step world of `bench scaling`.
+    #[command(hide = true)]
+    FloorWorld(bench::floor::WorldArgs),
+    /// (internal) one event-only agent.
+    #[command(hide = true)]
+    FloorAgent(bench::floor::AgentArgs),
 }
 
 impl BenchCommand {
@@ -63,6 +69,7 @@ impl BenchCommand {
             BenchCommand::Latency(_) => "latency",
             BenchCommand::Scaling(_) => "scaling",
             BenchCommand::Engine(_) => "engine",
+            BenchCommand::FloorWorld(_) | BenchCommand::FloorAgent(_) => "floor",
         }
     }
 }
@@ -282,6 +289,12 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
 }
 
 fn run_bench(a: BenchArgs) -> Result<()> {
+    // the probes' own processes: no output directory
+    match &a.bench {
+        BenchCommand::FloorWorld(w) => return bench::floor::world(w),
+        BenchCommand::FloorAgent(w) => return bench::floor::agent(w),
+        _ => {}
+    }
     let out = a
         .out
         .clone()
@@ -291,6 +304,7 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         BenchCommand::Latency(b) => bench::latency::run(b, &out)?,
         BenchCommand::Scaling(b) => bench::scaling::run(b, &out)?,
         BenchCommand::Engine(b) => bench::engine::run(b, &out)?,
+        BenchCommand::FloorWorld(_) | BenchCommand::FloorAgent(_) => {}
     }
     println!("-> {}", out.display());
     Ok(())

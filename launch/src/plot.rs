@@ -955,3 +955,111 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+/// One curve of a [`loglog_plot`]; `dashed` draws it as a dashed line (e.g. a baseline).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StyledSeries {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub dashed: bool,
+}
+
+struct LogLog<'a> {
+    title: &'a str,
+    x_label: &'a str,
+    y_label: &'a str,
+    series: &'a [StyledSeries],
+}
+
+impl Render for LogLog<'_> {
+    fn render<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB: DrawingBackend,
+        DB::ErrorType: 'static,
+    {
+        root.fill(&WHITE)?;
+        let pts = || {
+            self.series
+                .iter()
+                .flat_map(|s| s.points.iter())
+                .filter(|(x, y)| x.is_finite() && y.is_finite() && *x > 0.0 && *y > 0.0)
+        };
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for &(x, y) in pts() {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+        if x0 > x1 {
+            (x0, x1, y0, y1) = (1.0, 10.0, 1.0, 10.0);
+        }
+        let (x0, x1) = (x0 / 1.3, x1 * 1.3);
+        let (y0, y1) = (y0 / 1.5, y1 * 1.5);
+        let mut chart = ChartBuilder::on(root)
+            .caption(self.title, (FONT, 24))
+            .margin(16)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())?;
+        chart
+            .configure_mesh()
+            .x_desc(self.x_label)
+            .y_desc(self.y_label)
+            .label_style((FONT, 15))
+            .axis_desc_style((FONT, 17))
+            .draw()?;
+        for (i, s) in self.series.iter().enumerate() {
+            let c = colour(i);
+            let line = c.stroke_width(2);
+            let points: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|(x, y)| x.is_finite() && y.is_finite() && *x > 0.0 && *y > 0.0)
+                .collect();
+            let anno = if s.dashed {
+                chart.draw_series(DashedLineSeries::new(points.clone(), 8, 6, line))?
+            } else {
+                chart.draw_series(LineSeries::new(points.clone(), line))?
+            };
+            let dashed = s.dashed;
+            anno.label(s.label.clone()).legend(move |(lx, ly)| {
+                let seg = if dashed {
+                    vec![(lx, ly), (lx + 8, ly)]
+                } else {
+                    vec![(lx, ly), (lx + 20, ly)]
+                };
+                PathElement::new(seg, line)
+            });
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .margin(12)
+            .label_font((FONT, 15))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.35))
+            .draw()?;
+        Ok(())
+    }
+}
+
+/// A log-log plot with markers (e.g. tick time against N); writes `<stem>.png` and `.svg`.
+/// Points that are not finite and positive are left out.
+pub fn loglog_plot(
+    stem: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[StyledSeries],
+) -> Result<()> {
+    let pic = LogLog {
+        title,
+        x_label,
+        y_label,
+        series,
+    };
+    write_both(stem, XY_SIZE, &pic)
+}

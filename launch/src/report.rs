@@ -81,6 +81,8 @@ pub struct TickBreakdown {
     pub agent_publish: StatSummary,
     /// Tick published → the agent's state published.
     pub agent_answer: StatSummary,
+    /// Wall seconds of the coordinator's tick loop (start-up and shutdown excluded).
+    pub tick_loop_s: f64,
     /// CPU seconds during the tick loop: the coordinator, and Σ over agents.
     pub coordinator_cpu_s: f64,
     pub agents_cpu_s: f64,

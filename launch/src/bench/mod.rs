@@ -10,6 +10,7 @@
 //!
 //! Each writes `bench.json` (`{name, machine, <name>: [rows…], …}`) and its plots into `--out`.
 pub mod engine;
+pub mod floor;
 pub mod latency;
 pub mod lockstep;
 pub mod machine;

@@ -1,12 +1,353 @@
-//! `ringswarm bench scaling` (not built yet).
-use anyhow::Result;
+//! `ringswarm bench scaling`: the lock-step tick over N × Δ × transport, each read against two
+//! floors measured in the same invocation: the in-process engine on the same scenario (the
+//! law and the world with no IPC) and the event-only lock-step ([`super::floor`]: the wake-ups
+//! with no data and no law). Every processes row also carries where its tick went
+//! ([`TickBreakdown`], timestamps taken inside the run), CPU per agent-tick, and the memory and
+//! descriptors of the coordinator and of one agent.
+use super::{floor, median, Machine};
+use crate::engine::run_inprocess;
+use crate::plot::{loglog_plot, StyledSeries};
+use crate::processes::run_processes;
+use crate::report::{RunRecord, TickBreakdown};
+use anyhow::{Context, Result};
+use ringswarm_proto::scenario::Scenario;
+use serde::Serialize;
 use std::path::Path;
+use std::time::Instant;
 
 /// Flags of `ringswarm bench scaling`.
 #[derive(clap::Args, Debug, Clone)]
-pub struct Args {}
+pub struct Args {
+    /// Comma-separated swarm sizes.
+    #[arg(long, value_delimiter = ',', default_value = "10,30,100,300,1000")]
+    pub agents: Vec<usize>,
+    /// Comma-separated sensing half-widths Δ (radians, or with `pi`: 0.1pi).
+    #[arg(long, value_delimiter = ',', default_value = "0.1pi,pi")]
+    pub delta: Vec<String>,
+    /// Comma-separated transports (iceoryx2, uds).
+    #[arg(long, value_delimiter = ',', default_value = "iceoryx2,uds")]
+    pub transport: Vec<String>,
+    /// Scenario time per run (dt = 1e-3: ticks = 1000·T).
+    #[arg(long, default_value_t = 0.2)]
+    pub t_final: f64,
+    /// Runs per case (medians over runs are reported).
+    #[arg(long, default_value_t = 3)]
+    pub repeats: usize,
+    /// Timed rounds of the event-only floor per N.
+    #[arg(long, default_value_t = 500)]
+    pub floor_ticks: usize,
+    /// KEY=VALUE applied to every run.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<String>,
+}
 
-/// Runs the benchmark, writes `bench.json` and plots into `out`, prints the table.
-pub fn run(_args: &Args, _out: &Path) -> Result<()> {
-    anyhow::bail!("bench scaling: not implemented yet")
+/// One row of `bench.json`'s `scaling`.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScalingRow {
+    /// `iceoryx2`, `uds`, `inprocess` (the engine with no IPC) or `event-floor`.
+    pub transport: String,
+    pub agents: usize,
+    /// Δ in radians (`null` for the event-only floor: no law).
+    pub delta: Option<f64>,
+    pub repeats: usize,
+    pub ticks: u64,
+    /// Medians over repeats of each run's percentile.
+    pub tick_ms_p50: f64,
+    pub tick_ms_p99: f64,
+    /// Wall seconds of the tick loop per simulated second.
+    pub wall_per_sim_s: f64,
+    /// CPU (all processes) per agent and tick, µs.
+    pub cpu_us_per_agent_tick: Option<f64>,
+    /// tick_ms_p50 over the event-only floor's p50 at the same N.
+    pub vs_floor: Option<f64>,
+    /// tick_ms_p50 over the in-process engine's p50 on the same case.
+    pub vs_inprocess: Option<f64>,
+    pub startup_s: Option<f64>,
+    pub coordinator_peak_fds: Option<usize>,
+    pub agent_fds: Option<usize>,
+    pub coordinator_rss_mb: Option<f64>,
+    pub agent_rss_mb: Option<f64>,
+    /// Where the tick went, from the run with the median tick p50.
+    pub breakdown: Option<TickBreakdown>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ScalingBench {
+    pub name: String,
+    pub machine: Machine,
+    pub t_final: f64,
+    pub repeats: usize,
+    pub wall_s: f64,
+    pub scaling: Vec<ScalingRow>,
+}
+
+fn scenario(a: &Args, n: usize, delta: &str, extra: &[String]) -> Result<Scenario> {
+    let mut sets = vec![
+        format!("swarm.agents={n}"),
+        format!("plant.t_final={}", a.t_final),
+        format!("control.delta={delta}"),
+    ];
+    sets.extend_from_slice(extra);
+    sets.extend_from_slice(&a.sets);
+    Ok(Scenario::from_sources(None, &sets)?)
+}
+
+/// The processes runs of one case, summarised (medians over repeats).
+fn processes_row(s: &Scenario, transport: &str, repeats: usize) -> Result<ScalingRow> {
+    let n = s.swarm.agents;
+    crate::preflight::check(s)?;
+    let runs: Vec<RunRecord> = (0..repeats.max(1))
+        .map(|r| {
+            let scratch = std::env::temp_dir().join(format!(
+                "ringswarm-scaling-{}-{transport}-n{n}-r{r}",
+                std::process::id()
+            ));
+            let rec = run_processes(s, &scratch, &mut |_| {});
+            let _ = std::fs::remove_dir_all(&scratch);
+            let rec = rec.with_context(|| format!("{transport}, N = {n}, repeat {r}"))?;
+            if let Some(e) = &rec.error {
+                anyhow::bail!("{transport}, N = {n}, repeat {r}: {e}");
+            }
+            Ok(rec)
+        })
+        .collect::<Result<_>>()?;
+    let m = |f: &dyn Fn(&RunRecord) -> Option<f64>| {
+        let v: Vec<f64> = runs.iter().filter_map(f).collect();
+        (!v.is_empty()).then(|| median(v))
+    };
+    let p50 = m(&|r| Some(r.summary.tick_ms.p50)).unwrap_or(f64::NAN);
+    // the run whose p50 is the median one gives the breakdown
+    let mid = runs
+        .iter()
+        .min_by(|a, b| {
+            (a.summary.tick_ms.p50 - p50)
+                .abs()
+                .total_cmp(&(b.summary.tick_ms.p50 - p50).abs())
+        })
+        .and_then(|r| r.summary.timing);
+    let sim_s = |r: &RunRecord| r.summary.ticks as f64 * s.plant.dt;
+    Ok(ScalingRow {
+        transport: transport.to_string(),
+        agents: n,
+        delta: Some(s.control.delta),
+        repeats: runs.len(),
+        ticks: runs[0].summary.ticks,
+        tick_ms_p50: p50,
+        tick_ms_p99: m(&|r| Some(r.summary.tick_ms.p99)).unwrap_or(f64::NAN),
+        wall_per_sim_s: m(&|r| r.summary.timing.map(|t| t.tick_loop_s / sim_s(r)))
+            .unwrap_or(f64::NAN),
+        cpu_us_per_agent_tick: m(&|r| r.summary.timing.map(|t| t.cpu_us_per_agent_tick)),
+        vs_floor: None,
+        vs_inprocess: None,
+        startup_s: m(&|r| Some(r.summary.startup_s)),
+        coordinator_peak_fds: m(&|r| r.summary.resources.map(|x| x.coordinator_fds as f64))
+            .map(|v| v as usize),
+        agent_fds: m(&|r| r.summary.resources.map(|x| x.agent_fds as f64)).map(|v| v as usize),
+        coordinator_rss_mb: m(&|r| {
+            r.summary
+                .resources
+                .map(|x| x.coordinator_rss_kb as f64 / 1024.0)
+        }),
+        agent_rss_mb: m(&|r| r.summary.resources.map(|x| x.agent_rss_kb as f64 / 1024.0)),
+        breakdown: mid,
+    })
+}
+
+/// The in-process engine on the same case (deterministic: one run; its tick p50 is already
+/// a median over ticks).
+fn inprocess_row(s: &Scenario) -> Result<ScalingRow> {
+    let mut s = s.clone();
+    s.runtime.engine = ringswarm_proto::scenario::Engine::Inprocess;
+    let cpu0 = ringswarm_proto::stats::process_cpu();
+    let t0 = Instant::now();
+    let rec = run_inprocess(&s, &mut |_| {})?;
+    let wall = t0.elapsed().as_secs_f64();
+    let cpu = ringswarm_proto::stats::process_cpu().saturating_sub(cpu0);
+    let ticks = rec.summary.ticks.max(1);
+    Ok(ScalingRow {
+        transport: "inprocess".into(),
+        agents: s.swarm.agents,
+        delta: Some(s.control.delta),
+        repeats: 1,
+        ticks: rec.summary.ticks,
+        tick_ms_p50: rec.summary.tick_ms.p50,
+        tick_ms_p99: rec.summary.tick_ms.p99,
+        wall_per_sim_s: wall / (ticks as f64 * s.plant.dt),
+        cpu_us_per_agent_tick: Some(
+            cpu.as_secs_f64() * 1e6 / (ticks * s.swarm.agents as u64) as f64,
+        ),
+        vs_floor: None,
+        vs_inprocess: None,
+        startup_s: None,
+        coordinator_peak_fds: None,
+        agent_fds: None,
+        coordinator_rss_mb: None,
+        agent_rss_mb: None,
+        breakdown: None,
+    })
+}
+
+fn floor_row(n: usize, ticks: usize) -> Result<ScalingRow> {
+    let f = floor::measure(n, ticks)?;
+    Ok(ScalingRow {
+        transport: "event-floor".into(),
+        agents: n,
+        delta: None,
+        repeats: 1,
+        ticks: f.tick.count,
+        tick_ms_p50: f.tick.p50_us / 1e3,
+        tick_ms_p99: f.tick.p99_us / 1e3,
+        wall_per_sim_s: f64::NAN,
+        cpu_us_per_agent_tick: None,
+        vs_floor: None,
+        vs_inprocess: None,
+        startup_s: Some(f.startup_s),
+        coordinator_peak_fds: None,
+        agent_fds: None,
+        coordinator_rss_mb: None,
+        agent_rss_mb: None,
+        breakdown: None,
+    })
+}
+
+/// Runs the benchmark into `out`, prints its table.
+pub fn run(a: &Args, out: &Path) -> Result<()> {
+    let started = Instant::now();
+    for t in &a.transport {
+        anyhow::ensure!(
+            ["iceoryx2", "uds"].contains(&t.as_str()),
+            "--transport {t}: allowed iceoryx2, uds"
+        );
+    }
+    let mut rows = Vec::new();
+    for &n in &a.agents {
+        eprintln!("scaling: event-only floor, N = {n}");
+        rows.push(floor_row(n, a.floor_ticks)?);
+    }
+    for delta in &a.delta {
+        for &n in &a.agents {
+            let s = scenario(a, n, delta, &[])?;
+            eprintln!("scaling: in-process, N = {n}, delta = {delta}");
+            rows.push(inprocess_row(&s)?);
+            for t in &a.transport {
+                eprintln!("scaling: {t}, N = {n}, delta = {delta}");
+                let s = scenario(a, n, delta, &[format!("runtime.transport={t}")])?;
+                rows.push(processes_row(&s, t, a.repeats)?);
+            }
+        }
+    }
+    // ratios within this invocation
+    let floor_of = |n: usize, rows: &[ScalingRow]| {
+        rows.iter()
+            .find(|r| r.transport == "event-floor" && r.agents == n)
+            .map(|r| r.tick_ms_p50)
+    };
+    let inproc_of = |n: usize, d: Option<f64>, rows: &[ScalingRow]| {
+        rows.iter()
+            .find(|r| r.transport == "inprocess" && r.agents == n && r.delta == d)
+            .map(|r| r.tick_ms_p50)
+    };
+    let snapshot = rows.clone();
+    for r in rows.iter_mut().filter(|r| r.transport != "event-floor") {
+        r.vs_floor = floor_of(r.agents, &snapshot).map(|f| r.tick_ms_p50 / f);
+        if r.transport != "inprocess" {
+            r.vs_inprocess = inproc_of(r.agents, r.delta, &snapshot).map(|i| r.tick_ms_p50 / i);
+        }
+    }
+    let bench = ScalingBench {
+        name: "scaling".into(),
+        machine: Machine::detect(),
+        t_final: a.t_final,
+        repeats: a.repeats,
+        wall_s: started.elapsed().as_secs_f64(),
+        scaling: rows,
+    };
+    super::write_json(out, &bench)?;
+    plot(&bench, out)?;
+    print!("{}", table(&bench));
+    Ok(())
+}
+
+fn delta_label(d: Option<f64>) -> String {
+    d.map_or("-".into(), |d| format!("{:.2}π", d / std::f64::consts::PI))
+}
+
+fn plot(b: &ScalingBench, out: &Path) -> Result<()> {
+    let mut keys: Vec<(String, Option<f64>)> = Vec::new();
+    for r in &b.scaling {
+        let k = (r.transport.clone(), r.delta);
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    let series: Vec<StyledSeries> = keys
+        .iter()
+        .map(|(t, d)| StyledSeries {
+            label: match d {
+                Some(_) => format!("{t}, Δ = {}", delta_label(*d)),
+                None => "event-only floor".to_string(),
+            },
+            points: b
+                .scaling
+                .iter()
+                .filter(|r| &r.transport == t && r.delta == *d)
+                .map(|r| (r.agents as f64, r.tick_ms_p50))
+                .collect(),
+            dashed: t == "inprocess" || t == "event-floor",
+        })
+        .collect();
+    loglog_plot(
+        &out.join("scaling"),
+        "lock-step tick p50 vs N (in-process and event-only floor dashed)",
+        "N agents",
+        "tick p50 [ms]",
+        &series,
+    )
+}
+
+/// The Markdown tables: one row per case, then where the tick went.
+pub fn table(b: &ScalingBench) -> String {
+    let f = |v: Option<f64>, p: usize| v.map_or("–".into(), |v| format!("{v:.p$}"));
+    let mut t = format!(
+        "{}\n\n| transport | N | Δ | tick p50 ms | p99 | × floor | × in-process | wall s / sim s | CPU µs / agent-tick | start-up s | coord fds | agent fds | coord RSS MB | agent RSS MB |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        b.machine.line()
+    );
+    for r in &b.scaling {
+        t.push_str(&format!(
+            "| {} | {} | {} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.transport,
+            r.agents,
+            delta_label(r.delta),
+            r.tick_ms_p50,
+            r.tick_ms_p99,
+            f(r.vs_floor, 2),
+            f(r.vs_inprocess, 1),
+            f(Some(r.wall_per_sim_s).filter(|v| v.is_finite()), 2),
+            f(r.cpu_us_per_agent_tick, 1),
+            f(r.startup_s, 2),
+            f(r.coordinator_peak_fds.map(|v| v as f64), 0),
+            f(r.agent_fds.map(|v| v as f64), 0),
+            f(r.coordinator_rss_mb, 1),
+            f(r.agent_rss_mb, 1),
+        ));
+    }
+    t.push_str("\nWhere the tick went (µs, p50; agents: median over agents of their own p50):\n\n| transport | N | Δ | coord prepare | coord publish + fan-out | coord collect | agent wake | agent work | agent publish | agent answer |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+    for r in &b.scaling {
+        if let Some(x) = &r.breakdown {
+            t.push_str(&format!(
+                "| {} | {} | {} | {:.0} | {:.0} | {:.0} | {:.0} | {:.1} | {:.1} | {:.0} |\n",
+                r.transport,
+                r.agents,
+                delta_label(r.delta),
+                x.coordinator_prepare.p50_us,
+                x.coordinator_publish.p50_us,
+                x.coordinator_collect.p50_us,
+                x.agent_wake.p50_us,
+                x.agent_work.p50_us,
+                x.agent_publish.p50_us,
+                x.agent_answer.p50_us,
+            ));
+        }
+    }
+    t
 }

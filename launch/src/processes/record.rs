@@ -45,7 +45,7 @@ impl Supervisor<'_> {
             Some(Report::Final {
                 complete,
                 ticks,
-                wall_s: _,
+                wall_s: loop_s,
                 tick_ms_p50,
                 tick_ms_p99,
                 tick_ms_max,
@@ -75,7 +75,7 @@ impl Supervisor<'_> {
                 complete,
                 stale,
                 mass_err_max,
-                timing,
+                timing.map(|t| (t, loop_s)),
             ),
             _ => {
                 // the newest line of each agent that said where it is
@@ -118,8 +118,8 @@ impl Supervisor<'_> {
         rec.summary.resources = self.resources;
         rec.summary.fields_rejected = lines.iter().map(|v| v.fields_rejected).sum();
         rec.summary.params_rejected = lines.iter().map(|v| v.params_rejected).sum();
-        if let Some(c) = coord_timing {
-            rec.summary.timing = Some(breakdown(&c, &lines, rec.summary.ticks));
+        if let Some((c, loop_s)) = coord_timing {
+            rec.summary.timing = Some(breakdown(&c, loop_s, &lines, rec.summary.ticks));
         }
         if s.runtime.sync == SyncMode::Free {
             rec.summary.free = Some(crate::report::FreeStats {
@@ -164,7 +164,12 @@ fn parse_exit(line: &str) -> Option<ExitReport> {
 }
 
 /// The tick breakdown from the coordinator's timing and each agent's.
-fn breakdown(c: &CoordinatorTiming, lines: &[ExitReport], ticks: u64) -> TickBreakdown {
+fn breakdown(
+    c: &CoordinatorTiming,
+    loop_s: f64,
+    lines: &[ExitReport],
+    ticks: u64,
+) -> TickBreakdown {
     let agents: Vec<AgentTiming> = lines.iter().filter_map(|l| l.timing).collect();
     let pool = |f: &dyn Fn(&AgentTiming) -> StatSummary| {
         let all: Vec<StatSummary> = agents.iter().map(f).collect();
@@ -185,6 +190,7 @@ fn breakdown(c: &CoordinatorTiming, lines: &[ExitReport], ticks: u64) -> TickBre
         agent_work: pool(&|a| a.work),
         agent_publish: pool(&|a| a.publish),
         agent_answer: pool(&|a| a.answer),
+        tick_loop_s: loop_s,
         coordinator_cpu_s: c.cpu_s,
         agents_cpu_s,
         cpu_us_per_agent_tick: (c.cpu_s + agents_cpu_s) * 1e6 / agent_ticks,

@@ -1,0 +1,81 @@
+//! `ringswarm bench scaling` end to end, tiny: every kind of row is there, the ratios are
+//! taken in the same invocation, the breakdown adds up, and nothing is left behind.
+use std::process::Command;
+
+#[test]
+fn scaling_bench_writes_rows_ratios_breakdown_and_plot() {
+    let out = std::env::temp_dir().join(format!("ringswarm-bench-scaling-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let st = Command::new(env!("CARGO_BIN_EXE_ringswarm"))
+        .args([
+            "bench",
+            "scaling",
+            "--agents",
+            "6",
+            "--delta",
+            "pi",
+            "--transport",
+            "iceoryx2",
+            "--repeats",
+            "1",
+            "--t-final",
+            "0.05",
+            "--floor-ticks",
+            "50",
+            "--out",
+        ])
+        .arg(&out)
+        .status()
+        .expect("spawn");
+    assert!(st.success(), "{st}");
+    let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
+    let b: serde_json::Value = serde_json::from_str(&text).expect("json");
+    assert!(b["machine"]["cores"].as_u64().unwrap_or(0) >= 1);
+    let rows = b["scaling"].as_array().expect("rows");
+    let row = |t: &str| {
+        rows.iter()
+            .find(|r| r["transport"] == t)
+            .unwrap_or_else(|| panic!("no {t} row in {text}"))
+    };
+    let floor = row("event-floor");
+    assert!(floor["tick_ms_p50"].as_f64().unwrap_or(0.0) > 0.0);
+    assert_eq!(floor["ticks"].as_u64(), Some(50));
+    let inproc = row("inprocess");
+    let iox = row("iceoryx2");
+    assert_eq!(iox["ticks"].as_u64(), Some(50));
+    let p50 = iox["tick_ms_p50"].as_f64().expect("p50");
+    assert!(p50 > 0.0 && p50 <= iox["tick_ms_p99"].as_f64().expect("p99"));
+    let ratio = iox["vs_inprocess"].as_f64().expect("ratio");
+    let want = p50 / inproc["tick_ms_p50"].as_f64().expect("inprocess p50");
+    assert!((ratio - want).abs() <= 1e-9 * want, "{ratio} vs {want}");
+    assert!(iox["cpu_us_per_agent_tick"].as_f64().unwrap_or(0.0) > 0.0);
+    assert!(iox["coordinator_peak_fds"].as_u64().unwrap_or(0) > 0);
+    let bd = &iox["breakdown"];
+    // an agent's answer (tick sent → its state published) contains its wake-up and its work
+    let answer = bd["agent_answer"]["p50_us"].as_f64().expect("answer");
+    let wake = bd["agent_wake"]["p50_us"].as_f64().expect("wake");
+    assert!(answer >= wake && wake > 0.0, "{bd}");
+    assert_eq!(bd["agent_wake"]["count"].as_u64(), Some(6));
+    for f in ["scaling.png", "scaling.svg"] {
+        assert!(out.join(f).is_file(), "{f}");
+    }
+    // nothing of the floor's or the runs' namespaces is left
+    let left: Vec<_> = std::fs::read_dir("/dev/shm/iox2rs")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().to_string())
+                .filter(|n| n.starts_with("fl"))
+                .collect()
+        })
+        .unwrap_or_default();
+    let shm: Vec<_> = std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().to_string())
+                .filter(|n| n.starts_with("rsfl"))
+                .collect()
+        })
+        .unwrap_or_default();
+    let _ = std::fs::remove_dir_all(&out);
+    assert!(left.is_empty() && shm.is_empty(), "{left:?} {shm:?}");
+}
