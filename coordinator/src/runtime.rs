@@ -95,7 +95,7 @@ pub fn run<W: WorldLink>(
     // dt per period: a time scale of dt·rate against the wall clock)
     let mut pacer = ringswarm_proto::clock::Pacer::new(s.runtime.rate_hz);
     let run_started = Instant::now();
-    let mut tick_ms = Vec::with_capacity(steps.saturating_sub(k0) as usize);
+    let mut tick_ms = Vec::with_capacity(steps.saturating_sub(k0).min(1 << 16) as usize);
     let mut mass_err_max = 0;
     let mut faults = Faults {
         stragglers: BTreeSet::new(),

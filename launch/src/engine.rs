@@ -59,7 +59,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
     let steps = steps(s);
     let every = record_every(s);
     let mut series = Vec::new();
-    let mut tick_ms = Vec::with_capacity(steps as usize);
+    let mut tick_ms = Vec::with_capacity(steps.min(1 << 16) as usize);
     let mut states = Vec::with_capacity(agents.len());
     let mut mass_err_max = 0i64;
     for k in 0..steps {

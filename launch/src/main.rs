@@ -9,7 +9,7 @@ use ringswarm_launch::fault::{FaultSpec, Target};
 use ringswarm_launch::output::{default_out_dir, write_run};
 use ringswarm_launch::processes::{run_processes_with, Binaries};
 use ringswarm_launch::report::Progress;
-use ringswarm_proto::scenario::{Engine, Scale, Scenario, SyncMode};
+use ringswarm_proto::scenario::{ControllerKind, Engine, Scale, Scenario, SyncMode};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -220,6 +220,16 @@ fn run(args: RunArgs) -> Result<()> {
             return Err(usage("swarm.late_join (late joiners are processes started later)").into());
         }
     } else {
+        if s.control.controller == ControllerKind::PaperGrid {
+            return Err(ringswarm_proto::scenario::ScenarioError::Invalid {
+                key: "control.controller".into(),
+                reason: "paper-grid is the centralised reference (one grid law over every \
+                         agent's position); it runs only with --engine inprocess. Agent \
+                         processes run the local law"
+                    .into(),
+            }
+            .into());
+        }
         ringswarm_launch::preflight::check(&s)?;
     }
     let out = args.out.clone().unwrap_or_else(|| default_out_dir(&s.name));

@@ -138,7 +138,7 @@ pub fn run_paper_grid_with(
     let every = record_every(s);
     let dt = s.plant.dt;
     let mut series = Vec::new();
-    let mut tick_ms = Vec::with_capacity(steps as usize);
+    let mut tick_ms = Vec::with_capacity(steps.min(1 << 16) as usize);
     let mut v = Vec::new();
     let mut state = mission.compute(0.0, 0, n_live);
     // no mass coordinate in the grid law: ingest exact counts so the monitor reports 0 error

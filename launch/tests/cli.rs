@@ -93,6 +93,11 @@ fn bad_faults_exit_2_before_anything_starts() {
         (&["--fault", "kill:agents=5@9"], "t_final"),
         (&["--fault", "stop:coordinator@1"], "coordinator"),
         (&["--fault", "kill:agents=0@1"], "count"),
+        // the reference law is centralised: not something agent processes can run
+        (
+            &["--set", "control.controller=paper-grid"],
+            "control.controller",
+        ),
         (
             &["--engine", "inprocess", "--fault", "kill:agent=1@1"],
             "runtime.engine",
@@ -146,6 +151,8 @@ fn bad_input_exits_2_and_names_the_key() {
         (&["--set", "control.sigma=nan"], "control.sigma"),
         (&["--set", "control.nonsense=1"], "control.nonsense"),
         (&["--set", "target.kind=spiral"], "target.kind"),
+        // 6·10¹² ticks: refused, not a 48 TB allocation
+        (&["--set", "plant.dt=1e-12"], "plant.dt"),
     ];
     for (args, key) in cases {
         let out = bin()

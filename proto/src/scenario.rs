@@ -421,6 +421,8 @@ impl Default for Scenario {
 // ---------------------------------------------------------------------------------------------
 
 const PI: f64 = std::f64::consts::PI;
+/// Most ticks a run may have (t_f = 10⁵ at dt = 10⁻³): a run of 10⁸ ticks already takes hours.
+pub const MAX_TICKS: f64 = 1e8;
 
 impl Scenario {
     /// Every settable dotted key (file and `--set`).
@@ -537,6 +539,18 @@ impl Scenario {
         let p = &self.plant;
         range("plant.dt", p.dt, Lo::Open(0.0), Hi::Closed(0.1))?;
         range("plant.t_final", p.t_final, Lo::Open(0.0), Hi::Closed(1e5))?;
+        let ticks = (p.t_final / p.dt).round();
+        if ticks > MAX_TICKS {
+            return Err(ScenarioError::Invalid {
+                key: "plant.dt".into(),
+                reason: format!(
+                    "{:e}: plant.t_final / plant.dt = {ticks:e} ticks, allowed at most {MAX_TICKS:e} \
+                     (raise plant.dt to at least {:e} or shorten plant.t_final)",
+                    p.dt,
+                    p.t_final / MAX_TICKS
+                ),
+            });
+        }
         check_kernel("plant.kernel", &p.kernel)?;
         if self.swarm.late_join > 0 {
             range(
@@ -1359,6 +1373,9 @@ mod tests {
         assert_rejects(&["control.sigma=nan"], "control.sigma");
         assert_rejects(&["control.sigma=0.01"], "control.sigma");
         assert_rejects(&["plant.dt=0"], "plant.dt");
+        // 6e12 ticks: refused before anything is sized from it
+        assert_rejects(&["plant.dt=1e-12"], "plant.dt");
+        assert!(Scenario::from_sources(None, &sets(&["plant.t_final=1e5"])).is_ok());
         assert_rejects(&["plant.t_final=inf"], "plant.t_final");
         assert_rejects(&["plant.kernel.l=0"], "plant.kernel.l");
         assert_rejects(&["control.model_kernel.g=11"], "control.model_kernel.g");
