@@ -54,6 +54,9 @@ enum BenchCommand {
     Scaling(bench::scaling::Args),
     /// The in-process engine's ticks per second up to N = 10⁴.
     Engine(bench::engine::Args),
+    /// One peer process of a `bench latency` row (started by `bench latency`, not by hand).
+    #[command(hide = true)]
+    LatencyPeer(bench::latency::PeerArgs),
 }
 
 impl BenchCommand {
@@ -63,6 +66,7 @@ impl BenchCommand {
             BenchCommand::Latency(_) => "latency",
             BenchCommand::Scaling(_) => "scaling",
             BenchCommand::Engine(_) => "engine",
+            BenchCommand::LatencyPeer(_) => "latency-peer",
         }
     }
 }
@@ -120,7 +124,12 @@ fn main() -> ExitCode {
     ringswarm_proto::guard::raise_fd_limit();
     let cli = Cli::parse();
     let result = match cli.command.unwrap_or(Command::Run(RunArgs::default())) {
-        Command::Run(a) => run(a),
+        Command::Run(a) => {
+            // a launcher started by another process (the latency bench's swarm load) must not
+            // outlive it; a no-op unless RINGSWARM_PARENT_PID is set
+            ringswarm_proto::guard::arm(std::time::Duration::from_millis(200));
+            run(a)
+        }
         Command::Experiment(a) => run_experiment(a),
         Command::Bench(a) => run_bench(a),
     };
@@ -282,6 +291,10 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
 }
 
 fn run_bench(a: BenchArgs) -> Result<()> {
+    if let BenchCommand::LatencyPeer(p) = &a.bench {
+        // a peer has no output directory of its own: the bench collects its histogram
+        return bench::latency::run_peer(p);
+    }
     let out = a
         .out
         .clone()
@@ -291,6 +304,7 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         BenchCommand::Latency(b) => bench::latency::run(b, &out)?,
         BenchCommand::Scaling(b) => bench::scaling::run(b, &out)?,
         BenchCommand::Engine(b) => bench::engine::run(b, &out)?,
+        BenchCommand::LatencyPeer(_) => {}
     }
     println!("-> {}", out.display());
     Ok(())

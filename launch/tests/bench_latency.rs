@@ -1,0 +1,145 @@
+//! `ringswarm bench latency` end to end with a tiny count: every transport × payload row is
+//! measured and plausible, the plots are written, and nothing of the bench is left behind
+//! (no peer process, no iceoryx2 file of its namespaces, no temporary directory).
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!(
+        "ringswarm-latency-test-{}-{name}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// Pids of live processes whose command line contains `needle`.
+fn processes_mentioning(needle: &str) -> Vec<u32> {
+    let mut out = Vec::new();
+    if let Ok(rd) = std::fs::read_dir("/proc") {
+        for e in rd.flatten() {
+            let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()) else {
+                continue;
+            };
+            if let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) {
+                if String::from_utf8_lossy(&cmd).contains(needle) {
+                    out.push(pid);
+                }
+            }
+        }
+    }
+    out
+}
+
+fn entries_starting_with(dir: &Path, prefix: &str) -> Vec<String> {
+    std::fs::read_dir(dir)
+        .map(|rd| {
+            rd.flatten()
+                .filter_map(|e| e.file_name().to_str().map(str::to_string))
+                .filter(|n| n.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+#[test]
+fn latency_bench_measures_every_row_and_leaves_nothing() {
+    let out = tmp("out");
+    let started = Instant::now();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ringswarm"))
+        .args(["bench", "latency", "--count", "300", "--warmup", "100"])
+        .args(["--placement", "one-core", "--load", "idle", "--out"])
+        .arg(&out)
+        .spawn()
+        .expect("spawn ringswarm bench latency");
+    let pid = child.id();
+    let status = loop {
+        if let Some(st) = child.try_wait().expect("wait") {
+            break st;
+        }
+        if started.elapsed() > Duration::from_secs(120) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("bench latency did not finish within 120 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success(), "bench latency failed: {status}");
+
+    let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
+    let b: serde_json::Value = serde_json::from_str(&text).expect("valid JSON");
+    assert_eq!(b["name"], "latency");
+    assert!(b["machine"]["cores"].as_u64().is_some());
+    assert_eq!(b["count"], 300);
+    let rows = b["latency"].as_array().expect("latency rows");
+    let row = |transport: &str, wait: &str, payload: &str| {
+        rows.iter()
+            .find(|r| r["transport"] == transport && r["wait"] == wait && r["payload"] == payload)
+    };
+    let mut expected = vec![("raw-datagram", "blocking", "state")];
+    for payload in ["state", "sector-100", "sector-1000", "fields"] {
+        for (t, w) in [
+            ("iceoryx2", "blocking"),
+            ("iceoryx2", "busy-poll"),
+            ("uds", "blocking"),
+        ] {
+            expected.push((t, w, payload));
+        }
+    }
+    assert_eq!(rows.len(), expected.len(), "rows: {rows:#?}");
+    for (t, w, p) in expected {
+        let r = row(t, w, p).unwrap_or_else(|| panic!("no row {t} {w} {p}"));
+        let f = |k: &str| r[k].as_f64().unwrap_or_else(|| panic!("{t} {w} {p}: {k}"));
+        assert!(
+            r["count"].as_u64().unwrap_or(0) > 0,
+            "{t} {w} {p}: no sample"
+        );
+        assert!(f("p50_us") > 0.0, "{t} {w} {p}: p50 {}", f("p50_us"));
+        assert!(
+            f("p50_us") <= f("p99_us")
+                && f("p99_us") <= f("p999_us")
+                && f("p999_us") <= f("max_us"),
+            "{t} {w} {p}: percentiles out of order: {r}"
+        );
+        assert!(f("mean_us") > 0.0 && f("mean_us") <= f("max_us"));
+        assert!(r["payload_bytes"].as_u64().unwrap_or(0) >= 24);
+        assert_eq!(r["load"], "idle");
+        assert_eq!(r["placement"], "one-core");
+    }
+    let ratios = b["ratios"].as_array().expect("ratios");
+    assert!(ratios
+        .iter()
+        .any(|r| r["name"] == "iceoryx2/raw-datagram p50" && r["wait"] == "blocking"));
+    assert_eq!(
+        ratios
+            .iter()
+            .filter(|r| r["name"] == "iceoryx2/uds p50" && r["wait"] == "blocking")
+            .count(),
+        4
+    );
+    for f in ["latency_cdf.png", "latency_cdf.svg"] {
+        let m = std::fs::metadata(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert!(m.len() > 1000, "{f} is empty");
+    }
+
+    // nothing of the bench is left: its row namespaces are `lat<pid hex>r<row>`
+    let ids = format!("lat{pid:x}r");
+    assert!(
+        processes_mentioning(&ids).is_empty(),
+        "processes of the bench left: {:?}",
+        processes_mentioning(&ids)
+    );
+    let scratch_arg = format!("ringswarm-latency-{pid}/");
+    assert!(
+        processes_mentioning(&scratch_arg).is_empty(),
+        "processes using the bench's directory left"
+    );
+    let shm = entries_starting_with(Path::new("/dev/shm"), &format!("rs{ids}"));
+    assert!(shm.is_empty(), "/dev/shm entries left: {shm:?}");
+    let roots = entries_starting_with(Path::new("/dev/shm/iox2rs"), &ids);
+    assert!(roots.is_empty(), "namespace roots left: {roots:?}");
+    let scratch = std::env::temp_dir().join(format!("ringswarm-latency-{pid}"));
+    assert!(!scratch.exists(), "{} left", scratch.display());
+    let _ = std::fs::remove_dir_all(&out);
+}
