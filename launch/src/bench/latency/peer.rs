@@ -88,6 +88,11 @@ pub struct PeerArgs {
     /// Longest wait for one message, one ack or the start-up, seconds.
     #[arg(long, default_value_t = 10.0)]
     pub timeout_s: f64,
+    /// Diagnosis only (`docs/bench/latency/diagnose.sh`): the iceoryx2 events' largest event
+    /// id. Unset, iceoryx2's default (255) applies, as on the runtime's tick event: every wake
+    /// of a listener then drains 256 counters.
+    #[arg(long)]
+    pub event_id_max: Option<usize>,
 }
 
 /// A decoded message: sequence number, the sender's timestamp and the receiver's.
@@ -141,6 +146,13 @@ pub fn run_peer(a: &PeerArgs) -> Result<()> {
             };
             let h = receiver_loop(end.as_mut(), a.warmup).with_context(|| what.clone())?;
             drop(end);
+            tracing::info!(
+                "{what}: n {} p50 {} ns p99 {} ns max {} ns",
+                h.len(),
+                h.value_at_quantile(0.5),
+                h.value_at_quantile(0.99),
+                h.max()
+            );
             write_histogram(&a.dir, &h)
         }
     }
@@ -273,6 +285,7 @@ fn iox_services(
     node: &Node<ipc::Service>,
     ns: &RunNamespace,
     payload: Payload,
+    event_id_max: Option<usize>,
     create: bool,
 ) -> Result<IoxServices> {
     macro_rules! make {
@@ -285,6 +298,15 @@ fn iox_services(
                     .map_err(|e| anyhow!("opening service {}: {e}", $what))
             }
         };
+    }
+    macro_rules! ev {
+        ($b:expr) => {{
+            let b = $b.max_notifiers(1).max_listeners(1).max_nodes(2);
+            match event_id_max {
+                Some(m) => b.event_id_max_value(m),
+                None => b,
+            }
+        }};
     }
     macro_rules! pubsub {
         ($b:expr) => {
@@ -312,11 +334,7 @@ fn iox_services(
         )?),
     };
     let data_ev = make!(
-        node.service_builder(&data_name)
-            .event()
-            .max_notifiers(1)
-            .max_listeners(1)
-            .max_nodes(2),
+        ev!(node.service_builder(&data_name).event()),
         format!("{DATA} (event)")
     )?;
     let ack_name = ns.iox_service_name(ACK)?;
@@ -325,11 +343,7 @@ fn iox_services(
         ACK
     )?;
     let ack_ev = make!(
-        node.service_builder(&ack_name)
-            .event()
-            .max_notifiers(1)
-            .max_listeners(1)
-            .max_nodes(2),
+        ev!(node.service_builder(&ack_name).event()),
         format!("{ACK} (event)")
     )?;
     Ok(IoxServices {
@@ -427,7 +441,7 @@ impl IoxSend {
         let ns = RunNamespace::new(&a.run).context("latency namespace")?;
         let node = ns.node("latency-sender")?;
         let svcs = retry("opening the receiver's services", timeout, || {
-            iox_services(&node, &ns, a.payload, false)
+            iox_services(&node, &ns, a.payload, a.event_id_max, false)
         })?;
         let port = |what: &str, e: &dyn std::fmt::Display| anyhow!("creating {what}: {e}");
         let (data, src) = match &svcs.data {
@@ -583,7 +597,7 @@ impl IoxRecv {
     fn create(a: &PeerArgs, timeout: Duration) -> Result<Self> {
         let ns = RunNamespace::new(&a.run).context("latency namespace")?;
         let node = ns.node("latency-receiver")?;
-        let svcs = iox_services(&node, &ns, a.payload, true)?;
+        let svcs = iox_services(&node, &ns, a.payload, a.event_id_max, true)?;
         let port = |what: &str, e: &dyn std::fmt::Display| anyhow!("creating {what}: {e}");
         let data = match &svcs.data {
             DataSvc::State(s) => DataSub::State(
