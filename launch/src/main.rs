@@ -60,6 +60,9 @@ enum BenchCommand {
     /// (internal) one event-only agent.
     #[command(hide = true)]
     FloorAgent(bench::floor::AgentArgs),
+    /// One peer process of a `bench latency` row (started by `bench latency`, not by hand).
+    #[command(hide = true)]
+    LatencyPeer(bench::latency::PeerArgs),
 }
 
 impl BenchCommand {
@@ -70,6 +73,7 @@ impl BenchCommand {
             BenchCommand::Scaling(_) => "scaling",
             BenchCommand::Engine(_) => "engine",
             BenchCommand::FloorWorld(_) | BenchCommand::FloorAgent(_) => "floor",
+            BenchCommand::LatencyPeer(_) => "latency-peer",
         }
     }
 }
@@ -127,7 +131,12 @@ fn main() -> ExitCode {
     ringswarm_proto::guard::raise_fd_limit();
     let cli = Cli::parse();
     let result = match cli.command.unwrap_or(Command::Run(RunArgs::default())) {
-        Command::Run(a) => run(a),
+        Command::Run(a) => {
+            // a launcher started by another process (the latency bench's swarm load) must not
+            // outlive it; a no-op unless RINGSWARM_PARENT_PID is set
+            ringswarm_proto::guard::arm(std::time::Duration::from_millis(200));
+            run(a)
+        }
         Command::Experiment(a) => run_experiment(a),
         Command::Bench(a) => run_bench(a),
     };
@@ -303,6 +312,8 @@ fn run_bench(a: BenchArgs) -> Result<()> {
     match &a.bench {
         BenchCommand::FloorWorld(w) => return bench::floor::world(w),
         BenchCommand::FloorAgent(w) => return bench::floor::agent(w),
+        // a latency peer: the bench collects its histogram
+        BenchCommand::LatencyPeer(p) => return bench::latency::run_peer(p),
         _ => {}
     }
     let out = a
@@ -314,7 +325,9 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         BenchCommand::Latency(b) => bench::latency::run(b, &out)?,
         BenchCommand::Scaling(b) => bench::scaling::run(b, &out)?,
         BenchCommand::Engine(b) => bench::engine::run(b, &out)?,
-        BenchCommand::FloorWorld(_) | BenchCommand::FloorAgent(_) => {}
+        BenchCommand::FloorWorld(_)
+        | BenchCommand::FloorAgent(_)
+        | BenchCommand::LatencyPeer(_) => {}
     }
     println!("-> {}", out.display());
     Ok(())
