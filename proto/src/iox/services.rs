@@ -142,14 +142,16 @@ impl Services {
         self.broadcast(names::TICK.into())
     }
 
-    /// The `tick` event that wakes the agents.
+    /// The `tick` event that wakes the agents. Its ids are 0 (a tick) and 1 (the event-only
+    /// floor's stop): a listener's wake-up walks one counter per possible id, and iceoryx2's
+    /// default of 256 ids cost ≈ 1 µs per wake-up (measured by `bench latency`'s diagnosis).
     pub fn tick_event(&self) -> EventSpec {
         EventSpec {
             what: names::TICK.into(),
             max_notifiers: 1 + SLACK,
             max_listeners: self.n_agents + SLACK,
             max_nodes: self.nodes(),
-            max_event_id: None,
+            max_event_id: Some(1),
         }
     }
 
