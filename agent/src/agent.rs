@@ -5,7 +5,7 @@
 use crate::control::{ControlOutput, LocalLaw};
 use crate::mass;
 use crate::plant;
-use crate::sensing::Neighbourhood;
+use crate::sensing::{Neighbourhood, Sensor};
 use ringswarm_proto::msg::{flags, AgentState, FieldError, MissionFields, SectorEntry, Tick};
 use ringswarm_proto::scenario::{MassCoordinate, Scenario};
 use ringswarm_proto::sectors::Sectors;
@@ -31,6 +31,11 @@ pub struct AgentStats {
     pub fields_rejected: u64,
     /// Mission-parameter blobs that failed to decode (the last good one is kept).
     pub params_rejected: u64,
+    /// Sector entries refused by the sensors (non-finite or off-ring position, impossible
+    /// mass coordinate, non-finite own world velocity).
+    pub entries_rejected: u64,
+    /// Ticks served with fields older than the version the tick names.
+    pub fields_behind: u64,
 }
 
 #[derive(Debug, Clone)]
@@ -41,7 +46,7 @@ pub struct Agent {
     integral: f64,
     tick: u64,
     dt: f64,
-    radius: f64,
+    sensor: Sensor,
     mode: MassCoordinate,
     law: LocalLaw,
     sectors: Sectors,
@@ -70,7 +75,7 @@ impl Agent {
             integral: 0.0,
             tick: 0,
             dt: scenario.plant.dt,
-            radius,
+            sensor: Sensor::new(id, radius, scenario.swarm.agents),
             mode: scenario.control.mass_coordinate,
             law: LocalLaw::new(scenario),
             sectors: Sectors::for_radius(radius),
@@ -125,7 +130,10 @@ impl Agent {
         self.x
     }
     pub fn stats(&self) -> AgentStats {
-        self.stats
+        AgentStats {
+            entries_rejected: self.sensor.rejected(),
+            ..self.stats
+        }
     }
     pub fn last_output(&self) -> Option<ControlOutput> {
         self.last
@@ -154,7 +162,7 @@ impl Agent {
     /// every sector while a restarted agent looks for its own entry.
     pub fn wanted_sectors(&self, out: &mut Vec<usize>) {
         if self.x.is_finite() {
-            self.sectors.touched(self.x, self.radius, out);
+            self.sectors.touched(self.x, self.sensor.radius(), out);
         } else {
             out.clear();
             out.extend(0..self.sectors.count());
@@ -179,13 +187,14 @@ impl Agent {
     /// One lock-step tick: `entries` are the snapshots of the wanted sectors for `tick`.
     pub fn step(&mut self, tick: &Tick, entries: &[SectorEntry]) -> Result<AgentState, StepError> {
         let fields = self.fields.as_ref().ok_or(StepError::NoFields(self.id))?;
-        let own = entries
-            .iter()
-            .find(|e| e.id == self.id)
-            .ok_or(StepError::NotInSnapshot {
-                id: self.id,
-                tick: tick.tick,
-            })?;
+        if tick.fields_version != fields.version && tick.fields_version != 0 {
+            // the tick says which fields it is for; ours are older (or a forgery was refused)
+            self.stats.fields_behind += 1;
+        }
+        let own = self.sensor.own(entries).ok_or(StepError::NotInSnapshot {
+            id: self.id,
+            tick: tick.tick,
+        })?;
         let v_world = own.v_world;
         if self.joining {
             if !self.x.is_finite() {
@@ -197,10 +206,7 @@ impl Agent {
                 self.mass = (grid.interp(&fields.pd, self.x) / self.w - 0.5).round() as i64;
             }
         }
-        let nbhd = match self.nbhd.take() {
-            Some(old) => old.sense_reusing(self.id, self.x, self.radius, entries),
-            None => Neighbourhood::sense(self.id, self.x, self.radius, entries),
-        };
+        let nbhd = self.sensor.neighbours(self.x, entries, self.nbhd.take());
         self.mass = match self.mode {
             MassCoordinate::Relay => mass::relay(self.mass, self.x, fields.x_c, tick.n_live, &nbhd),
             MassCoordinate::Oracle => own.mass,
@@ -210,7 +216,7 @@ impl Agent {
             .compute(self.x, &nbhd, fields, self.mass, self.integral);
         self.integral += self.dt * out.e;
         self.x = plant::step(self.x, v_world, out.u, self.dt);
-        self.tick = tick.tick + 1;
+        self.tick = tick.tick.saturating_add(1);
         self.stats.ticks += 1;
         self.stats.entries_read += entries.len() as u64;
         self.stats.neighbours += nbhd.len() as u64;

@@ -8,7 +8,15 @@
 use crate::sensing::Neighbourhood;
 use ringswarm_proto::ring::ccw;
 
+///
+/// The result is clamped to 0..N_live: the neighbours' estimates come over the wire, and a
+/// corrupted or stale one must not push n_i off the swarm (nor overflow).
 pub fn relay(last: i64, x_i: f64, x_c: f64, n_live: u32, nbhd: &Neighbourhood) -> i64 {
+    let top = (n_live as i64 - 1).max(0);
+    estimate(last, x_i, x_c, n_live, nbhd).clamp(0, top)
+}
+
+fn estimate(last: i64, x_i: f64, x_c: f64, n_live: u32, nbhd: &Neighbourhood) -> i64 {
     let r = nbhd.radius();
     let behind = ccw(x_c, x_i);
     if behind <= r {
@@ -20,7 +28,7 @@ pub fn relay(last: i64, x_i: f64, x_c: f64, n_live: u32, nbhd: &Neighbourhood) -
         return n_live as i64 - 1 - between;
     }
     match nbhd.left() {
-        Some(l) => l.mass + 1,
+        Some(l) => l.mass.saturating_add(1),
         None => last,
     }
 }

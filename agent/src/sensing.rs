@@ -1,9 +1,14 @@
-//! What an agent's sensors report: the neighbours within r_s, and nothing else.
+//! What an agent's sensors report: its own entry (for the plant) and the neighbours within r_s
+//! (for the law), and nothing else (DESIGN §3).
 //!
-//! [`Neighbourhood`] has private fields and one constructor, [`Neighbourhood::sense`], which
-//! keeps only entries with |d_ij| ≤ r_s: the controller's input is local by construction.
+//! A [`Sensor`] owns r_s and is the only way to build a [`Neighbourhood`]: the world's sector
+//! entries go in, the agent's own entry is split off (its world velocity is nature's, read by
+//! the plant only, and never reaches the law), every entry is checked (finite position on the
+//! ring, a mass coordinate in 0..=N, a finite world velocity), and only neighbours with
+//! |d_ij| ≤ r_s come out. The law's input is therefore local by construction.
 use ringswarm_proto::msg::SectorEntry;
 use ringswarm_proto::ring::dist;
+use std::f64::consts::PI;
 
 /// One sensed neighbour j ≠ i.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -17,6 +22,8 @@ pub struct Neighbour {
     pub mass: i64,
 }
 
+/// The neighbours within r_s of the agent, in the snapshots' order (ascending sector, then id:
+/// canonical, so every engine sums in the same order). Built only by [`Sensor::neighbours`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Neighbourhood {
     radius: f64,
@@ -24,46 +31,6 @@ pub struct Neighbourhood {
 }
 
 impl Neighbourhood {
-    /// Filters sensed entries to those within `radius` of `x_i`, excluding agent `id` itself,
-    /// keeping the snapshots' order (ascending sector, then id: canonical, so every engine sums
-    /// in the same order).
-    pub fn sense<'a>(
-        id: u32,
-        x_i: f64,
-        radius: f64,
-        entries: impl IntoIterator<Item = &'a SectorEntry>,
-    ) -> Self {
-        Self {
-            radius,
-            neighbours: Vec::new(),
-        }
-        .sense_reusing(id, x_i, radius, entries)
-    }
-
-    /// [`Neighbourhood::sense`] into the storage of a previous neighbourhood (no allocation
-    /// per tick); the old contents are discarded.
-    pub fn sense_reusing<'a>(
-        mut self,
-        id: u32,
-        x_i: f64,
-        radius: f64,
-        entries: impl IntoIterator<Item = &'a SectorEntry>,
-    ) -> Self {
-        self.neighbours.clear();
-        self.radius = radius;
-        self.neighbours
-            .extend(entries.into_iter().filter(|e| e.id != id).filter_map(|e| {
-                let d = dist(x_i, e.x);
-                (d.abs() <= radius).then_some(Neighbour {
-                    id: e.id,
-                    x: e.x,
-                    d,
-                    mass: e.mass,
-                })
-            }));
-        self
-    }
-
     pub fn radius(&self) -> f64 {
         self.radius
     }
@@ -86,5 +53,182 @@ impl Neighbourhood {
             .iter()
             .filter(|n| n.d > 0.0)
             .min_by(|a, b| a.d.total_cmp(&b.d))
+    }
+}
+
+/// What the world reports about the agent itself: its world velocity (for the plant) and, for
+/// a restarted agent, where its body is and its last mass coordinate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OwnEntry {
+    pub x: f64,
+    pub mass: i64,
+    /// w Σ_j f(d_ij) + d(x_i, t): nature's, for the plant.
+    pub v_world: f64,
+}
+
+/// Why an entry was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BadEntry {
+    /// x not finite or outside [−π, π).
+    Position,
+    /// Mass coordinate outside 0..=N.
+    Mass,
+    /// The own entry's world velocity is not finite.
+    Velocity,
+}
+
+/// An agent's sensors: its id, N and the sensing radius r_s = Δ + mσ.
+#[derive(Debug, Clone)]
+pub struct Sensor {
+    id: u32,
+    radius: f64,
+    n_agents: i64,
+    rejected: u64,
+}
+
+impl Sensor {
+    pub fn new(id: u32, radius: f64, n_agents: usize) -> Self {
+        Self {
+            id,
+            radius,
+            n_agents: n_agents as i64,
+            rejected: 0,
+        }
+    }
+
+    pub fn radius(&self) -> f64 {
+        self.radius
+    }
+
+    /// Entries refused so far (each counted once, in the tick it was read).
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+
+    fn check(&self, e: &SectorEntry) -> Result<(), BadEntry> {
+        if !(e.x.is_finite() && (-PI..PI).contains(&e.x)) {
+            return Err(BadEntry::Position);
+        }
+        if !(0..=self.n_agents).contains(&e.mass) {
+            return Err(BadEntry::Mass);
+        }
+        Ok(())
+    }
+
+    /// The agent's own entry, if present and sound (a corrupted one is counted and treated as
+    /// missing: the agent then holds its position).
+    pub fn own(&mut self, entries: &[SectorEntry]) -> Option<OwnEntry> {
+        let e = entries.iter().find(|e| e.id == self.id)?;
+        let ok = self.check(e).and_then(|()| {
+            e.v_world
+                .is_finite()
+                .then_some(())
+                .ok_or(BadEntry::Velocity)
+        });
+        match ok {
+            Ok(()) => Some(OwnEntry {
+                x: e.x,
+                mass: e.mass,
+                v_world: e.v_world,
+            }),
+            Err(why) => {
+                self.rejected += 1;
+                tracing::warn!(agent = self.id, "own sector entry refused ({why:?}): {e:?}");
+                None
+            }
+        }
+    }
+
+    /// The neighbours within r_s of `x_i` among `entries` (the own entry excluded, corrupted
+    /// ones counted and dropped), into the storage of `reuse` (no allocation per tick).
+    pub fn neighbours(
+        &mut self,
+        x_i: f64,
+        entries: &[SectorEntry],
+        reuse: Option<Neighbourhood>,
+    ) -> Neighbourhood {
+        let mut n = reuse.unwrap_or(Neighbourhood {
+            radius: self.radius,
+            neighbours: Vec::new(),
+        });
+        n.radius = self.radius;
+        n.neighbours.clear();
+        for e in entries.iter().filter(|e| e.id != self.id) {
+            if let Err(why) = self.check(e) {
+                self.rejected += 1;
+                tracing::debug!(agent = self.id, "sector entry refused ({why:?}): {e:?}");
+                continue;
+            }
+            let d = dist(x_i, e.x);
+            if d.abs() <= self.radius {
+                n.neighbours.push(Neighbour {
+                    id: e.id,
+                    x: e.x,
+                    d,
+                    mass: e.mass,
+                });
+            }
+        }
+        n
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn entry(id: u32, x: f64, mass: i64) -> SectorEntry {
+        SectorEntry {
+            id,
+            flags: 0,
+            x,
+            mass,
+            v_world: 0.5,
+        }
+    }
+
+    #[test]
+    fn only_neighbours_within_the_radius_and_never_the_own_entry() {
+        let mut s = Sensor::new(0, 0.5, 10);
+        let es = [
+            entry(0, 0.0, 0),
+            entry(1, 0.3, 1),
+            entry(2, -0.5, 2),
+            entry(3, 0.51, 3),
+            entry(4, 3.0, 4),
+        ];
+        let n = s.neighbours(0.0, &es, None);
+        let ids: Vec<u32> = n.iter().map(|n| n.id).collect();
+        assert_eq!(ids, vec![1, 2]);
+        assert!(n.iter().all(|nb| nb.d.abs() <= s.radius()));
+        assert_eq!(s.own(&es).map(|o| o.v_world), Some(0.5));
+        // across the wrap: x = 3.0 and x = −3.0 are 0.28 apart
+        let n = s.neighbours(-3.0, &es, Some(n));
+        assert_eq!(n.iter().map(|n| n.id).collect::<Vec<_>>(), vec![4]);
+        assert_eq!(s.rejected(), 0);
+    }
+
+    #[test]
+    fn corrupted_entries_are_counted_and_never_sensed() {
+        let mut s = Sensor::new(0, 3.2, 10);
+        let es = [
+            entry(1, f64::NAN, 1),
+            entry(2, 4.0, 2),
+            entry(3, -PI, 3),
+            entry(4, 0.1, -1),
+            entry(5, 0.1, 11),
+            entry(6, f64::INFINITY, 6),
+            entry(7, 0.2, 7),
+        ];
+        let n = s.neighbours(0.0, &es, None);
+        // −π is on the ring; everything else but 7 is refused
+        assert_eq!(n.iter().map(|n| n.id).collect::<Vec<_>>(), vec![3, 7]);
+        assert_eq!(s.rejected(), 5);
+        let mut bad_own = entry(0, 0.0, 0);
+        bad_own.v_world = f64::NAN;
+        assert_eq!(s.own(&[bad_own]), None);
+        assert_eq!(s.rejected(), 6);
+        assert_eq!(s.own(&[]), None);
+        assert_eq!(s.rejected(), 6);
     }
 }
