@@ -3,6 +3,7 @@
 //! Pure math (no IPC) so it can be tested alone, plus the wire types.
 pub mod clock;
 pub mod codec;
+pub mod frame;
 pub mod grid;
 pub mod guard;
 pub mod iox;
@@ -13,3 +14,4 @@ pub mod ring;
 pub mod scenario;
 pub mod sectors;
 pub mod transport;
+pub mod uds;

@@ -3,6 +3,9 @@
 //! Fixed-size messages are `#[repr(C)]` plain data so a shared-memory transport can send them
 //! zero-copy; the mission fields are grid-sized arrays and travel as a slice (or a blackboard).
 //!
+//! The fixed-size messages also derive serde: the Unix-socket transport carries them in bincode
+//! frames ([`crate::frame`]); the derive does not change their layout.
+//!
 //! The `#[type_name]` strings are the type identity iceoryx2 checks when an agent opens a
 //! service the coordinator created: a process built from a different layout fails to open
 //! (`IncompatibleTypes`) instead of misreading shared memory. Bump the `/vN` suffix whenever a
@@ -19,7 +22,9 @@ pub mod flags {
 
 /// What an agent publishes every tick: its own position and mass-coordinate estimate.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[type_name("ringswarm::AgentState/v1")]
 pub struct AgentState {
     pub id: u32,
@@ -34,7 +39,9 @@ pub struct AgentState {
 
 /// One agent as the world's sensing reports it, inside a sector snapshot.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[type_name("ringswarm::SectorEntry/v1")]
 pub struct SectorEntry {
     pub id: u32,
@@ -47,7 +54,9 @@ pub struct SectorEntry {
 
 /// The clock's tick broadcast: lock-step ⇒ "states of tick `tick` are in, step now".
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[type_name("ringswarm::Tick/v1")]
 pub struct Tick {
     pub tick: u64,
@@ -78,7 +87,9 @@ pub fn now_ns() -> u64 {
 /// is the four grid arrays concatenated (`vd`, `fhat_rhod`, `pd`, `jd`, each `grid` long), so
 /// one fixed service carries fields of any grid size chosen at creation.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
 #[type_name("ringswarm::FieldsHeader/v1")]
 pub struct FieldsHeader {
     pub version: u64,
