@@ -12,5 +12,6 @@ pub mod plant;
 pub mod process;
 pub mod sensing;
 pub mod tables;
+pub mod uds;
 
 pub use agent::Agent;

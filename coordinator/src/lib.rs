@@ -11,6 +11,7 @@ pub mod monitor;
 pub mod report;
 pub mod runtime;
 pub mod target;
+pub mod uds;
 pub mod world;
 
 pub use coordinator::{Coordinator, TickOutput};

@@ -9,7 +9,7 @@ use ringswarm_launch::fault::{FaultSpec, Target};
 use ringswarm_launch::output::{default_out_dir, write_run};
 use ringswarm_launch::processes::{run_processes_with, Binaries};
 use ringswarm_launch::report::Progress;
-use ringswarm_proto::scenario::{Engine, Scale, Scenario, SyncMode};
+use ringswarm_proto::scenario::{Engine, Scale, Scenario, SyncMode, Transport};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -80,6 +80,9 @@ struct RunArgs {
     /// lockstep | free (overrides runtime.sync).
     #[arg(long)]
     sync: Option<SyncMode>,
+    /// iceoryx2 | uds (overrides runtime.transport): shared memory, or the Unix-socket baseline.
+    #[arg(long)]
+    transport: Option<Transport>,
     /// KEY=VALUE override of any scenario key, e.g. --set control.kp=100 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
@@ -151,6 +154,9 @@ fn scenario_from(args: &RunArgs) -> Result<Scenario> {
     }
     if let Some(s) = args.sync {
         sets.push(format!("runtime.sync={s}"));
+    }
+    if let Some(t) = args.transport {
+        sets.push(format!("runtime.transport={t}"));
     }
     Ok(Scenario::from_sources(args.scenario.as_deref(), &sets)?)
 }

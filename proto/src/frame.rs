@@ -462,10 +462,7 @@ mod tests {
             let mut fb = FrameBuf::new();
             fb.spare()[..LEN_PREFIX].copy_from_slice(&len.to_le_bytes());
             fb.filled(LEN_PREFIX);
-            assert!(matches!(
-                fb.next_frame(),
-                Err(FrameError::TooLarge { .. })
-            ));
+            assert!(matches!(fb.next_frame(), Err(FrameError::TooLarge { .. })));
             // and asking for space does not allocate for it
             assert!(fb.spare().len() < 2 * MAX_FRAME);
         }

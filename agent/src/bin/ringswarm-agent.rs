@@ -1,13 +1,16 @@
 //! `ringswarm-agent --id I --run RUN`: one agent process (DESIGN §5). Thin: the loop is
-//! `ringswarm_agent::process::run` over the iceoryx2 link.
+//! `ringswarm_agent::process::run` over the iceoryx2 link, or the Unix-socket one with
+//! `--transport uds`.
 use anyhow::{Context, Result};
 use clap::Parser;
 use ringswarm_agent::link::IoxAgent;
 use ringswarm_agent::process::{self, Exit, Options};
+use ringswarm_agent::uds::UdsAgent;
 use ringswarm_agent::Agent;
 use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::msg::MissionParams;
-use ringswarm_proto::scenario::Scenario;
+use ringswarm_proto::scenario::{Scenario, Transport};
+use ringswarm_proto::transport::AgentLink;
 use std::time::Duration;
 
 #[derive(Parser, Debug)]
@@ -38,6 +41,27 @@ struct Args {
     /// without, a restarted agent that takes its position from the world's snapshot.
     #[arg(long)]
     join: bool,
+    /// iceoryx2 | uds: what the coordinator of this run listens on (its `runtime.transport`).
+    #[arg(long, default_value = "iceoryx2")]
+    transport: Transport,
+}
+
+/// The one transport-specific step of start-up: wait for the mission parameters (iceoryx2:
+/// the `params` service with history; uds: the frame the world sends after `Hello`).
+trait WaitParams: AgentLink {
+    fn wait_params(&mut self, timeout: Duration) -> Result<Vec<u8>, Self::Error>;
+}
+
+impl WaitParams for IoxAgent {
+    fn wait_params(&mut self, timeout: Duration) -> Result<Vec<u8>, Self::Error> {
+        self.params(timeout)
+    }
+}
+
+impl WaitParams for UdsAgent {
+    fn wait_params(&mut self, timeout: Duration) -> Result<Vec<u8>, Self::Error> {
+        self.params(timeout)
+    }
 }
 
 fn main() {
@@ -59,14 +83,29 @@ fn main() {
 fn run(a: Args) -> Result<Exit> {
     let ns = RunNamespace::new(&a.run).context("--run")?;
     let timeout = Duration::from_secs_f64(a.open_timeout);
-    let mut link = IoxAgent::open(&ns, a.id, a.agents, timeout)
-        .with_context(|| format!("agent {}: opening run {}", a.id, a.run))?;
+    match a.transport {
+        Transport::Iceoryx2 => {
+            let mut link = IoxAgent::open(&ns, a.id, a.agents, timeout)
+                .with_context(|| format!("agent {}: opening run {}", a.id, a.run))?;
+            serve(&a, &mut link, timeout)
+        }
+        Transport::Uds => {
+            let path = ringswarm_proto::uds::socket_path(&ns);
+            let mut link = UdsAgent::open(&path, a.id, a.agents, a.join, timeout)
+                .with_context(|| format!("agent {}: connecting to run {}", a.id, a.run))?;
+            serve(&a, &mut link, timeout)
+        }
+    }
+}
+
+/// Everything after the link is open, the same over every transport.
+fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exit> {
     // a blob that does not decode is counted and the agent waits for a good one
     let started = std::time::Instant::now();
     let mut rejected = 0;
     let (blob, params) = loop {
         let left = timeout.saturating_sub(started.elapsed());
-        let blob = link.params(left).context("mission parameters")?;
+        let blob = link.wait_params(left).context("mission parameters")?;
         match ringswarm_proto::codec::decode::<MissionParams>(&blob) {
             Ok(p) => break (blob, p),
             Err(e) if started.elapsed() < timeout => {
@@ -108,8 +147,8 @@ fn run(a: Args) -> Result<Exit> {
     };
     let mut stale = process::Staleness::default();
     let exit = match a.free_rate {
-        Some(rate) => process::run_free(&mut agent, &mut link, rate, opts, &mut stale),
-        None => process::run(&mut agent, &mut link, opts),
+        Some(rate) => process::run_free(&mut agent, link, rate, opts, &mut stale),
+        None => process::run(&mut agent, link, opts),
     }
     .with_context(|| format!("agent {}", a.id))?;
     let st = agent.stats();

@@ -6,10 +6,12 @@ use ringswarm_coordinator::coordinator::Coordinator;
 use ringswarm_coordinator::link::IoxWorld;
 use ringswarm_coordinator::report::Report;
 use ringswarm_coordinator::runtime::{self, Options};
+use ringswarm_coordinator::uds::UdsWorld;
 use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::msg::MissionParams;
-use ringswarm_proto::scenario::Scenario;
+use ringswarm_proto::scenario::{Scenario, Transport};
 use ringswarm_proto::sectors::Sectors;
+use ringswarm_proto::transport::WorldLink;
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -105,15 +107,44 @@ fn run(a: Args) -> Result<()> {
     let n = scenario.swarm.agents;
     let sectors = Sectors::for_radius(scenario.sensing_radius()).count();
     let grid = scenario.runtime.grid;
-    let mut link = if a.resume {
-        IoxWorld::resume(&ns, n, sectors, grid, &blob)
-            .with_context(|| format!("resuming run {}", a.run))?
-    } else {
-        IoxWorld::create(&ns, n, sectors, grid, &blob)
-            .with_context(|| format!("creating the services of run {}", a.run))?
-    };
+    match scenario.runtime.transport {
+        Transport::Iceoryx2 => {
+            let mut link = if a.resume {
+                IoxWorld::resume(&ns, n, sectors, grid, &blob)
+                    .with_context(|| format!("resuming run {}", a.run))?
+            } else {
+                IoxWorld::create(&ns, n, sectors, grid, &blob)
+                    .with_context(|| format!("creating the services of run {}", a.run))?
+            };
+            serve(&a, &scenario, stop, &mut link)
+        }
+        Transport::Uds => {
+            let mut link = if a.resume {
+                UdsWorld::resume(&ns, n, sectors, grid, &blob)
+                    .with_context(|| format!("resuming run {} on its socket", a.run))?
+            } else {
+                UdsWorld::create(&ns, n, sectors, grid, &blob)
+                    .with_context(|| format!("listening for the agents of run {}", a.run))?
+            };
+            let done = serve(&a, &scenario, stop, &mut link);
+            // deliver the stop tick before the process ends
+            link.close(ringswarm_coordinator::uds::CLOSE_WAIT);
+            done
+        }
+    }
+}
+
+/// Everything after the transport is up, the same over every transport.
+fn serve<W: WorldLink>(
+    a: &Args,
+    scenario: &Scenario,
+    stop: Arc<AtomicBool>,
+    link: &mut W,
+) -> Result<()> {
+    let n = scenario.swarm.agents;
+    let sectors = Sectors::for_radius(scenario.sensing_radius()).count();
     emit(Report::Ready { agents: n, sectors });
-    let mut coord = Coordinator::new(&scenario);
+    let mut coord = Coordinator::new(scenario);
     coord.set_epoch(a.epoch);
     let dt = scenario.plant.dt;
     let deadline_ms = a.deadline_ms.unwrap_or(scenario.runtime.deadline_ms);
@@ -151,6 +182,6 @@ fn run(a: Args) -> Result<()> {
             }
         }
     };
-    runtime::run(&mut coord, &mut link, &opts, &mut emit, &mut mark).context("run")?;
+    runtime::run(&mut coord, link, &opts, &mut emit, &mut mark).context("run")?;
     Ok(())
 }

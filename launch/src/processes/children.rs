@@ -72,7 +72,9 @@ impl Supervisor<'_> {
             .arg("--run")
             .arg(self.ns.run())
             .arg("--agents")
-            .arg(self.s.swarm.agents.to_string());
+            .arg(self.s.swarm.agents.to_string())
+            .arg("--transport")
+            .arg(self.s.runtime.transport.as_str());
         match how {
             Spawn::Launch => {
                 cmd.arg("--x0")
