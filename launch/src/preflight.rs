@@ -24,6 +24,11 @@
 //! The `+ 32` are headroom for descriptors and threads opened transiently (config files,
 //! `/proc` reads, tokio's blocking pool).
 //!
+//! With `runtime.transport = "uds"` (Unix sockets) nothing lives in shared memory and the
+//! coordinator holds one socket per agent, so the limits are (measured at N = 100, see the
+//! `UDS_*` constants): coordinator descriptors N + 12 + 32 against the hard limit; the launcher's
+//! as above; agent descriptors 6 + 32; tasks 2·N + 5 + 32; memory 1.5 MB·N + 64 MiB.
+//!
 //! # Where the costs come from
 //!
 //! Measured on the development machine (2 cores, iceoryx2 0.10, release binaries of commit
@@ -68,7 +73,7 @@
 //! 2·N + 12 = 1024 (a spawn briefly holds 2 more). With the headroom the check allows 115 and
 //! 490.
 use nix::sys::resource::{getrlimit, Resource};
-use ringswarm_proto::scenario::{Engine, Scenario, ScenarioError};
+use ringswarm_proto::scenario::{Engine, Scenario, ScenarioError, Transport};
 use ringswarm_proto::sectors::Sectors;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -132,6 +137,20 @@ pub const MEM_BYTES_PER_AGENT: u64 = 3_300_000;
 /// Memory of the coordinator and the launcher.
 pub const MEM_BYTES_FIXED: u64 = 64 * 1024 * 1024;
 
+/// uds: the coordinator's descriptors per agent (its connection's socket).
+pub const UDS_COORD_FDS_PER_AGENT: u64 = 1;
+/// uds: the coordinator's other descriptors (measured N + 12 at N = 100: stdio, the listener,
+/// tokio's epoll and eventfd, the stdin pipe to the launcher).
+pub const UDS_COORD_FDS_FIXED: u64 = 12;
+/// uds: an agent's descriptors (measured 6: stdio, its socket, the orphan guard's).
+pub const UDS_AGENT_FDS: u64 = 6;
+/// uds: tasks of the coordinator (main, stdin reader, the IO worker, the orphan guard) and
+/// the launcher.
+pub const UDS_TASKS_FIXED: u64 = 5;
+/// uds: memory per agent process (measured: `MemAvailable` dropped by 1.15 MB per agent at
+/// N = 100, `Private_Dirty` 0.9 MB; rounded up for socket buffers of a stopped agent).
+pub const UDS_MEM_BYTES_PER_AGENT: u64 = 1_500_000;
+
 /// Where POSIX shared memory (and every run root) lives.
 const SHM_DIR: &str = "/dev/shm";
 /// Upper end of the searches, far above any cap, so the binding limit is known even when the
@@ -185,14 +204,24 @@ pub struct Limits {
     pub sectors: usize,
 }
 
-/// The limits of this machine now for a run on `grid` points and `sectors` sectors.
+/// The limits of this machine now for an iceoryx2 run on `grid` points and `sectors` sectors.
 pub fn limits(grid: usize, sectors: usize) -> Limits {
     limits_with(&Machine::measure(), grid, sectors)
 }
 
 /// [`limits`] for given machine resources.
 pub fn limits_with(m: &Machine, grid: usize, sectors: usize) -> Limits {
-    let (max_agents, binding) = max_agents_for(m, grid, sectors);
+    limits_with_transport(m, grid, sectors, Transport::Iceoryx2)
+}
+
+/// [`limits_with`] for a run on `transport`.
+pub fn limits_with_transport(
+    m: &Machine,
+    grid: usize,
+    sectors: usize,
+    transport: Transport,
+) -> Limits {
+    let (max_agents, binding) = max_agents_for_transport(m, grid, sectors, transport);
     Limits {
         max_agents,
         binding,
@@ -220,7 +249,8 @@ pub fn shape(s: &Scenario) -> (usize, usize) {
 /// process and is never refused.
 pub fn check(s: &Scenario) -> Result<Limits, ScenarioError> {
     let (grid, sectors) = shape(s);
-    verdict(s, limits(grid, sectors))
+    let l = limits_with_transport(&Machine::measure(), grid, sectors, s.runtime.transport);
+    verdict(s, l)
 }
 
 /// [`check`] against given limits.
@@ -295,6 +325,95 @@ fn shm_bytes(n: u64, grid: u64, sectors: u64, links: u64) -> u64 {
 /// than [`SCHEMA_MAX_AGENTS`]; when that cap is what binds, the text still names the tightest
 /// machine limit.
 pub fn max_agents_for(m: &Machine, grid: usize, sectors: usize) -> (usize, String) {
+    tightest_of(iox_bounds(m, grid, sectors))
+}
+
+/// [`max_agents_for`] for a run on `transport`: the iceoryx2 needs, or the Unix-socket ones
+/// (no shared memory; one socket per agent in the coordinator, see the module docs).
+pub fn max_agents_for_transport(
+    m: &Machine,
+    grid: usize,
+    sectors: usize,
+    transport: Transport,
+) -> (usize, String) {
+    match transport {
+        Transport::Iceoryx2 => max_agents_for(m, grid, sectors),
+        Transport::Uds => tightest_of(uds_bounds(m)),
+    }
+}
+
+/// The launcher's own descriptors: the same over every transport.
+fn launcher_bound(m: &Machine) -> Bound {
+    let launcher_fixed = LAUNCHER_FDS_FIXED + FD_HEADROOM;
+    Bound {
+        max: largest(m.nofile_soft, |n| {
+            LAUNCHER_FDS_PER_AGENT.saturating_mul(n) + launcher_fixed
+        }),
+        why: format!(
+            "open-file soft limit {} of the launcher, which holds {LAUNCHER_FDS_PER_AGENT} per \
+             agent + {launcher_fixed}; `ulimit -n` raises it",
+            m.nofile_soft
+        ),
+    }
+}
+
+/// Tasks for `per_agent` threads per agent and `fixed` more.
+fn task_bound(m: &Machine, per_agent: u64, fixed: u64) -> Bound {
+    let fixed = fixed + TASK_HEADROOM;
+    Bound {
+        max: largest(m.pids_available, |n| per_agent.saturating_mul(n) + fixed),
+        why: format!(
+            "{} more tasks allowed by {}, the run needs {per_agent} per agent + {fixed}",
+            m.pids_available, m.pids_source
+        ),
+    }
+}
+
+/// Memory for `per_agent` bytes per agent process and `fixed` more.
+fn memory_bound(m: &Machine, per_agent: u64, fixed: u64) -> Bound {
+    Bound {
+        max: largest(m.mem_available_bytes, |n| {
+            per_agent.saturating_mul(n).saturating_add(fixed)
+        }),
+        why: format!(
+            "{} of available memory, each agent process needs ~{:.1} MiB, plus {}",
+            mib(m.mem_available_bytes),
+            per_agent as f64 / (1024.0 * 1024.0),
+            mib(fixed)
+        ),
+    }
+}
+
+/// The limits of a Unix-socket run (module docs, "uds").
+fn uds_bounds(m: &Machine) -> Vec<Bound> {
+    let coord_fixed = UDS_COORD_FDS_FIXED + FD_HEADROOM;
+    let agent_need = UDS_AGENT_FDS + FD_HEADROOM;
+    vec![
+        Bound {
+            max: largest(m.nofile_hard, |n| {
+                UDS_COORD_FDS_PER_AGENT.saturating_mul(n) + coord_fixed
+            }),
+            why: format!(
+                "open-file limit {} for the uds coordinator, which holds \
+                 {UDS_COORD_FDS_PER_AGENT} socket per agent + {coord_fixed}",
+                m.nofile_hard
+            ),
+        },
+        launcher_bound(m),
+        Bound {
+            max: largest(m.nofile_soft, |_| agent_need),
+            why: format!(
+                "open-file soft limit {} inherited by every agent, which needs {agent_need} on uds",
+                m.nofile_soft
+            ),
+        },
+        task_bound(m, TASKS_PER_AGENT, UDS_TASKS_FIXED),
+        memory_bound(m, UDS_MEM_BYTES_PER_AGENT, MEM_BYTES_FIXED),
+    ]
+}
+
+/// The limits of an iceoryx2 run (module docs).
+fn iox_bounds(m: &Machine, grid: usize, sectors: usize) -> Vec<Bound> {
     let s = sectors.max(1) as u64;
     let l = sector_links(sectors);
     let grid = grid as u64;
@@ -314,17 +433,7 @@ pub fn max_agents_for(m: &Machine, grid: usize, sectors: usize) -> (usize, Strin
         ),
     });
 
-    let launcher_fixed = LAUNCHER_FDS_FIXED + FD_HEADROOM;
-    bounds.push(Bound {
-        max: largest(m.nofile_soft, |n| {
-            LAUNCHER_FDS_PER_AGENT.saturating_mul(n) + launcher_fixed
-        }),
-        why: format!(
-            "open-file soft limit {} of the launcher, which holds {LAUNCHER_FDS_PER_AGENT} per \
-             agent + {launcher_fixed}; `ulimit -n` raises it",
-            m.nofile_soft
-        ),
-    });
+    bounds.push(launcher_bound(m));
 
     let agent_need = AGENT_FDS_FIXED + AGENT_FDS_PER_LINK * l + FD_HEADROOM;
     bounds.push(Bound {
@@ -361,32 +470,13 @@ pub fn max_agents_for(m: &Machine, grid: usize, sectors: usize) -> (usize, Strin
         ),
     });
 
-    let tasks_fixed = TASKS_FIXED + TASK_HEADROOM;
-    bounds.push(Bound {
-        max: largest(m.pids_available, |n| {
-            TASKS_PER_AGENT.saturating_mul(n) + tasks_fixed
-        }),
-        why: format!(
-            "{} more tasks allowed by {}, the run needs {TASKS_PER_AGENT} per agent + \
-             {tasks_fixed}",
-            m.pids_available, m.pids_source
-        ),
-    });
+    bounds.push(task_bound(m, TASKS_PER_AGENT, TASKS_FIXED));
+    bounds.push(memory_bound(m, MEM_BYTES_PER_AGENT, MEM_BYTES_FIXED));
+    bounds
+}
 
-    bounds.push(Bound {
-        max: largest(m.mem_available_bytes, |n| {
-            MEM_BYTES_PER_AGENT
-                .saturating_mul(n)
-                .saturating_add(MEM_BYTES_FIXED)
-        }),
-        why: format!(
-            "{} of available memory, each agent process needs ~{:.1} MiB, plus {}",
-            mib(m.mem_available_bytes),
-            MEM_BYTES_PER_AGENT as f64 / (1024.0 * 1024.0),
-            mib(MEM_BYTES_FIXED)
-        ),
-    });
-
+/// The smallest of `bounds`, capped at the schema's own maximum.
+fn tightest_of(bounds: Vec<Bound>) -> (usize, String) {
     let mut tightest = Bound {
         max: u64::MAX,
         why: String::new(),
@@ -726,6 +816,36 @@ mod tests {
             max as u64,
             ((1u64 << 30) - MEM_BYTES_FIXED) / MEM_BYTES_PER_AGENT
         );
+    }
+
+    #[test]
+    fn uds_is_not_bound_by_shared_memory_but_by_its_sockets() {
+        // a container's 64 MiB /dev/shm caps iceoryx2, not the Unix-socket transport
+        let m = Machine {
+            shm_free_bytes: 64 << 20,
+            shm_free_inodes: 1000,
+            ..roomy()
+        };
+        let (iox, _) = max_agents_for_transport(&m, 512, 1, Transport::Iceoryx2);
+        let (uds, why) = max_agents_for_transport(&m, 512, 1, Transport::Uds);
+        assert!(iox < 100, "{iox}");
+        assert_eq!(uds, SCHEMA_MAX_AGENTS, "{why}");
+        let m = Machine {
+            nofile_hard: 1000,
+            ..roomy()
+        };
+        let (uds, why) = max_agents_for_transport(&m, 512, 8, Transport::Uds);
+        assert!(
+            why.contains("uds coordinator") && why.contains("1000"),
+            "{why}"
+        );
+        assert_eq!(uds as u64, 1000 - UDS_COORD_FDS_FIXED - FD_HEADROOM);
+        // the same machine allows far fewer on iceoryx2 (~8 descriptors per agent)
+        assert!(max_agents_for(&m, 512, 8).0 < uds / 5);
+        // and the scenario's transport is what `verdict` is given
+        let s = scenario(&["swarm.agents=900", "runtime.transport=uds"]);
+        assert!(verdict(&s, limits_with_transport(&m, 512, 8, Transport::Uds)).is_ok());
+        assert!(verdict(&s, limits_with(&m, 512, 8)).is_err());
     }
 
     #[test]
