@@ -712,7 +712,10 @@ async fn serve(stream: UnixStream, shared: Arc<Shared>, serial: u64) {
             Ok(0) => {
                 break match fb.finish() {
                     Ok(()) => End::Closed,
-                    Err(e) => End::Error(UdsError::frame(&shared.path, peer(&conn, serial), e)),
+                    Err(e) => {
+                        bump(&shared.counters.bad_frames);
+                        End::Error(UdsError::frame(&shared.path, peer(&conn, serial), e))
+                    }
                 }
             }
             Ok(n) => n,

@@ -1,9 +1,10 @@
 //! The multi-process runtime (DESIGN §5–§7): real coordinator and agent processes over
-//! iceoryx2, against the in-process oracle.
+//! iceoryx2 (the equivalence test over the Unix-socket transport too; the rest of uds is
+//! `uds.rs`), against the in-process oracle.
 use ringswarm_launch::engine::run_inprocess;
 use ringswarm_launch::processes::{run_processes, run_processes_with, Binaries};
 use ringswarm_launch::report::RunRecord;
-use ringswarm_proto::scenario::Scenario;
+use ringswarm_proto::scenario::{Scenario, Transport};
 use std::path::PathBuf;
 
 fn scenario(sets: &[&str]) -> Scenario {
@@ -43,35 +44,44 @@ fn processes_mentioning(needle: &str) -> Vec<u32> {
     v
 }
 
+/// Over every transport (iceoryx2, uds): the multi-process lock-step run equals the
+/// in-process engine (DESIGN §7).
 #[test]
 fn processes_equal_inprocess_to_1e_9() {
-    // a generous deadline: equality holds as long as no agent straggles on a loaded machine
-    let s = scenario(&[
-        "swarm.agents=30",
-        "plant.t_final=1",
-        "runtime.deadline_ms=4000",
-    ]);
-    let a = processes(&s, "equiv");
-    let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
-    assert!(a.summary.complete);
-    assert_eq!(a.summary.ticks, b.summary.ticks);
-    assert_eq!(a.summary.final_positions.len(), 30);
-    for (p, q) in a
-        .summary
-        .final_positions
-        .iter()
-        .zip(&b.summary.final_positions)
-    {
-        assert_eq!(p.0, q.0);
+    for transport in Transport::ALL {
+        // a generous deadline: equality holds as long as no agent straggles on a loaded machine
+        let s = scenario(&[
+            "swarm.agents=30",
+            "plant.t_final=1",
+            "runtime.deadline_ms=4000",
+            &format!("runtime.transport={transport}"),
+        ]);
+        let a = processes(&s, &format!("equiv-{transport}"));
+        let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
+        assert_eq!(a.summary.params.runtime.transport, *transport);
+        assert!(a.summary.complete, "{transport}");
+        assert_eq!(a.summary.ticks, b.summary.ticks, "{transport}");
+        assert_eq!(a.summary.final_positions.len(), 30, "{transport}");
+        for (p, q) in a
+            .summary
+            .final_positions
+            .iter()
+            .zip(&b.summary.final_positions)
+        {
+            assert_eq!(p.0, q.0);
+            assert!(
+                (p.1 - q.1).abs() <= 1e-9,
+                "{transport}: agent {}: {} vs {}",
+                p.0,
+                p.1,
+                q.1
+            );
+        }
         assert!(
-            (p.1 - q.1).abs() <= 1e-9,
-            "agent {}: {} vs {}",
-            p.0,
-            p.1,
-            q.1
+            (a.summary.final_kl - b.summary.final_kl).abs() < 1e-9,
+            "{transport}"
         );
     }
-    assert!((a.summary.final_kl - b.summary.final_kl).abs() < 1e-9);
 }
 
 #[test]
