@@ -113,8 +113,54 @@ enum Inbound {
     Hello { id: u32, joining: bool },
 }
 
+/// Encoded frames handed out as `Arc`s, recycled: a buffer is written again once no mailbox
+/// and no writer holds it (normally by the next publication, so steady state allocates
+/// nothing). [`POOL`] of them rotate, so one agent that holds a buffer for long (SIGSTOPped,
+/// its socket full) does not make every publication allocate.
+struct Pool<T> {
+    items: Vec<Arc<T>>,
+    /// Replaced (left to its holders) when every buffer is held.
+    victim: usize,
+}
+
+const POOL: usize = 3;
+
+impl<T: Clone + Default> Pool<T> {
+    fn new() -> Self {
+        Self {
+            items: Vec::with_capacity(POOL),
+            victim: 0,
+        }
+    }
+
+    /// Index of a buffer nobody else holds; its old contents are the caller's to clear.
+    fn free(&mut self) -> usize {
+        if let Some(i) = self
+            .items
+            .iter_mut()
+            .position(|a| Arc::get_mut(a).is_some())
+        {
+            return i;
+        }
+        if self.items.len() < POOL {
+            self.items.push(Arc::default());
+            return self.items.len() - 1;
+        }
+        let i = self.victim;
+        self.victim = (i + 1) % POOL;
+        self.items[i] = Arc::default();
+        i
+    }
+
+    /// The buffer at `i`, writable: [`Pool::free`] made sure nobody else holds it, so this
+    /// never clones.
+    fn get_mut(&mut self, i: usize) -> &mut T {
+        Arc::make_mut(&mut self.items[i])
+    }
+}
+
 /// The encoded frames of one tick: every sector snapshot, then the tick, in one buffer.
-#[derive(Default)]
+#[derive(Default, Clone)]
 struct TickFrames {
     buf: Vec<u8>,
     sectors: Vec<Range<usize>>,
@@ -206,8 +252,9 @@ pub struct UdsWorld {
     /// `seen[id] == round` ⇔ agent `id` already answered the current `collect_states` call.
     seen: Vec<u64>,
     round: u64,
-    /// The last tick's frames; reused for the next tick once every writer let go of it.
-    frames: Arc<TickFrames>,
+    /// Buffers of the ticks' frames, and of the fields frames.
+    frames: Pool<TickFrames>,
+    fields: Pool<Vec<u8>>,
     stats: UdsWorldStats,
 }
 
@@ -331,7 +378,8 @@ impl UdsWorld {
             pending: VecDeque::new(),
             seen: vec![0; n_agents],
             round: 0,
-            frames: Arc::new(TickFrames::default()),
+            frames: Pool::new(),
+            fields: Pool::new(),
             stats: UdsWorldStats::default(),
         })
     }
@@ -506,22 +554,6 @@ impl UdsWorld {
             self.stats.states_collected += 1;
         }
     }
-
-    /// The tick's frame buffer, empty: the previous one if no writer holds it any more.
-    fn fresh_frames(&mut self) -> &mut TickFrames {
-        if Arc::get_mut(&mut self.frames).is_none() {
-            let cap = self.frames.buf.capacity();
-            self.frames = Arc::new(TickFrames {
-                buf: Vec::with_capacity(cap),
-                sectors: Vec::with_capacity(self.shared.shape.sectors),
-                tick: 0..0,
-            });
-        }
-        let f = Arc::get_mut(&mut self.frames).unwrap_or_else(|| unreachable!("just made unique"));
-        f.buf.clear();
-        f.sectors.clear();
-        f
-    }
 }
 
 impl Drop for UdsWorld {
@@ -573,9 +605,11 @@ impl WorldLink for UdsWorld {
             pd: Cow::Borrowed(fields.pd.as_slice()),
             jd: Cow::Borrowed(fields.jd.as_slice()),
         };
-        let bytes = Arc::new(
-            frame::encode(&f).map_err(|e| UdsError::frame(&self.shared.path, "world", e))?,
-        );
+        let i = self.fields.free();
+        let buf = self.fields.get_mut(i);
+        buf.clear();
+        frame::encode_into(&f, buf).map_err(|e| UdsError::frame(&self.shared.path, "world", e))?;
+        let bytes = self.fields.items[i].clone();
         let mut reg = lock(&self.shared.reg);
         reg.fields = Some(bytes.clone());
         for c in &reg.open {
@@ -600,7 +634,10 @@ impl WorldLink for UdsWorld {
                 ),
             ));
         }
-        let frames = self.fresh_frames();
+        let i = self.frames.free();
+        let frames = self.frames.get_mut(i);
+        frames.buf.clear();
+        frames.sectors.clear();
         for (s, entries) in sectors.iter().enumerate() {
             let at = frames.buf.len();
             frame::encode_into(
@@ -618,9 +655,10 @@ impl WorldLink for UdsWorld {
         frame::encode_into(&Frame::Tick(*tick), &mut frames.buf)
             .map_err(|e| UdsError::frame(path, "world (tick)", e))?;
         frames.tick = at..frames.buf.len();
+        let frames = &self.frames.items[i];
         let reg = lock(&shared.reg);
         for c in &reg.open {
-            lock(&c.mailbox).tick = Some(self.frames.clone());
+            lock(&c.mailbox).tick = Some(frames.clone());
             c.wake.notify_one();
         }
         Ok(())
@@ -933,6 +971,33 @@ async fn write_all_vectored<W: AsyncWrite + Unpin>(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pooled_buffers_are_reused_once_let_go() {
+        let mut p: Pool<Vec<u8>> = Pool::new();
+        let i = p.free();
+        p.get_mut(i).extend_from_slice(&[1; 100]);
+        let cap = p.items[i].capacity();
+        // nobody holds it: the same buffer, capacity kept
+        assert_eq!(p.free(), i);
+        let held = p.items[i].clone();
+        let j = p.free();
+        assert_ne!(j, i, "held by a mailbox");
+        let held2 = p.items[j].clone();
+        let k = p.free();
+        let held3 = p.items[k].clone();
+        assert_eq!(p.items.len(), POOL);
+        // all held: one is replaced, its holders keep theirs
+        let v = p.free();
+        assert_eq!(Arc::strong_count(&p.items[v]), 1);
+        assert_eq!(held[0], 1);
+        drop((held, held2, held3));
+        // let go: reused, the pool does not grow
+        let f = p.free();
+        assert_eq!(Arc::strong_count(&p.items[f]), 1);
+        assert_eq!(p.items.len(), POOL);
+        assert!(cap >= 100);
+    }
 
     #[test]
     fn tick_frames_select_merges_adjacent_sectors() {
