@@ -471,15 +471,22 @@ impl UdsAgent {
 
     /// Reads and handles frames until `done` or `deadline`, blocking in `poll` between reads
     /// (or sleeping until the next reconnect attempt while there is no connection). `true` if
-    /// `done`.
+    /// `done` (checked after reading what the socket holds).
     fn pump_until(
         &mut self,
         deadline: Instant,
         done: impl Fn(&Self) -> bool,
     ) -> Result<bool, UdsError> {
+        // Nothing to wait for yet and time to wait: `poll` first, read when it says so (one
+        // read that would only say EAGAIN saved per tick). Otherwise read what is there first:
+        // the caller wants the newest.
+        let mut read = done(self) || Instant::now() >= deadline;
         loop {
             self.reconnect_if_due();
-            self.drain()?;
+            if read {
+                self.drain()?;
+            }
+            read = true;
             if done(self) {
                 return Ok(true);
             }

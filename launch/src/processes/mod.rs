@@ -1,4 +1,5 @@
-//! `--engine processes`: the coordinator and N agents as OS processes over iceoryx2, supervised
+//! `--engine processes`: the coordinator and N agents as OS processes over iceoryx2 (or Unix
+//! sockets, `runtime.transport = "uds"`: each agent gets `--transport`), supervised
 //! with tokio (DESIGN §5): each child leads its own process group and carries the orphan guard;
 //! the stop is staged (stop tick from the coordinator, grace, SIGTERM to every group, SIGKILL);
 //! Ctrl-C once stops cooperatively (partial results are still written), twice kills.
