@@ -670,3 +670,29 @@ fn coordinator_restart_on_uds_resumes_where_it_died() {
     let dx = max_dx(&sm.final_positions, &oracle.summary.final_positions);
     assert!(dx < 1e-9, "max |dx| = {dx}");
 }
+
+/// The fault soak of `faults.rs` over uds: 50 agents, 20 random kills, stops and restarts.
+/// Long (~15 s): `cargo test --release -p ringswarm-tests --test uds -- --ignored`.
+#[test]
+#[ignore]
+fn soak_twenty_random_faults_on_uds() {
+    let s = scenario(&["swarm.agents=50", "plant.t_final=3", "runtime.seed=7"]);
+    let specs = ringswarm_launch::fault::random_specs(50, 3.0, 20, 7);
+    eprintln!("soak faults: {}", specs.join(" "));
+    let refs: Vec<&str> = specs.iter().map(String::as_str).collect();
+    let rec = run(&s, &refs, "soak");
+    let sm = &rec.summary;
+    assert!(sm.complete, "{:?}", sm.note);
+    assert_eq!(sm.faults.len(), 20);
+    for f in &sm.faults {
+        assert!(f.applied_at.is_some(), "{} never applied", f.spec);
+        assert!(
+            f.effect.detected_as != "none" || f.effect.rejoined_at.is_some(),
+            "{}: {:?}",
+            f.spec,
+            f.effect
+        );
+    }
+    assert_eq!(sm.agents_live, 50, "{specs:?}");
+    assert!(sm.final_kl.is_finite());
+}
