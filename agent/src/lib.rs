@@ -13,5 +13,6 @@ pub mod process;
 pub mod report;
 pub mod sensing;
 pub mod tables;
+pub mod uds;
 
 pub use agent::Agent;
