@@ -4,7 +4,9 @@
 //!
 //! with V̂^e(x_i) = (f̂∗ρ^d)(x_i) − w Σ_{j≠i, |d_ij|≤r_s} F(d_ij), ρ(x_i) = w Σ_{|d_ij|≤r_s} K(d_ij)
 //! (self included), E = P^d − P and the mass coordinate
-//! P(x_i) = w·(n_i + ½ + Σ_{j sensed} [∫_{x_c}^{x_i} K(y − x_j) dy − 1{j counted in n_i}]).
+//! P(x_i) = w·(n_i + ∫_{x_c}^{x_i} K(y − x_i) dy + Σ_{j sensed} [∫_{x_c}^{x_i} K(y − x_j) dy
+//! − 1{j counted in n_i}]), the KDE mass between the cut and x_i, the agent's own kernel
+//! included: its term is ½ − G(s_i).
 //!
 //! With s_j = ccw(x_c, x_j) and C̄ the periodic extension of C(z) = ∫_{−π}^{z} K, the bracket is
 //! C̄(t_i − s_j) − C̄(−s_j) − 1{s_j < t_i} = H(d_ij) − G(s_j), H(d) = C(d) − 1{d > 0}, and the
@@ -98,6 +100,11 @@ impl LocalLaw {
             if wrap(nb.x - x_c).abs() < reach {
                 corr -= self.tables.cut_spill(ccw(x_c, nb.x));
             }
+        }
+        // the agent's own kernel spills across the cut like any neighbour's: its share of
+        // the KDE mass between x_c and x_i is ½ − G(s_i), not ½
+        if wrap(x - x_c).abs() < reach {
+            corr -= self.tables.cut_spill(ccw(x_c, x));
         }
         let rho = g.w * k_sum;
         let total = g.w * fields.n_live as f64;

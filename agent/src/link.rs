@@ -608,6 +608,10 @@ impl AgentLink for IoxAgent {
     }
 
     /// A blob published on `params` since the last call (a truncated one comes back empty).
+    fn missing_sectors(&self) -> u64 {
+        self.stats.missing_sectors
+    }
+
     fn read_params(&mut self) -> Result<Option<Vec<u8>>, IoxError> {
         match &self.params_sub {
             Some(sub) => blob_of(sub, &self.ns.service_name(names::PARAMS)),

@@ -40,6 +40,15 @@ pub struct ExitReport {
     pub neighbours: u64,
     pub fields_rejected: u64,
     pub params_rejected: u64,
+    /// Sector entries the sensors refused (corrupted).
+    #[serde(default)]
+    pub entries_rejected: u64,
+    /// Ticks served with fields older than the version the tick names.
+    #[serde(default)]
+    pub fields_behind: u64,
+    /// Requested sectors missing from a tick (a partial neighbourhood).
+    #[serde(default)]
+    pub sectors_missing: u64,
     /// Free mode: steps held because the world's data was too old.
     pub held: u64,
     pub stale_ticks_mean: f64,

@@ -601,6 +601,10 @@ impl AgentLink for UdsAgent {
     }
 
     /// A parameter blob received since the last call (a resumed coordinator resends it).
+    fn missing_sectors(&self) -> u64 {
+        self.stats.missing_sectors
+    }
+
     fn read_params(&mut self) -> Result<Option<Vec<u8>>, UdsError> {
         Ok(self.params.take())
     }

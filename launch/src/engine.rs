@@ -121,6 +121,8 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
         rho_d,
     );
     rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);
+    rec.summary.entries_rejected = agents.iter().map(|a| a.stats().entries_rejected).sum();
+    rec.summary.fields_behind = agents.iter().map(|a| a.stats().fields_behind).sum();
     Ok(rec)
 }
 
@@ -193,6 +195,9 @@ pub(crate) fn finish(
             free: None,
             resources: None,
             timing: None,
+            entries_rejected: 0,
+            fields_behind: 0,
+            sectors_missing: 0,
             params: s.clone(),
         },
         timeseries: series,

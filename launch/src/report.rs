@@ -136,6 +136,14 @@ pub struct Summary {
     pub resources: Option<Resources>,
     /// Free-running mode only: how old the data an agent used was.
     pub free: Option<FreeStats>,
+    /// Sector entries agents refused (non-finite or off-ring position, impossible mass
+    /// coordinate, non-finite own world velocity): never applied.
+    pub entries_rejected: u64,
+    /// Agent-ticks served with fields older than the version the tick named.
+    pub fields_behind: u64,
+    /// Sector snapshots an agent asked for and did not get for a tick (a partial
+    /// neighbourhood), Σ over agents.
+    pub sectors_missing: u64,
     /// Processes, lock-step: where a tick's time goes, from timestamps taken inside the run.
     pub timing: Option<TickBreakdown>,
     /// Every parameter of the run.

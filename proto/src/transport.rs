@@ -36,6 +36,11 @@ pub trait AgentLink {
     fn read_params(&mut self) -> Result<Option<Vec<u8>>, Self::Error> {
         Ok(None)
     }
+    /// Requested sectors for which `read_sectors` had no snapshot of the newest tick (the
+    /// neighbourhood of that tick was partial), so far.
+    fn missing_sectors(&self) -> u64 {
+        0
+    }
 }
 
 /// The world's (coordinator's) side.

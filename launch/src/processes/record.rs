@@ -118,6 +118,9 @@ impl Supervisor<'_> {
         rec.summary.resources = self.resources;
         rec.summary.fields_rejected = lines.iter().map(|v| v.fields_rejected).sum();
         rec.summary.params_rejected = lines.iter().map(|v| v.params_rejected).sum();
+        rec.summary.entries_rejected = lines.iter().map(|v| v.entries_rejected).sum();
+        rec.summary.fields_behind = lines.iter().map(|v| v.fields_behind).sum();
+        rec.summary.sectors_missing = lines.iter().map(|v| v.sectors_missing).sum();
         if let Some((c, loop_s)) = coord_timing {
             rec.summary.timing = Some(breakdown(&c, loop_s, &lines, rec.summary.ticks));
         }
