@@ -139,3 +139,49 @@ fn interp_cyclic(grid: Grid, v: &[f64], x: f64, period: f64) -> f64 {
         r
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensing::Sensor;
+    use ringswarm_proto::kde::VonMises;
+
+    /// An agent alone just past the cut: P(x_i) is the part of its own kernel between x_c and
+    /// x_i (DESIGN §4: the KDE mass between the cut and the agent), not ½ of it.
+    #[test]
+    fn own_kernel_mass_at_the_cut_is_counted_exactly() {
+        let s = Scenario::from_sources(None, &["swarm.agents=1".to_string()]).expect("scenario");
+        let law = LocalLaw::new(&s);
+        let m = s.runtime.grid;
+        let x_c = -1.0;
+        let fields = MissionFields {
+            version: 1,
+            x_c,
+            n_live: 1,
+            vd: vec![0.0; m],
+            fhat_rhod: vec![0.0; m],
+            pd: vec![0.0; m],
+            jd: vec![0.0; m],
+            ..Default::default()
+        };
+        let k = VonMises::new(s.kappa());
+        for off in [0.02, 0.05, 0.1, 0.2, -0.05] {
+            let x = x_c + off;
+            let nbhd = Sensor::new(0, s.sensing_radius(), 1).neighbours(x, &[], None);
+            // n_i = 0 after the cut, N − 1 = 0 before it too (one agent)
+            let out = law.compute(x, &nbhd, &fields, 0, 0.0);
+            let p = -out.e;
+            // ∫_{x_c}^{x} K(y − x) dy along the ring, by the midpoint rule
+            let arc = ringswarm_proto::ring::ccw(x_c, x);
+            let cells = 200_000;
+            let h = arc / cells as f64;
+            let exact: f64 = (0..cells)
+                .map(|c| k.k(x_c + (c as f64 + 0.5) * h - x) * h)
+                .sum();
+            assert!(
+                (p - exact).abs() < 2e-3,
+                "offset {off}: P = {p}, the KDE mass between the cut and x_i is {exact}"
+            );
+        }
+    }
+}
