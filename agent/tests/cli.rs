@@ -32,3 +32,21 @@ fn missing_coordinator_times_out_instead_of_hanging() {
     assert!(!out.status.success());
     assert!(t0.elapsed() < Duration::from_secs(10));
 }
+
+#[test]
+fn negative_or_nan_durations_are_usage_errors_not_panics() {
+    for (flag, v) in [
+        ("--open-timeout", "-1"),
+        ("--open-timeout", "nan"),
+        ("--free-rate", "0"),
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_ringswarm-agent"))
+            .args(["--id", "0", "--run", "x", "--agents", "1"])
+            .arg(format!("{flag}={v}"))
+            .output()
+            .expect("spawn");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{flag} {v}: {err}");
+        assert!(err.contains(flag) && !err.contains("panicked"), "{err}");
+    }
+}

@@ -57,3 +57,61 @@ mod tests {
         assert!(t1.elapsed() >= Duration::from_millis(4));
     }
 }
+
+/// Parses a command-line duration in seconds: finite, in [0, 10⁶] (a negative, NaN or infinite
+/// value would panic in `Duration::from_secs_f64`). For clap's `value_parser`.
+pub fn parse_seconds(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number of seconds"))?;
+    if v.is_finite() && (0.0..=1e6).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{s}: allowed [0, 1e6] seconds"))
+    }
+}
+
+/// Parses a rate in Hz: finite, in (0, 10⁵] (the range of `runtime.rate_hz`).
+pub fn parse_rate(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a rate in Hz"))?;
+    if v.is_finite() && v > 0.0 && v <= 1e5 {
+        Ok(v)
+    } else {
+        Err(format!("{s}: allowed (0, 1e5] Hz"))
+    }
+}
+
+/// Parses a deadline in ms: finite, in [1, 60000] (the range of `runtime.deadline_ms`).
+pub fn parse_deadline_ms(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number of ms"))?;
+    if v.is_finite() && (1.0..=60_000.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{s}: allowed [1, 60000] ms"))
+    }
+}
+
+#[cfg(test)]
+mod parse_tests {
+    use super::*;
+
+    #[test]
+    fn durations_and_rates_on_the_command_line() {
+        assert_eq!(parse_seconds("2.5"), Ok(2.5));
+        for bad in ["-1", "nan", "inf", "1e7", "x", ""] {
+            assert!(parse_seconds(bad).is_err(), "{bad}");
+        }
+        assert!(
+            parse_rate("0").is_err() && parse_rate("-5").is_err() && parse_rate("NaN").is_err()
+        );
+        assert_eq!(parse_rate("200"), Ok(200.0));
+        assert!(parse_deadline_ms("0.5").is_err() && parse_deadline_ms("inf").is_err());
+    }
+}

@@ -311,6 +311,9 @@ fn ctrl_c_stops_cleanly_and_keeps_partial_results() {
     assert!(status.success(), "{status}");
     let s = summary_in(&out);
     assert_eq!(s["complete"], false);
+    // the note says what stopped the run
+    let note = s["note"].as_str().unwrap_or_default();
+    assert!(note.contains("interrupted"), "note: {:?}", s["note"]);
     assert!(s["ticks"].as_u64().unwrap_or(0) > 0);
     assert!(out.join("timeseries.csv").exists() && out.join("kl.png").exists());
     assert_left_nothing(pid, &s);

@@ -33,10 +33,10 @@ struct Args {
     #[arg(long)]
     rank: Option<i64>,
     /// Free-running: step on the agent's own timer at this rate (Hz) instead of lock-step.
-    #[arg(long)]
+    #[arg(long, value_parser = ringswarm_proto::clock::parse_rate)]
     free_rate: Option<f64>,
-    /// Seconds to wait for the coordinator's services.
-    #[arg(long, default_value_t = 30.0)]
+    /// Seconds to wait for the coordinator's services, in [0, 1e6].
+    #[arg(long, default_value_t = 30.0, value_parser = ringswarm_proto::clock::parse_seconds)]
     open_timeout: f64,
     /// (Re)join a running swarm (DESIGN §8): with `--x0`, a late joiner entering there;
     /// without, a restarted agent that takes its position from the world's snapshot.

@@ -32,10 +32,10 @@ struct Args {
     scenario: PathBuf,
     /// Per-tick deadline for the agents' states, ms (default: the scenario's
     /// `runtime.deadline_ms`).
-    #[arg(long)]
+    #[arg(long, value_parser = ringswarm_proto::clock::parse_deadline_ms)]
     deadline_ms: Option<f64>,
-    /// Seconds to wait for every agent's initial state.
-    #[arg(long, default_value_t = 60.0)]
+    /// Seconds to wait for every agent's initial state, in [0, 1e6].
+    #[arg(long, default_value_t = 60.0, value_parser = ringswarm_proto::clock::parse_seconds)]
     startup_timeout: f64,
     /// Scenario times (comma-separated) at which to report a `mark` and wait for a line on
     /// stdin before going on: the launcher injects faults there.
@@ -49,8 +49,8 @@ struct Args {
     /// epoch·2³² so agents take the new ones.
     #[arg(long, default_value_t = 0)]
     epoch: u32,
-    /// Seconds to wait at a mark for the launcher's go-ahead.
-    #[arg(long, default_value_t = 10.0)]
+    /// Seconds to wait at a mark for the launcher's go-ahead, in [0, 1e6].
+    #[arg(long, default_value_t = 10.0, value_parser = ringswarm_proto::clock::parse_seconds)]
     mark_timeout: f64,
 }
 

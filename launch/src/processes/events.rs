@@ -150,6 +150,11 @@ impl Supervisor<'_> {
                         self.timers.clear();
                         self.signal_all(Signal::SIGCONT);
                         if self.coordinator.is_some() {
+                            note.get_or_insert_with(|| format!(
+                                "interrupted (Ctrl-C or SIGTERM) at tick {} of {}",
+                                self.last_tick,
+                                (self.s.plant.t_final / self.s.plant.dt).round() as u64
+                            ));
                             self.signal_coordinator(Signal::SIGINT);
                         } else {
                             note.get_or_insert_with(|| "interrupted while the coordinator was down".into());
