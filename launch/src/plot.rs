@@ -41,7 +41,7 @@ const RING_SIZE: (u32, u32) = (700, 700);
 const MAX_CATEGORY_TICKS: usize = 12;
 
 /// Register the embedded font (once per process).
-fn ensure_font() -> Result<()> {
+pub(crate) fn ensure_font() -> Result<()> {
     let ok = *FONT_OK.get_or_init(|| {
         plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok()
     });
