@@ -77,6 +77,9 @@ pub struct EngineRow {
     pub wall_s: f64,
     /// ticks / wall_s.
     pub ticks_per_s: f64,
+    /// CPU time (user + system) of the child process over its whole life: on shared cores
+    /// wall_s also counts time the case waited for a core, this does not.
+    pub cpu_s: f64,
     /// Per-tick wall time as the engine measures it (one lock-step tick, monitor excluded).
     pub tick_ms_p50: f64,
     pub tick_ms_p99: f64,
@@ -98,6 +101,10 @@ pub struct Bench {
     pub machine: Machine,
     /// The `--set` overrides every case used (after the bench's own control.kp=100).
     pub sets: Vec<String>,
+    /// `/proc/loadavg`'s 1, 5 and 15 minute averages before the first case and after the
+    /// last: the cores may be shared, and a loaded machine slows every figure here.
+    pub loadavg_start: String,
+    pub loadavg_end: String,
     pub engine: Vec<EngineRow>,
 }
 
@@ -185,6 +192,7 @@ pub fn run_case(a: &CaseArgs) -> Result<()> {
     let rec = run_inprocess(&s, &mut |_| {}).context("in-process engine")?;
     let wall_s = t0.elapsed().as_secs_f64();
     let proc = ProcStatus::read().context("reading /proc/self/status")?;
+    let cpu_s = cpu_seconds().context("getrusage")?;
     let sm = &rec.summary;
     let row = EngineRow {
         controller: a.controller.to_string(),
@@ -194,6 +202,7 @@ pub fn run_case(a: &CaseArgs) -> Result<()> {
         ticks: sm.ticks,
         wall_s,
         ticks_per_s: sm.ticks as f64 / wall_s,
+        cpu_s,
         tick_ms_p50: sm.tick_ms.p50,
         tick_ms_p99: sm.tick_ms.p99,
         peak_rss_mb: proc.vm_hwm_kb as f64 / 1024.0,
@@ -203,6 +212,14 @@ pub fn run_case(a: &CaseArgs) -> Result<()> {
     };
     println!("{}", serde_json::to_string(&row)?);
     Ok(())
+}
+
+/// User + system CPU seconds of this process so far.
+fn cpu_seconds() -> Result<f64> {
+    use nix::sys::resource::{getrusage, UsageWho};
+    use nix::sys::time::TimeValLike;
+    let u = getrusage(UsageWho::RUSAGE_SELF)?;
+    Ok((u.user_time().num_microseconds() + u.system_time().num_microseconds()) as f64 * 1e-6)
 }
 
 /// What the bench reads from `/proc/self/status`.
@@ -294,6 +311,7 @@ pub fn engine(a: &Args, out: &Path) -> Result<Bench> {
             }
         }
     }
+    let loadavg_start = loadavg();
     let mut rows = Vec::with_capacity(cases.len());
     for (i, &(n, delta, c, ticks)) in cases.iter().enumerate() {
         eprintln!(
@@ -311,11 +329,20 @@ pub fn engine(a: &Args, out: &Path) -> Result<Bench> {
         name: "engine".into(),
         machine: Machine::detect(),
         sets: a.sets.clone(),
+        loadavg_start,
+        loadavg_end: loadavg(),
         engine: rows,
     };
     super::write_json(out, &bench)?;
     plot(&out.join("engine"), &bench)?;
     Ok(bench)
+}
+
+/// The first three fields of `/proc/loadavg` ("" where it cannot be read).
+fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_default()
 }
 
 /// Δ as a multiple of π ("0.1π"), or radians when it is not a short one.
@@ -336,18 +363,21 @@ fn fmt_delta(delta: f64) -> String {
 /// A Markdown table of the benchmark.
 pub fn table(b: &Bench) -> String {
     let mut t = format!(
-        "{}\n\n| controller | N | Δ | K_p | ticks | wall s | ticks/s | tick p50 ms | tick p99 ms | peak RSS MB | threads | sensed/agent/tick | neighbours/agent/tick |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
-        b.machine.line()
+        "{}\nload average (1, 5, 15 min): {} at the start, {} at the end\n\n| controller | N | Δ | K_p | ticks | wall s | CPU s | ticks/s | tick p50 ms | tick p99 ms | peak RSS MB | threads | sensed/agent/tick | neighbours/agent/tick |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        b.machine.line(),
+        b.loadavg_start,
+        b.loadavg_end
     );
     for r in &b.engine {
         t.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {:.2} | {} | {:.3} | {:.3} | {:.0} | {} | {:.0} | {:.0} |\n",
+            "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {} | {:.3} | {:.3} | {:.0} | {} | {:.0} | {:.0} |\n",
             r.controller,
             r.agents,
             fmt_delta(r.delta),
             r.kp,
             r.ticks,
             r.wall_s,
+            r.cpu_s,
             fmt_rate(r.ticks_per_s),
             r.tick_ms_p50,
             r.tick_ms_p99,
