@@ -15,6 +15,13 @@
 //! - `law/relay`: the mass-coordinate relay over the neighbourhood;
 //! - `agent/step`: the whole [`Agent::step`] (sense, relay, law, integrate) from the entries of
 //!   the sectors the agent reads, i.e. the per-agent work of one in-process engine tick.
+//!
+//! Times are the bench thread's CPU time, not wall time (`proto/benches/common/cpu_time.rs`:
+//! the two cores are shared with other work).
+#[path = "../../proto/benches/common/cpu_time.rs"]
+mod cpu_time;
+
+use cpu_time::ThreadCpuTime;
 use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, Throughput};
 use ringswarm_agent::control::LocalLaw;
 use ringswarm_agent::mass;
@@ -151,7 +158,7 @@ fn cases() -> Vec<Case> {
     v
 }
 
-fn bench_law(c: &mut Criterion) {
+fn bench_law(c: &mut Criterion<ThreadCpuTime>) {
     let cases = cases();
 
     let mut g = c.benchmark_group("law/compute");
@@ -264,5 +271,14 @@ fn bench_law(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_law);
+/// Criterion on the thread's CPU clock (see `cpu_time`: the cores are shared).
+fn config() -> Criterion<ThreadCpuTime> {
+    Criterion::default().with_measurement(ThreadCpuTime)
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = bench_law
+}
 criterion_main!(benches);

@@ -10,6 +10,13 @@
 //!   in pairs (N(N−1)/2, each pair evaluated once);
 //! - `coordinator/prepare_tick`: a whole tick of the coordinator (velocities, exact mass
 //!   counts, sector snapshots), N = 1000 and 10⁴.
+//!
+//! Times are the bench thread's CPU time, not wall time (`proto/benches/common/cpu_time.rs`:
+//! the two cores are shared with other work).
+#[path = "../../proto/benches/common/cpu_time.rs"]
+mod cpu_time;
+
+use cpu_time::ThreadCpuTime;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::monitor;
@@ -31,7 +38,7 @@ fn scenario(sets: &[String]) -> Scenario {
     }
 }
 
-fn bench_fields(c: &mut Criterion) {
+fn bench_fields(c: &mut Criterion<ThreadCpuTime>) {
     let n = 100u32;
     let grids = [512usize, 2048];
 
@@ -161,5 +168,14 @@ fn bench_fields(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_fields);
+/// Criterion on the thread's CPU clock (see `cpu_time`: the cores are shared).
+fn config() -> Criterion<ThreadCpuTime> {
+    Criterion::default().with_measurement(ThreadCpuTime)
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = bench_fields
+}
 criterion_main!(benches);

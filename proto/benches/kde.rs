@@ -8,6 +8,13 @@
 //!
 //! Throughput is per agent for the KDE (`Elements(N)`) and per grid point for the convolution.
 //! The KL metric lives in the coordinator's monitor; its bench is in `coordinator/benches`.
+//!
+//! Times are the bench thread's CPU time, not wall time (`proto/benches/common/cpu_time.rs`:
+//! the two cores are shared with other work).
+#[path = "common/cpu_time.rs"]
+mod cpu_time;
+
+use cpu_time::ThreadCpuTime;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use ringswarm_proto::grid::{Convolver, Grid};
 use ringswarm_proto::kde::{KdeTable, VonMises};
@@ -19,7 +26,7 @@ use std::hint::black_box;
 /// σ = 0.1 (the default bandwidth): κ = 100.
 const KAPPA: f64 = 100.0;
 
-fn bench_kde(c: &mut Criterion) {
+fn bench_kde(c: &mut Criterion<ThreadCpuTime>) {
     let kernel = VonMises::new(KAPPA);
     let table = KdeTable::new(kernel.clone());
     let m = 512;
@@ -58,5 +65,14 @@ fn bench_kde(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_kde);
+/// Criterion on the thread's CPU clock (see `cpu_time`: the cores are shared).
+fn config() -> Criterion<ThreadCpuTime> {
+    Criterion::default().with_measurement(ThreadCpuTime)
+}
+
+criterion_group! {
+    name = benches;
+    config = config();
+    targets = bench_kde
+}
 criterion_main!(benches);
