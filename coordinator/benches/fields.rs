@@ -7,7 +7,8 @@
 //! - `field/pd`: the cumulative integral from the cut; `field/jd`: sampling the target's flux;
 //! - `monitor/kl`: D_KL(ρ̂ ‖ ρ̂^d) on the grid;
 //! - `world/velocities`: w Σ_{j≠i} f(d_ij) for every agent, N = 100, 1000 and 10⁴, throughput
-//!   in pairs (N(N−1)/2, each pair evaluated once);
+//!   in pairs (N(N−1)/2, each pair evaluated once), with ids in ring order (`sorted`, the
+//!   paper's start) and in an order unrelated to it (`shuffled`: as after agents overtook);
 //! - `coordinator/prepare_tick`: a whole tick of the coordinator (velocities, exact mass
 //!   counts, sector snapshots), N = 1000 and 10⁴.
 //!
@@ -36,6 +37,19 @@ fn scenario(sets: &[String]) -> Scenario {
         Ok(s) => s,
         Err(e) => panic!("bench scenario {sets:?}: {e}"),
     }
+}
+
+/// A Fisher–Yates shuffle driven by xorshift64 from a fixed seed: deterministic, no RNG crate.
+fn shuffle(xs: &[f64]) -> Vec<f64> {
+    let mut v = xs.to_vec();
+    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    for i in (1..v.len()).rev() {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        v.swap(i, (state % (i as u64 + 1)) as usize);
+    }
+    v
 }
 
 fn bench_fields(c: &mut Criterion<ThreadCpuTime>) {
@@ -135,12 +149,18 @@ fn bench_fields(c: &mut Criterion<ThreadCpuTime>) {
             g.sample_size(10);
         }
         let world = World::new(&scenario(&[format!("swarm.agents={n}")]));
-        let xs = evenly_spaced(n);
+        let sorted = evenly_spaced(n);
+        // the same positions with ids in no relation to the order on the ring (a fixed
+        // pseudo-random permutation): the pair loop's sign and wrap branches stop being
+        // predictable, as in an engine run once agents overtook each other
+        let shuffled = shuffle(&sorted);
         let mut v = Vec::new();
         g.throughput(Throughput::Elements((n * (n - 1) / 2) as u64));
-        g.bench_function(BenchmarkId::from_parameter(format!("N={n}")), |b| {
-            b.iter(|| world.velocities(black_box(&xs), 0.0, &mut v))
-        });
+        for (order, xs) in [("sorted", &sorted), ("shuffled", &shuffled)] {
+            g.bench_function(BenchmarkId::new(order, format!("N={n}")), |b| {
+                b.iter(|| world.velocities(black_box(xs), 0.0, &mut v))
+            });
+        }
     }
     g.finish();
 
