@@ -63,6 +63,9 @@ enum BenchCommand {
     /// One peer process of a `bench latency` row (started by `bench latency`, not by hand).
     #[command(hide = true)]
     LatencyPeer(bench::latency::PeerArgs),
+    /// One case of `bench engine`, run by it in a child process (prints one JSON row).
+    #[command(hide = true)]
+    EngineCase(bench::engine::CaseArgs),
 }
 
 impl BenchCommand {
@@ -74,6 +77,7 @@ impl BenchCommand {
             BenchCommand::Engine(_) => "engine",
             BenchCommand::FloorWorld(_) | BenchCommand::FloorAgent(_) => "floor",
             BenchCommand::LatencyPeer(_) => "latency-peer",
+            BenchCommand::EngineCase(_) => "engine-case",
         }
     }
 }
@@ -334,6 +338,8 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         BenchCommand::FloorWorld(_)
         | BenchCommand::FloorAgent(_)
         | BenchCommand::LatencyPeer(_) => {}
+        // a child of `bench engine`: its stdout is the row, nothing else
+        BenchCommand::EngineCase(c) => return bench::engine::run_case(c),
     }
     println!("-> {}", out.display());
     Ok(())
