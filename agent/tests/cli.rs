@@ -16,12 +16,13 @@ fn bad_run_id_is_a_clear_error() {
 #[test]
 fn missing_coordinator_times_out_instead_of_hanging() {
     let t0 = Instant::now();
+    let run = format!("nocoord{}", std::process::id() % 100_000);
     let out = Command::new(env!("CARGO_BIN_EXE_ringswarm-agent"))
         .args([
             "--id",
             "0",
             "--run",
-            "nocoord",
+            &run,
             "--agents",
             "1",
             "--open-timeout",
@@ -29,6 +30,10 @@ fn missing_coordinator_times_out_instead_of_hanging() {
         ])
         .output()
         .expect("spawn");
+    // the agent's node made the run's root; nobody owns it: remove it (and anything of it)
+    let ns = ringswarm_proto::iox::RunNamespace::new(&run).expect("namespace");
+    let _ = ns.remove_all();
+    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
     assert!(!out.status.success());
     assert!(t0.elapsed() < Duration::from_secs(10));
 }

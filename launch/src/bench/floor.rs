@@ -118,23 +118,6 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     ns.0.claim(std::process::id())
         .context("claiming the namespace")?;
     let started = Instant::now();
-    let exe = std::env::current_exe().context("locating the ringswarm binary")?;
-    let me = std::process::id().to_string();
-    let mut agents = Agents(Vec::with_capacity(a.agents));
-    for id in 0..a.agents {
-        let child = Command::new(&exe)
-            .args(["bench", "floor-agent", "--run", &run, "--id"])
-            .arg(id.to_string())
-            .arg("--agents")
-            .arg(a.agents.to_string())
-            .env(PARENT_ENV, &me)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .process_group(0)
-            .spawn()
-            .context("spawning a floor agent")?;
-        agents.0.push(child);
-    }
     let node = ns.0.node("coordinator")?;
     let svc = Services::for_agents(a.agents);
     let tick = svc
@@ -155,6 +138,25 @@ pub fn world(a: &WorldArgs) -> Result<()> {
         .listener_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("ready listener: {e}"))?;
+    // the services exist before any agent starts: N processes retrying to open them would
+    // keep both cores busy
+    let exe = std::env::current_exe().context("locating the ringswarm binary")?;
+    let me = std::process::id().to_string();
+    let mut agents = Agents(Vec::with_capacity(a.agents));
+    for id in 0..a.agents {
+        let child = Command::new(&exe)
+            .args(["bench", "floor-agent", "--run", &run, "--id"])
+            .arg(id.to_string())
+            .arg("--agents")
+            .arg(a.agents.to_string())
+            .env(PARENT_ENV, &me)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .process_group(0)
+            .spawn()
+            .context("spawning a floor agent")?;
+        agents.0.push(child);
+    }
     let n = a.agents;
     let mut seen = vec![0usize; n];
     // each agent announces itself once it has opened both services
@@ -224,12 +226,16 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
     let node = ns.node(&format!("agent-{}", a.id))?;
     let svc = Services::for_agents(a.agents);
     let until = Instant::now() + PATIENCE;
+    let mut pause = Duration::from_millis(5);
     let (tick, ready) = loop {
         let tick = svc.tick_event().builder(&node, &ns)?.open();
         let ready = svc.ready().builder(&node, &ns)?.open();
         match (tick, ready) {
             (Ok(t), Ok(r)) => break (t, r),
-            _ if Instant::now() < until => std::thread::sleep(Duration::from_millis(10)),
+            _ if Instant::now() < until => {
+                std::thread::sleep(pause);
+                pause = (pause * 2).min(Duration::from_millis(100));
+            }
             (t, r) => bail!("opening the floor services: {:?} / {:?}", t.err(), r.err()),
         }
     };
