@@ -28,7 +28,7 @@ struct Cli {
 enum Command {
     /// Run one scenario (the default scenario when no file is given).
     Run(RunArgs),
-    /// Run one of the paper's experiments (DESIGN §9) and print its table.
+    /// Run one of the paper's experiments and print its table.
     Experiment(ExperimentArgs),
     /// Benchmarks (`lockstep`, `latency`, `scaling`, `engine`), each against a baseline measured
     /// in the same invocation.
@@ -80,7 +80,7 @@ impl BenchCommand {
 
 #[derive(clap::Args, Debug, Default)]
 struct RunArgs {
-    /// Scenario TOML file (DESIGN §10); defaults apply to every key it leaves out.
+    /// Scenario TOML file (see the README's "Scenario keys"); omitted keys take their defaults.
     scenario: Option<PathBuf>,
     /// processes | inprocess (overrides runtime.engine).
     #[arg(long)]

@@ -38,7 +38,7 @@ struct Args {
     /// Seconds to wait for the coordinator's services.
     #[arg(long, default_value_t = 30.0)]
     open_timeout: f64,
-    /// (Re)join a running swarm (DESIGN §8): with `--x0`, a late joiner entering there;
+    /// (Re)join a running swarm (late join or restart): with `--x0`, a late joiner entering there;
     /// without, a restarted agent that takes its position from the world's snapshot.
     #[arg(long)]
     join: bool,

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Re-measures the README's fault table: the default scenario (N = 100, K_p = 10, Δ = π, t_f = 6)
-# under each fault of DESIGN §8, as real processes. Needs `cargo build --release` first.
+# under each fault (docs/ARCHITECTURE.md, "Faults and recovery"), as real processes. Needs `cargo build --release` first.
 # Usage: docs/results/faults/run.sh   (about 4 minutes on 2 cores)
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
