@@ -88,10 +88,10 @@ pub struct PeerArgs {
     /// Longest wait for one message, one ack or the start-up, seconds.
     #[arg(long, default_value_t = 10.0)]
     pub timeout_s: f64,
-    /// Diagnosis only (`docs/bench/latency/diagnose.sh`): the iceoryx2 events' largest event
-    /// id. Unset, iceoryx2's default (255) applies, as on the runtime's tick event: every wake
-    /// of a listener then drains 256 counters.
-    #[arg(long)]
+    /// The iceoryx2 events' largest event id: 1 by default, as on the runtime's `tick` event
+    /// (`iox::services`). Every wake of a listener drains one counter per possible id; the
+    /// diagnosis (`docs/bench/latency/diagnose.sh`) sets 255, iceoryx2's default, to compare.
+    #[arg(long, default_value = "1")]
     pub event_id_max: Option<usize>,
 }
 
