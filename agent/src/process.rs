@@ -299,3 +299,72 @@ fn run_loop<L: AgentLink>(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick};
+    use ringswarm_proto::scenario::Scenario;
+    use std::sync::Arc;
+
+    /// A link whose coordinator never ticks (it is still starting up, or gone).
+    struct Silent {
+        published: usize,
+    }
+
+    impl AgentLink for Silent {
+        type Error = std::io::Error;
+        fn wait_tick(
+            &mut self,
+            _after: Option<u64>,
+            timeout: Duration,
+        ) -> Result<Option<Tick>, Self::Error> {
+            std::thread::sleep(timeout);
+            Ok(None)
+        }
+        fn read_fields(
+            &mut self,
+            _have: Option<u64>,
+        ) -> Result<Option<Arc<MissionFields>>, Self::Error> {
+            Ok(None)
+        }
+        fn read_sectors(
+            &mut self,
+            _sectors: &[usize],
+            _out: &mut Vec<SectorEntry>,
+        ) -> Result<(), Self::Error> {
+            Ok(())
+        }
+        fn publish_state(&mut self, _state: &AgentState) -> Result<(), Self::Error> {
+            self.published += 1;
+            Ok(())
+        }
+    }
+
+    /// Before its first tick an agent waits the start-up grace, not the (shorter) coordinator
+    /// grace: hundreds of processes opening their services take longer than 5 s (N = 1000 with
+    /// every default used to lose its agents during start-up).
+    #[test]
+    fn the_coordinator_grace_counts_from_the_first_tick() {
+        let s = Scenario::default();
+        let mut agent = Agent::new(&s, 0, 0.0, 0);
+        let mut link = Silent { published: 0 };
+        let opts = Options {
+            tick_timeout: Duration::from_millis(20),
+            coordinator_grace: Duration::from_millis(100),
+            startup_grace: Duration::from_millis(400),
+            ..Options::default()
+        };
+        let t0 = Instant::now();
+        let exit = run(&mut agent, &mut link, opts, &mut Timing::default()).expect("run");
+        let waited = t0.elapsed();
+        assert_eq!(exit, Exit::CoordinatorLost);
+        assert!(
+            waited >= Duration::from_millis(400),
+            "gave up after {waited:?}"
+        );
+        assert!(waited < Duration::from_secs(3), "{waited:?}");
+        // it kept announcing itself while it waited (heartbeats)
+        assert!(link.published > 5, "{}", link.published);
+    }
+}

@@ -512,3 +512,16 @@ fn idle_agents_do_not_spin() {
     let _ = ringswarm_proto::iox::sweep_stale(&base);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// N = 1000 with every default starts (the coordinator grace counts from an agent's first tick,
+/// not from its launch) and runs a few ticks. Slow on 2 cores (~10 s): `--ignored`; `bench
+/// scaling` runs N = 1000 with the defaults too.
+#[test]
+#[ignore]
+fn a_thousand_agents_start_with_the_defaults() {
+    let s = scenario(&["swarm.agents=1000", "plant.t_final=0.02"]);
+    let rec = processes(&s, "thousand");
+    assert!(rec.summary.complete, "{:?}", rec.summary.note);
+    assert_eq!(rec.summary.ticks, 20);
+    assert_eq!(rec.summary.agents_live, 1000);
+}
