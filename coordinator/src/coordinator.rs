@@ -173,6 +173,17 @@ impl Coordinator {
         self.mission.set_version_base((epoch as u64) << 32);
     }
 
+    /// Marks the latest states of `ids` as reused ([`flags::STALE`], seen by their neighbours in
+    /// the sector entries): their agents missed a deadline. The agent's next own state clears
+    /// it (it replaces the stored one with its own flags).
+    pub fn mark_stale(&mut self, ids: impl IntoIterator<Item = u32>) {
+        for id in ids {
+            if let Some(Some(st)) = self.latest.get_mut(id as usize) {
+                st.flags |= flags::STALE;
+            }
+        }
+    }
+
     /// Marks an agent dead (or alive again): ρ^d is rescaled to N_live from the next tick.
     pub fn set_live(&mut self, id: u32, live: bool) {
         if let Some(l) = self.live.get_mut(id as usize) {
@@ -332,5 +343,43 @@ impl Coordinator {
             mass_err_window,
             n_live,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ringswarm_proto::scenario::Scenario;
+
+    fn state(id: u32, tick: u64, x: f64) -> AgentState {
+        AgentState {
+            id,
+            flags: 0,
+            tick,
+            x,
+            mass: id as i64,
+        }
+    }
+
+    #[test]
+    fn a_stragglers_reused_state_is_flagged_stale_until_it_answers() {
+        let s = Scenario::from_sources(None, &["swarm.agents=3".to_string()]).expect("scenario");
+        let mut c = Coordinator::new(&s);
+        for i in 0..3 {
+            c.ingest(state(i, 0, -1.0 + i as f64)).expect("ingest");
+        }
+        c.mark_stale([1]);
+        let flags_of = |c: &mut Coordinator, id: u32| {
+            c.prepare_tick(0)
+                .sectors
+                .iter()
+                .flatten()
+                .find(|e| e.id == id)
+                .map(|e| e.flags)
+        };
+        assert_eq!(flags_of(&mut c, 1), Some(flags::STALE));
+        assert_eq!(flags_of(&mut c, 0), Some(0));
+        c.ingest(state(1, 1, 0.1)).expect("fresh state");
+        assert_eq!(flags_of(&mut c, 1), Some(0));
     }
 }

@@ -139,6 +139,8 @@ pub fn run<W: WorldLink>(
                 ingest(coord, st, k, emit);
             }
         }
+        // whoever straggles is perceived with their last state: say so in the entries
+        coord.mark_stale(faults.stragglers.iter().copied());
         let t0 = Instant::now();
         let out = coord.prepare_tick(k);
         let t1 = Instant::now();
