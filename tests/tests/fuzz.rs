@@ -140,7 +140,7 @@ proptest! {
     #[test]
     fn sensed_entries_are_sound(
         raw in proptest::collection::vec((0u32..12, any::<f64>(), any::<i64>(), any::<f64>()), 0..40),
-        x_i in -3.14f64..3.14,
+        x_i in -PI..PI,
         radius in 0.01f64..3.5,
     ) {
         let entries: Vec<SectorEntry> = raw
