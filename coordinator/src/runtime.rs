@@ -63,14 +63,6 @@ pub const INITIAL: u64 = u64::MAX;
 const SLOW_FRACTION: f64 = 0.25;
 const SLOW_ROUNDS: u32 = 10;
 
-/// Nearest-rank percentile of a sorted slice.
-pub fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return 0.0;
-    }
-    sorted[((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1]
-}
-
 /// Runs the scenario's ticks; reports through `emit`; `mark(tick, t)` is called at each of
 /// [`Options::marks`] after its `Mark` report (it may block while faults are injected).
 pub fn run<W: WorldLink>(
@@ -95,7 +87,7 @@ pub fn run<W: WorldLink>(
     // dt per period: a time scale of dt·rate against the wall clock)
     let mut pacer = ringswarm_proto::clock::Pacer::new(s.runtime.rate_hz);
     let run_started = Instant::now();
-    let mut tick_ms = Vec::with_capacity(steps.saturating_sub(k0).min(1 << 16) as usize);
+    let mut tick_ms = DurationHist::with_digits(3);
     let mut mass_err_max = 0;
     let mut faults = Faults {
         stragglers: BTreeSet::new(),
@@ -157,7 +149,7 @@ pub fn run<W: WorldLink>(
         t_publish.record(t2 - t1);
         if free {
             mass_err_max = mass_err_max.max(coord.record_mass_error());
-            tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            tick_ms.record(t0.elapsed());
             k += 1;
             continue;
         }
@@ -179,7 +171,7 @@ pub fn run<W: WorldLink>(
         )?;
         t_collect.record(t2.elapsed());
         mass_err_max = mass_err_max.max(coord.record_mass_error());
-        tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        tick_ms.record(t0.elapsed());
         k += 1;
     }
     if complete {
@@ -192,14 +184,14 @@ pub fn run<W: WorldLink>(
     let sectors: Vec<Vec<_>> = out.sectors.to_vec();
     link.publish_tick(&tick, &sectors)
         .map_err(RuntimeError::Link)?;
-    tick_ms.sort_by(f64::total_cmp);
+    let tick = tick_ms.summary();
     emit(Report::Final {
         complete,
         ticks: k,
         wall_s: run_started.elapsed().as_secs_f64(),
-        tick_ms_p50: percentile(&tick_ms, 0.5),
-        tick_ms_p99: percentile(&tick_ms, 0.99),
-        tick_ms_max: tick_ms.last().copied().unwrap_or(0.0),
+        tick_ms_p50: tick.p50_us / 1e3,
+        tick_ms_p99: tick.p99_us / 1e3,
+        tick_ms_max: tick.max_us / 1e3,
         mass_err_max,
         stale: faults.stale,
         final_positions: coord.live_states().map(|st| (st.id, st.x)).collect(),

@@ -59,7 +59,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
     let steps = steps(s);
     let every = record_every(s);
     let mut series = Vec::new();
-    let mut tick_ms = Vec::with_capacity(steps.min(1 << 16) as usize);
+    let mut tick_ms = ringswarm_proto::stats::DurationHist::with_digits(3);
     let mut states = Vec::with_capacity(agents.len());
     let mut mass_err_max = 0i64;
     for k in 0..steps {
@@ -84,7 +84,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
             coord.ingest(st).context("agent state")?;
         }
         mass_err_max = mass_err_max.max(coord.record_mass_error());
-        tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        tick_ms.record(t0.elapsed());
     }
     record(&mut coord, steps, s, &mut series, progress);
     let (entries, neighbours, ticks) = agents.iter().fold((0u64, 0u64, 0u64), |acc, a| {
@@ -115,7 +115,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
         final_positions,
         steps,
         started.elapsed().as_secs_f64(),
-        Percentiles::of(&tick_ms),
+        Percentiles::ms(&tick_ms),
         (per(entries), per(neighbours)),
         rho,
         rho_d,

@@ -138,7 +138,7 @@ pub fn run_paper_grid_with(
     let every = record_every(s);
     let dt = s.plant.dt;
     let mut series = Vec::new();
-    let mut tick_ms = Vec::with_capacity(steps.min(1 << 16) as usize);
+    let mut tick_ms = ringswarm_proto::stats::DurationHist::with_digits(3);
     let mut v = Vec::new();
     let mut state = mission.compute(0.0, 0, n_live);
     // no mass coordinate in the grid law: ingest exact counts so the monitor reports 0 error
@@ -175,7 +175,7 @@ pub fn run_paper_grid_with(
         for ((x, vi), ui) in xs.iter_mut().zip(&v).zip(&u) {
             *x = wrap(*x + dt * (vi + ui));
         }
-        tick_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        tick_ms.record(t0.elapsed());
     }
     ingest(&mut coord, &xs, steps)?;
     record(&mut coord, steps, s, &mut series, progress);
@@ -192,7 +192,7 @@ pub fn run_paper_grid_with(
         final_positions,
         steps,
         started.elapsed().as_secs_f64(),
-        Percentiles::of(&tick_ms),
+        Percentiles::ms(&tick_ms),
         (xs.len() as f64, xs.len() as f64),
         rho,
         rho_d,

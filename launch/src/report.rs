@@ -1,7 +1,7 @@
 //! What a run reports (DESIGN §10): the `summary.json` record and the series behind the CSV
 //! and the plots.
 use ringswarm_coordinator::coordinator::Observation;
-use ringswarm_proto::stats::Summary as StatSummary;
+use ringswarm_proto::stats::{DurationHist, Summary as StatSummary};
 use serde::Serialize;
 
 /// Median, 99th percentile and maximum of a sample (nearest-rank).
@@ -13,17 +13,23 @@ pub struct Percentiles {
 }
 
 impl Percentiles {
-    pub fn of(values: &[f64]) -> Self {
-        if values.is_empty() {
-            return Self::default();
-        }
-        let mut v = values.to_vec();
-        v.sort_by(f64::total_cmp);
-        let rank = |p: f64| v[((p * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+    /// From a histogram of durations, in ms.
+    pub fn ms(h: &DurationHist) -> Self {
+        let s = h.summary();
         Self {
-            p50: rank(0.5),
-            p99: rank(0.99),
-            max: v[v.len() - 1],
+            p50: s.p50_us / 1e3,
+            p99: s.p99_us / 1e3,
+            max: s.max_us / 1e3,
+        }
+    }
+
+    /// From a histogram of durations, in µs.
+    pub fn us(h: &DurationHist) -> Self {
+        let s = h.summary();
+        Self {
+            p50: s.p50_us,
+            p99: s.p99_us,
+            max: s.max_us,
         }
     }
 }

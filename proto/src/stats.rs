@@ -19,9 +19,32 @@ impl Default for DurationHist {
 
 impl DurationHist {
     pub fn new() -> Self {
+        Self::with_digits(2)
+    }
+
+    /// With `digits` significant digits (1–5; 3 for a run's tick times: ~0.1 %, ~450 kB).
+    pub fn with_digits(digits: u8) -> Self {
         // the bounds are constants within hdrhistogram's limits, so this is `Some`; a `None`
         // would only make the histogram record nothing, never panic
-        Self(hdrhistogram::Histogram::new_with_bounds(1, MAX_NS, 2).ok())
+        Self(hdrhistogram::Histogram::new_with_bounds(1, MAX_NS, digits.clamp(1, 5)).ok())
+    }
+
+    /// Records a duration given in ms (a non-finite or negative one as 1 ns).
+    pub fn record_ms(&mut self, ms: f64) {
+        self.record_ns(if ms.is_finite() && ms > 0.0 {
+            (ms * 1e6) as u64
+        } else {
+            1
+        });
+    }
+
+    /// Records a duration given in µs (a non-finite or negative one as 1 ns).
+    pub fn record_us(&mut self, us: f64) {
+        self.record_ns(if us.is_finite() && us > 0.0 {
+            (us * 1e3) as u64
+        } else {
+            1
+        });
     }
 
     /// Records `ns` (clamped to 1 ns … 100 s).

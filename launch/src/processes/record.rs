@@ -10,7 +10,7 @@ use ringswarm_coordinator::report::CoordinatorTiming;
 use ringswarm_coordinator::report::Report;
 use ringswarm_proto::msg::AgentState;
 use ringswarm_proto::scenario::{Scenario, SyncMode};
-use ringswarm_proto::stats::Summary as StatSummary;
+use ringswarm_proto::stats::{DurationHist, Summary as StatSummary};
 
 impl Supervisor<'_> {
     /// The run's record: from the coordinator's final report, or — when it never came (the
@@ -128,7 +128,11 @@ impl Supervisor<'_> {
             rec.summary.free = Some(crate::report::FreeStats {
                 staleness_ticks_mean: stale_mean_sum / lines.len().max(1) as f64,
                 staleness_ticks_max: stale_max,
-                latency_us: Percentiles::of(&latencies),
+                latency_us: {
+                    let mut h = DurationHist::new();
+                    latencies.iter().for_each(|&us| h.record_us(us));
+                    Percentiles::us(&h)
+                },
                 held_steps: lines.iter().map(|v| v.held).sum(),
             });
         }
