@@ -9,13 +9,43 @@ use std::collections::HashMap;
 
 /// Cases where the gauge of (ρU)_x = −q matters: the local law pins the flux at the cut to the
 /// target's (it cannot know the global ∫U), the reference picks ∫U = 0. Measured: the
-/// reference run with the cut gauge agrees with the local law to < 0.5 % on these.
+/// reference run with the cut gauge agrees with the local law to < 0.5 % on these (3.8 % for
+/// G = L = 0.1), checked in 1b.
 const GAUGE_SENSITIVE: &[&str] = &[
     "kp=10 delta=0.2pi",
     "kp=10 d=0.5pi",
     "kp=10 d=1.5pi",
     "G=L=0.1",
 ];
+
+/// Every tolerance above the default 5 % of final KL, and its reason (measured gap in session
+/// 3, after the own-spill fix of P(x_i); the bound leaves ~1.4× room for the oracle mass
+/// coordinate and rounding).
+const WIDER: &[(&str, f64, &str)] = &[
+    (
+        "kp=10 delta=0.2pi",
+        0.15,
+        "gauge: the zero-mean-velocity reference vs the cut's flux (measured 10.4 %)",
+    ),
+    (
+        "kp=10 d=0.5pi",
+        0.40,
+        "gauge under a disturbance: the reference's ∫U = 0 absorbs part of d̂ (measured 28.4 %)",
+    ),
+    (
+        "kp=10 d=1.5pi",
+        0.10,
+        "gauge under a disturbance (measured 5.2 %)",
+    ),
+];
+
+/// The tolerance of a case (by name prefix) and why.
+fn tolerance(base: &str) -> (f64, &'static str) {
+    WIDER
+        .iter()
+        .find(|(prefix, _, _)| base.starts_with(prefix))
+        .map_or((0.05, "default"), |&(_, tol, why)| (tol, why))
+}
 
 fn rel(a: f64, b: f64) -> f64 {
     (a - b).abs() / b.abs()
@@ -54,20 +84,20 @@ fn local_law_matches_the_reference_and_the_paper_claims_hold() {
             .final_kl
     };
 
-    // 1. local (oracle) vs paper-grid: 5 % of final KL (25 % with integral action)
+    // 1. local (oracle) vs paper-grid: 5 % of final KL, wider only where `WIDER` says why
     let mut failures = Vec::new();
     for r in results.iter().filter(|r| r.name.ends_with(" oracle")) {
         let base = r.name.trim_end_matches(" oracle");
         let grid = get(&r.experiment, &format!("{base} paper-grid"));
-        let tol = if r.params.ki > 0.0 { 0.25 } else { 0.05 };
-        let sensitive = GAUGE_SENSITIVE.iter().any(|g| base.starts_with(g));
+        let (tol, why) = tolerance(base);
         let d = rel(r.final_kl, grid);
-        if d > tol && !(sensitive && d < 0.35) {
+        if d > tol {
             failures.push(format!(
-                "{} {base}: local {:.4} vs grid {grid:.4} ({:.1} %)",
+                "{} {base}: local {:.4} vs grid {grid:.4} ({:.1} %, allowed {:.0} %: {why})",
                 r.experiment,
                 r.final_kl,
-                d * 100.0
+                d * 100.0,
+                tol * 100.0
             ));
         }
     }
