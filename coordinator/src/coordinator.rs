@@ -300,7 +300,8 @@ impl Coordinator {
         self.live_states()
             .filter_map(|s| {
                 let e = *self.exact.get(s.id as usize)?;
-                (e >= 0 && s.tick == self.exact_tick + 1).then_some((s.mass - e).abs())
+                (e >= 0 && s.tick == self.exact_tick.saturating_add(1))
+                    .then_some(s.mass.saturating_sub(e).saturating_abs())
             })
             .max()
             .unwrap_or(0)
@@ -330,7 +331,7 @@ impl Coordinator {
         let mass_err = self
             .live_states()
             .zip(&exact)
-            .map(|(s, &e)| (s.mass - e).abs())
+            .map(|(s, &e)| s.mass.saturating_sub(e).saturating_abs())
             .max()
             .unwrap_or(0);
         let mass_err_window = std::mem::take(&mut self.mass_err_window).max(mass_err);
@@ -381,5 +382,20 @@ mod tests {
         assert_eq!(flags_of(&mut c, 0), Some(0));
         c.ingest(state(1, 1, 0.1)).expect("fresh state");
         assert_eq!(flags_of(&mut c, 1), Some(0));
+    }
+
+    #[test]
+    fn an_absurd_mass_estimate_saturates_the_error_instead_of_wrapping() {
+        let s = Scenario::from_sources(None, &["swarm.agents=3".to_string()]).expect("scenario");
+        let mut c = Coordinator::new(&s);
+        for i in 0..3 {
+            c.ingest(state(i, 0, -1.0 + i as f64)).expect("ingest");
+        }
+        let _ = c.prepare_tick(0);
+        let mut bad = state(1, 1, 0.0);
+        bad.mass = i64::MIN;
+        c.ingest(bad).expect("ingest");
+        assert_eq!(c.record_mass_error(), i64::MAX);
+        assert_eq!(c.observe(1).mass_err, i64::MAX);
     }
 }

@@ -112,7 +112,7 @@ pub(crate) fn check_liveness<W: WorldLink>(
         let lag = coord.scenario().runtime.max_staleness;
         let (mut late, mut back) = (Vec::new(), Vec::new());
         for st in coord.live_states() {
-            let behind = st.tick + lag < k;
+            let behind = st.tick.saturating_add(lag) < k;
             match (behind, faults.stragglers.contains(&st.id)) {
                 (true, false) => late.push(st.id),
                 (false, true) => back.push(st.id),
