@@ -14,9 +14,8 @@
 //! N = 10⁴ tick of the local law costs seconds, an N = 100 tick a fraction of a millisecond.
 use super::Machine;
 use crate::engine::{run_inprocess, steps};
+use crate::plot::{loglog_plot, StyledSeries};
 use anyhow::{bail, Context, Result};
-use plotters::coord::Shift;
-use plotters::prelude::*;
 use ringswarm_proto::scenario::{parse_angle, ControllerKind, Scenario, ScenarioError};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
@@ -453,137 +452,23 @@ fn lines(b: &Bench) -> Vec<Line> {
         .collect()
 }
 
-/// `<stem>.png` and `<stem>.svg`: ticks/s against N, both axes logarithmic. Drawn here rather
-/// than with [`crate::plot`], whose x axes are linear.
+/// `<stem>.png` and `<stem>.svg`: ticks/s against N, both axes logarithmic.
 fn plot(stem: &Path, b: &Bench) -> Result<()> {
-    crate::plot::ensure_font()?;
-    let lines = lines(b);
-    let pts = || lines.iter().flat_map(|l| l.points.iter());
-    let range = |v: &mut dyn Iterator<Item = f64>, pad: f64| {
-        let (lo, hi) = v.fold((f64::INFINITY, 0.0f64), |(lo, hi), x| {
-            (lo.min(x), hi.max(x))
-        });
-        if lo.is_finite() && hi > 0.0 {
-            (lo / pad, hi * pad)
-        } else {
-            (1.0, 10.0)
-        }
-    };
-    let xr = range(&mut pts().map(|p| p.0), 1.5);
-    let yr = range(&mut pts().map(|p| p.1), 2.0);
-    let mut x_ticks: Vec<f64> = pts().map(|p| p.0).collect();
-    x_ticks.sort_by(f64::total_cmp);
-    x_ticks.dedup();
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    draw(
-        BitMapBackend::new(&png, (1000, 600)).into_drawing_area(),
-        &lines,
-        xr,
-        yr,
-        &x_ticks,
+    let series: Vec<StyledSeries> = lines(b)
+        .into_iter()
+        .map(|l| StyledSeries {
+            label: l.label,
+            points: l.points,
+            dashed: false,
+        })
+        .collect();
+    loglog_plot(
+        stem,
+        "in-process engine: ticks per second vs N",
+        "N agents",
+        "ticks per second",
+        &series,
     )
-    .with_context(|| format!("writing plot {}", png.display()))?;
-    draw(
-        SVGBackend::new(&svg, (1000, 600)).into_drawing_area(),
-        &lines,
-        xr,
-        yr,
-        &x_ticks,
-    )
-    .with_context(|| format!("writing plot {}", svg.display()))
-}
-
-const COLOURS: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-];
-
-/// Axis labels: integers without a fraction, small values with up to three decimals.
-fn fmt_axis(v: f64) -> String {
-    if v >= 1.0 {
-        format!("{v:.0}")
-    } else {
-        let s = format!("{v:.3}");
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
-    }
-}
-
-/// Ticks of a log axis: 1-2-5 steps when they are few, decades otherwise.
-fn log_ticks((lo, hi): (f64, f64)) -> Vec<f64> {
-    let multiples = |mantissas: &[f64]| -> Vec<f64> {
-        let (k0, k1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
-        (k0..=k1)
-            .flat_map(|k| mantissas.iter().map(move |m| m * 10f64.powi(k)))
-            .filter(|v| (lo..=hi).contains(v))
-            .collect()
-    };
-    let v = multiples(&[1.0, 2.0, 5.0]);
-    if v.len() <= 10 {
-        v
-    } else {
-        multiples(&[1.0])
-    }
-}
-
-fn draw<DB>(
-    root: DrawingArea<DB, Shift>,
-    lines: &[Line],
-    xr: (f64, f64),
-    yr: (f64, f64),
-    x_ticks: &[f64],
-) -> Result<()>
-where
-    DB: DrawingBackend,
-    DB::ErrorType: 'static,
-{
-    let font = "sans-serif";
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption("in-process engine: ticks per second vs N", (font, 26))
-        .margin(18)
-        .x_label_area_size(55)
-        .y_label_area_size(85)
-        .build_cartesian_2d(
-            (xr.0..xr.1).log_scale().with_key_points(x_ticks.to_vec()),
-            (yr.0..yr.1).log_scale().with_key_points(log_ticks(yr)),
-        )?;
-    chart
-        .configure_mesh()
-        .x_desc("N agents")
-        .y_desc("ticks per second")
-        .x_label_formatter(&|v| fmt_axis(*v))
-        .y_label_formatter(&|v| fmt_axis(*v))
-        .label_style((font, 15))
-        .axis_desc_style((font, 18))
-        .bold_line_style(BLACK.mix(0.12))
-        .light_line_style(BLACK.mix(0.04))
-        .draw()?;
-    for (i, l) in lines.iter().enumerate() {
-        let c = COLOURS[i % COLOURS.len()];
-        let style = c.stroke_width(2);
-        chart
-            .draw_series(LineSeries::new(l.points.iter().copied(), style))?
-            .label(l.label.clone())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
-        chart.draw_series(l.points.iter().map(|&p| Circle::new(p, 5, c.filled())))?;
-    }
-    if !lines.is_empty() {
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .margin(12)
-            .label_font((font, 16))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.35))
-            .draw()?;
-    }
-    root.present()?;
-    Ok(())
 }
 
 /// Runs the benchmark, writes `bench.json` and plots into `out`, prints the table.
