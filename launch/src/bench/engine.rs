@@ -310,7 +310,7 @@ pub fn engine(a: &Args, out: &Path) -> Result<Bench> {
             }
         }
     }
-    let loadavg_start = loadavg();
+    let loadavg_start = super::machine::loadavg();
     let mut rows = Vec::with_capacity(cases.len());
     for (i, &(n, delta, c, ticks)) in cases.iter().enumerate() {
         eprintln!(
@@ -329,19 +329,12 @@ pub fn engine(a: &Args, out: &Path) -> Result<Bench> {
         machine: Machine::detect(),
         sets: a.sets.clone(),
         loadavg_start,
-        loadavg_end: loadavg(),
+        loadavg_end: super::machine::loadavg(),
         engine: rows,
     };
     super::write_json(out, &bench)?;
     plot(&out.join("engine"), &bench)?;
     Ok(bench)
-}
-
-/// The first three fields of `/proc/loadavg` ("" where it cannot be read).
-fn loadavg() -> String {
-    std::fs::read_to_string("/proc/loadavg")
-        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
-        .unwrap_or_default()
 }
 
 /// Δ as a multiple of π ("0.1π"), or radians when it is not a short one.

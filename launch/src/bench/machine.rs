@@ -45,3 +45,11 @@ impl Machine {
         )
     }
 }
+
+/// The 1-, 5- and 15-minute load averages from `/proc/loadavg` ("" where it cannot be read):
+/// recorded beside figures taken on a machine that may be shared.
+pub fn loadavg() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_default()
+}

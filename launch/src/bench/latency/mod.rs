@@ -190,7 +190,7 @@ pub fn latency(a: &Args, out: &Path) -> Result<Bench> {
     let tmp = TempDir::create(
         &std::env::temp_dir().join(format!("ringswarm-latency-{}", std::process::id())),
     )?;
-    let loadavg_start = loadavg();
+    let loadavg_start = crate::bench::machine::loadavg();
     let mut rows = Vec::with_capacity(specs.len());
     let started = Instant::now();
     let loads = dedup(&a.load);
@@ -236,19 +236,13 @@ pub fn latency(a: &Args, out: &Path) -> Result<Bench> {
         row_seconds: a.row_seconds,
         swarm_agents: a.swarm_agents,
         loadavg_start,
-        loadavg_end: loadavg(),
+        loadavg_end: crate::bench::machine::loadavg(),
         latency: rows,
         ratios,
     };
     super::write_json(out, &bench)?;
     plot_cdfs(out, &bench)?;
     Ok(bench)
-}
-
-fn loadavg() -> String {
-    std::fs::read_to_string("/proc/loadavg")
-        .map(|s| s.trim().to_string())
-        .unwrap_or_default()
 }
 
 fn dedup<T: Copy + PartialEq>(v: &[T]) -> Vec<T> {
