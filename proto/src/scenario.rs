@@ -382,6 +382,48 @@ impl Default for Runtime {
     }
 }
 
+/// `[network]`: communication effects applied where perception is made, identically in every
+/// engine and transport (every draw is a counter-based function of
+/// (`runtime.seed`, observer, observed, tick)).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Network {
+    /// `network.delay`: sensing delay in ticks, 0..=10000. An agent perceives its neighbours
+    /// as they were that many ticks ago; its own position it knows now.
+    pub delay: u64,
+    /// `network.jitter`: extra delay per (neighbour, tick), uniform in 0..=J ticks, 0..=1000.
+    pub jitter: u64,
+    /// `network.loss`: probability that a neighbour's entry is missing from one agent's
+    /// perception at one tick, in [0, 1).
+    pub loss: f64,
+    /// `network.fields_delay`: ticks by which the broadcast mission fields arrive late,
+    /// 0..=10000.
+    pub fields_delay: u64,
+}
+
+impl Default for Network {
+    fn default() -> Self {
+        Network {
+            delay: 0,
+            jitter: 0,
+            loss: 0.0,
+            fields_delay: 0,
+        }
+    }
+}
+
+impl Network {
+    /// Largest age, in ticks, of a perceived neighbour state: delay + jitter.
+    pub fn max_age(&self) -> u64 {
+        self.delay + self.jitter
+    }
+
+    /// True when no effect is on (the default).
+    pub fn is_ideal(&self) -> bool {
+        self.delay == 0 && self.jitter == 0 && self.loss == 0.0 && self.fields_delay == 0
+    }
+}
+
 /// A complete scenario: one TOML file, sections as below.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -400,6 +442,8 @@ pub struct Scenario {
     pub disturbance: Disturbance,
     /// `[runtime]`: engine, sync, grid M, rate and seed.
     pub runtime: Runtime,
+    /// `[network]`: sensing delay, jitter, loss and fields delay.
+    pub network: Network,
 }
 
 impl Default for Scenario {
@@ -412,6 +456,7 @@ impl Default for Scenario {
             control: Control::default(),
             disturbance: Disturbance::default(),
             runtime: Runtime::default(),
+            network: Network::default(),
         }
     }
 }
@@ -462,6 +507,10 @@ impl Scenario {
         "runtime.deadline_ms",
         "runtime.coordinator_grace",
         "runtime.max_staleness",
+        "network.delay",
+        "network.jitter",
+        "network.loss",
+        "network.fields_delay",
     ];
 
     /// Parse a TOML document and validate it. Missing keys take their defaults.
@@ -672,6 +721,21 @@ impl Scenario {
                 "runtime.max_staleness",
                 r.max_staleness,
                 "1..=1000000",
+            ));
+        }
+        let n = &self.network;
+        if n.delay > 10_000 {
+            return Err(out_of_range("network.delay", n.delay, "0..=10000 (ticks)"));
+        }
+        if n.jitter > 1_000 {
+            return Err(out_of_range("network.jitter", n.jitter, "0..=1000 (ticks)"));
+        }
+        range("network.loss", n.loss, Lo::Closed(0.0), Hi::Open(1.0))?;
+        if n.fields_delay > 10_000 {
+            return Err(out_of_range(
+                "network.fields_delay",
+                n.fields_delay,
+                "0..=10000 (ticks)",
             ));
         }
         Ok(())
@@ -1387,6 +1451,16 @@ mod tests {
         assert_rejects(&["disturbance.t_on=-1"], "disturbance.t_on");
         assert_rejects(&["runtime.grid=8"], "runtime.grid");
         assert_rejects(&["runtime.rate_hz=0"], "runtime.rate_hz");
+        assert_rejects(&["network.delay=10001"], "network.delay");
+        assert_rejects(&["network.jitter=1001"], "network.jitter");
+        assert_rejects(&["network.loss=1"], "network.loss");
+        assert_rejects(&["network.loss=-0.1"], "network.loss");
+        assert_rejects(&["network.fields_delay=10001"], "network.fields_delay");
+        assert!(Scenario::from_sources(
+            None,
+            &sets(&["network.delay=5", "network.jitter=2", "network.loss=0.3"])
+        )
+        .is_ok());
         assert_rejects(&["target.modes=[[0, 4, 0]]"], "target.modes[0].weight");
         assert_rejects(&["target.modes=[[0, -1, 1]]"], "target.modes[0].k");
         let e = err_with_sets(&["target.kind=multi-von-mises"]);
