@@ -52,6 +52,10 @@ pub enum Report {
         /// Where the coordinator's part of each lock-step tick went.
         #[serde(default)]
         timing: Option<CoordinatorTiming>,
+        /// Free mode: world periods that started late (the timer loop could not keep
+        /// `runtime.rate_hz` then).
+        #[serde(default)]
+        late_ticks: u64,
     },
 }
 

@@ -200,6 +200,7 @@ pub fn run<W: WorldLink>(
             .mission_state()
             .map(|m| m.rho_d.clone())
             .unwrap_or_default(),
+        late_ticks: if free { pacer.late() } else { 0 },
         timing: Some(CoordinatorTiming {
             prepare: t_prepare.summary(),
             publish: t_publish.summary(),

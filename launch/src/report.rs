@@ -66,6 +66,15 @@ pub struct FreeStats {
     /// Steps agents skipped, holding their position, because the world's data was older than
     /// `runtime.max_staleness` ticks (e.g. while the coordinator was down); Σ over agents.
     pub held_steps: u64,
+    /// The rate asked for (`runtime.rate_hz`), Hz.
+    pub rate_hz: f64,
+    /// The world's achieved tick rate over its loop (ticks / loop wall time), Hz; `None` when
+    /// the coordinator never reported.
+    pub world_rate_hz: Option<f64>,
+    /// World periods that started late (the world's timer loop fell behind then).
+    pub world_late_ticks: Option<u64>,
+    /// Median over agents of their own steps per second of the world's loop, Hz.
+    pub agent_rate_hz: Option<f64>,
 }
 
 /// Where a lock-step tick's wall time goes (processes engine), from timestamps taken inside

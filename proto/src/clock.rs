@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 pub struct Pacer {
     period: Duration,
     next: Instant,
+    late: u64,
 }
 
 impl Pacer {
@@ -16,6 +17,7 @@ impl Pacer {
         Self {
             period: Duration::from_secs_f64(1.0 / rate_hz),
             next: Instant::now(),
+            late: 0,
         }
     }
 
@@ -24,7 +26,9 @@ impl Pacer {
         self.next = Instant::now();
     }
 
-    /// Blocks (sleeps, never spins) until the next period.
+    /// Blocks (sleeps, never spins) until the next period. A period that is already over
+    /// when `wait` is called is not made up for (no burst of catch-up periods): the schedule
+    /// restarts from now and the period counts as [`Pacer::late`].
     pub fn wait(&mut self) {
         self.next += self.period;
         let now = Instant::now();
@@ -32,7 +36,14 @@ impl Pacer {
             std::thread::sleep(self.next - now);
         } else {
             self.next = now;
+            self.late += 1;
         }
+    }
+
+    /// Periods whose deadline had passed before [`Pacer::wait`] was called: the loop could not
+    /// keep its rate then.
+    pub fn late(&self) -> u64 {
+        self.late
     }
 }
 
@@ -50,8 +61,10 @@ mod tests {
         let dt = t0.elapsed();
         assert!(dt >= Duration::from_millis(50), "{dt:?}");
         // after a late period the next wait sleeps a full period again
+        assert_eq!(p.late(), 0);
         std::thread::sleep(Duration::from_millis(30));
         p.wait();
+        assert_eq!(p.late(), 1);
         let t1 = Instant::now();
         p.wait();
         assert!(t1.elapsed() >= Duration::from_millis(4));

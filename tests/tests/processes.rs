@@ -220,6 +220,15 @@ fn free_running_converges_and_reports_staleness() {
         free.latency_us.p50 > 0.0 && free.latency_us.p50 < 1e6,
         "{free:?}"
     );
+    // the world's timer never runs ahead of its rate (late periods are not made up for)
+    let world = free.world_rate_hz.expect("world rate");
+    assert!(world > 0.0 && world <= 1.05 * free.rate_hz, "{free:?}");
+    assert!(
+        free.world_late_ticks.is_some_and(|l| l <= sm.ticks),
+        "{free:?}"
+    );
+    let agents = free.agent_rate_hz.expect("agent rate");
+    assert!(agents > 0.0 && agents <= 1.05 * free.rate_hz, "{free:?}");
 }
 
 /// The launcher as a real process: Ctrl-C (SIGINT) stops cooperatively and still writes the

@@ -41,6 +41,16 @@ impl Supervisor<'_> {
             }
         };
         let wall = self.started.elapsed().as_secs_f64();
+        // free mode: the world's achieved rate over its tick loop
+        let world_loop = match &ended.final_report {
+            Some(Report::Final {
+                ticks,
+                wall_s,
+                late_ticks,
+                ..
+            }) => Some((*ticks, *wall_s, *late_ticks)),
+            _ => None,
+        };
         let (mut rec, complete, stale, mass_err_max, coord_timing) = match ended.final_report {
             Some(Report::Final {
                 complete,
@@ -55,6 +65,7 @@ impl Supervisor<'_> {
                 rho,
                 rho_d,
                 timing,
+                ..
             }) => (
                 finish(
                     s,
@@ -134,6 +145,14 @@ impl Supervisor<'_> {
                     Percentiles::us(&h)
                 },
                 held_steps: lines.iter().map(|v| v.held).sum(),
+                rate_hz: s.runtime.rate_hz,
+                world_rate_hz: world_loop
+                    .filter(|w| w.1 > 0.0)
+                    .map(|(ticks, loop_s, _)| ticks as f64 / loop_s),
+                world_late_ticks: world_loop.map(|w| w.2),
+                agent_rate_hz: world_loop.filter(|w| w.1 > 0.0).map(|(_, loop_s, _)| {
+                    crate::bench::median(lines.iter().map(|v| v.ticks as f64 / loop_s).collect())
+                }),
             });
         }
         rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);
