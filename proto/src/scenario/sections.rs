@@ -1,0 +1,254 @@
+//! Parameters of the true and the model interaction kernels, and the sections of a scenario
+//! (`[swarm]`, `[plant]`, `[target]`, `[control]`, `[disturbance]`, `[runtime]`, `[network]`),
+//! each with its defaults. Angles are read through [`super::angle`], `target.modes` through
+//! [`super::modes`]; every struct denies unknown fields so a misspelt key is an error.
+
+use serde::{Deserialize, Serialize};
+
+use super::angle;
+use super::enums::{
+    ControllerKind, CutKind, Engine, MassCoordinate, Scale, SyncMode, TargetKind, Transport,
+};
+use super::modes;
+
+/// Parameters of the repulsive Morse kernel f(z) = sign(z)[−G e^{−|z|/L} + e^{−|z|}] (§1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct KernelParams {
+    /// G: amplitude of the attractive term, in [0, 10].
+    pub g: f64,
+    /// L: length scale of the attractive term, in (0, 10].
+    pub l: f64,
+}
+
+impl Default for KernelParams {
+    fn default() -> Self {
+        KernelParams { g: 0.5, l: 0.5 }
+    }
+}
+
+/// `[swarm]`: the agents.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Swarm {
+    /// `swarm.agents`: N, number of agents at launch, in 1..=10000.
+    pub agents: usize,
+    /// `swarm.scale`: interaction scale, `count` (w = 1) or `mean-field` (w = 1/N).
+    pub scale: Scale,
+    /// `swarm.late_join`: how many agents (the highest ids) are started only at
+    /// `swarm.late_join_at`, at their slot of the initial layout; in 0..N.
+    pub late_join: usize,
+    /// `swarm.late_join_at`: scenario time the late agents start, in [0, t_final).
+    pub late_join_at: f64,
+}
+
+impl Default for Swarm {
+    fn default() -> Self {
+        Swarm {
+            agents: 100,
+            scale: Scale::Count,
+            late_join: 0,
+            late_join_at: 1.0,
+        }
+    }
+}
+
+/// `[plant]`: the agents' dynamics ẋ_i = w Σ_{j≠i} f(d_ij) + d(x_i, t) + u_i.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Plant {
+    /// `plant.dt`: forward-Euler step dt, in (0, 0.1].
+    pub dt: f64,
+    /// `plant.t_final`: t_f, simulated duration, in (0, 100000].
+    pub t_final: f64,
+    /// `plant.kernel.{g,l}`: G, L of the true interaction kernel f.
+    pub kernel: KernelParams,
+}
+
+impl Default for Plant {
+    fn default() -> Self {
+        Plant {
+            dt: 1e-3,
+            t_final: 6.0,
+            kernel: KernelParams::default(),
+        }
+    }
+}
+
+/// `[target]`: the desired density ρ^d (the mission).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TargetSpec {
+    /// `target.kind`: von-mises | multi-von-mises | uniform | moving.
+    pub kind: TargetKind,
+    /// `target.mu`: μ, centre of the von Mises target (angle, rad); for `moving`, μ at t = 0.
+    #[serde(deserialize_with = "angle::radians")]
+    pub mu: f64,
+    /// `target.k`: k, von Mises concentration, in [0, 700].
+    pub k: f64,
+    /// `target.modes`: `[[μ_m, k_m, weight_m], …]` for multi-von-mises (μ_m an angle).
+    #[serde(deserialize_with = "modes::deserialize")]
+    pub modes: Vec<[f64; 3]>,
+    /// `target.omega`: ω, angular speed of the `moving` target (rad per time unit), |ω| ≤ 1000.
+    #[serde(deserialize_with = "angle::radians")]
+    pub omega: f64,
+}
+
+impl Default for TargetSpec {
+    fn default() -> Self {
+        TargetSpec {
+            kind: TargetKind::VonMises,
+            mu: 0.0,
+            k: 4.0,
+            modes: Vec::new(),
+            omega: 0.5,
+        }
+    }
+}
+
+/// `[control]`: the control law (§2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Control {
+    /// `control.kp`: K_p, proportional gain, > 0 with dt·K_p < 2.
+    pub kp: f64,
+    /// `control.ki`: K_i, integral gain on I_i = ∫ E(x_i) dt, ≥ 0.
+    pub ki: f64,
+    /// `control.delta`: Δ, sensing half-width of the window f̂ = f̃·1{|z| ≤ Δ} (angle), in (0, π].
+    #[serde(deserialize_with = "angle::radians")]
+    pub delta: f64,
+    /// `control.sigma`: σ, KDE bandwidth (κ = 1/σ²), in [0.02, 1] rad.
+    pub sigma: f64,
+    /// `control.controller`: local (per-agent law) | paper-grid (centralised reference).
+    pub controller: ControllerKind,
+    /// `control.mass_coordinate`: relay (distributed) | oracle (exact, non-local ablation).
+    pub mass_coordinate: MassCoordinate,
+    /// `control.sensing_margin`: m in r_s = Δ + m·σ, in [0, 10].
+    pub sensing_margin: f64,
+    /// `control.cut`: x_c, target-min (the target's minimum) | fixed (±π).
+    pub cut: CutKind,
+    /// `control.model_kernel.{g,l}`: G, L of the controller's model kernel f̃.
+    pub model_kernel: KernelParams,
+}
+
+impl Default for Control {
+    fn default() -> Self {
+        Control {
+            kp: 10.0,
+            ki: 0.0,
+            delta: std::f64::consts::PI,
+            sigma: 0.1,
+            controller: ControllerKind::Local,
+            mass_coordinate: MassCoordinate::Relay,
+            sensing_margin: 4.0,
+            cut: CutKind::TargetMin,
+            model_kernel: KernelParams::default(),
+        }
+    }
+}
+
+/// `[disturbance]`: d(x, t) = d̂·step(t − t_on), uniform in x.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Disturbance {
+    /// `disturbance.amplitude`: d̂, velocity added to every agent from t_on on (rad per time unit).
+    #[serde(deserialize_with = "angle::radians")]
+    pub amplitude: f64,
+    /// `disturbance.t_on`: t_on, switch-on time of the step, ≥ 0.
+    pub t_on: f64,
+}
+
+impl Default for Disturbance {
+    fn default() -> Self {
+        Disturbance {
+            amplitude: 0.0,
+            t_on: 3.0,
+        }
+    }
+}
+
+/// `[runtime]`: how the run is executed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Runtime {
+    /// `runtime.engine`: processes (one OS process per agent) | inprocess.
+    pub engine: Engine,
+    /// `runtime.sync`: lockstep (barrier per tick) | free (own timers).
+    pub sync: SyncMode,
+    /// `runtime.transport`: iceoryx2 (shared memory) | uds (Unix sockets, the baseline).
+    pub transport: Transport,
+    /// `runtime.grid`: M, points of the grid for fields and KL, in [16, 65536].
+    pub grid: usize,
+    /// `runtime.rate_hz`: r, agent loop rate in `free` sync, in (0, 100000] Hz.
+    pub rate_hz: f64,
+    /// `runtime.seed`: seed for every random choice (e.g. `--fault kill:agents=K`), ≤ 2^63 − 1.
+    pub seed: u64,
+    /// `runtime.deadline_ms`: lock-step deadline per tick, wall ms, in [1, 60000]. An agent
+    /// whose state is not in by then is checked for liveness: dead ⇒ removed, alive ⇒ a
+    /// straggler whose last state is reused until it answers again.
+    pub deadline_ms: f64,
+    /// `runtime.coordinator_grace`: wall seconds an agent holds its position without a tick
+    /// before it stops by itself (the coordinator is considered gone), in [0.5, 3600].
+    pub coordinator_grace: f64,
+    /// `runtime.max_staleness`: free mode, own steps an agent keeps moving on the same world
+    /// tick (stale neighbours, velocity, fields) before it holds its position, in 1..=1000000.
+    pub max_staleness: u64,
+}
+
+impl Default for Runtime {
+    fn default() -> Self {
+        Runtime {
+            engine: Engine::Processes,
+            sync: SyncMode::Lockstep,
+            transport: Transport::Iceoryx2,
+            grid: 512,
+            rate_hz: 1000.0,
+            seed: 0,
+            deadline_ms: 200.0,
+            coordinator_grace: 5.0,
+            max_staleness: 200,
+        }
+    }
+}
+
+/// `[network]`: communication effects applied where perception is made, identically in every
+/// engine and transport (every draw is a counter-based function of
+/// (`runtime.seed`, observer, observed, tick)).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Network {
+    /// `network.delay`: sensing delay in ticks, 0..=10000. An agent perceives its neighbours
+    /// as they were that many ticks ago; its own position it knows now.
+    pub delay: u64,
+    /// `network.jitter`: extra delay per (neighbour, tick), uniform in 0..=J ticks, 0..=1000.
+    pub jitter: u64,
+    /// `network.loss`: probability that a neighbour's entry is missing from one agent's
+    /// perception at one tick, in [0, 1).
+    pub loss: f64,
+    /// `network.fields_delay`: ticks by which the broadcast mission fields arrive late,
+    /// 0..=10000.
+    pub fields_delay: u64,
+}
+
+impl Default for Network {
+    fn default() -> Self {
+        Network {
+            delay: 0,
+            jitter: 0,
+            loss: 0.0,
+            fields_delay: 0,
+        }
+    }
+}
+
+impl Network {
+    /// Largest age, in ticks, of a perceived neighbour state: delay + jitter.
+    pub fn max_age(&self) -> u64 {
+        self.delay + self.jitter
+    }
+
+    /// True when no effect is on (the default).
+    pub fn is_ideal(&self) -> bool {
+        self.delay == 0 && self.jitter == 0 && self.loss == 0.0 && self.fields_delay == 0
+    }
+}

@@ -1,0 +1,344 @@
+//! Unit tests of the scenario schema: defaults, round trips, angles, `--set`, key and range errors.
+
+use std::f64::consts::PI;
+
+use super::*;
+
+/// Dotted paths of the table's leaves (values that are not section tables).
+fn collect_leaves(table: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+    for (k, v) in table {
+        let path = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(sub) => collect_leaves(sub, &path, out),
+            _ => out.push(path),
+        }
+    }
+}
+
+fn sets(items: &[&str]) -> Vec<String> {
+    items.iter().map(|s| s.to_string()).collect()
+}
+
+fn err_with_sets(items: &[&str]) -> ScenarioError {
+    match Scenario::from_sources(None, &sets(items)) {
+        Ok(s) => panic!("expected an error for {items:?}, got {s:?}"),
+        Err(e) => e,
+    }
+}
+
+#[test]
+fn defaults_validate() {
+    let s = Scenario::default();
+    s.validate().expect("defaults are valid");
+    assert_eq!(s.name, "default");
+    assert_eq!(s.swarm.agents, 100);
+    assert_eq!(s.control.delta, PI);
+    assert_eq!(s.runtime.engine, Engine::Processes);
+    assert_eq!(s.w(), 1.0);
+    assert!((s.kappa() - 100.0).abs() < 1e-9);
+    assert!((s.sensing_radius() - (PI + 0.4)).abs() < 1e-12);
+    // Empty document and no sources give the defaults too.
+    assert_eq!(Scenario::from_toml_str("").expect("empty"), s);
+    assert_eq!(Scenario::from_sources(None, &[]).expect("none"), s);
+}
+
+#[test]
+fn every_key_is_settable_and_serialized() {
+    let text = Scenario::default().to_toml_string();
+    let table: toml::Table = text.parse().expect("toml");
+    let mut leaves = Vec::new();
+    collect_leaves(&table, "", &mut leaves);
+    let mut got = leaves;
+    let mut want: Vec<String> = Scenario::KEYS.iter().map(|s| s.to_string()).collect();
+    got.sort();
+    want.sort();
+    assert_eq!(got, want);
+}
+
+#[test]
+fn round_trip() {
+    let mut s = Scenario {
+        name: "round-trip".into(),
+        ..Scenario::default()
+    };
+    s.swarm.scale = Scale::MeanField;
+    s.plant.dt = 1e-4;
+    s.target.kind = TargetKind::MultiVonMises;
+    s.target.modes = vec![[-PI / 2.0, 4.0, 1.0], [0.7 * PI, 8.5, 2.0]];
+    s.control.delta = 0.1 * PI;
+    s.control.ki = 0.1;
+    s.control.model_kernel = KernelParams { g: 0.9, l: 0.9 };
+    s.disturbance.amplitude = 1.5 * PI;
+    s.runtime.seed = 12345;
+    s.runtime.sync = SyncMode::Free;
+    s.runtime.engine = Engine::Processes;
+    let text = s.to_toml_string();
+    let back = Scenario::from_toml_str(&text).expect("round trip parses");
+    assert_eq!(back, s, "{text}");
+    let d = Scenario::default();
+    assert_eq!(
+        Scenario::from_toml_str(&d.to_toml_string()).expect("defaults"),
+        d
+    );
+}
+
+#[test]
+fn angle_strings() {
+    let cases: &[(&str, f64)] = &[
+        ("pi", PI),
+        ("-pi", -PI),
+        ("0.4pi", 0.4 * PI),
+        ("0.4*pi", 0.4 * PI),
+        ("3pi/2", 1.5 * PI),
+        ("pi/2", PI / 2.0),
+        ("1.5 pi", 1.5 * PI),
+        ("-3pi/2", -1.5 * PI),
+        ("2*pi/3", 2.0 * PI / 3.0),
+        ("π", PI),
+        ("1.25", 1.25),
+    ];
+    for &(text, want) in cases {
+        let got = parse_angle(text).unwrap_or_else(|| panic!("{text} should parse"));
+        assert!((got - want).abs() < 1e-12, "{text}: {got} vs {want}");
+    }
+    for bad in ["", "pie", "2pi3", "pi/0", "x pi", "pi/", "*pi", "0.4pipi"] {
+        assert!(parse_angle(bad).is_none(), "{bad:?} should be rejected");
+    }
+}
+
+#[test]
+fn angle_strings_in_toml() {
+    let s = Scenario::from_toml_str(
+        "[control]\ndelta = \"0.4pi\"\n[disturbance]\namplitude = \"3pi/2\"\n\
+             [target]\nmu = \"pi\"\nomega = 1\n",
+    )
+    .expect("parses");
+    assert!((s.control.delta - 0.4 * PI).abs() < 1e-12);
+    assert!((s.disturbance.amplitude - 1.5 * PI).abs() < 1e-12);
+    assert!((s.target.mu - PI).abs() < 1e-12);
+    assert_eq!(s.target.omega, 1.0);
+    // Serialized as plain numbers.
+    let text = s.to_toml_string();
+    assert!(!text.contains("pi"), "{text}");
+}
+
+#[test]
+fn bad_angle_names_key_and_forms() {
+    let e = Scenario::from_toml_str("[control]\ndelta = \"half pi\"\n").expect_err("bad");
+    let msg = e.to_string();
+    assert!(msg.contains("control.delta"), "{msg}");
+    assert!(msg.contains("0.4pi"), "{msg}");
+    let e = err_with_sets(&["target.modes=[[\"bogus\", 4, 1]]"]);
+    let msg = e.to_string();
+    assert!(msg.contains("target.modes"), "{msg}");
+    assert!(msg.contains("mu"), "{msg}");
+}
+
+#[test]
+fn set_overrides() {
+    let s = Scenario::from_sources(
+        None,
+        &sets(&[
+            "plant.dt=1e-4",
+            "control.kp=100",
+            "swarm.agents=250",
+            "target.kind=moving",
+            "control.delta=0.4pi",
+            "swarm.scale=\"mean-field\"",
+            "runtime.sync=free",
+            "name=my-case",
+            "control.model_kernel.g=0.9",
+        ]),
+    )
+    .expect("overrides apply");
+    assert_eq!(s.plant.dt, 1e-4);
+    assert_eq!(s.control.kp, 100.0);
+    assert_eq!(s.swarm.agents, 250);
+    assert_eq!(s.target.kind, TargetKind::Moving);
+    assert!((s.control.delta - 0.4 * PI).abs() < 1e-12);
+    assert_eq!(s.swarm.scale, Scale::MeanField);
+    assert_eq!(s.runtime.sync, SyncMode::Free);
+    assert_eq!(s.name, "my-case");
+    assert_eq!(s.control.model_kernel.g, 0.9);
+    assert_eq!(s.control.model_kernel.l, 0.5);
+    assert!((s.w() - 1.0 / 250.0).abs() < 1e-15);
+
+    let s = Scenario::from_sources(
+        None,
+        &sets(&[
+            "target.kind=multi-von-mises",
+            "target.modes=[[0,4,1],[3,4,1],[\"-pi/2\", 2.5, 0.5]]",
+        ]),
+    )
+    .expect("modes");
+    assert_eq!(
+        s.target.modes,
+        vec![[0.0, 4.0, 1.0], [3.0, 4.0, 1.0], [-PI / 2.0, 2.5, 0.5]]
+    );
+}
+
+#[test]
+fn set_overrides_file_in_order() {
+    let dir = std::env::temp_dir().join(format!("ringswarm-scenario-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("tmp dir");
+    let path = dir.join("case.toml");
+    std::fs::write(
+        &path,
+        "name = \"file\"\n[control]\nkp = 100\ndelta = \"0.1pi\"\n",
+    )
+    .expect("write");
+    let loaded = Scenario::load(&path).expect("load");
+    assert_eq!(loaded.control.kp, 100.0);
+    assert_eq!(loaded.name, "file");
+    let s = Scenario::from_sources(Some(&path), &sets(&["control.kp=1000", "control.kp=10"]))
+        .expect("file + sets");
+    assert_eq!(s.control.kp, 10.0);
+    assert!((s.control.delta - 0.1 * PI).abs() < 1e-12);
+
+    // I/O and parse errors name the file.
+    let missing = dir.join("missing.toml");
+    let e = Scenario::load(&missing).expect_err("missing");
+    assert!(matches!(e, ScenarioError::Io { .. }));
+    assert!(e.to_string().contains("missing.toml"), "{e}");
+    std::fs::write(&path, "[control\nkp = 1\n").expect("write");
+    let e = Scenario::load(&path).expect_err("syntax");
+    assert!(matches!(e, ScenarioError::Parse { .. }));
+    assert!(e.to_string().contains("case.toml"), "{e}");
+    assert!(e.to_string().contains("line 1"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn unknown_key_in_set() {
+    let e = err_with_sets(&["control.kq=1"]);
+    match &e {
+        ScenarioError::UnknownKey { key, allowed } => {
+            assert_eq!(key, "control.kq");
+            assert!(allowed.contains("control.kp"));
+        }
+        other => panic!("wrong error {other:?}"),
+    }
+    assert!(e.to_string().contains("control.kq"));
+    let e = err_with_sets(&["control=1"]);
+    assert!(matches!(e, ScenarioError::UnknownKey { .. }), "{e:?}");
+    let e = err_with_sets(&["control.kp"]);
+    assert!(matches!(e, ScenarioError::Invalid { .. }), "{e:?}");
+}
+
+#[test]
+fn unknown_key_in_file() {
+    for (text, key) in [
+        ("[control]\nkp = 10\ngain = 3\n", "control.gain"),
+        ("[plant.kernel]\ng = 0.5\nh = 1\n", "plant.kernel.h"),
+        ("[bogus]\nx = 1\n", "bogus"),
+        ("title = \"x\"\n", "title"),
+    ] {
+        let e = Scenario::from_toml_str(text).expect_err(text);
+        match &e {
+            ScenarioError::UnknownKey { key: k, .. } => assert_eq!(k, key),
+            other => panic!("wrong error {other:?}"),
+        }
+        assert!(e.to_string().contains(key), "{e}");
+    }
+}
+
+#[test]
+fn type_errors_name_the_key() {
+    let e = err_with_sets(&["control.kp=fast"]);
+    assert!(matches!(e, ScenarioError::Invalid { .. }), "{e:?}");
+    assert!(e.to_string().contains("control.kp"), "{e}");
+    let e = err_with_sets(&["target.kind=gaussian"]);
+    assert!(e.to_string().contains("target.kind"), "{e}");
+    assert!(e.to_string().contains("von-mises"), "{e}");
+    let e = Scenario::from_toml_str("[plant]\nkernel = 3\n").expect_err("kernel");
+    assert!(e.to_string().contains("plant.kernel"), "{e}");
+    let e = err_with_sets(&["swarm.agents=-5"]);
+    assert!(e.to_string().contains("swarm.agents"), "{e}");
+    let e = err_with_sets(&["target.modes=[[0, 4]]"]);
+    assert!(e.to_string().contains("target.modes"), "{e}");
+}
+
+fn assert_rejects(items: &[&str], key: &str) {
+    let e = err_with_sets(items);
+    let msg = e.to_string();
+    assert!(msg.contains(key), "{items:?}: {msg}");
+    assert!(msg.contains("allowed"), "{items:?}: {msg}");
+}
+
+#[test]
+fn out_of_range_values() {
+    let e = err_with_sets(&["control.kp=-1"]);
+    assert_eq!(
+        e.to_string(),
+        "control.kp = -1: out of range, allowed (0, inf) and plant.dt*control.kp < 2 \
+             (plant.dt = 0.001, so control.kp < 2000)"
+    );
+    let e = err_with_sets(&["control.kp=2000"]);
+    let msg = e.to_string();
+    assert!(
+        msg.contains("control.kp") && msg.contains("plant.dt"),
+        "{msg}"
+    );
+    assert_rejects(&["plant.dt=0.01", "control.kp=250"], "control.kp");
+    assert!(Scenario::from_sources(None, &sets(&["plant.dt=0.01", "control.kp=150"])).is_ok());
+    assert_rejects(&["control.sensing_margin=-1"], "control.sensing_margin");
+    assert_rejects(&["swarm.agents=0"], "swarm.agents");
+    assert_rejects(&["swarm.agents=10001"], "swarm.agents");
+    assert_rejects(&["control.delta=4"], "control.delta");
+    assert_rejects(&["control.delta=0"], "control.delta");
+    assert_rejects(&["control.sigma=nan"], "control.sigma");
+    assert_rejects(&["control.sigma=0.01"], "control.sigma");
+    assert_rejects(&["plant.dt=0"], "plant.dt");
+    // 6e12 ticks: refused before anything is sized from it
+    assert_rejects(&["plant.dt=1e-12"], "plant.dt");
+    assert!(Scenario::from_sources(None, &sets(&["plant.t_final=1e5"])).is_ok());
+    assert_rejects(&["plant.t_final=inf"], "plant.t_final");
+    assert_rejects(&["plant.kernel.l=0"], "plant.kernel.l");
+    assert_rejects(&["control.model_kernel.g=11"], "control.model_kernel.g");
+    assert_rejects(&["target.mu=nan"], "target.mu");
+    assert_rejects(&["target.k=701"], "target.k");
+    assert_rejects(&["target.omega=1001"], "target.omega");
+    assert_rejects(&["control.ki=-0.1"], "control.ki");
+    assert_rejects(&["disturbance.amplitude=-inf"], "disturbance.amplitude");
+    assert_rejects(&["disturbance.t_on=-1"], "disturbance.t_on");
+    assert_rejects(&["runtime.grid=8"], "runtime.grid");
+    assert_rejects(&["runtime.rate_hz=0"], "runtime.rate_hz");
+    assert_rejects(&["network.delay=10001"], "network.delay");
+    assert_rejects(&["network.jitter=1001"], "network.jitter");
+    assert_rejects(&["network.loss=1"], "network.loss");
+    assert_rejects(&["network.loss=-0.1"], "network.loss");
+    assert_rejects(&["network.fields_delay=10001"], "network.fields_delay");
+    assert!(Scenario::from_sources(
+        None,
+        &sets(&["network.delay=5", "network.jitter=2", "network.loss=0.3"])
+    )
+    .is_ok());
+    assert_rejects(&["target.modes=[[0, 4, 0]]"], "target.modes[0].weight");
+    assert_rejects(&["target.modes=[[0, -1, 1]]"], "target.modes[0].k");
+    let e = err_with_sets(&["target.kind=multi-von-mises"]);
+    assert!(e.to_string().contains("target.modes"), "{e}");
+    let e = err_with_sets(&["name=\"\""]);
+    assert!(e.to_string().contains("name"), "{e}");
+    let mut s = Scenario::default();
+    s.runtime.seed = u64::MAX;
+    assert!(s.validate().is_err());
+}
+
+#[test]
+fn enums_display_kebab_case() {
+    assert_eq!(Scale::MeanField.to_string(), "mean-field");
+    assert_eq!(TargetKind::MultiVonMises.to_string(), "multi-von-mises");
+    assert_eq!(ControllerKind::PaperGrid.to_string(), "paper-grid");
+    assert_eq!(MassCoordinate::Oracle.to_string(), "oracle");
+    assert_eq!(CutKind::TargetMin.to_string(), "target-min");
+    assert_eq!(Engine::Inprocess.to_string(), "inprocess");
+    assert_eq!(SyncMode::Lockstep.to_string(), "lockstep");
+    for k in TargetKind::ALL {
+        assert_eq!(k.to_string().parse::<TargetKind>(), Ok(*k));
+    }
+    assert!("nope".parse::<Engine>().is_err());
+}
