@@ -35,18 +35,16 @@ pub fn parse_angle(text: &str) -> Option<f64> {
         return s.parse::<f64>().ok();
     };
     let (before, after) = (&s[..at], &s[at + 2..]);
+    let finite = |t: &str| t.parse::<f64>().ok().filter(|v| v.is_finite());
     let coef = match before {
         "" | "+" => 1.0,
         "-" => -1.0,
         // "0.4*pi" or "0.4pi": a number, optionally followed by `*`.
-        b => {
-            Some(b.strip_suffix('*').unwrap_or(b).parse::<f64>().ok()?).filter(|c| c.is_finite())?
-        }
+        b => finite(b.strip_suffix('*').unwrap_or(b))?,
     };
     let denom = match after {
         "" => 1.0,
-        a => Some(a.strip_prefix('/')?.parse::<f64>().ok()?)
-            .filter(|d| d.is_finite() && *d != 0.0)?,
+        a => finite(a.strip_prefix('/')?).filter(|d| *d != 0.0)?,
     };
     Some(coef * PI / denom)
 }

@@ -329,6 +329,64 @@ fn out_of_range_values() {
 }
 
 #[test]
+fn errors_inside_modes_name_the_entry_and_slot() {
+    for (set, key) in [
+        ("target.modes=[[0,4,1],[0,\"x\",1]]", "target.modes[1].k"),
+        (
+            "target.modes=[[0,4,1],[0,4,true]]",
+            "target.modes[1].weight",
+        ),
+        ("target.modes=[[\"pie\",4,1]]", "target.modes[0].mu"),
+        ("target.modes=[[0,4,1],[0,4]]", "target.modes[1]"),
+        ("target.modes=[[0,4,1,1]]", "target.modes[0]"),
+        ("target.modes=7", "target.modes"),
+    ] {
+        match err_with_sets(&[set]) {
+            ScenarioError::Invalid { key: k, .. } => assert_eq!(k, key, "{set}"),
+            other => panic!("{set}: wrong error {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn unknown_keys_and_type_errors_in_every_section() {
+    // deny_unknown_fields on each section, the dotted path from serde_path_to_error
+    for (text, key) in [
+        ("[network]\nbogus = 1\n", "network.bogus"),
+        ("[control.model_kernel]\nm = 1\n", "control.model_kernel.m"),
+        ("[runtime]\ngrid = 1\nspeed = 2\n", "runtime.speed"),
+    ] {
+        match Scenario::from_toml_str(text).expect_err(text) {
+            ScenarioError::UnknownKey { key: k, allowed } => {
+                assert_eq!(k, key);
+                assert!(allowed.contains("network.fields_delay"), "{allowed}");
+            }
+            other => panic!("{text}: wrong error {other:?}"),
+        }
+    }
+    let e = Scenario::from_toml_str("[network]\nloss = \"x\"\n").expect_err("type");
+    assert_eq!(
+        e.to_string(),
+        "network.loss: invalid type: string \"x\", expected f64"
+    );
+}
+
+#[test]
+fn angle_newtype_reads_numbers_and_strings_writes_numbers() {
+    #[derive(Debug, Deserialize, Serialize)]
+    struct W {
+        a: Angle,
+    }
+    let w: W = toml::from_str("a = \"-pi/2\"").expect("string");
+    assert!((w.a.0 + PI / 2.0).abs() < 1e-15);
+    let w: W = toml::from_str("a = 2").expect("integer");
+    assert_eq!(w.a, Angle(2.0));
+    assert_eq!(toml::to_string(&w).expect("ser").trim(), "a = 2.0");
+    assert!(toml::from_str::<W>("a = \"2pi3\"").is_err());
+    assert!(toml::from_str::<W>("a = true").is_err());
+}
+
+#[test]
 fn enums_display_kebab_case() {
     assert_eq!(Scale::MeanField.to_string(), "mean-field");
     assert_eq!(TargetKind::MultiVonMises.to_string(), "multi-von-mises");
