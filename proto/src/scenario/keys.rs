@@ -108,6 +108,8 @@ pub(super) fn from_table(table: toml::Table) -> Result<Scenario, ScenarioError> 
     serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
         let key = dotted_key(e.path());
         let reason = e.inner().message().trim().to_string();
+        // serde's `Error::unknown_field` text, raised by `deny_unknown_fields`; the path
+        // already ends with the offending key.
         if reason.starts_with("unknown field `") {
             unknown_key(key)
         } else if key.is_empty() {
