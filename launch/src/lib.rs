@@ -6,6 +6,7 @@ pub mod effects;
 pub mod engine;
 pub mod experiment;
 pub mod fault;
+pub mod hosts;
 pub mod output;
 pub mod plot;
 pub mod preflight;

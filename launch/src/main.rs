@@ -7,7 +7,7 @@ use ringswarm_launch::engine::run_inprocess;
 use ringswarm_launch::experiment::{self, ExperimentName};
 use ringswarm_launch::fault::{FaultSpec, Target};
 use ringswarm_launch::output::{default_out_dir, write_run};
-use ringswarm_launch::processes::{run_processes_with, Binaries};
+use ringswarm_launch::processes::{run_processes_on, Binaries};
 use ringswarm_launch::report::Progress;
 use ringswarm_proto::scenario::{ControllerKind, Engine, Scale, Scenario, SyncMode, Transport};
 use std::path::PathBuf;
@@ -33,6 +33,21 @@ enum Command {
     /// Benchmarks (`lockstep`, `latency`, `scaling`, `engine`), each against a baseline measured
     /// in the same invocation.
     Bench(BenchArgs),
+    /// Run the agents of a run whose coordinator is on another host (`run --listen`).
+    Host(HostArgs),
+}
+
+#[derive(clap::Args, Debug)]
+struct HostArgs {
+    /// The coordinator host's endpoint, tcp/ADDR:PORT (its `run --listen`).
+    #[arg(long)]
+    connect: String,
+    /// The run's `user:password` file (written by `run --listen` as OUT/credentials).
+    #[arg(long)]
+    credentials: Option<PathBuf>,
+    /// Output directory for this host's record (default runs/<timestamp>-host).
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -110,6 +125,12 @@ struct RunArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Listen for a remote host on this endpoint, tcp/ADDR:PORT (needs --remote-agents).
+    #[arg(long, requires = "remote_agents")]
+    listen: Option<String>,
+    /// Agent ids A..B (B exclusive) run by the host that joins with `ringswarm host`.
+    #[arg(long, requires = "listen", value_parser = ringswarm_launch::hosts::parse_range)]
+    remote_agents: Option<std::ops::Range<u32>>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -146,6 +167,10 @@ fn main() -> ExitCode {
         }
         Command::Experiment(a) => run_experiment(a),
         Command::Bench(a) => run_bench(a),
+        Command::Host(a) => {
+            ringswarm_proto::guard::arm(std::time::Duration::from_millis(200));
+            run_host(a)
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -252,6 +277,7 @@ fn run(args: RunArgs) -> Result<()> {
         ringswarm_launch::preflight::check(&s)?;
     }
     let out = args.out.clone().unwrap_or_else(|| default_out_dir(&s.name));
+    let remote = remote_of(&args, &s, &faults, &out)?;
     let pb = bar(s.plant.t_final, args.quiet);
     let mut on_progress = |p: Progress| {
         pb.set_position((p.t * 1000.0).round() as u64);
@@ -263,10 +289,23 @@ fn run(args: RunArgs) -> Result<()> {
     let rec = match s.runtime.engine {
         Engine::Inprocess => run_inprocess(&s, &mut on_progress)?,
         Engine::Processes => {
-            run_processes_with(&s, &out, &Binaries::locate()?, &faults, &mut on_progress)?
+            let bins = Binaries::locate()?;
+            let rec = run_processes_on(&s, &out, &bins, &faults, remote.as_ref(), &mut on_progress);
+            match (&remote, rec) {
+                (Some(r), Err(e)) if r.joined_host().is_none() => {
+                    return Err(e.context(format!(
+                        "agents {}..{} never joined: no `ringswarm host --connect {}` came",
+                        r.ids.start, r.ids.end, r.listen
+                    )))
+                }
+                (_, rec) => rec?,
+            }
         }
     };
     pb.finish_and_clear();
+    if let Some(r) = &remote {
+        ringswarm_launch::hosts::write_hosts(&out, s.swarm.agents, r)?;
+    }
     write_run(&out, &rec, s.runtime.grid).with_context(|| format!("writing {}", out.display()))?;
     if let Some(e) = &rec.error {
         // what was measured is written; the run still failed
@@ -302,6 +341,49 @@ fn run(args: RunArgs) -> Result<()> {
         sm.tick_ms.p50,
         out.display()
     );
+    Ok(())
+}
+
+/// `--listen`/`--remote-agents`, checked (exit 2 on bad input) and prepared (credentials).
+fn remote_of(
+    args: &RunArgs,
+    s: &Scenario,
+    faults: &[FaultSpec],
+    out: &std::path::Path,
+) -> Result<Option<ringswarm_launch::hosts::Remote>> {
+    let (Some(listen), Some(ids)) = (&args.listen, &args.remote_agents) else {
+        return Ok(None);
+    };
+    let usage = |reason: &str| ringswarm_proto::scenario::ScenarioError::Invalid {
+        key: "--remote-agents".into(),
+        reason: reason.into(),
+    };
+    if s.runtime.engine != Engine::Processes || s.runtime.transport != Transport::Iceoryx2 {
+        return Err(usage("needs --engine processes over the iceoryx2 transport").into());
+    }
+    if !faults.is_empty() || s.swarm.late_join > 0 {
+        return Err(usage("--fault and swarm.late_join are not supported across hosts yet").into());
+    }
+    ringswarm_launch::hosts::check_endpoint(listen)?;
+    ringswarm_launch::hosts::check_remote_ids(ids, s.swarm.agents)?;
+    Ok(Some(ringswarm_launch::hosts::Remote::prepare(
+        ids.clone(),
+        listen,
+        s.swarm.agents,
+        out,
+    )?))
+}
+
+fn run_host(a: HostArgs) -> Result<()> {
+    let out = a.out.clone().unwrap_or_else(|| default_out_dir("host"));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    ringswarm_launch::processes::run_host(
+        &a.connect,
+        a.credentials.as_deref(),
+        &out,
+        &Binaries::locate()?,
+    )?;
+    println!("host done -> {}", out.display());
     Ok(())
 }
 

@@ -37,9 +37,12 @@ impl Supervisor<'_> {
                             match serde_json::from_str::<Report>(&line) {
                                 Ok(Report::Ready { .. }) if !agents_started => {
                                     agents_started = true;
+                                    self.spawn_bridge()?;
                                     let n = self.s.swarm.agents - self.s.swarm.late_join;
                                     for id in 0..n as u32 {
-                                        self.spawn_agent(id, Spawn::Launch)?;
+                                        if !self.is_remote(id) {
+                                            self.spawn_agent(id, Spawn::Launch)?;
+                                        }
                                     }
                                 }
                                 Ok(Report::Started { startup_s }) if !self.run_started => {

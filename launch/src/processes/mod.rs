@@ -11,6 +11,7 @@
 //! (T2 − T)/(dt·runtime.rate_hz) seconds (the nominal pace of the world).
 mod children;
 mod events;
+mod hosts;
 mod inject;
 mod record;
 
@@ -27,6 +28,8 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tokio::process::ChildStdin;
 use tokio::sync::mpsc;
+
+pub use hosts::{bridge_binary, run_host};
 
 /// Grace between the stop tick and SIGTERM, and between SIGTERM and SIGKILL.
 pub const GRACE: Duration = Duration::from_secs(2);
@@ -100,6 +103,19 @@ pub fn run_processes_with(
     faults: &[FaultSpec],
     progress: &mut dyn FnMut(Progress),
 ) -> Result<RunRecord> {
+    run_processes_on(s, out, bins, faults, None, progress)
+}
+
+/// [`run_processes_with`], with agents `remote.ids` run by another host behind a hub bridge
+/// ([`crate::hosts`]).
+pub fn run_processes_on(
+    s: &Scenario,
+    out: &Path,
+    bins: &Binaries,
+    faults: &[FaultSpec],
+    remote: Option<&crate::hosts::Remote>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<RunRecord> {
     let plan = crate::fault::plan(faults, s.swarm.agents, s.plant.t_final, s.runtime.seed)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -118,11 +134,13 @@ pub fn run_processes_with(
         .context("claiming the run namespace")?;
     let result = rt.block_on(async {
         let mut sup = Supervisor::new(s, &ns, out, bins, plan, progress)?;
+        sup.remote = remote.cloned();
         let r = sup.run().await;
         // whatever happened, no child outlives the run, and none is still running when the
         // run's files are removed (it could create more)
         sup.kill_all();
         sup.reap(Duration::from_secs(2)).await;
+        sup.stop_bridge().await;
         let rec = r?;
         Ok::<_, anyhow::Error>(sup.record(rec, faults))
     });
@@ -207,6 +225,9 @@ struct Supervisor<'a> {
     final_at: Option<Instant>,
     resources: Option<crate::report::Resources>,
     last_tick: u64,
+    /// Agents run by another host, and the hub bridge standing in for them.
+    remote: Option<crate::hosts::Remote>,
+    bridge: Option<tokio::process::Child>,
 }
 
 impl<'a> Supervisor<'a> {
@@ -254,6 +275,8 @@ impl<'a> Supervisor<'a> {
             final_at: None,
             resources: None,
             last_tick: 0,
+            remote: None,
+            bridge: None,
         })
     }
 }

@@ -1,0 +1,481 @@
+//! The coordinator's host side. The hub opens the run's iceoryx2 services as an agent would and
+//! stands in for the remote agents:
+//!
+//! - **down** (this thread): woken by the `tick` event, it reads the tick, any new fields and
+//!   the snapshots of every sector (all S locally: cheap, and a snapshot is then never missed
+//!   for want of a subscriber made too late), and sends one [`Down::Tick`] carrying only the
+//!   sectors the remote host asked for;
+//! - **up** (a thread of its own): per remote agent an iceoryx2 node `agent-<id>` with a states
+//!   publisher and a `ready` notifier, exactly what that agent would hold; each [`Up::States`]
+//!   is published and signalled as the agent would, and the host's wanted sectors are stored
+//!   before, so the next tick carries them. [`Up::Gone`] drops that agent's node: the
+//!   coordinator then finds it dead as it would a local agent.
+//!
+//! The coordinator publishes the next tick only after every state is in, so the wanted set a
+//! tick is sent with is the one its states came with.
+use crate::creds::Credentials;
+use crate::wire::{self, Down, FieldsSnap, Hello, SectorSnap, Up, Welcome, BRIDGE_PROTO};
+use crate::{keys, zconf, BridgeError};
+use iceoryx2::node::Node;
+use iceoryx2::port::event_id::EventId;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{ipc, PortFactory as _};
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use ringswarm_proto::iox::{self, names, IoxError, RunNamespace, RunShape, Services};
+use ringswarm_proto::msg::{AgentState, BlobHeader, FieldsHeader, SectorEntry, Tick};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+type PubSub<T, H = ()> = publish_subscribe::PortFactory<ipc::Service, T, H>;
+
+/// How often a blocked wait looks up from its wait (to notice a stop).
+const WAKE: Duration = Duration::from_millis(250);
+/// How long the hub stays after relaying the stop tick, so it reaches the remote host.
+const LINGER: Duration = Duration::from_millis(500);
+
+/// What `ringswarm-bridge hub` is told.
+#[derive(Debug, Clone)]
+pub struct HubOptions {
+    pub run: String,
+    pub n_agents: usize,
+    /// The agent ids that run on the remote host.
+    pub remote: Vec<u32>,
+    pub listen: String,
+    /// `user:password`, also the Zenoh dictionary of accepted users.
+    pub credentials: PathBuf,
+    /// How long to wait for the run's services and parameters.
+    pub open_timeout: Duration,
+}
+
+/// One JSON line on stdout for the launcher (`listening`, `joined`, `stopped`).
+fn report(v: serde_json::Value) {
+    println!("{v}");
+}
+
+/// Runs the hub until the coordinator's stop tick has been relayed.
+pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
+    let ns = RunNamespace::new(&o.run)?;
+    let creds = Credentials::load(&o.credentials)?;
+    if o.remote.iter().any(|&id| id as usize >= o.n_agents) || o.remote.is_empty() {
+        return Err(BridgeError::Protocol(format!(
+            "remote agent ids {:?} must be a non-empty subset of 0..{}",
+            o.remote, o.n_agents
+        )));
+    }
+    let mut down = Downlink::open(&ns, o.n_agents, o.remote[0], o.open_timeout)?;
+    let params = down.params(o.open_timeout)?;
+    let shape = down.shape;
+    let session = zenoh::open(zconf::hub(&o.listen, &creds, &o.credentials)?)
+        .wait()
+        .map_err(|e| BridgeError::zenoh(format!("listening on {}", o.listen), e))?;
+
+    let welcome = wire::encode(
+        "welcome",
+        &Welcome {
+            proto: BRIDGE_PROTO.into(),
+            run: o.run.clone(),
+            n_agents: shape.n_agents as u32,
+            sectors: shape.sectors as u32,
+            grid: shape.grid as u32,
+            params,
+            agents: o.remote.clone(),
+        },
+    )?;
+    let key = keys::welcome(&o.run);
+    let joined = Arc::new(AtomicBool::new(false));
+    let j = joined.clone();
+    let remote_ids = o.remote.clone();
+    let reply_key = key.clone();
+    let _queryable = session
+        .declare_queryable(&key)
+        .callback(move |q| {
+            let hello = q
+                .payload()
+                .map(|p| wire::decode::<Hello>("hello", &p.to_bytes()));
+            match hello {
+                Some(Ok(h)) if h.proto == BRIDGE_PROTO => {
+                    if let Err(e) = q.reply(reply_key.as_str(), welcome.clone()).wait() {
+                        tracing::warn!("welcome to {}: {e}", h.host);
+                    } else if !j.swap(true, Ordering::SeqCst) {
+                        report(serde_json::json!({
+                            "event": "joined", "host": h.host, "agents": remote_ids,
+                        }));
+                    }
+                }
+                other => {
+                    tracing::warn!("refused a hello: {other:?}");
+                    let _ = q.reply_err("bad hello").wait();
+                }
+            }
+        })
+        .wait()
+        .map_err(|e| BridgeError::zenoh(format!("declaring {key}"), e))?;
+    let publisher = session
+        .declare_publisher(keys::down(&o.run))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(|e| BridgeError::zenoh("declaring the down publisher", e))?;
+    report(serde_json::json!({"event": "listening", "endpoint": o.listen, "run": o.run}));
+
+    let want = Arc::new(AtomicU64::new(0));
+    let stop = Arc::new(AtomicBool::new(false));
+    let up = {
+        let (session, ns, want, stop) = (session.clone(), ns.clone(), want.clone(), stop.clone());
+        let (ids, n) = (o.remote.clone(), o.n_agents);
+        std::thread::Builder::new()
+            .name("uplink".into())
+            .spawn(move || uplink(&session, &ns, n, &ids, &want, &stop))
+            .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
+    };
+    let r = down.relay(&publisher, &want);
+    std::thread::sleep(LINGER);
+    stop.store(true, Ordering::SeqCst);
+    let u = up
+        .join()
+        .map_err(|_| BridgeError::Protocol("the uplink thread panicked".into()))?;
+    report(serde_json::json!({"event": "stopped"}));
+    r.and(u)
+}
+
+/// The hub's agent-like reading side. Ports first, factories next, the node last (drop order).
+struct Downlink {
+    tick_listener: Listener<ipc::Service>,
+    tick_sub: Subscriber<ipc::Service, Tick, ()>,
+    fields_sub: Subscriber<ipc::Service, [f64], FieldsHeader>,
+    params_sub: Subscriber<ipc::Service, [u8], BlobHeader>,
+    sector_subs: Vec<Subscriber<ipc::Service, [SectorEntry], u64>>,
+    hello: Notifier<ipc::Service>,
+    _tick: PubSub<Tick>,
+    _tick_ev: event::PortFactory<ipc::Service>,
+    _fields: PubSub<[f64], FieldsHeader>,
+    _params: PubSub<[u8], BlobHeader>,
+    _sectors: Vec<PubSub<[SectorEntry], u64>>,
+    _ready: event::PortFactory<ipc::Service>,
+    _node: Node<ipc::Service>,
+    ns: RunNamespace,
+    shape: RunShape,
+}
+
+impl Downlink {
+    /// Opens the run's services (node `bridge`), retrying until `ready` exists (the
+    /// coordinator creates it last) or `timeout` passed.
+    fn open(
+        ns: &RunNamespace,
+        n: usize,
+        hello_id: u32,
+        timeout: Duration,
+    ) -> Result<Self, BridgeError> {
+        let node = ns.node("bridge")?;
+        let svc = Services::for_agents(n);
+        let deadline = Instant::now() + timeout;
+        let ready = loop {
+            match svc.ready().builder(&node, ns)?.open() {
+                Ok(r) => break r,
+                Err(e) if Instant::now() < deadline => {
+                    tracing::debug!("waiting for the run's services: {e}");
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Err(e) => return Err(IoxError::open(&svc.ready().name(ns), e).into()),
+            }
+        };
+        let open_err = |name: String| move |e: &dyn std::fmt::Display| IoxError::open(&name, e);
+        let port_err = |name: String, p: &'static str| {
+            move |e: &dyn std::fmt::Display| IoxError::port(&name, p, e)
+        };
+        let spec = svc.tick();
+        let tick = spec
+            .builder(&node, ns)?
+            .open_with_attributes(&RunShape::verifier(n)?)
+            .map_err(|e| open_err(spec.name(ns))(&e))?;
+        let shape = RunShape::from_attributes(tick.attributes())?;
+        let tick_ev = svc
+            .tick_event()
+            .builder(&node, ns)?
+            .open()
+            .map_err(|e| open_err(svc.tick_event().name(ns))(&e))?;
+        let fields = svc
+            .fields()
+            .builder(&node, ns)?
+            .open()
+            .map_err(|e| open_err(svc.fields().name(ns))(&e))?;
+        let params = svc
+            .params()
+            .builder(&node, ns)?
+            .open()
+            .map_err(|e| open_err(svc.params().name(ns))(&e))?;
+        let mut sectors = Vec::with_capacity(shape.sectors);
+        let mut sector_subs = Vec::with_capacity(shape.sectors);
+        for s in 0..shape.sectors {
+            let spec = svc.sector(s);
+            let f = spec
+                .builder(&node, ns)?
+                .open()
+                .map_err(|e| open_err(spec.name(ns))(&e))?;
+            sector_subs.push(
+                f.subscriber_builder()
+                    .create()
+                    .map_err(|e| port_err(spec.name(ns), "subscriber")(&e))?,
+            );
+            sectors.push(f);
+        }
+        let tn = svc.tick().name(ns);
+        Ok(Self {
+            tick_listener: tick_ev
+                .listener_builder()
+                .create()
+                .map_err(|e| port_err(tn.clone(), "listener")(&e))?,
+            tick_sub: tick
+                .subscriber_builder()
+                .create()
+                .map_err(|e| port_err(tn.clone(), "subscriber")(&e))?,
+            fields_sub: fields
+                .subscriber_builder()
+                .create()
+                .map_err(|e| port_err(svc.fields().name(ns), "subscriber")(&e))?,
+            params_sub: params
+                .subscriber_builder()
+                .create()
+                .map_err(|e| port_err(svc.params().name(ns), "subscriber")(&e))?,
+            sector_subs,
+            hello: ready
+                .notifier_builder()
+                .default_event_id(EventId::new(hello_id as usize))
+                .create()
+                .map_err(|e| port_err(svc.ready().name(ns), "notifier")(&e))?,
+            _tick: tick,
+            _tick_ev: tick_ev,
+            _fields: fields,
+            _params: params,
+            _sectors: sectors,
+            _ready: ready,
+            _node: node,
+            ns: ns.clone(),
+            shape,
+        })
+    }
+
+    /// The parameter blob. As an agent does: the history reaches a late subscriber when the
+    /// coordinator next updates its connections, which it does on each `ready` wake-up, so
+    /// announce on `ready` every 100 ms while polling.
+    fn params(&mut self, timeout: Duration) -> Result<Vec<u8>, BridgeError> {
+        let name = self.ns.service_name(names::PARAMS);
+        let deadline = Instant::now() + timeout;
+        loop {
+            let mut newest = None;
+            while let Some(s) = self
+                .params_sub
+                .receive()
+                .map_err(|e| IoxError::receive(&name, e))?
+            {
+                if s.user_header().len == s.payload().len() as u64 {
+                    newest = Some(s.payload().to_vec());
+                }
+            }
+            if let Some(b) = newest {
+                return Ok(b);
+            }
+            if Instant::now() >= deadline {
+                return Err(
+                    IoxError::receive(&name, format!("no parameters within {timeout:?}")).into(),
+                );
+            }
+            self.hello
+                .notify()
+                .map_err(|e| IoxError::publish(&self.ns.service_name(names::READY), e))?;
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// Relays every tick until the stop tick. Never spins: it blocks on the `tick` listener.
+    fn relay(
+        &mut self,
+        publisher: &zenoh::pubsub::Publisher<'_>,
+        want: &AtomicU64,
+    ) -> Result<(), BridgeError> {
+        let tick_name = self.ns.service_name(names::TICK);
+        let mut copies: Vec<(Option<u64>, Vec<SectorEntry>)> =
+            vec![(None, Vec::new()); self.shape.sectors];
+        let mut last: Option<u64> = None;
+        loop {
+            match self.tick_listener.timed_wait(|_| {}, WAKE) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(IoxError::wait(&tick_name, e).into()),
+            }
+            let mut newest = None;
+            while let Some(s) = self
+                .tick_sub
+                .receive()
+                .map_err(|e| IoxError::receive(&tick_name, e))?
+            {
+                newest = Some(*s.payload());
+            }
+            let Some(tick) = newest else { continue };
+            if last.is_some_and(|l| tick.tick <= l) {
+                continue;
+            }
+            last = Some(tick.tick);
+            let fields_name = self.ns.service_name(names::FIELDS);
+            let mut fields = None;
+            while let Some(s) = self
+                .fields_sub
+                .receive()
+                .map_err(|e| IoxError::receive(&fields_name, e))?
+            {
+                fields = Some(FieldsSnap {
+                    header: *s.user_header(),
+                    data: s.payload().to_vec(),
+                });
+            }
+            for (s, sub) in self.sector_subs.iter().enumerate() {
+                while let Some(sample) = sub
+                    .receive()
+                    .map_err(|e| IoxError::receive(&self.ns.service_name(&names::sector(s)), e))?
+                {
+                    copies[s].0 = Some(*sample.user_header());
+                    copies[s].1.clear();
+                    copies[s].1.extend_from_slice(sample.payload());
+                }
+            }
+            let w = want.load(Ordering::SeqCst);
+            let sectors = copies
+                .iter()
+                .enumerate()
+                .filter(|(s, c)| w & (1u64 << s) != 0 && c.0 == Some(tick.tick))
+                .map(|(s, c)| SectorSnap {
+                    s: s as u32,
+                    tick: tick.tick,
+                    entries: c.1.clone(),
+                })
+                .collect();
+            let msg = wire::encode(
+                "down",
+                &Down::Tick {
+                    tick,
+                    fields,
+                    sectors,
+                },
+            )?;
+            publisher
+                .put(msg)
+                .wait()
+                .map_err(|e| BridgeError::zenoh("sending a tick", e))?;
+            if tick.stop != 0 {
+                return Ok(());
+            }
+        }
+    }
+}
+
+/// What the hub holds for one remote agent: what that agent would hold on this host.
+struct Stand {
+    ready: Notifier<ipc::Service>,
+    states: Publisher<ipc::Service, AgentState, ()>,
+    _svc: PubSub<AgentState>,
+    _ready: event::PortFactory<ipc::Service>,
+    _node: Node<ipc::Service>,
+}
+
+impl Stand {
+    fn open(ns: &RunNamespace, n: usize, id: u32) -> Result<Self, BridgeError> {
+        let node = ns.node(&iox::agent_node_name(id))?;
+        let svc = Services::for_agents(n);
+        let spec = svc.states(iox::state_bucket(id, iox::state_buckets(n)));
+        let states = spec
+            .builder(&node, ns)?
+            .open()
+            .map_err(|e| IoxError::open(&spec.name(ns), e))?;
+        let ready = svc
+            .ready()
+            .builder(&node, ns)?
+            .open()
+            .map_err(|e| IoxError::open(&svc.ready().name(ns), e))?;
+        Ok(Self {
+            ready: ready
+                .notifier_builder()
+                .default_event_id(EventId::new(id as usize))
+                .create()
+                .map_err(|e| IoxError::port(&svc.ready().name(ns), "notifier", e))?,
+            states: states
+                .publisher_builder()
+                .max_loaned_samples(1)
+                .create()
+                .map_err(|e| IoxError::port(&spec.name(ns), "publisher", e))?,
+            _svc: states,
+            _ready: ready,
+            _node: node,
+        })
+    }
+
+    fn publish(&self, st: &AgentState) -> Result<(), IoxError> {
+        self.states
+            .send_copy(*st)
+            .map_err(|e| IoxError::publish("ringswarm/states", e))?;
+        self.ready
+            .notify()
+            .map_err(|e| IoxError::publish("ringswarm/ready", e))?;
+        Ok(())
+    }
+}
+
+/// The up thread: remote states into the local services, as the remote agents would.
+fn uplink(
+    session: &zenoh::Session,
+    ns: &RunNamespace,
+    n: usize,
+    ids: &[u32],
+    want: &AtomicU64,
+    stop: &AtomicBool,
+) -> Result<(), BridgeError> {
+    let mut stands = BTreeMap::new();
+    for &id in ids {
+        stands.insert(id, Stand::open(ns, n, id)?);
+    }
+    let key = keys::up(ns.run());
+    let sub = session
+        .declare_subscriber(&key)
+        .wait()
+        .map_err(|e| BridgeError::zenoh(format!("subscribing to {key}"), e))?;
+    let mut refused = 0u64;
+    while !stop.load(Ordering::SeqCst) {
+        let sample = match sub.recv_timeout(WAKE) {
+            Ok(Some(s)) => s,
+            Ok(None) => continue,
+            Err(e) => return Err(BridgeError::zenoh("receiving states", e)),
+        };
+        match wire::decode::<Up>("up", &sample.payload().to_bytes()) {
+            Ok(Up::States { states, want: w }) => {
+                // before the states: the tick they complete must carry these sectors
+                want.store(w, Ordering::SeqCst);
+                for st in &states {
+                    match stands.get(&st.id) {
+                        Some(stand) => stand.publish(st)?,
+                        None => {
+                            refused += 1;
+                            tracing::warn!("state for agent {} not hosted remotely: dropped ({refused} so far)", st.id);
+                        }
+                    }
+                }
+            }
+            Ok(Up::Gone { ids }) => {
+                for id in ids {
+                    if stands.remove(&id).is_some() {
+                        tracing::info!("remote agent {id} is gone: its node is dropped");
+                    }
+                }
+            }
+            Err(e) => {
+                refused += 1;
+                tracing::warn!("undecodable message on {key}: {e}");
+            }
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,48 @@
+//! ringswarm-bridge: a run's iceoryx2 services relayed between hosts over Zenoh.
+//!
+//! iceoryx2 shared memory stays inside each host; one bridge per host carries the same
+//! services over Zenoh (TCP, user/password authentication), so agents and the coordinator
+//! never learn that a peer is remote:
+//!
+//! - on the coordinator's host the [`hub`] opens the run's services as an agent would and
+//!   relays tick, fields, parameters and the sector snapshots the remote host asks for;
+//!   it publishes the remote agents' states and ready signals as those agents would;
+//! - on a remote host the [`replay`] bridge creates the services as the coordinator would
+//!   (sized for N) and replays them to the local agents.
+//!
+//! Only this crate links Zenoh.
+pub mod creds;
+pub mod hub;
+pub mod keys;
+pub mod replay;
+pub mod want;
+pub mod wire;
+pub mod zconf;
+
+/// Everything that can stop a bridge; each variant says which side and what.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error("iceoryx2: {0}")]
+    Iox(#[from] ringswarm_proto::iox::IoxError),
+    #[error("zenoh: {what}: {reason}")]
+    Zenoh { what: String, reason: String },
+    #[error("codec: {what}: {source}")]
+    Codec {
+        what: &'static str,
+        source: ringswarm_proto::codec::CodecError,
+    },
+    #[error("credentials file {path}: {reason}")]
+    Credentials { path: String, reason: String },
+    #[error("{0}")]
+    Protocol(String),
+}
+
+impl BridgeError {
+    /// A Zenoh failure while doing `what`.
+    pub fn zenoh(what: impl Into<String>, e: impl std::fmt::Display) -> Self {
+        Self::Zenoh {
+            what: what.into(),
+            reason: e.to_string(),
+        }
+    }
+}

@@ -1,0 +1,301 @@
+//! A remote host's side. The bridge joins the hub (user/password), learns the run's shape,
+//! parameters and the agents its host runs, creates the run's iceoryx2 services exactly as the
+//! coordinator does (`IoxWorld::create`, sized for N) and replays:
+//!
+//! - every [`Down::Tick`]: the fields (if new), the relayed sector snapshots and the tick, in
+//!   the coordinator's order (snapshots, tick, event). Sectors not relayed are published
+//!   empty: no agent of this host reads them (they are outside every agent's subscribe-ahead
+//!   set, [`crate::want`]);
+//! - the agents' states, drained on every `ready` wake-up and sent up with the host's wanted
+//!   sectors; agents whose process is gone (no live iceoryx2 node) are reported as
+//!   [`Up::Gone`].
+//!
+//! Zenoh messages arrive on a thread of their own, which queues them and wakes the main
+//! thread through the local `ready` event: one thread owns the (non-`Send`) iceoryx2 world
+//! and nothing polls.
+use crate::creds::Credentials;
+use crate::want::Want;
+use crate::wire::{self, Down, Hello, Up, Welcome, BRIDGE_PROTO};
+use crate::{keys, zconf, BridgeError};
+use iceoryx2::port::event_id::EventId;
+use iceoryx2::port::listener::ListenerWaitError;
+use ringswarm_coordinator::link::IoxWorld;
+use ringswarm_proto::iox::{IoxError, RunNamespace, Services};
+use ringswarm_proto::msg::{AgentState, MissionParams, SectorEntry, ANY_TICK};
+use ringswarm_proto::transport::WorldLink;
+use std::collections::BTreeSet;
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// How often the main thread looks up from its wait (liveness checks, stop).
+const WAKE: Duration = Duration::from_millis(200);
+/// After the stop tick, how long to wait for the host's agents to end.
+const STOP_GRACE: Duration = Duration::from_secs(3);
+
+/// What `ringswarm-bridge remote` is told.
+#[derive(Debug, Clone)]
+pub struct RemoteOptions {
+    pub connect: String,
+    /// Without credentials the hub refuses the session (used by the refusal test).
+    pub credentials: Option<PathBuf>,
+    pub join_timeout: Duration,
+    /// This host's name as recorded in the run's outputs.
+    pub host: String,
+}
+
+/// The line printed once the services exist: the host launcher starts `agents` from it.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Joined {
+    pub event: String,
+    pub run: String,
+    pub n_agents: u32,
+    pub agents: Vec<u32>,
+    pub scenario_toml: String,
+}
+
+fn open_session(
+    o: &RemoteOptions,
+    creds: Option<&Credentials>,
+) -> Result<zenoh::Session, BridgeError> {
+    let deadline = Instant::now() + o.join_timeout;
+    loop {
+        match zenoh::open(zconf::remote(&o.connect, creds)?).wait() {
+            Ok(s) => return Ok(s),
+            Err(e) if Instant::now() < deadline => {
+                tracing::debug!("connecting to {}: {e}", o.connect);
+                std::thread::sleep(Duration::from_millis(200));
+            }
+            Err(e) => {
+                return Err(BridgeError::zenoh(
+                    format!("joining {} (gave up after {:?})", o.connect, o.join_timeout),
+                    e,
+                ))
+            }
+        }
+    }
+}
+
+fn ask_welcome(session: &zenoh::Session, o: &RemoteOptions) -> Result<Welcome, BridgeError> {
+    let hello = wire::encode(
+        "hello",
+        &Hello {
+            proto: BRIDGE_PROTO.into(),
+            host: o.host.clone(),
+        },
+    )?;
+    let deadline = Instant::now() + o.join_timeout;
+    loop {
+        let replies = session
+            .get("ringswarm/*/welcome")
+            .payload(hello.clone())
+            .timeout(Duration::from_secs(1))
+            .wait()
+            .map_err(|e| BridgeError::zenoh("asking for the run", e))?;
+        while let Ok(reply) = replies.recv() {
+            match reply.result() {
+                Ok(sample) => {
+                    let w: Welcome = wire::decode("welcome", &sample.payload().to_bytes())?;
+                    if w.proto != BRIDGE_PROTO {
+                        return Err(BridgeError::Protocol(format!(
+                            "hub speaks {}, this bridge {BRIDGE_PROTO}",
+                            w.proto
+                        )));
+                    }
+                    return Ok(w);
+                }
+                Err(e) => tracing::warn!("the hub refused: {:?}", e.payload().to_bytes()),
+            }
+        }
+        if Instant::now() >= deadline {
+            return Err(BridgeError::Protocol(format!(
+                "no run answered at {} within {:?}",
+                o.connect, o.join_timeout
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// Joins, replays until the stop tick (and the agents' exit), then returns.
+pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
+    let creds = o
+        .credentials
+        .as_deref()
+        .map(Credentials::load)
+        .transpose()?;
+    let session = open_session(o, creds.as_ref())?;
+    let w = ask_welcome(&session, o)?;
+    let params: MissionParams =
+        ringswarm_proto::codec::decode(&w.params).map_err(|source| BridgeError::Codec {
+            what: "params",
+            source,
+        })?;
+    let ns = RunNamespace::new(&w.run)?;
+    let (n, sectors) = (w.n_agents as usize, w.sectors as usize);
+    let mut world = IoxWorld::create(&ns, n, sectors, w.grid as usize, &w.params)?;
+    // our own listener on `ready` (iceoryx2 allows 1 + SLACK): woken by agents and by the
+    // down thread alike
+    let node = ns.node("bridge")?;
+    let svc = Services::for_agents(n);
+    let ready = svc
+        .ready()
+        .builder(&node, &ns)?
+        .open()
+        .map_err(|e| IoxError::open(&svc.ready().name(&ns), e))?;
+    let listener = ready
+        .listener_builder()
+        .create()
+        .map_err(|e| IoxError::port(&svc.ready().name(&ns), "listener", e))?;
+    let up = session
+        .declare_publisher(keys::up(&w.run))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(|e| BridgeError::zenoh("declaring the up publisher", e))?;
+    let (tx, rx) = mpsc::channel::<Vec<u8>>();
+    let wake_id = w.agents.first().copied().unwrap_or(0);
+    let down = {
+        let (session, ns, run) = (session.clone(), ns.clone(), w.run.clone());
+        std::thread::Builder::new()
+            .name("downlink".into())
+            .spawn(move || downlink(&session, &ns, n, &run, wake_id, &tx))
+            .map_err(|e| BridgeError::Protocol(format!("spawning the downlink thread: {e}")))?
+    };
+    println!(
+        "{}",
+        serde_json::to_string(&Joined {
+            event: "joined".into(),
+            run: w.run.clone(),
+            n_agents: w.n_agents,
+            agents: w.agents.clone(),
+            scenario_toml: params.scenario_toml,
+        })
+        .map_err(|e| BridgeError::Protocol(e.to_string()))?
+    );
+
+    let mine: BTreeSet<u32> = w.agents.iter().copied().collect();
+    let mut want = Want::new(sectors);
+    let mut seen: BTreeSet<u32> = BTreeSet::new();
+    let mut states: Vec<AgentState> = Vec::new();
+    let mut snapshots: Vec<Vec<SectorEntry>> = vec![Vec::new(); sectors];
+    let mut stopped_at: Option<Instant> = None;
+    let mut last_check = Instant::now();
+    let ready_name = svc.ready().name(&ns);
+    loop {
+        match listener.timed_wait(|_| {}, WAKE) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+            Err(e) => return Err(IoxError::wait(&ready_name, e).into()),
+        }
+        states.clear();
+        world.collect_states_for(ANY_TICK, 0, Instant::now(), &mut states)?;
+        states.retain(|s| mine.contains(&s.id));
+        if !states.is_empty() {
+            for s in &states {
+                seen.insert(s.id);
+                want.saw(s.id, s.x.is_finite().then_some(s.x));
+            }
+            let msg = wire::encode(
+                "up",
+                &Up::States {
+                    states: std::mem::take(&mut states),
+                    want: want.set(),
+                },
+            )?;
+            up.put(msg)
+                .wait()
+                .map_err(|e| BridgeError::zenoh("sending states", e))?;
+        }
+        while let Ok(bytes) = rx.try_recv() {
+            match wire::decode::<Down>("down", &bytes) {
+                Ok(Down::Tick {
+                    tick,
+                    fields,
+                    sectors: snaps,
+                }) => {
+                    if let Some(f) = fields {
+                        world.publish_fields(&Arc::new(f.to_fields()))?;
+                    }
+                    snapshots.iter_mut().for_each(Vec::clear);
+                    for s in snaps {
+                        if let Some(slot) = snapshots.get_mut(s.s as usize) {
+                            *slot = s.entries;
+                        }
+                    }
+                    world.publish_tick(&tick, &snapshots)?;
+                    if tick.stop != 0 && stopped_at.is_none() {
+                        stopped_at = Some(Instant::now());
+                    }
+                }
+                Err(e) => tracing::warn!("undecodable tick: {e}"),
+            }
+        }
+        if last_check.elapsed() >= WAKE {
+            last_check = Instant::now();
+            if let Some(l) = world.agent_liveness()? {
+                let gone: Vec<u32> = seen.iter().copied().filter(|&id| !l.is_alive(id)).collect();
+                if !gone.is_empty() {
+                    for id in &gone {
+                        seen.remove(id);
+                        want.forget(*id);
+                    }
+                    tracing::info!("agents {gone:?} are gone on this host");
+                    let msg = wire::encode("up", &Up::Gone { ids: gone })?;
+                    up.put(msg)
+                        .wait()
+                        .map_err(|e| BridgeError::zenoh("sending gone", e))?;
+                    world.cleanup_dead()?;
+                }
+                if let Some(at) = stopped_at {
+                    let any_alive = mine.iter().any(|&id| l.is_alive(id));
+                    if !any_alive || at.elapsed() >= STOP_GRACE {
+                        break;
+                    }
+                }
+            }
+        }
+        if down.is_finished() && stopped_at.is_none() {
+            return Err(BridgeError::Protocol("the downlink thread ended".into()));
+        }
+    }
+    drop(listener);
+    Ok(())
+}
+
+/// The down thread: queues every message from the hub and wakes the main thread.
+fn downlink(
+    session: &zenoh::Session,
+    ns: &RunNamespace,
+    n: usize,
+    run: &str,
+    wake_id: u32,
+    tx: &mpsc::Sender<Vec<u8>>,
+) -> Result<(), BridgeError> {
+    let node = ns.node("bridge-wake")?;
+    let svc = Services::for_agents(n);
+    let ready = svc
+        .ready()
+        .builder(&node, ns)?
+        .open()
+        .map_err(|e| IoxError::open(&svc.ready().name(ns), e))?;
+    let wake = ready
+        .notifier_builder()
+        .default_event_id(EventId::new(wake_id as usize))
+        .create()
+        .map_err(|e| IoxError::port(&svc.ready().name(ns), "notifier", e))?;
+    let key = keys::down(run);
+    let sub = session
+        .declare_subscriber(&key)
+        .wait()
+        .map_err(|e| BridgeError::zenoh(format!("subscribing to {key}"), e))?;
+    while let Ok(sample) = sub.recv() {
+        if tx.send(sample.payload().to_bytes().into_owned()).is_err() {
+            break;
+        }
+        wake.notify()
+            .map_err(|e| IoxError::publish(&svc.ready().name(ns), e))?;
+    }
+    Ok(())
+}

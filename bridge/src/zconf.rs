@@ -1,0 +1,104 @@
+//! The Zenoh configurations of the two sides: TCP only, no scouting (nothing is announced or
+//! listened for beyond the one endpoint given), user/password authentication.
+use crate::creds::Credentials;
+use crate::BridgeError;
+use std::path::Path;
+use zenoh::Config;
+
+fn set(c: &mut Config, key: &str, json5: &str) -> Result<(), BridgeError> {
+    c.insert_json5(key, json5)
+        .map_err(|e| BridgeError::zenoh(format!("config {key}"), e))
+}
+
+fn quoted(s: &str) -> String {
+    serde_json::Value::String(s.to_string()).to_string()
+}
+
+/// Refuses anything but `tcp/HOST:PORT`: the only transport this build links.
+pub fn check_endpoint(e: &str) -> Result<(), BridgeError> {
+    let rest = e
+        .strip_prefix("tcp/")
+        .ok_or_else(|| BridgeError::Protocol(format!("endpoint {e:?}: expected tcp/ADDR:PORT")))?;
+    match rest.rsplit_once(':') {
+        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => Ok(()),
+        _ => Err(BridgeError::Protocol(format!(
+            "endpoint {e:?}: expected tcp/ADDR:PORT with a port in 1..=65535"
+        ))),
+    }
+}
+
+fn common(c: &mut Config) -> Result<(), BridgeError> {
+    set(c, "scouting/multicast/enabled", "false")?;
+    set(c, "scouting/gossip/enabled", "false")?;
+    // no admin space: nobody can query the bridge's internals
+    set(c, "adminspace/enabled", "false")?;
+    Ok(())
+}
+
+/// The hub: a router listening on `listen` only, accepting the users of `dictionary`.
+pub fn hub(listen: &str, creds: &Credentials, dictionary: &Path) -> Result<Config, BridgeError> {
+    check_endpoint(listen)?;
+    let mut c = Config::default();
+    set(&mut c, "mode", "\"router\"")?;
+    set(&mut c, "listen/endpoints", &format!("[{}]", quoted(listen)))?;
+    set(&mut c, "connect/endpoints", "[]")?;
+    common(&mut c)?;
+    set(
+        &mut c,
+        "transport/auth/usrpwd",
+        &format!(
+            "{{user: {}, password: {}, dictionary_file: {}}}",
+            quoted(&creds.user),
+            quoted(&creds.password),
+            quoted(&dictionary.display().to_string())
+        ),
+    )?;
+    Ok(c)
+}
+
+/// A remote bridge: a client of `connect`, listening nowhere; `creds` may be absent (then the
+/// hub refuses it: the test of a client without credentials).
+pub fn remote(connect: &str, creds: Option<&Credentials>) -> Result<Config, BridgeError> {
+    check_endpoint(connect)?;
+    let mut c = Config::default();
+    set(&mut c, "mode", "\"client\"")?;
+    set(
+        &mut c,
+        "connect/endpoints",
+        &format!("[{}]", quoted(connect)),
+    )?;
+    set(&mut c, "listen/endpoints", "[]")?;
+    common(&mut c)?;
+    if let Some(creds) = creds {
+        set(
+            &mut c,
+            "transport/auth/usrpwd",
+            &format!(
+                "{{user: {}, password: {}}}",
+                quoted(&creds.user),
+                quoted(&creds.password)
+            ),
+        )?;
+    }
+    Ok(c)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoints_are_tcp_with_a_port() {
+        assert!(check_endpoint("tcp/10.77.0.1:7447").is_ok());
+        assert!(check_endpoint("tcp/[::1]:7447").is_ok());
+        for bad in ["udp/1.2.3.4:1", "tcp/1.2.3.4", "tcp/:1", "tcp/h:99999"] {
+            assert!(check_endpoint(bad).is_err(), "{bad}");
+        }
+        let creds = Credentials {
+            user: "u".into(),
+            password: "p\"q".into(),
+        };
+        assert!(hub("tcp/127.0.0.1:7447", &creds, Path::new("/tmp/d")).is_ok());
+        assert!(remote("tcp/127.0.0.1:7447", Some(&creds)).is_ok());
+    }
+}

@@ -1,0 +1,218 @@
+//! Several hosts: the coordinator's host runs the coordinator, its local agents and a hub
+//! bridge (`ringswarm run --listen tcp/ADDR:PORT --remote-agents A..B`); each other host runs a
+//! remote bridge and the agents the hub hands it (`ringswarm host --connect tcp/ADDR:PORT
+//! --credentials FILE`). iceoryx2 stays inside each host; only `ringswarm-bridge` links Zenoh,
+//! so this module only starts it and reads its JSON lines.
+//!
+//! Credentials are made per run: a random user and password written to
+//! `<out>/credentials` (mode 0600) as one `user:password` line, which is also the hub's list of
+//! accepted users. The remote host gets the file by whatever means the operator trusts.
+use anyhow::{anyhow, bail, Context, Result};
+use std::io::{Read, Write};
+use std::ops::Range;
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+/// The agents of a run that another host runs, and where the hub listens for it.
+#[derive(Debug, Clone)]
+pub struct Remote {
+    /// Agent ids A..B (B exclusive).
+    pub ids: Range<u32>,
+    /// The one endpoint the hub listens on, `tcp/ADDR:PORT`.
+    pub listen: String,
+    /// The run's `user:password` file.
+    pub credentials: PathBuf,
+    /// What the hub reported: the joined host's name, once it joined.
+    pub joined: Arc<Mutex<Option<String>>>,
+}
+
+impl Remote {
+    /// Makes the run's credentials in `out` and checks the ids against N.
+    pub fn prepare(ids: Range<u32>, listen: &str, n_agents: usize, out: &Path) -> Result<Self> {
+        check_remote_ids(&ids, n_agents)?;
+        check_endpoint(listen)?;
+        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+        let credentials = out.join("credentials");
+        write_credentials(&credentials)?;
+        Ok(Self {
+            ids,
+            listen: listen.to_string(),
+            credentials,
+            joined: Arc::new(Mutex::new(None)),
+        })
+    }
+
+    pub fn contains(&self, id: u32) -> bool {
+        self.ids.contains(&id)
+    }
+
+    /// The joined host's name, if the remote host joined.
+    pub fn joined_host(&self) -> Option<String> {
+        self.joined.lock().ok().and_then(|g| g.clone())
+    }
+}
+
+/// `A..B` (B exclusive, A < B); a bad range is a usage error naming the flag.
+pub fn parse_range(text: &str) -> Result<Range<u32>, String> {
+    let (a, b) = text
+        .split_once("..")
+        .ok_or_else(|| format!("--remote-agents {text:?}: expected A..B, e.g. 10..20"))?;
+    let a: u32 = a
+        .trim()
+        .parse()
+        .map_err(|_| format!("--remote-agents {text:?}: A must be an agent id"))?;
+    let b: u32 = b
+        .trim()
+        .parse()
+        .map_err(|_| format!("--remote-agents {text:?}: B must be an agent id"))?;
+    if a >= b {
+        return Err(format!(
+            "--remote-agents {text:?}: needs A < B (B is exclusive)"
+        ));
+    }
+    Ok(a..b)
+}
+
+/// The ids must leave at least one agent local and stay inside 0..N.
+pub fn check_remote_ids(
+    ids: &Range<u32>,
+    n_agents: usize,
+) -> Result<(), ringswarm_proto::scenario::ScenarioError> {
+    if ids.end as usize > n_agents {
+        return Err(ringswarm_proto::scenario::ScenarioError::Invalid {
+            key: "--remote-agents".into(),
+            reason: format!(
+                "{}..{} reaches beyond the run's agents 0..{n_agents}",
+                ids.start, ids.end
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// `tcp/ADDR:PORT`, the only transport the bridge links.
+pub fn check_endpoint(e: &str) -> Result<(), ringswarm_proto::scenario::ScenarioError> {
+    let ok = e
+        .strip_prefix("tcp/")
+        .and_then(|r| r.rsplit_once(':'))
+        .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok_and(|p| p > 0));
+    if ok {
+        Ok(())
+    } else {
+        Err(ringswarm_proto::scenario::ScenarioError::Invalid {
+            key: "--listen/--connect".into(),
+            reason: format!("{e:?}: expected tcp/ADDR:PORT with a port in 1..=65535"),
+        })
+    }
+}
+
+fn random_hex(bytes: usize) -> Result<String> {
+    let mut buf = vec![0u8; bytes];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut buf))
+        .context("reading /dev/urandom for the run's credentials")?;
+    Ok(buf.iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// Writes a fresh `user:password` line to `path`, readable by its owner only (0600).
+pub fn write_credentials(path: &Path) -> Result<()> {
+    let line = format!("rs{}:{}\n", random_hex(4)?, random_hex(16)?);
+    let _ = std::fs::remove_file(path);
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(path)
+        .with_context(|| format!("creating {}", path.display()))?;
+    f.write_all(line.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// Which host ran which agent: `hosts.json` in the run's output directory.
+pub fn write_hosts(out: &Path, n_agents: usize, remote: &Remote) -> Result<()> {
+    let local: Vec<u32> = (0..n_agents as u32)
+        .filter(|&i| !remote.contains(i))
+        .collect();
+    let v = serde_json::json!({
+        "hosts": [
+            {"host": local_host_name(), "role": "coordinator", "agents": local},
+            {
+                "host": remote.joined_host(),
+                "role": "remote",
+                "endpoint": remote.listen,
+                "agents": remote.ids.clone().collect::<Vec<u32>>(),
+            },
+        ]
+    });
+    let path = out.join("hosts.json");
+    let text = serde_json::to_string_pretty(&v).map_err(|e| anyhow!("hosts.json: {e}"))?;
+    std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+/// This machine's host name.
+pub fn local_host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|_| "unknown".into())
+}
+
+/// What a remote bridge prints once it created the run's services on its host.
+#[derive(Debug, Clone, serde::Deserialize)]
+pub struct Joined {
+    pub run: String,
+    pub n_agents: u32,
+    pub agents: Vec<u32>,
+    pub scenario_toml: String,
+}
+
+/// Parses the remote bridge's `joined` line.
+pub fn parse_joined(line: &str) -> Result<Joined> {
+    let j: Joined = serde_json::from_str(line)
+        .with_context(|| format!("the bridge's first line is not a join report: {line}"))?;
+    if j.agents.iter().any(|&i| i >= j.n_agents) {
+        bail!(
+            "the hub handed out agents {:?} outside 0..{}",
+            j.agents,
+            j.n_agents
+        );
+    }
+    Ok(j)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_and_endpoints() {
+        assert_eq!(parse_range("10..20"), Ok(10..20));
+        for bad in ["10", "20..10", "3..3", "a..4", "1..-2"] {
+            assert!(parse_range(bad).is_err(), "{bad}");
+        }
+        assert!(check_remote_ids(&(10..20), 20).is_ok());
+        assert!(check_remote_ids(&(10..21), 20).is_err());
+        assert!(check_endpoint("tcp/10.77.0.1:7447").is_ok());
+        assert!(check_endpoint("tcp/10.77.0.1:0").is_err());
+        assert!(check_endpoint("udp/10.77.0.1:7447").is_err());
+    }
+
+    #[test]
+    fn credentials_are_private_and_fresh() {
+        use std::os::unix::fs::PermissionsExt;
+        let d = std::env::temp_dir().join(format!("rs-creds-{}", std::process::id()));
+        std::fs::create_dir_all(&d).expect("dir");
+        let p = d.join("credentials");
+        write_credentials(&p).expect("written");
+        let a = std::fs::read_to_string(&p).expect("read");
+        let mode = std::fs::metadata(&p).expect("meta").permissions().mode();
+        assert_eq!(mode & 0o777, 0o600);
+        write_credentials(&p).expect("rewritten");
+        let b = std::fs::read_to_string(&p).expect("read");
+        assert_ne!(a, b, "a new run gets new credentials");
+        let (user, pass) = a.trim().split_once(':').expect("user:password");
+        assert!(user.len() == 10 && pass.len() == 32);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}

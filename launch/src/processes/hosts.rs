@@ -1,0 +1,240 @@
+//! The supervisor's side of several hosts (see [`crate::hosts`]): on the coordinator's host it
+//! starts the hub bridge next to the coordinator and leaves the remote ids to the other host;
+//! on a remote host ([`run_host`]) it starts the remote bridge and then the agents the hub
+//! handed out, with the same supervision as a local run (process groups, orphan guard, staged
+//! stop).
+use super::{binary, Binaries, Event, Spawn, Supervisor, GRACE};
+use crate::hosts::parse_joined;
+use anyhow::{bail, Context, Result};
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use ringswarm_proto::guard::PARENT_ENV;
+use ringswarm_proto::iox::RunNamespace;
+use ringswarm_proto::scenario::Scenario;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::Duration;
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::{Child, Command};
+
+/// The bridge binary, found like the others.
+pub fn bridge_binary() -> Result<PathBuf> {
+    binary("ringswarm-bridge")
+}
+
+impl Supervisor<'_> {
+    /// Whether agent `id` runs on another host (then this launcher does not start it).
+    pub(super) fn is_remote(&self, id: u32) -> bool {
+        self.remote.as_ref().is_some_and(|r| r.contains(id))
+    }
+
+    /// Starts the hub bridge (a no-op for a single-host run). Its `joined` line is recorded.
+    pub(super) fn spawn_bridge(&mut self) -> Result<()> {
+        let Some(r) = self.remote.clone() else {
+            return Ok(());
+        };
+        let bin = bridge_binary()?;
+        let ids: Vec<String> = r.ids.clone().map(|i| i.to_string()).collect();
+        let mut child = Command::new(&bin)
+            .arg("hub")
+            .arg("--run")
+            .arg(self.ns.run())
+            .arg("--agents")
+            .arg(self.s.swarm.agents.to_string())
+            .arg("--remote")
+            .arg(ids.join(","))
+            .arg("--listen")
+            .arg(&r.listen)
+            .arg("--credentials")
+            .arg(&r.credentials)
+            .env(PARENT_ENV, &self.me)
+            .process_group(0)
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .kill_on_drop(true)
+            .spawn()
+            .with_context(|| format!("spawning {}", bin.display()))?;
+        let stdout = child.stdout.take().context("bridge stdout")?;
+        let joined = r.joined.clone();
+        let (listen, creds) = (r.listen.clone(), r.credentials.clone());
+        tokio::spawn(async move {
+            let mut lines = BufReader::new(stdout).lines();
+            while let Ok(Some(line)) = lines.next_line().await {
+                let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) else {
+                    continue;
+                };
+                match v["event"].as_str() {
+                    Some("listening") => eprintln!(
+                        "waiting for agents {}..{} (up to 60 s): on their host run\n  ringswarm host --connect {listen} --credentials {}",
+                        r.ids.start,
+                        r.ids.end,
+                        creds.display()
+                    ),
+                    Some("joined") => {
+                        let host = v["host"].as_str().unwrap_or("?").to_string();
+                        tracing::info!("host {host} joined with agents {}", v["agents"]);
+                        if let Ok(mut g) = joined.lock() {
+                            *g = Some(host);
+                        }
+                    }
+                    _ => {}
+                }
+            }
+        });
+        self.bridge = Some(child);
+        Ok(())
+    }
+
+    /// Ends the bridge (it ends by itself after the stop tick; this is for every other path).
+    pub(super) async fn stop_bridge(&mut self) {
+        if let Some(mut c) = self.bridge.take() {
+            if tokio::time::timeout(GRACE, c.wait()).await.is_err() {
+                let _ = c.start_kill();
+                let _ = c.wait().await;
+            }
+        }
+    }
+}
+
+/// `ringswarm host --connect ENDPOINT --credentials FILE`: joins the run, runs the agents the
+/// hub hands out until they end, then removes this host's part of the run.
+pub fn run_host(
+    connect: &str,
+    credentials: Option<&Path>,
+    out: &Path,
+    bins: &Binaries,
+) -> Result<()> {
+    crate::hosts::check_endpoint(connect)?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the supervisor runtime")?;
+    rt.block_on(host_async(connect, credentials, out, bins))
+}
+
+async fn host_async(
+    connect: &str,
+    credentials: Option<&Path>,
+    out: &Path,
+    bins: &Binaries,
+) -> Result<()> {
+    let bin = bridge_binary()?;
+    let me = std::process::id().to_string();
+    let mut cmd = Command::new(&bin);
+    cmd.arg("remote").arg("--connect").arg(connect);
+    if let Some(c) = credentials {
+        cmd.arg("--credentials").arg(c);
+    }
+    let mut bridge: Child = cmd
+        .env(PARENT_ENV, &me)
+        .process_group(0)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .with_context(|| format!("spawning {}", bin.display()))?;
+    let stdout = bridge.stdout.take().context("bridge stdout")?;
+    let mut lines = BufReader::new(stdout).lines();
+    let first = tokio::select! {
+        l = lines.next_line() => l.context("reading the bridge")?,
+        st = bridge.wait() => bail!("the bridge could not join {connect} (status {:?}); see its error above", st.ok().and_then(|s| s.code())),
+    };
+    let Some(first) = first else {
+        let st = bridge.wait().await.ok().and_then(|s| s.code());
+        bail!("the bridge could not join {connect} (status {st:?}); see its error above");
+    };
+    let j = parse_joined(&first)?;
+    let s = Scenario::from_toml_str(&j.scenario_toml).context("the run's scenario")?;
+    if s.swarm.agents != j.n_agents as usize {
+        bail!(
+            "the hub says N = {}, its scenario {}",
+            j.n_agents,
+            s.swarm.agents
+        );
+    }
+    let ns = RunNamespace::new(&j.run).context("run namespace")?;
+    ns.claim(std::process::id())
+        .context("claiming the run namespace")?;
+    tracing::info!("joined run {} with agents {:?}", j.run, j.agents);
+    let r = supervise(&s, &ns, out, bins, &j.agents, &mut bridge).await;
+    if tokio::time::timeout(GRACE, bridge.wait()).await.is_err() {
+        let _ = bridge.start_kill();
+        let _ = bridge.wait().await;
+    }
+    if let Err(e) = ns.remove_all() {
+        tracing::warn!("removing run {}: {e}", ns.run());
+    }
+    let host = serde_json::json!({
+        "run": j.run,
+        "host": crate::hosts::local_host_name(),
+        "connect": connect,
+        "agents": j.agents,
+    });
+    std::fs::write(out.join("host.json"), host.to_string())
+        .with_context(|| format!("writing {}", out.join("host.json").display()))?;
+    r
+}
+
+/// The agents of this host under the local launcher's supervision, until all have ended.
+async fn supervise(
+    s: &Scenario,
+    ns: &RunNamespace,
+    out: &Path,
+    bins: &Binaries,
+    ids: &[u32],
+    bridge: &mut Child,
+) -> Result<()> {
+    let mut progress = |_: crate::report::Progress| {};
+    let mut sup = Supervisor::new(s, ns, out, bins, Vec::new(), &mut progress)?;
+    for &id in ids {
+        sup.spawn_agent(id, Spawn::Launch)?;
+    }
+    let mut bridge_done = false;
+    let mut interrupts = 0;
+    let result = loop {
+        if sup.running == 0 {
+            break Ok(());
+        }
+        tokio::select! {
+            ev = sup.rx.recv() => match ev {
+                Some(Event::Agent { id, pid, status, stats }) => {
+                    if status != Some(0) && !sup.killed.contains(&pid) {
+                        tracing::warn!("agent {id} exited with status {status:?}");
+                        sup.agent_failures.push((id, status));
+                    }
+                    sup.reaped(id, pid, stats);
+                }
+                Some(_) => {}
+                None => break Ok(()),
+            },
+            st = bridge.wait(), if !bridge_done => {
+                bridge_done = true;
+                let code = st.ok().and_then(|s| s.code());
+                if code != Some(0) {
+                    tracing::warn!("the bridge exited ({code:?}): stopping this host's agents");
+                }
+                // the agents have lost the run either way: they get their grace, then the
+                // staged stop
+                tokio::time::sleep(GRACE).await;
+                sup.staged_stop().await;
+            }
+            _ = tokio::signal::ctrl_c() => {
+                interrupts += 1;
+                if interrupts == 1 {
+                    eprintln!("\nstopping this host's agents (Ctrl-C again to kill)…");
+                    sup.staged_stop().await;
+                } else {
+                    sup.kill_all();
+                }
+            }
+        }
+    };
+    sup.kill_all();
+    sup.reap(Duration::from_secs(2)).await;
+    if !bridge_done {
+        let _ = bridge
+            .id()
+            .map(|p| kill(Pid::from_raw(p as i32), Signal::SIGTERM));
+    }
+    result
+}

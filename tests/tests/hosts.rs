@@ -1,0 +1,423 @@
+//! Several hosts on one machine (`launch/scripts/two-hosts.sh`): two network namespaces joined
+//! by a veth pair, each "host" with its own /dev/shm. Host a runs `ringswarm run --listen …
+//! --remote-agents …` (coordinator, local agents, hub bridge), host b `ringswarm host
+//! --connect …` (remote bridge and the other agents); iceoryx2 inside each, Zenoh between.
+//!
+//! Needs root and network namespaces: each test says why and passes without running where
+//! they cannot be made.
+use ringswarm_launch::engine::run_inprocess;
+use ringswarm_proto::scenario::Scenario;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const HUB: &str = "tcp/10.77.0.1:7447";
+
+/// A pair of namespaced hosts, removed on drop (also when a test fails).
+struct TwoHosts {
+    tag: String,
+    script: PathBuf,
+}
+
+impl TwoHosts {
+    /// The pair, or `None` (with the reason on stderr) where it cannot be made.
+    fn up(test: &str) -> Option<Self> {
+        if !nix::unistd::geteuid().is_root() {
+            eprintln!("SKIP {test}: needs root to make network namespaces");
+            return None;
+        }
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/scripts/two-hosts.sh");
+        let out = Command::new("bash").arg(&script).arg("up").output();
+        match out {
+            Ok(o) if o.status.success() => Some(Self {
+                tag: String::from_utf8_lossy(&o.stdout).trim().to_string(),
+                script,
+            }),
+            Ok(o) => {
+                eprintln!(
+                    "SKIP {test}: network namespaces unavailable: {}",
+                    String::from_utf8_lossy(&o.stderr).trim()
+                );
+                None
+            }
+            Err(e) => {
+                eprintln!("SKIP {test}: cannot run {}: {e}", script.display());
+                None
+            }
+        }
+    }
+
+    /// `args` on host `host` ("a" or "b"), stdout and stderr to `log`.
+    fn spawn(&self, host: &str, args: &[&str], log: &Path) -> Child {
+        let f = std::fs::File::create(log).expect("log file");
+        Command::new("bash")
+            .arg(&self.script)
+            .args(["exec", &self.tag, host])
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(f.try_clone().expect("log"))
+            .stderr(f)
+            .spawn()
+            .expect("spawn on a host")
+    }
+}
+
+impl Drop for TwoHosts {
+    fn drop(&mut self) {
+        let _ = Command::new("bash")
+            .arg(&self.script)
+            .args(["down", &self.tag])
+            .status();
+    }
+}
+
+fn bin(name: &str) -> String {
+    ringswarm_launch::processes::binary(name)
+        .expect("built binaries")
+        .display()
+        .to_string()
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ringswarm-hosts-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("out dir");
+    d
+}
+
+fn wait_for(mut cond: impl FnMut() -> bool, secs: f64) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed().as_secs_f64() < secs {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    false
+}
+
+/// Waits for `c` to exit within `secs`; kills it (and fails) otherwise.
+fn finish(c: &mut Child, secs: f64, what: &str, log: &Path) -> std::process::ExitStatus {
+    let mut st = None;
+    wait_for(
+        || {
+            st = c.try_wait().ok().flatten();
+            st.is_some()
+        },
+        secs,
+    );
+    match st {
+        Some(s) => s,
+        None => {
+            let _ = c.kill();
+            let _ = c.wait();
+            panic!(
+                "{what} did not end within {secs} s; its log:\n{}",
+                std::fs::read_to_string(log).unwrap_or_default()
+            );
+        }
+    }
+}
+
+fn log_of(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_default()
+}
+
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).expect("written")).expect("json")
+}
+
+/// `ringswarm run` on host a with agents `remote` on the other host; returns the launcher and
+/// its log.
+fn coordinator_host(
+    h: &TwoHosts,
+    out: &Path,
+    n: usize,
+    remote: &str,
+    sets: &[&str],
+) -> (Child, PathBuf) {
+    let log = out.join("a.log");
+    let ringswarm = bin("ringswarm");
+    let n = n.to_string();
+    let mut args = vec![
+        ringswarm.as_str(),
+        "run",
+        "--quiet",
+        "--agents",
+        &n,
+        "--listen",
+        HUB,
+        "--remote-agents",
+        remote,
+        "--out",
+    ];
+    let o = out.join("a").display().to_string();
+    args.push(&o);
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    let c = h.spawn("a", &args, &log);
+    let creds = out.join("a/credentials");
+    assert!(
+        wait_for(|| creds.is_file(), 20.0),
+        "no credentials: {}",
+        log_of(&log)
+    );
+    (c, log)
+}
+
+/// `ringswarm host` on host b with the run's credentials.
+fn remote_host(h: &TwoHosts, out: &Path) -> (Child, PathBuf) {
+    let log = out.join("b.log");
+    let creds = out.join("a/credentials").display().to_string();
+    let o = out.join("b").display().to_string();
+    let ringswarm = bin("ringswarm");
+    let c = h.spawn(
+        "b",
+        &[
+            &ringswarm,
+            "host",
+            "--connect",
+            HUB,
+            "--credentials",
+            &creds,
+            "--out",
+            &o,
+        ],
+        &log,
+    );
+    (c, log)
+}
+
+/// DESIGN §7 across hosts: lock-step with 10 of 20 agents on the other host equals the
+/// in-process run to 1e-9 rad; the outputs say which host ran which agent, and neither host
+/// leaves anything behind.
+#[test]
+fn lockstep_split_over_two_hosts_equals_inprocess() {
+    let Some(h) = TwoHosts::up("lockstep_split_over_two_hosts_equals_inprocess") else {
+        return;
+    };
+    let out = out_dir("equiv");
+    let sets = ["plant.t_final=0.3", "runtime.deadline_ms=4000"];
+    let (mut a, alog) = coordinator_host(&h, &out, 20, "10..20", &sets);
+    let (mut b, blog) = remote_host(&h, &out);
+    let sa = finish(&mut a, 120.0, "the coordinator host", &alog);
+    let sb = finish(&mut b, 30.0, "the remote host", &blog);
+    assert!(sa.success(), "coordinator host failed:\n{}", log_of(&alog));
+    assert!(sb.success(), "remote host failed:\n{}", log_of(&blog));
+
+    let summary = json(&out.join("a/summary.json"));
+    let mut all = vec![
+        "runtime.engine=inprocess".to_string(),
+        "swarm.agents=20".into(),
+    ];
+    all.extend(sets.iter().map(|s| s.to_string()));
+    let s = Scenario::from_sources(None, &all).expect("scenario");
+    let oracle = run_inprocess(&s, &mut |_| {}).expect("inprocess");
+    assert_eq!(summary["complete"], true);
+    assert_eq!(summary["ticks"].as_u64(), Some(oracle.summary.ticks));
+    assert_eq!(summary["agents_live"].as_u64(), Some(20));
+    let got = summary["final_positions"].as_array().expect("positions");
+    assert_eq!(got.len(), 20);
+    let mut worst: f64 = 0.0;
+    for (p, q) in got.iter().zip(&oracle.summary.final_positions) {
+        assert_eq!(p[0].as_u64(), Some(q.0 as u64));
+        let x = p[1].as_f64().expect("x");
+        worst = worst.max((x - q.1).abs());
+    }
+    assert!(worst <= 1e-9, "max |x_hosts − x_inprocess| = {worst:e}");
+    eprintln!("two hosts vs in-process: max |dx| = {worst:e} rad");
+
+    let hosts = json(&out.join("a/hosts.json"));
+    let remote = &hosts["hosts"][1];
+    assert_eq!(remote["role"], "remote");
+    assert!(
+        remote["host"].is_string(),
+        "the joined host is named: {hosts}"
+    );
+    let ids: Vec<u64> = remote["agents"]
+        .as_array()
+        .expect("ids")
+        .iter()
+        .filter_map(|v| v.as_u64())
+        .collect();
+    assert_eq!(ids, (10..20).collect::<Vec<u64>>());
+    assert_eq!(
+        hosts["hosts"][0]["agents"].as_array().map(Vec::len),
+        Some(10)
+    );
+    let host = json(&out.join("b/host.json"));
+    assert_eq!(host["agents"].as_array().map(Vec::len), Some(10));
+    // each host had its own /dev/shm: nothing of the run ever appeared in this one
+    let run = summary["run_id"].as_str().unwrap_or_default();
+    let ns = ringswarm_proto::iox::RunNamespace::new(run).expect("ns");
+    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// A bridge without the run's credentials is refused (Zenoh's user/password authentication);
+/// the run then still goes ahead with the right host.
+#[test]
+fn a_bridge_without_credentials_is_refused() {
+    let Some(h) = TwoHosts::up("a_bridge_without_credentials_is_refused") else {
+        return;
+    };
+    let out = out_dir("refused");
+    let (mut a, alog) = coordinator_host(
+        &h,
+        &out,
+        6,
+        "3..6",
+        &["plant.t_final=0.05", "runtime.deadline_ms=4000"],
+    );
+    let rlog = out.join("rogue.log");
+    let bridge = bin("ringswarm-bridge");
+    let mut rogue = h.spawn(
+        "b",
+        &[&bridge, "remote", "--connect", HUB, "--join-timeout", "3"],
+        &rlog,
+    );
+    let st = finish(&mut rogue, 30.0, "the bridge without credentials", &rlog);
+    assert!(
+        !st.success(),
+        "joined without credentials:\n{}",
+        log_of(&rlog)
+    );
+    // a wrong password is refused too
+    let wrong = out.join("wrong");
+    std::fs::write(&wrong, "intruder:guess\n").expect("write");
+    let wlog = out.join("wrong.log");
+    let w = wrong.display().to_string();
+    let mut bad = h.spawn(
+        "b",
+        &[
+            &bridge,
+            "remote",
+            "--connect",
+            HUB,
+            "--credentials",
+            &w,
+            "--join-timeout",
+            "3",
+        ],
+        &wlog,
+    );
+    let st = finish(&mut bad, 30.0, "the bridge with a wrong password", &wlog);
+    assert!(
+        !st.success(),
+        "joined with a wrong password:\n{}",
+        log_of(&wlog)
+    );
+
+    let (mut b, blog) = remote_host(&h, &out);
+    assert!(
+        finish(&mut a, 120.0, "the coordinator host", &alog).success(),
+        "{}",
+        log_of(&alog)
+    );
+    assert!(
+        finish(&mut b, 30.0, "the remote host", &blog).success(),
+        "{}",
+        log_of(&blog)
+    );
+    assert_eq!(
+        json(&out.join("a/summary.json"))["agents_live"].as_u64(),
+        Some(6)
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// Children of process `pid` (they carry RINGSWARM_PARENT_PID=pid).
+fn children_of(pid: u32) -> Vec<u32> {
+    let needle = format!("{}={pid}", ringswarm_proto::guard::PARENT_ENV);
+    let mut v = Vec::new();
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if let Ok(env) = std::fs::read(format!("/proc/{p}/environ")) {
+            if env.split(|&b| b == 0).any(|kv| kv == needle.as_bytes()) {
+                v.push(p);
+            }
+        }
+    }
+    v
+}
+
+fn cmdline(pid: u32) -> Vec<String> {
+    std::fs::read(format!("/proc/{pid}/cmdline"))
+        .map(|c| {
+            c.split(|&b| b == 0)
+                .map(|s| String::from_utf8_lossy(s).into_owned())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// SIGKILL of an agent on the remote host: its bridge reports it gone, the hub drops its node
+/// and the coordinator finds it dead as it would a local agent; the rest run to the end.
+#[test]
+fn a_sigkilled_remote_agent_is_detected_dead() {
+    let Some(h) = TwoHosts::up("a_sigkilled_remote_agent_is_detected_dead") else {
+        return;
+    };
+    let out = out_dir("kill");
+    let (mut a, alog) = coordinator_host(
+        &h,
+        &out,
+        10,
+        "5..10",
+        &["plant.t_final=3", "runtime.deadline_ms=500"],
+    );
+    let (mut b, blog) = remote_host(&h, &out);
+    let host_pid = b.id();
+    let mut victim = None;
+    assert!(
+        wait_for(
+            || {
+                victim = children_of(host_pid).into_iter().find(|&p| {
+                    let c = cmdline(p);
+                    c.iter().any(|a| a.ends_with("ringswarm-agent"))
+                        && c.windows(2).any(|w| w[0] == "--id" && w[1] == "7")
+                });
+                victim.is_some()
+            },
+            30.0
+        ),
+        "agent 7 never started on the remote host:\n{}",
+        log_of(&blog)
+    );
+    // let the run start, then kill it
+    std::thread::sleep(Duration::from_millis(1500));
+    let pid = victim.expect("victim") as i32;
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(pid),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("kill the remote agent");
+    assert!(
+        finish(&mut a, 120.0, "the coordinator host", &alog).success(),
+        "{}",
+        log_of(&alog)
+    );
+    let _ = finish(&mut b, 30.0, "the remote host", &blog);
+    let summary = json(&out.join("a/summary.json"));
+    assert_eq!(summary["complete"], true, "{summary}");
+    assert_eq!(
+        summary["agents_live"].as_u64(),
+        Some(9),
+        "{}",
+        log_of(&alog)
+    );
+    let ids: Vec<u64> = summary["final_positions"]
+        .as_array()
+        .expect("positions")
+        .iter()
+        .filter_map(|p| p[0].as_u64())
+        .collect();
+    assert!(
+        !ids.contains(&7),
+        "the dead agent is out of the swarm: {ids:?}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
