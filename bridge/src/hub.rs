@@ -135,14 +135,31 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
             .spawn(move || uplink(&session, &ns, n, &ids, &want, &stop))
             .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
     };
-    let r = down.relay(&publisher, &want);
+    let mut counts = RelayCounts::default();
+    let r = down.relay(&publisher, &want, &mut counts);
     std::thread::sleep(LINGER);
     stop.store(true, Ordering::SeqCst);
     let u = up
         .join()
         .map_err(|_| BridgeError::Protocol("the uplink thread panicked".into()))?;
-    report(serde_json::json!({"event": "stopped"}));
+    report(serde_json::json!({
+        "event": "stopped",
+        "ticks": counts.ticks,
+        "sectors_sent": counts.sectors_sent,
+        "sectors_offered": counts.sectors_offered,
+        "bytes_down": counts.bytes_down,
+    }));
     r.and(u)
+}
+
+/// What the down side relayed: ticks, sector snapshots sent against those the coordinator
+/// published (S per tick), bytes.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct RelayCounts {
+    pub ticks: u64,
+    pub sectors_sent: u64,
+    pub sectors_offered: u64,
+    pub bytes_down: u64,
 }
 
 /// The hub's agent-like reading side. Ports first, factories next, the node last (drop order).
@@ -299,6 +316,7 @@ impl Downlink {
         &mut self,
         publisher: &zenoh::pubsub::Publisher<'_>,
         want: &AtomicU64,
+        counts: &mut RelayCounts,
     ) -> Result<(), BridgeError> {
         let tick_name = self.ns.service_name(names::TICK);
         let mut copies: Vec<(Option<u64>, Vec<SectorEntry>)> =
@@ -345,7 +363,7 @@ impl Downlink {
                 }
             }
             let w = want.load(Ordering::SeqCst);
-            let sectors = copies
+            let sectors: Vec<SectorSnap> = copies
                 .iter()
                 .enumerate()
                 .filter(|(s, c)| w & (1u64 << s) != 0 && c.0 == Some(tick.tick))
@@ -355,6 +373,9 @@ impl Downlink {
                     entries: c.1.clone(),
                 })
                 .collect();
+            counts.ticks += 1;
+            counts.sectors_sent += sectors.len() as u64;
+            counts.sectors_offered += self.shape.sectors as u64;
             let msg = wire::encode(
                 "down",
                 &Down::Tick {
@@ -363,6 +384,7 @@ impl Downlink {
                     sectors,
                 },
             )?;
+            counts.bytes_down += msg.len() as u64;
             publisher
                 .put(msg)
                 .wait()

@@ -13,6 +13,18 @@ use std::time::{Duration, Instant};
 
 const HUB: &str = "tcp/10.77.0.1:7447";
 
+/// Effective uid 0, from /proc (no extra nix feature for one test).
+fn is_root() -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("Uid:"))
+                .and_then(|l| l.split_whitespace().nth(2).map(|e| e == "0"))
+        })
+        .unwrap_or(false)
+}
+
 /// A pair of namespaced hosts, removed on drop (also when a test fails).
 struct TwoHosts {
     tag: String,
@@ -22,7 +34,7 @@ struct TwoHosts {
 impl TwoHosts {
     /// The pair, or `None` (with the reason on stderr) where it cannot be made.
     fn up(test: &str) -> Option<Self> {
-        if !nix::unistd::geteuid().is_root() {
+        if !is_root() {
             eprintln!("SKIP {test}: needs root to make network namespaces");
             return None;
         }
@@ -198,7 +210,12 @@ fn lockstep_split_over_two_hosts_equals_inprocess() {
         return;
     };
     let out = out_dir("equiv");
-    let sets = ["plant.t_final=0.3", "runtime.deadline_ms=4000"];
+    // Δ = 0.1π: 8 sectors, so the remote host needs only some of them
+    let sets = [
+        "plant.t_final=0.3",
+        "runtime.deadline_ms=4000",
+        "control.delta=0.1pi",
+    ];
     let (mut a, alog) = coordinator_host(&h, &out, 20, "10..20", &sets);
     let (mut b, blog) = remote_host(&h, &out);
     let sa = finish(&mut a, 120.0, "the coordinator host", &alog);
@@ -245,6 +262,16 @@ fn lockstep_split_over_two_hosts_equals_inprocess() {
     assert_eq!(
         hosts["hosts"][0]["agents"].as_array().map(Vec::len),
         Some(10)
+    );
+    // the sensing rule across hosts: the remote host got only the sectors its agents touch
+    let relay = &remote["relay"];
+    let (sent, offered) = (
+        relay["sectors_sent"].as_u64(),
+        relay["sectors_offered"].as_u64(),
+    );
+    assert!(
+        matches!((sent, offered), (Some(s), Some(o)) if s > 0 && s < o),
+        "relay {relay}"
     );
     let host = json(&out.join("b/host.json"));
     assert_eq!(host["agents"].as_array().map(Vec::len), Some(10));

@@ -25,6 +25,8 @@ pub struct Remote {
     pub credentials: PathBuf,
     /// What the hub reported: the joined host's name, once it joined.
     pub joined: Arc<Mutex<Option<String>>>,
+    /// The hub's closing counts (ticks, sectors sent and offered, bytes), once it stopped.
+    pub relay: Arc<Mutex<Option<serde_json::Value>>>,
 }
 
 impl Remote {
@@ -40,6 +42,7 @@ impl Remote {
             listen: listen.to_string(),
             credentials,
             joined: Arc::new(Mutex::new(None)),
+            relay: Arc::new(Mutex::new(None)),
         })
     }
 
@@ -143,6 +146,7 @@ pub fn write_hosts(out: &Path, n_agents: usize, remote: &Remote) -> Result<()> {
                 "role": "remote",
                 "endpoint": remote.listen,
                 "agents": remote.ids.clone().collect::<Vec<u32>>(),
+                "relay": remote.relay.lock().ok().and_then(|g| g.clone()),
             },
         ]
     });

@@ -17,6 +17,12 @@ use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 
+/// The hub bridge process and the task reading its lines.
+pub(super) struct BridgeProc {
+    child: Child,
+    lines: tokio::task::JoinHandle<()>,
+}
+
 /// The bridge binary, found like the others.
 pub fn bridge_binary() -> Result<PathBuf> {
     binary("ringswarm-bridge")
@@ -55,9 +61,9 @@ impl Supervisor<'_> {
             .spawn()
             .with_context(|| format!("spawning {}", bin.display()))?;
         let stdout = child.stdout.take().context("bridge stdout")?;
-        let joined = r.joined.clone();
+        let (joined, relay) = (r.joined.clone(), r.relay.clone());
         let (listen, creds) = (r.listen.clone(), r.credentials.clone());
-        tokio::spawn(async move {
+        let lines = tokio::spawn(async move {
             let mut lines = BufReader::new(stdout).lines();
             while let Ok(Some(line)) = lines.next_line().await {
                 let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) else {
@@ -77,21 +83,28 @@ impl Supervisor<'_> {
                             *g = Some(host);
                         }
                     }
+                    Some("stopped") => {
+                        if let Ok(mut g) = relay.lock() {
+                            *g = Some(v);
+                        }
+                    }
                     _ => {}
                 }
             }
         });
-        self.bridge = Some(child);
+        self.bridge = Some(BridgeProc { child, lines });
         Ok(())
     }
 
     /// Ends the bridge (it ends by itself after the stop tick; this is for every other path).
     pub(super) async fn stop_bridge(&mut self) {
-        if let Some(mut c) = self.bridge.take() {
-            if tokio::time::timeout(GRACE, c.wait()).await.is_err() {
-                let _ = c.start_kill();
-                let _ = c.wait().await;
+        if let Some(BridgeProc { mut child, lines }) = self.bridge.take() {
+            if tokio::time::timeout(GRACE, child.wait()).await.is_err() {
+                let _ = child.start_kill();
+                let _ = child.wait().await;
             }
+            // its last line (the relay counts) is read before the record is written
+            let _ = tokio::time::timeout(GRACE, lines).await;
         }
     }
 }

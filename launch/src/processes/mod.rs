@@ -227,7 +227,7 @@ struct Supervisor<'a> {
     last_tick: u64,
     /// Agents run by another host, and the hub bridge standing in for them.
     remote: Option<crate::hosts::Remote>,
-    bridge: Option<tokio::process::Child>,
+    bridge: Option<hosts::BridgeProc>,
 }
 
 impl<'a> Supervisor<'a> {
