@@ -11,6 +11,15 @@
 //! subscriber neither requested nor covered that way for 1000 consecutive `read_sectors`
 //! calls is dropped. Connections therefore grow as N·3, not N·S.
 //!
+//! Waiting for a tick (DESIGN §5, §7): the `tick` listener is attached once, at open, to a
+//! [`WaitSet`] (epoll on Linux) and is only ever drained with the non-blocking
+//! `Listener::try_wait`. iceoryx2's listener is a Unix datagram socket whose blocking mode is
+//! switched per call: a `timed_wait` sets it blocking (2 `fcntl`) with a receive timeout (1
+//! `setsockopt`), and every drain sets it non-blocking again (2 `fcntl`) — seven system calls
+//! per wait where epoll needs one. With the socket left non-blocking for good, a tick costs
+//! the agent `epoll_wait` + one `recvfrom` (the wake-up datagram) + one `sendto` (`ready`, skipped
+//! when the coordinator has not yet drained an earlier one).
+//!
 //! iceoryx2 ports are not `Send`: open an [`IoxAgent`] on the thread that uses it.
 use iceoryx2::node::Node;
 use iceoryx2::port::event_id::EventId;
@@ -18,10 +27,11 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::{ipc, PortFactory as _};
+use iceoryx2::prelude::{ipc, CallbackProgression, PortFactory as _, SignalHandlingMode};
 use iceoryx2::service::builder::event::EventOpenError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use iceoryx2::waitset::{WaitSet, WaitSetBuilder, WaitSetRunError};
 use ringswarm_proto::iox::{self, names, IoxError, RunNamespace, RunShape, Services};
 use ringswarm_proto::msg::{
     AgentState, BlobHeader, FieldsHeader, MissionFields, SectorEntry, Tick,
@@ -55,9 +65,18 @@ pub struct LinkStats {
     /// Tick samples and fields samples received.
     pub ticks_received: u64,
     pub fields_received: u64,
-    /// Listener wake-ups with an event and by timeout inside `wait_tick`.
+    /// Wait-set wake-ups with an event and by timeout (or signal) inside `wait_tick`.
     pub wakeups: u64,
     pub timeouts: u64,
+}
+
+/// Service names, built once (error messages only: nothing is formatted per tick).
+struct Names {
+    tick: String,
+    fields: String,
+    params: String,
+    states: String,
+    ready: String,
 }
 
 struct SectorSlot {
@@ -74,6 +93,8 @@ struct SectorSlot {
 /// node last, so they drop in that order.
 pub struct IoxAgent {
     tick_listener: Listener<ipc::Service>,
+    /// Holds `tick_listener`'s socket in its epoll set from open to drop (module docs).
+    waitset: WaitSet<ipc::Service>,
     tick_sub: Subscriber<ipc::Service, Tick, ()>,
     fields_sub: Subscriber<ipc::Service, [f64], FieldsHeader>,
     params_sub: Option<Subscriber<ipc::Service, [u8], BlobHeader>>,
@@ -85,6 +106,7 @@ pub struct IoxAgent {
     _services: Factories,
     node: Node<ipc::Service>,
     ns: RunNamespace,
+    names: Names,
     id: u32,
     shape: RunShape,
     newest_tick: Option<Tick>,
@@ -303,8 +325,18 @@ impl IoxAgent {
             }
         };
         let sectors = opened.shape.sectors;
+        let waitset = attach_once(&opened.tick_listener, &ns.service_name(names::TICK))?;
+        let states = names::states(iox::state_bucket(id, iox::state_buckets(n_agents)));
+        let names = Names {
+            tick: ns.service_name(names::TICK),
+            fields: ns.service_name(names::FIELDS),
+            params: ns.service_name(names::PARAMS),
+            states: ns.service_name(&states),
+            ready: ns.service_name(names::READY),
+        };
         Ok(Self {
             tick_listener: opened.tick_listener,
+            waitset,
             tick_sub: opened.tick_sub,
             fields_sub: opened.fields_sub,
             params_sub: Some(opened.params_sub),
@@ -316,6 +348,7 @@ impl IoxAgent {
             _services: opened.services,
             node,
             ns: ns.clone(),
+            names,
             id,
             shape: opened.shape,
             newest_tick: None,
@@ -395,8 +428,7 @@ impl IoxAgent {
             slot.used = self.calls;
             return Ok(());
         }
-        let what = names::sector(s);
-        let name = self.ns.service_name(&what);
+        let name = self.ns.service_name(&names::sector(s));
         if s >= self.shape.sectors {
             return Err(IoxError::open(
                 &name,
@@ -446,6 +478,52 @@ impl IoxAgent {
         }
         Ok(())
     }
+}
+
+impl IoxAgent {
+    /// Takes every tick sample delivered so far; the newest is kept.
+    fn receive_ticks(&mut self) -> Result<(), IoxError> {
+        while let Some(s) = self
+            .tick_sub
+            .receive()
+            .map_err(|e| IoxError::receive(&self.names.tick, e))?
+        {
+            self.newest_tick = Some(*s.payload());
+            self.stats.ticks_received += 1;
+        }
+        Ok(())
+    }
+
+    /// Consumes the pending wake-ups of the `tick` listener without blocking (the socket
+    /// stays non-blocking: no `fcntl`).
+    fn drain_tick_events(&mut self) -> Result<(), IoxError> {
+        match self.tick_listener.try_wait(|_| {}) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(IoxError::wait(&self.names.tick, e)),
+        }
+    }
+}
+
+/// A wait set holding `listener` for the endpoint's lifetime.
+///
+/// `attach_notification` returns a guard that borrows both the wait set and the listener and
+/// detaches on drop; the endpoint owns both, so the guard is forgotten instead: the listener
+/// stays attached until its socket is closed, which removes it from the epoll set (epoll(7)),
+/// and the listener field drops before the wait set. Signal handling is left to the agent
+/// process (its own SIGTERM/SIGINT handler), not to iceoryx2.
+fn attach_once(
+    listener: &Listener<ipc::Service>,
+    name: &str,
+) -> Result<WaitSet<ipc::Service>, IoxError> {
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| IoxError::wait(name, format!("wait set: {e:?}")))?;
+    let guard = waitset
+        .attach_notification(listener)
+        .map_err(|e| IoxError::wait(name, format!("attach to the wait set: {e:?}")))?;
+    std::mem::forget(guard);
+    Ok(waitset)
 }
 
 /// The newest blob on the params subscriber, if any. A sample whose length disagrees with its
@@ -498,32 +576,30 @@ fn fields_from(h: &FieldsHeader, data: &[f64]) -> MissionFields {
 impl AgentLink for IoxAgent {
     type Error = IoxError;
 
-    /// Blocks on the `tick` listener (a timed wait, no spinning) until a tick newer than `after` arrives or
+    /// Blocks in the wait set (epoll, no spinning) until a tick newer than `after` arrives or
     /// `timeout` passes (`Ok(None)`).
+    ///
+    /// The tick sample is read first (shared memory, no system call); only if it is not new
+    /// does the agent block. The wait set reports the listener readable while a wake-up
+    /// datagram is pending (level-triggered), so a tick published between the read and the
+    /// wait still wakes it; each wake-up is drained with `try_wait` before the sample is read
+    /// again, so a consumed event never hides a tick.
     fn wait_tick(
         &mut self,
         after: Option<u64>,
         timeout: Duration,
     ) -> Result<Option<Tick>, IoxError> {
-        let name = self.ns.service_name(names::TICK);
         let deadline = Instant::now() + timeout;
+        let mut drained = false;
         loop {
-            // Consume pending events *before* draining the samples: a tick sent after the
-            // drain then still has its event and wakes the wait below.
-            match self.tick_listener.try_wait(|_| {}) {
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => return Err(IoxError::wait(&name, e)),
-            }
-            while let Some(s) = self
-                .tick_sub
-                .receive()
-                .map_err(|e| IoxError::receive(&name, e))?
-            {
-                self.newest_tick = Some(*s.payload());
-                self.stats.ticks_received += 1;
-            }
+            self.receive_ticks()?;
             if let Some(t) = self.newest_tick {
                 if after.is_none_or(|a| t.tick > a) {
+                    if !drained {
+                        // found without waiting: consume its wake-up now, or it would wake
+                        // the next wait for nothing
+                        self.drain_tick_events()?;
+                    }
                     return Ok(Some(t));
                 }
             }
@@ -531,17 +607,27 @@ impl AgentLink for IoxAgent {
             if now >= deadline {
                 return Ok(None);
             }
-            // Block on the listener itself (one blocking receive with a timeout): cheaper than a
-            // WaitSet attach/wait/detach per tick, and as idle.
+            let mut fired = false;
             // a signal (SIGSTOP/SIGCONT of this process, a straggler fault) interrupts the
             // wait: that is a spurious wake-up, not an error
-            let fired = match self.tick_listener.timed_wait(|_| {}, deadline - now) {
-                Ok(n) => n > 0,
-                Err(ListenerWaitError::InterruptSignal) => false,
-                Err(e) => return Err(IoxError::wait(&name, e)),
-            };
+            match self.waitset.wait_and_process_once_with_timeout(
+                |_| {
+                    fired = true;
+                    CallbackProgression::Continue
+                },
+                deadline - now,
+            ) {
+                Ok(_) => {}
+                Err(
+                    e @ (WaitSetRunError::InsufficientPermissions
+                    | WaitSetRunError::InternalError
+                    | WaitSetRunError::NoAttachments),
+                ) => return Err(IoxError::wait(&self.names.tick, format!("{e:?}"))),
+            }
             if fired {
                 self.stats.wakeups += 1;
+                self.drain_tick_events()?;
+                drained = true;
             } else {
                 self.stats.timeouts += 1;
             }
@@ -552,12 +638,11 @@ impl AgentLink for IoxAgent {
     /// sample is handed out once, so a corrupted or stale one is validated (and counted) once,
     /// by the agent, and never replaces the good one it holds.
     fn read_fields(&mut self, _have: Option<u64>) -> Result<Option<Arc<MissionFields>>, IoxError> {
-        let name = self.ns.service_name(names::FIELDS);
         let mut newest = None;
         while let Some(s) = self
             .fields_sub
             .receive()
-            .map_err(|e| IoxError::receive(&name, e))?
+            .map_err(|e| IoxError::receive(&self.names.fields, e))?
         {
             newest = Some(Arc::new(fields_from(s.user_header(), s.payload())));
             self.stats.fields_received += 1;
@@ -614,7 +699,7 @@ impl AgentLink for IoxAgent {
 
     fn read_params(&mut self) -> Result<Option<Vec<u8>>, IoxError> {
         match &self.params_sub {
-            Some(sub) => blob_of(sub, &self.ns.service_name(names::PARAMS)),
+            Some(sub) => blob_of(sub, &self.names.params),
             None => Ok(None),
         }
     }
@@ -624,16 +709,12 @@ impl AgentLink for IoxAgent {
     /// world publishes the tick that needs them.
     fn publish_state(&mut self, state: &AgentState) -> Result<(), IoxError> {
         self.prefetch(state.x)?;
-        let name = self.ns.service_name(&names::states(iox::state_bucket(
-            self.id,
-            iox::state_buckets(self.shape.n_agents),
-        )));
         self.state_pub
             .send_copy(*state)
-            .map_err(|e| IoxError::publish(&name, e))?;
+            .map_err(|e| IoxError::publish(&self.names.states, e))?;
         self.ready
             .notify()
-            .map_err(|e| IoxError::publish(&self.ns.service_name(names::READY), e))?;
+            .map_err(|e| IoxError::publish(&self.names.ready, e))?;
         Ok(())
     }
 }
