@@ -11,6 +11,12 @@
 //!   ([`iox::state_buckets`]): agents → world.
 //! - `ready` event, event id = agent id: "my state is published".
 //!
+//! Collecting (DESIGN §7): the `ready` listener is attached once to a [`WaitSet`] (epoll) and
+//! drained only with the non-blocking `try_wait`, so its socket never switches blocking mode
+//! (a `timed_wait` costs 2 `fcntl` + 1 `setsockopt` before blocking and 2 `fcntl` + an EAGAIN
+//! `recvfrom` after). Agents' `ready` notifications are one datagram per listener drain at
+//! most: iceoryx2 sends none while an earlier one is still undrained.
+//!
 //! iceoryx2 ports are not `Send`: build an [`IoxWorld`] on the thread that uses it.
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
@@ -18,8 +24,9 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::ipc;
+use iceoryx2::prelude::{ipc, CallbackProgression, SignalHandlingMode};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use iceoryx2::waitset::{WaitSet, WaitSetBuilder, WaitSetRunError};
 use ringswarm_proto::iox::{
     self, names, AgentLiveness, IoxError, RunNamespace, RunShape, Services, COORDINATOR_NODE,
     MAX_PARAMS,
@@ -49,12 +56,25 @@ pub struct WorldStats {
     pub timeouts: u64,
 }
 
+/// Service names, built once (error messages only: nothing is formatted per tick).
+struct Names {
+    tick: String,
+    tick_event: String,
+    fields: String,
+    params: String,
+    ready: String,
+    sectors: Vec<String>,
+    states: Vec<String>,
+}
+
 /// The coordinator's iceoryx2 endpoint for one run.
 ///
 /// Fields are declared ports first, factories next and the node last, so they drop in that
 /// order.
 pub struct IoxWorld {
     ready_listener: Listener<ipc::Service>,
+    /// Holds `ready_listener`'s socket in its epoll set from creation to drop.
+    waitset: WaitSet<ipc::Service>,
     tick_notifier: Notifier<ipc::Service>,
     tick_pub: Publisher<ipc::Service, Tick, ()>,
     fields_pub: Publisher<ipc::Service, [f64], FieldsHeader>,
@@ -70,6 +90,7 @@ pub struct IoxWorld {
     _ready_ev: event::PortFactory<ipc::Service>,
     _node: Node<ipc::Service>,
     ns: RunNamespace,
+    names: Names,
     shape: RunShape,
     /// `seen[id] == round` ⇔ agent `id` already answered the current `collect_states` call.
     seen: Vec<u64>,
@@ -247,8 +268,23 @@ impl IoxWorld {
             .create()
             .map_err(|e| port(svc.ready().name(ns), "listener")(&e))?;
 
+        let waitset = attach_once(&ready_listener, &svc.ready().name(ns))?;
+        let names = Names {
+            tick: ns.service_name(names::TICK),
+            tick_event: format!("{} (event)", ns.service_name(names::TICK)),
+            fields: ns.service_name(names::FIELDS),
+            params: ns.service_name(names::PARAMS),
+            ready: ns.service_name(names::READY),
+            sectors: (0..sectors)
+                .map(|s| ns.service_name(&names::sector(s)))
+                .collect(),
+            states: (0..buckets)
+                .map(|b| ns.service_name(&names::states(b)))
+                .collect(),
+        };
         Ok(Self {
             ready_listener,
+            waitset,
             tick_notifier,
             tick_pub,
             fields_pub,
@@ -264,6 +300,7 @@ impl IoxWorld {
             _ready_ev: ready_ev,
             _node: node,
             ns: ns.clone(),
+            names,
             shape,
             seen: vec![0; n],
             round: 0,
@@ -306,7 +343,6 @@ impl IoxWorld {
         self.round += 1;
         let round = self.round;
         let mut got = 0usize;
-        let ready_name = self.ns.service_name(names::READY);
         let n = self.shape.n_agents;
         let buckets = self.state_subs.len();
         // The first pass drains what arrived before the call: every bucket, because events
@@ -314,7 +350,7 @@ impl IoxWorld {
         self.dirty.iter_mut().for_each(|d| *d = true);
         loop {
             // Consume the events *before* draining, so a state published after the drain
-            // leaves an event that wakes the next wait.
+            // leaves an event (a readable socket) that wakes the next wait.
             let dirty = &mut self.dirty;
             let polled = self.ready_listener.try_wait(|a| {
                 let id = a.id.as_value();
@@ -324,21 +360,21 @@ impl IoxWorld {
             });
             match polled {
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => return Err(IoxError::wait(&ready_name, e)),
+                Err(e) => return Err(IoxError::wait(&self.names.ready, e)),
             }
             // Late joiners: a subscriber created after the last send gets the history only
             // when the publisher updates its connections. Cheap when nothing changed.
             self.params_pub
                 .update_connections()
-                .map_err(|e| IoxError::publish(&self.ns.service_name(names::PARAMS), e))?;
+                .map_err(|e| IoxError::publish(&self.names.params, e))?;
             for (b, sub) in self.state_subs.iter().enumerate() {
                 if !std::mem::take(&mut self.dirty[b]) {
                     continue;
                 }
                 loop {
-                    let sample = sub.receive().map_err(|e| {
-                        IoxError::receive(&self.ns.service_name(&names::states(b)), e)
-                    })?;
+                    let sample = sub
+                        .receive()
+                        .map_err(|e| IoxError::receive(&self.names.states[b], e))?;
                     let Some(sample) = sample else { break };
                     let st = *sample.payload();
                     drop(sample);
@@ -369,23 +405,25 @@ impl IoxWorld {
             if now >= deadline {
                 return Ok(());
             }
-            // Block on the listener itself; the ids it delivers mark their buckets dirty.
-            let dirty = &mut self.dirty;
+            // Block in the wait set until the `ready` socket is readable; the drain at the top
+            // of the loop then marks the buckets of the ids it delivers.
+            let mut fired = false;
             // a signal (SIGSTOP/SIGCONT of this process) interrupts the wait: a spurious
             // wake-up, not an error
-            let fired = match self.ready_listener.timed_wait(
-                |a| {
-                    let id = a.id.as_value();
-                    if id < n {
-                        dirty[iox::state_bucket(id as u32, buckets)] = true;
-                    }
+            match self.waitset.wait_and_process_once_with_timeout(
+                |_| {
+                    fired = true;
+                    CallbackProgression::Continue
                 },
                 deadline - now,
             ) {
-                Ok(n) => n > 0,
-                Err(ListenerWaitError::InterruptSignal) => false,
-                Err(e) => return Err(IoxError::wait(&ready_name, e)),
-            };
+                Ok(_) => {}
+                Err(
+                    e @ (WaitSetRunError::InsufficientPermissions
+                    | WaitSetRunError::InternalError
+                    | WaitSetRunError::NoAttachments),
+                ) => return Err(IoxError::wait(&self.names.ready, format!("{e:?}"))),
+            }
             if fired {
                 self.stats.wakeups += 1;
             } else {
@@ -395,17 +433,36 @@ impl IoxWorld {
     }
 }
 
+/// A wait set holding `listener` for the endpoint's lifetime: the attachment guard borrows
+/// both, so it is forgotten rather than stored; closing the listener's socket (the listener
+/// field drops first) removes it from the epoll set (epoll(7)). Signals stay the
+/// coordinator's own to handle.
+fn attach_once(
+    listener: &Listener<ipc::Service>,
+    name: &str,
+) -> Result<WaitSet<ipc::Service>, IoxError> {
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| IoxError::wait(name, format!("wait set: {e:?}")))?;
+    let guard = waitset
+        .attach_notification(listener)
+        .map_err(|e| IoxError::wait(name, format!("attach to the wait set: {e:?}")))?;
+    std::mem::forget(guard);
+    Ok(waitset)
+}
+
 impl WorldLink for IoxWorld {
     type Error = IoxError;
 
     /// Writes the header and the four arrays (vd, fhat_rhod, pd, jd) as one slice.
     fn publish_fields(&mut self, fields: &Arc<MissionFields>) -> Result<(), IoxError> {
-        let name = self.ns.service_name(names::FIELDS);
+        let name = &self.names.fields;
         let grid = self.shape.grid;
         let arrays = [&fields.vd, &fields.fhat_rhod, &fields.pd, &fields.jd];
         if let Some(bad) = arrays.iter().find(|a| a.len() != grid) {
             return Err(IoxError::publish(
-                &name,
+                name,
                 format!(
                     "field of {} values, service is sized for grid {grid}",
                     bad.len()
@@ -415,7 +472,7 @@ impl WorldLink for IoxWorld {
         let sample = self
             .fields_pub
             .loan_slice_uninit(4 * grid)
-            .map_err(|e| IoxError::publish(&name, e))?;
+            .map_err(|e| IoxError::publish(name, e))?;
         let mut sample = sample.write_from_fn(|i| arrays[i / grid][i % grid]);
         *sample.user_header_mut() = FieldsHeader {
             version: fields.version,
@@ -424,7 +481,7 @@ impl WorldLink for IoxWorld {
             n_live: fields.n_live,
             grid: grid as u32,
         };
-        sample.send().map_err(|e| IoxError::publish(&name, e))?;
+        sample.send().map_err(|e| IoxError::publish(name, e))?;
         Ok(())
     }
 
@@ -445,23 +502,26 @@ impl WorldLink for IoxWorld {
         // tick that needs them; sends update connections themselves, so the rest is covered.
         self.fields_pub
             .update_connections()
-            .map_err(|e| IoxError::publish(&self.ns.service_name(names::FIELDS), e))?;
-        for (s, (publ, entries)) in self.sector_pubs.iter().zip(sectors).enumerate() {
-            let name = || self.ns.service_name(&names::sector(s));
+            .map_err(|e| IoxError::publish(&self.names.fields, e))?;
+        for ((publ, entries), name) in self
+            .sector_pubs
+            .iter()
+            .zip(sectors)
+            .zip(&self.names.sectors)
+        {
             let mut sample = publ
                 .loan_slice_uninit(entries.len())
-                .map_err(|e| IoxError::publish(&name(), e))?
+                .map_err(|e| IoxError::publish(name, e))?
                 .write_from_slice(entries);
             *sample.user_header_mut() = tick.tick;
-            sample.send().map_err(|e| IoxError::publish(&name(), e))?;
+            sample.send().map_err(|e| IoxError::publish(name, e))?;
         }
-        let name = self.ns.service_name(names::TICK);
         self.tick_pub
             .send_copy(*tick)
-            .map_err(|e| IoxError::publish(&name, e))?;
+            .map_err(|e| IoxError::publish(&self.names.tick, e))?;
         self.tick_notifier
             .notify()
-            .map_err(|e| IoxError::publish(&format!("{name} (event)"), e))?;
+            .map_err(|e| IoxError::publish(&self.names.tick_event, e))?;
         Ok(())
     }
 
