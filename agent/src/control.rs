@@ -92,13 +92,16 @@ impl LocalLaw {
         let mut k_sum = self.tables.k0();
         let mut f_sum = 0.0;
         let mut corr = 0.0;
-        for nb in nbhd.iter() {
-            let l = self.tables.at(nb.d);
+        // One fused cell per neighbour (K, F, H); the cut spill G(s_j) only for the few
+        // neighbours within the kernel's support of the cut, read from x_j. Same terms, same
+        // order as the sum over `Neighbourhood::iter`.
+        for (&d, &xj) in nbhd.offsets().iter().zip(nbhd.positions()) {
+            let l = self.tables.at(d);
             k_sum += l.k;
             f_sum += l.f;
             corr += l.h;
-            if wrap(nb.x - x_c).abs() < reach {
-                corr -= self.tables.cut_spill(ccw(x_c, nb.x));
+            if wrap(xj - x_c).abs() < reach {
+                corr -= self.tables.cut_spill(ccw(x_c, xj));
             }
         }
         // the agent's own kernel spills across the cut like any neighbour's: its share of
@@ -139,6 +142,9 @@ fn interp_cyclic(grid: Grid, v: &[f64], x: f64, period: f64) -> f64 {
         r
     }
 }
+
+#[cfg(test)]
+mod reference;
 
 #[cfg(test)]
 mod tests {

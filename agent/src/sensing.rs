@@ -24,35 +24,91 @@ pub struct Neighbour {
 
 /// The neighbours within r_s of the agent, in the snapshots' order (ascending sector, then id:
 /// canonical, so every engine sums in the same order). Built only by [`Sensor::neighbours`].
+///
+/// Stored as a struct of arrays: the law's inner loop streams the offsets d_ij (and, near the
+/// cut, the positions x_j) from contiguous slices ([`Neighbourhood::offsets`],
+/// [`Neighbourhood::positions`]); the relay reads the rest through [`Neighbourhood::iter`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Neighbourhood {
     radius: f64,
-    neighbours: Vec<Neighbour>,
+    ids: Vec<u32>,
+    xs: Vec<f64>,
+    ds: Vec<f64>,
+    masses: Vec<i64>,
 }
 
 impl Neighbourhood {
+    fn empty(radius: f64) -> Self {
+        Self {
+            radius,
+            ids: Vec::new(),
+            xs: Vec::new(),
+            ds: Vec::new(),
+            masses: Vec::new(),
+        }
+    }
+
+    /// Empties the set, keeping its storage (no allocation per tick once warm).
+    fn clear(&mut self) {
+        self.ids.clear();
+        self.xs.clear();
+        self.ds.clear();
+        self.masses.clear();
+    }
+
+    fn push(&mut self, n: Neighbour) {
+        self.ids.push(n.id);
+        self.xs.push(n.x);
+        self.ds.push(n.d);
+        self.masses.push(n.mass);
+    }
+
     pub fn radius(&self) -> f64 {
         self.radius
     }
 
-    pub fn iter(&self) -> impl Iterator<Item = &Neighbour> {
-        self.neighbours.iter()
+    /// The neighbours, by value, in canonical order.
+    pub fn iter(&self) -> impl Iterator<Item = Neighbour> + '_ {
+        (0..self.ids.len()).map(|k| self.get(k))
+    }
+
+    fn get(&self, k: usize) -> Neighbour {
+        Neighbour {
+            id: self.ids[k],
+            x: self.xs[k],
+            d: self.ds[k],
+            mass: self.masses[k],
+        }
+    }
+
+    /// d_ij of every neighbour, in canonical order.
+    pub fn offsets(&self) -> &[f64] {
+        &self.ds
+    }
+
+    /// x_j of every neighbour, in canonical order (index-aligned with [`Self::offsets`]).
+    pub fn positions(&self) -> &[f64] {
+        &self.xs
     }
 
     pub fn len(&self) -> usize {
-        self.neighbours.len()
+        self.ids.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.neighbours.is_empty()
+        self.ids.is_empty()
     }
 
-    /// The nearest sensed neighbour behind i (clockwise side, d_ij > 0), if any.
-    pub fn left(&self) -> Option<&Neighbour> {
-        self.neighbours
-            .iter()
-            .filter(|n| n.d > 0.0)
-            .min_by(|a, b| a.d.total_cmp(&b.d))
+    /// The nearest sensed neighbour behind i (clockwise side, d_ij > 0), if any (the first of
+    /// equally near ones).
+    pub fn left(&self) -> Option<Neighbour> {
+        let mut best: Option<usize> = None;
+        for (k, &d) in self.ds.iter().enumerate() {
+            if d > 0.0 && best.is_none_or(|b| d < self.ds[b]) {
+                best = Some(k);
+            }
+        }
+        best.map(|k| self.get(k))
     }
 }
 
@@ -147,12 +203,9 @@ impl Sensor {
         entries: &[SectorEntry],
         reuse: Option<Neighbourhood>,
     ) -> Neighbourhood {
-        let mut n = reuse.unwrap_or(Neighbourhood {
-            radius: self.radius,
-            neighbours: Vec::new(),
-        });
+        let mut n = reuse.unwrap_or_else(|| Neighbourhood::empty(self.radius));
         n.radius = self.radius;
-        n.neighbours.clear();
+        n.clear();
         for e in entries.iter().filter(|e| e.id != self.id) {
             if let Err(why) = self.check(e) {
                 self.rejected += 1;
@@ -161,7 +214,7 @@ impl Sensor {
             }
             let d = dist(x_i, e.x);
             if d.abs() <= self.radius {
-                n.neighbours.push(Neighbour {
+                n.push(Neighbour {
                     id: e.id,
                     x: e.x,
                     d,

@@ -5,8 +5,10 @@
 //!   w Σ_j F(d_ij) = (f̂ ∗ ρ)(x_i) with ρ the KDE;
 //! - C(z) = ∫_{−π}^{z} K, for the kernel correction of the mass coordinate.
 //!
-//! All three live on one fine periodic grid and are read by linear interpolation; one index
-//! computation serves the three lookups.
+//! All three live on one fine periodic grid, fused: cell m holds the value and the slope to
+//! cell m + 1 of F, K and H(z) = C(z) − 1{z > 0} ([`Cell`]), so a neighbour term is one index
+//! computation and one 48-byte load, v(z) = v_m + (v_{m+1} − v_m)·(s − m), s = (z + π)/h.
+//! Outside the kernel's support K = 0 and H = 0 exactly, stored as such (no branch).
 use ringswarm_proto::grid::{Convolver, Grid};
 use ringswarm_proto::kde::VonMises;
 use ringswarm_proto::kernel::Morse;
@@ -20,15 +22,24 @@ use std::sync::{Arc, Mutex, OnceLock};
 /// law latency-bound on table loads: measured 2× slower).
 pub const TABLE_CELLS: usize = 1 << 12;
 
+/// One table cell: value at z_m = −π + m h and slope to z_{m+1} (per cell) of F, K and C.
+/// H = C − 1{z > 0} is applied at the lookup, so a cell straddling nothing needs no branch.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C)]
+pub struct Cell {
+    f: f64,
+    df: f64,
+    k: f64,
+    dk: f64,
+    c: f64,
+    dc: f64,
+}
+
 #[derive(Debug, Clone)]
 pub struct KernelTables {
-    /// F at z_m = −π + m h, m = 0..=M (the last entry repeats the first): 32 KB, read for
-    /// every neighbour.
-    f: Vec<f64>,
-    /// (K, C) at z_m for the cells within the kernel's support of 0 only: read for near
-    /// neighbours; beyond, K = 0 and C is 0 or 1 to f64 precision. Row r is cell `near_lo + r`.
-    near: Vec<[f64; 2]>,
-    near_lo: usize,
+    /// Cells m = 0..M, 48 B each (192 KB); neighbours come in ring order, so the reads of one
+    /// agent walk the table forwards.
+    cells: Vec<Cell>,
     kernel: VonMises,
     support: f64,
     inv_h: f64,
@@ -56,28 +67,48 @@ impl KernelTables {
         let conv = Convolver::new(grid, |z| model.windowed_cell(z, delta, grid.h()));
         let f = conv.apply(&kv);
         let support = kernel.support();
+        // K and C are tabulated within the kernel's support of 0 (cells near_lo..near_hi and
+        // the end of the last); beyond, K = 0 and C is 0 or 1 to f64 precision.
         let reach = ((support * TABLE_CELLS as f64 / TAU).ceil() as usize + 1).min(TABLE_CELLS / 2);
         let near_lo = TABLE_CELLS / 2 - reach;
         let near_hi = (TABLE_CELLS / 2 + reach).min(TABLE_CELLS);
-        let mut near: Vec<[f64; 2]> = (near_lo..near_hi)
-            .map(|m| [kv[m], kernel.cdf(grid.x(m))])
-            .collect();
-        // the row after the last: periodic K, C(π) = 1
-        near.push([
-            kv[near_hi % TABLE_CELLS],
-            if near_hi == TABLE_CELLS {
+        // (K, C) at the grid node m, m = near_lo..=near_hi (periodic K, C(π) = 1)
+        let kc = |m: usize| {
+            let c = if m == TABLE_CELLS {
                 1.0
             } else {
-                kernel.cdf(grid.x(near_hi))
-            },
-        ]);
-        let mut f = f;
-        f.push(f[0]);
+                kernel.cdf(grid.x(m))
+            };
+            (kv[m % TABLE_CELLS], c)
+        };
+        let cells = (0..TABLE_CELLS)
+            .map(|m| {
+                let f1 = f[(m + 1) % TABLE_CELLS];
+                let (f0, df) = (f[m], f1 - f[m]);
+                if (near_lo..near_hi).contains(&m) {
+                    let ((k0, c0), (k1, c1)) = (kc(m), kc(m + 1));
+                    Cell {
+                        f: f0,
+                        df,
+                        k: k0,
+                        dk: k1 - k0,
+                        c: c0,
+                        dc: c1 - c0,
+                    }
+                } else {
+                    Cell {
+                        f: f0,
+                        df,
+                        // beyond the support on the far side, C = 1 and z > 0: H = 1 − 1 = 0
+                        c: if m >= TABLE_CELLS / 2 { 1.0 } else { 0.0 },
+                        ..Cell::default()
+                    }
+                }
+            })
+            .collect();
         Self {
-            f,
-            near,
-            near_lo,
-            support: kernel.support(),
+            cells,
+            support,
             kernel,
             inv_h: TABLE_CELLS as f64 / TAU,
         }
@@ -104,24 +135,18 @@ impl KernelTables {
             .clone()
     }
 
-    /// K(z) and F(z) for z ∈ [−π, π).
+    /// K(z), F(z) and H(z) for z ∈ [−π, π): one cell read.
     #[inline]
     pub fn at(&self, z: f64) -> Lookup {
         let s = (z + PI) * self.inv_h;
         let i = (s as usize).min(TABLE_CELLS - 1);
         let fr = s - i as f64;
-        let f = self.f[i] + (self.f[i + 1] - self.f[i]) * fr;
-        match i.checked_sub(self.near_lo) {
-            Some(r) if r + 1 < self.near.len() => {
-                let (a, b) = (&self.near[r], &self.near[r + 1]);
-                let c = a[1] + (b[1] - a[1]) * fr;
-                Lookup {
-                    k: a[0] + (b[0] - a[0]) * fr,
-                    f,
-                    h: if z > 0.0 { c - 1.0 } else { c },
-                }
-            }
-            _ => Lookup { k: 0.0, f, h: 0.0 },
+        let c = &self.cells[i];
+        let step = if z > 0.0 { 1.0 } else { 0.0 };
+        Lookup {
+            k: c.k + c.dk * fr,
+            f: c.f + c.df * fr,
+            h: (c.c + c.dc * fr) - step,
         }
     }
 
