@@ -89,24 +89,33 @@ impl LocalLaw {
         let g = self.gains;
         let x_c = fields.x_c;
         let reach = self.tables.support();
-        let mut k_sum = self.tables.k0();
-        let mut f_sum = 0.0;
-        let mut corr = 0.0;
-        // One fused cell per neighbour (K, F, H); the cut spill G(s_j) only for the few
-        // neighbours within the kernel's support of the cut, read from x_j. Same terms, same
-        // order as the sum over `Neighbourhood::iter`.
-        for (&d, &xj) in nbhd.offsets().iter().zip(nbhd.positions()) {
+        // The sensed sums: one fused cell per neighbour (K, F, H), streamed over the offsets.
+        let (mut k_sum, mut f_sum, mut h_sum) = (self.tables.k0(), 0.0, 0.0);
+        for &d in nbhd.offsets() {
             let l = self.tables.at(d);
             k_sum += l.k;
             f_sum += l.f;
-            corr += l.h;
-            if wrap(xj - x_c).abs() < reach {
-                corr -= self.tables.cut_spill(ccw(x_c, xj));
+            h_sum += l.h;
+        }
+        // The cut spill G(s_j), only for neighbours within the kernel's support of the cut:
+        // x_j − x_c ≡ (x_i − x_c) − d_ij (mod 2π), so they are picked from the offsets without
+        // touching x_j, and only an agent whose arc reaches the cut looks at all.
+        let a = wrap(x - x_c);
+        let mut corr = h_sum;
+        if a.abs() < nbhd.radius() + reach {
+            let mut spill = 0.0;
+            for (&d, &xj) in nbhd.offsets().iter().zip(nbhd.positions()) {
+                // |a − d| ≤ 2π, so its distance from the cut along the ring is min(t, 2π − t)
+                let t = (a - d).abs();
+                if t < reach || TAU - t < reach {
+                    spill += self.tables.cut_spill(ccw(x_c, xj));
+                }
             }
+            corr -= spill;
         }
         // the agent's own kernel spills across the cut like any neighbour's: its share of
         // the KDE mass between x_c and x_i is ½ − G(s_i), not ½
-        if wrap(x - x_c).abs() < reach {
+        if a.abs() < reach {
             corr -= self.tables.cut_spill(ccw(x_c, x));
         }
         let rho = g.w * k_sum;

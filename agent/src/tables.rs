@@ -39,7 +39,7 @@ pub struct Cell {
 pub struct KernelTables {
     /// Cells m = 0..M, 48 B each (192 KB); neighbours come in ring order, so the reads of one
     /// agent walk the table forwards.
-    cells: Vec<Cell>,
+    cells: Box<[Cell; TABLE_CELLS]>,
     kernel: VonMises,
     support: f64,
     inv_h: f64,
@@ -81,7 +81,7 @@ impl KernelTables {
             };
             (kv[m % TABLE_CELLS], c)
         };
-        let cells = (0..TABLE_CELLS)
+        let cells: Vec<Cell> = (0..TABLE_CELLS)
             .map(|m| {
                 let f1 = f[(m + 1) % TABLE_CELLS];
                 let (f0, df) = (f[m], f1 - f[m]);
@@ -106,6 +106,9 @@ impl KernelTables {
                 }
             })
             .collect();
+        let Ok(cells) = cells.into_boxed_slice().try_into() else {
+            unreachable!("one cell per grid node")
+        };
         Self {
             cells,
             support,
