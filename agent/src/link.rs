@@ -303,9 +303,13 @@ impl IoxAgent {
                 format!("agent id {id} out of range 0..{n_agents}"),
             ));
         }
-        let deadline = Instant::now() + timeout;
+        let t0 = Instant::now();
+        let deadline = t0 + timeout;
         let node = ns.node(&iox::agent_node_name(id))?;
+        let t_node = t0.elapsed();
+        let mut attempts = 0u32;
         let opened = loop {
+            attempts += 1;
             match try_open(&node, ns, id, n_agents) {
                 Ok(o) => break o,
                 Err(Attempt::Fatal(e)) => return Err(e),
@@ -324,8 +328,17 @@ impl IoxAgent {
                 }
             }
         };
+        let t_open = t0.elapsed();
         let sectors = opened.shape.sectors;
         let waitset = attach_once(&opened.tick_listener, &ns.service_name(names::TICK))?;
+        // start-up breakdown (RINGSWARM_LOG=ringswarm_agent::link=debug)
+        tracing::debug!(
+            agent = id,
+            node_us = t_node.as_micros() as u64,
+            services_and_ports_us = (t_open - t_node).as_micros() as u64,
+            attempts,
+            "opened"
+        );
         let states = names::states(iox::state_bucket(id, iox::state_buckets(n_agents)));
         let names = Names {
             tick: ns.service_name(names::TICK),

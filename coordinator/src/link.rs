@@ -158,6 +158,7 @@ impl IoxWorld {
                 ),
             ));
         }
+        let t0 = Instant::now();
         let node = ns.node(COORDINATOR_NODE)?;
         // `create()` for a new run, `open_or_create()` for a resumed one; the spec (name, types,
         // sizes) is the one agents open with (`iox::services`).
@@ -260,6 +261,7 @@ impl IoxWorld {
             state_svcs.push(states);
         }
 
+        let t_states = t0.elapsed();
         // The ready event comes last: an agent that can open it knows every other service
         // exists.
         let ready_ev = make!(svc.ready())?;
@@ -269,6 +271,14 @@ impl IoxWorld {
             .map_err(|e| port(svc.ready().name(ns), "listener")(&e))?;
 
         let waitset = attach_once(&ready_listener, &svc.ready().name(ns))?;
+        // start-up breakdown (RINGSWARM_LOG=ringswarm_coordinator::link=debug)
+        tracing::debug!(
+            agents = n_agents,
+            sectors,
+            until_states_us = t_states.as_micros() as u64,
+            total_us = t0.elapsed().as_micros() as u64,
+            "services created"
+        );
         let names = Names {
             tick: ns.service_name(names::TICK),
             tick_event: format!("{} (event)", ns.service_name(names::TICK)),
