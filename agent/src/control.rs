@@ -98,8 +98,8 @@ impl LocalLaw {
             h_sum += l.h;
         }
         // The cut spill G(s_j), only for neighbours within the kernel's support of the cut:
-        // x_j − x_c ≡ (x_i − x_c) − d_ij (mod 2π), so they are picked from the offsets without
-        // touching x_j, and only an agent whose arc reaches the cut looks at all.
+        // x_j − x_c ≡ (x_i − x_c) − d_ij (mod 2π), so they are picked from the offsets (x_j is
+        // read only for those), and only an agent whose arc reaches the cut looks at all.
         let a = wrap(x - x_c);
         let mut corr = h_sum;
         if a.abs() < nbhd.radius() + reach {
