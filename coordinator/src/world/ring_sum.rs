@@ -1,0 +1,146 @@
+//! The exact O(N log N) sum of one exponential scale of the Morse kernel over the ring.
+//!
+//! For a length scale ℓ and agents at x_i ∈ [−π, π), with d_ij = wrap(x_i − x_j) ∈ [−π, π):
+//!
+//!   S_i(ℓ) = Σ_{j≠i} sign(d_ij) e^{−|d_ij|/ℓ}   (pairs with d_ij ∈ {0, −π} contribute 0),
+//!
+//! so that the world's Σ_j f(d_ij) = S_i(1) − G·S_i(L). Split by side: B_i sums over the agents
+//! *behind* i (d_ij ∈ (0, π)), A_i over those *ahead* (d_ij ∈ (−π, 0)), S_i = B_i − A_i.
+//!
+//! Sort the positions, y_0 ≤ … ≤ y_{n−1} (ties broken by index: a total order, so the same
+//! input gives the same permutation and the same bits), and unroll the ring once:
+//! z_k = y_k, z_{k+n} = y_k + 2π (the wrap). On the unrolled line every arc of length π is a
+//! contiguous window, found by a pointer that only moves one way, and both sides satisfy a
+//! recurrence whose factors are all ≤ 1 (nothing can overflow, whatever ℓ > 0):
+//!
+//!   A_k = e^{−(z_{k+1} − z_k)/ℓ} (c_{k+1} + A_{k+1}) − Σ_{m leaving the window} e^{−(z_m − z_k)/ℓ}
+//!
+//! (descending k; c_{k+1} the number of agents at exactly z_{k+1}, so coincident agents never
+//! see each other), the leaving terms being those with z_m − z_k ≥ π, each subtracted once
+//! (so each is ≤ e^{−π/ℓ}: no catastrophic cancellation); B is the mirror image, ascending.
+//! A gap ≥ π empties the window (the sum restarts at 0). Cost: O(n) exponentials per scale
+//! after the sort; the sort reuses the previous permutation (adaptive on nearly sorted input).
+use std::f64::consts::PI;
+
+const TAU: f64 = 2.0 * PI;
+
+/// Reusable buffers: the sorted permutation (kept between calls: positions change little
+/// between ticks, so re-sorting it is close to linear) and the sorted positions.
+#[derive(Debug, Clone, Default)]
+pub struct RingSum {
+    order: Vec<u32>,
+    y: Vec<f64>,
+    ahead: Vec<f64>,
+    behind: Vec<f64>,
+}
+
+impl RingSum {
+    /// Sorts `xs` (by position, ties by index) into the internal order.
+    pub fn sort(&mut self, xs: &[f64]) {
+        let n = xs.len();
+        if self.order.len() != n {
+            self.order.clear();
+            self.order.extend(0..n as u32);
+        }
+        // a total order: the permutation does not depend on the one it starts from
+        self.order
+            .sort_by(|&a, &b| xs[a as usize].total_cmp(&xs[b as usize]).then(a.cmp(&b)));
+        self.y.clear();
+        self.y.extend(self.order.iter().map(|&i| xs[i as usize]));
+    }
+
+    /// z_m − z_k for m ≥ k, computed from the differences of the sorted positions (the 2π of
+    /// the wrap added last, so close agents keep their exact gap).
+    #[inline]
+    fn gap(&self, k: usize, m: usize) -> f64 {
+        let n = self.y.len();
+        let (yk, wk) = (self.y[k % n], k >= n);
+        let (ym, wm) = (self.y[m % n], m >= n);
+        let d = ym - yk;
+        if wm && !wk {
+            d + TAU
+        } else {
+            d
+        }
+    }
+
+    /// Adds `coef`·S_i(ℓ) to `out[i]` for every agent (in the order of the `xs` given to the
+    /// last [`RingSum::sort`]).
+    pub fn add_scale(&mut self, ell: f64, coef: f64, out: &mut [f64]) {
+        let n = self.y.len();
+        if n < 2 {
+            return;
+        }
+        let inv = 1.0 / ell;
+        let mut ahead = std::mem::take(&mut self.ahead);
+        let mut behind = std::mem::take(&mut self.behind);
+        ahead.clear();
+        ahead.resize(n, 0.0);
+        behind.clear();
+        behind.resize(n, 0.0);
+
+        // ahead: A_k over z_m ∈ (z_k, z_k + π), descending k over the unrolled ring
+        let mut a = 0.0;
+        let mut run = 1.0; // agents at exactly z_{k+1}
+        let mut hi = 2 * n; // first index with z_m ≥ z_k + π
+        for k in (0..2 * n - 1).rev() {
+            let g = self.gap(k, k + 1);
+            if g == 0.0 {
+                run += 1.0;
+            } else if g >= PI {
+                a = 0.0;
+                run = 1.0;
+                hi = k + 1;
+            } else {
+                a = (-g * inv).exp() * (run + a);
+                run = 1.0;
+                while hi > k + 1 {
+                    let d = self.gap(k, hi - 1);
+                    if d < PI {
+                        break;
+                    }
+                    hi -= 1;
+                    a -= (-d * inv).exp();
+                }
+            }
+            if k < n {
+                ahead[k] = a;
+            }
+        }
+
+        // behind: B_k over z_m ∈ (z_k − π, z_k), ascending k over the unrolled ring
+        let mut b = 0.0;
+        let mut run = 1.0; // agents at exactly z_{k−1}
+        let mut lo = 0; // first index with z_m > z_k − π
+        for k in 1..2 * n {
+            let g = self.gap(k - 1, k);
+            if g == 0.0 {
+                run += 1.0;
+            } else if g >= PI {
+                b = 0.0;
+                run = 1.0;
+                lo = k;
+            } else {
+                b = (-g * inv).exp() * (run + b);
+                run = 1.0;
+                while lo < k {
+                    let d = self.gap(lo, k);
+                    if d < PI {
+                        break;
+                    }
+                    b -= (-d * inv).exp();
+                    lo += 1;
+                }
+            }
+            if k >= n {
+                behind[k - n] = b;
+            }
+        }
+
+        for p in 0..n {
+            out[self.order[p] as usize] += coef * (behind[p] - ahead[p]);
+        }
+        self.ahead = ahead;
+        self.behind = behind;
+    }
+}
