@@ -186,6 +186,21 @@ impl Agent {
 
     /// One lock-step tick: `entries` are the snapshots of the wanted sectors for `tick`.
     pub fn step(&mut self, tick: &Tick, entries: &[SectorEntry]) -> Result<AgentState, StepError> {
+        let mut nbhd = self.nbhd.take();
+        let out = self.step_with(tick, entries, &mut nbhd);
+        self.nbhd = nbhd;
+        out
+    }
+
+    /// [`Agent::step`] with the neighbour list built in caller-owned storage `nbhd` (one per
+    /// thread in the in-process engine, so memory grows with the threads, not with N·k): the
+    /// same arithmetic in the same order, so the same bits.
+    pub fn step_with(
+        &mut self,
+        tick: &Tick,
+        entries: &[SectorEntry],
+        nbhd: &mut Option<Neighbourhood>,
+    ) -> Result<AgentState, StepError> {
         let fields = self.fields.as_ref().ok_or(StepError::NoFields(self.id))?;
         if tick.fields_version != fields.version && tick.fields_version != 0 {
             // the tick says which fields it is for; ours are older (or a forgery was refused)
@@ -206,14 +221,15 @@ impl Agent {
                 self.mass = (grid.interp(&fields.pd, self.x) / self.w - 0.5).round() as i64;
             }
         }
-        let nbhd = self.sensor.neighbours(self.x, entries, self.nbhd.take());
+        let sensed = self.sensor.neighbours(self.x, entries, nbhd.take());
+        let nbhd = nbhd.insert(sensed);
         self.mass = match self.mode {
-            MassCoordinate::Relay => mass::relay(self.mass, self.x, fields.x_c, tick.n_live, &nbhd),
+            MassCoordinate::Relay => mass::relay(self.mass, self.x, fields.x_c, tick.n_live, nbhd),
             MassCoordinate::Oracle => own.mass,
         };
         let out = self
             .law
-            .compute(self.x, &nbhd, fields, self.mass, self.integral);
+            .compute(self.x, nbhd, fields, self.mass, self.integral);
         self.integral += self.dt * out.e;
         self.x = plant::step(self.x, v_world, out.u, self.dt);
         self.tick = tick.tick.saturating_add(1);
@@ -221,7 +237,6 @@ impl Agent {
         self.stats.entries_read += entries.len() as u64;
         self.stats.neighbours += nbhd.len() as u64;
         self.last = Some(out);
-        self.nbhd = Some(nbhd);
         self.joining = false;
         Ok(self.state())
     }

@@ -1,6 +1,9 @@
 //! `--engine inprocess`: the coordinator and every agent in one process over the in-memory
-//! [`Bus`], stepped in lock-step order (DESIGN §7). Deterministic; the oracle for the
+//! [`Bus`], in lock-step (DESIGN §7). Deterministic (agents step in parallel on the cores,
+//! each from the same shared snapshot, with the same bits as one thread); the oracle for the
 //! multi-process runtime.
+mod parallel;
+
 use crate::bus::Bus;
 use crate::reference;
 use crate::report::{Percentiles, Progress, RunRecord, Summary};
@@ -12,9 +15,9 @@ use ringswarm_coordinator::monitor::exact_counts;
 use ringswarm_coordinator::Coordinator;
 use ringswarm_proto::ring::evenly_spaced;
 use ringswarm_proto::scenario::{ControllerKind, MassCoordinate, Scenario};
-use ringswarm_proto::transport::{AgentLink, WorldLink};
+use ringswarm_proto::transport::WorldLink;
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// Number of lock-step ticks of a run: round(t_final / dt).
 pub fn steps(s: &Scenario) -> u64 {
@@ -43,6 +46,14 @@ pub fn run_inprocess(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result
 }
 
 fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunRecord> {
+    run_local_on(s, progress, parallel::Stepper::new(s.swarm.agents))
+}
+
+fn run_local_on(
+    s: &Scenario,
+    progress: &mut dyn FnMut(Progress),
+    mut stepper: parallel::Stepper,
+) -> Result<RunRecord> {
     let started = Instant::now();
     let (xs, ranks) = initial_layout(s);
     let mut coord = Coordinator::new(s);
@@ -73,13 +84,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
             bus.publish_fields(&Arc::new(f.clone()))?;
         }
         bus.publish_tick(&tick, out.sectors)?;
-        for a in agents.iter_mut() {
-            let got = bus.wait_tick(None, Duration::ZERO)?;
-            let tk = got.context("in-memory bus lost the tick")?;
-            a.serve_tick(&mut bus, &tk)
-                .with_context(|| format!("agent {} at tick {k}", a.id()))?;
-        }
-        bus.collect_states(k, agents.len(), Instant::now(), &mut states)?;
+        stepper.step(&mut agents, &bus, &tick, &mut states)?;
         for st in states.drain(..) {
             coord.ingest(st).context("agent state")?;
         }
@@ -204,5 +209,49 @@ pub(crate) fn finish(
         rho,
         rho_d,
         error: None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parallel_steps_give_the_bits_of_one_thread() {
+        // K_p = 100 crowds the agents (overtaking, wrapped sector sets, uneven chunks)
+        let s = Scenario::from_sources(
+            None,
+            &[
+                "swarm.agents=700".into(),
+                "control.kp=100".into(),
+                "control.delta=0.1pi".into(),
+                "plant.t_final=0.15".into(),
+            ],
+        )
+        .expect("test scenario");
+        let one =
+            run_local_on(&s, &mut |_| {}, parallel::Stepper::with_threads(1)).expect("one thread");
+        let three = run_local_on(&s, &mut |_| {}, parallel::Stepper::with_threads(3))
+            .expect("three threads");
+        assert_eq!(one.summary.ticks, 150);
+        let bits = |r: &RunRecord| -> Vec<(u32, u64)> {
+            r.summary
+                .final_positions
+                .iter()
+                .map(|&(id, x)| (id, x.to_bits()))
+                .collect()
+        };
+        assert_eq!(bits(&one), bits(&three));
+        assert_eq!(
+            one.summary.neighbours_per_agent_tick,
+            three.summary.neighbours_per_agent_tick
+        );
+        // and the agents did move
+        let start = evenly_spaced(700);
+        assert!(one
+            .summary
+            .final_positions
+            .iter()
+            .any(|&(id, x)| (x - start[id as usize]).abs() > 1e-3));
     }
 }

@@ -15,26 +15,40 @@ use anyhow::{Context, Result};
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::world::World;
 use ringswarm_coordinator::Coordinator;
-use ringswarm_proto::grid::{Convolver, Grid};
-use ringswarm_proto::kde::{KdeTable, VonMises};
+use ringswarm_proto::grid::{ConvWork, Convolver, Grid};
+use ringswarm_proto::kde::{BinnedKde, VonMises};
 use ringswarm_proto::kernel::Morse;
 use ringswarm_proto::msg::AgentState;
 use ringswarm_proto::ring::{wrap, TAU};
 use ringswarm_proto::scenario::Scenario;
 use std::time::Instant;
 
-/// The grid law's state: the Eulerian integral ∫e.
+/// The grid law's state: the Eulerian integral ∫e, and the buffers every tick reuses.
 #[derive(Debug)]
 pub struct PaperGrid {
     grid: Grid,
-    kde: KdeTable,
+    /// ρ by linear binning + FFT (O(N + M log M) per tick).
+    kde: BinnedKde,
     window: Convolver,
+    work: ConvWork,
+    buf: Buffers,
     w: f64,
     kp: f64,
     ki: f64,
     rho_min: f64,
     integral: Vec<f64>,
     gauge: Gauge,
+}
+
+/// Per-tick grid fields, kept so a tick allocates nothing.
+#[derive(Debug, Default)]
+struct Buffers {
+    rho: Vec<f64>,
+    e: Vec<f64>,
+    ve: Vec<f64>,
+    flux: Vec<f64>,
+    q: Vec<f64>,
+    u: Vec<f64>,
 }
 
 /// The integration constant of (ρU)_x = −q.
@@ -56,8 +70,10 @@ impl PaperGrid {
         let w = s.w();
         Self {
             grid,
-            kde: KdeTable::new(VonMises::new(s.kappa())),
+            kde: BinnedKde::new(&VonMises::new(s.kappa()), grid.len()),
             window: Convolver::new(grid, |z| f.windowed_cell(z, delta, grid.h())),
+            work: ConvWork::default(),
+            buf: Buffers::default(),
             w,
             kp: s.control.kp,
             ki: s.control.ki,
@@ -84,34 +100,75 @@ impl PaperGrid {
         dt: f64,
         x_c: Option<f64>,
     ) -> Vec<f64> {
+        let mut u = Vec::with_capacity(xs.len());
+        self.controls_into(xs, rho_d, vd, jd, dt, x_c, &mut u);
+        u
+    }
+
+    /// [`PaperGrid::controls`] into `out`, every grid buffer reused.
+    #[allow(clippy::too_many_arguments)]
+    pub fn controls_into(
+        &mut self,
+        xs: &[f64],
+        rho_d: &[f64],
+        vd: &[f64],
+        jd: &[f64],
+        dt: f64,
+        x_c: Option<f64>,
+        out: &mut Vec<f64>,
+    ) {
         let g = self.grid;
-        let rho = self.kde.kde_grid(self.w, xs, g.len());
-        let e: Vec<f64> = rho_d.iter().zip(&rho).map(|(d, r)| d - r).collect();
-        let ve = self.window.apply(&e);
-        let flux: Vec<f64> = (0..g.len()).map(|m| rho[m] * (vd[m] - ve[m])).collect();
-        let d_flux = g.derivative(&flux);
-        let d_jd = g.derivative(jd);
-        let q: Vec<f64> = (0..g.len())
-            .map(|m| self.kp * e[m] + self.ki * self.integral[m] - d_jd[m] + d_flux[m])
-            .collect();
-        for (i, ei) in self.integral.iter_mut().zip(&e) {
+        let m = g.len();
+        let b = &mut self.buf;
+        self.kde.kde_grid_into(self.w, xs, &mut b.rho);
+        let rho = &b.rho;
+        b.e.clear();
+        b.e.extend(rho_d.iter().zip(rho).map(|(d, r)| d - r));
+        self.window.apply_into(&b.e, &mut b.ve, &mut self.work);
+        let (e, ve) = (&b.e, &b.ve);
+        b.flux.clear();
+        b.flux.extend((0..m).map(|i| rho[i] * (vd[i] - ve[i])));
+        // centred derivatives, (v_{m+1} − v_{m−1})/(2h), of the flux and of J^d
+        let inv2h = 1.0 / (2.0 * g.h());
+        let centred = |v: &[f64], i: usize| (v[(i + 1) % m] - v[(i + m - 1) % m]) * inv2h;
+        b.q.clear();
+        for i in 0..m {
+            b.q.push(
+                self.kp * e[i] + self.ki * self.integral[i] - centred(jd, i) + centred(&b.flux, i),
+            );
+        }
+        for (i, ei) in self.integral.iter_mut().zip(e) {
             *i += dt * ei;
         }
-        let big_q = g.cumulative(&q);
-        let rc: Vec<f64> = rho.iter().map(|r| r.max(self.rho_min)).collect();
-        let num: f64 = big_q.iter().zip(&rc).map(|(a, r)| a / r).sum();
-        let den: f64 = rc.iter().map(|r| 1.0 / r).sum();
+        let q = &b.q;
+        // Q = cumulative trapezoid of q from −π, into `u` until U replaces it
+        let big_q = &mut b.u;
+        big_q.clear();
+        let h = g.h();
+        let mut acc = 0.0;
+        for i in 0..m {
+            big_q.push(acc);
+            let j = if i + 1 == m { 0 } else { i + 1 };
+            acc += 0.5 * (q[i] + q[j]) * h;
+        }
+        let rc = |r: f64| r.max(self.rho_min);
+        let num: f64 = big_q.iter().zip(rho).map(|(a, &r)| a / rc(r)).sum();
+        let den: f64 = rho.iter().map(|&r| 1.0 / rc(r)).sum();
         let c = match (self.gauge, x_c) {
             (Gauge::ZeroMeanVelocity, _) | (_, None) => -num / den,
             (Gauge::Cut, Some(x_c)) => {
                 // ρU(x_c) = ρ(x_c)(−V^d + V^e)(x_c) + J^d(x_c): the local law's gauge
                 let at = |v: &[f64]| g.interp(v, x_c);
-                let vdx: Vec<f64> = (0..g.len()).map(|m| ve[m] - vd[m]).collect();
-                -g.integral_from_minus_pi(&big_q, &q, x_c) - at(&rho) * at(&vdx) - at(jd)
+                let vdx: Vec<f64> = (0..m).map(|i| ve[i] - vd[i]).collect();
+                -g.integral_from_minus_pi(big_q, q, x_c) - at(rho) * at(&vdx) - at(jd)
             }
         };
-        let u: Vec<f64> = big_q.iter().zip(&rc).map(|(a, r)| -(a + c) / r).collect();
-        xs.iter().map(|&x| g.interp(&u, x)).collect()
+        for (a, &r) in big_q.iter_mut().zip(rho) {
+            *a = -(*a + c) / rc(r);
+        }
+        let u = &b.u;
+        out.clear();
+        out.extend(xs.iter().map(|&x| g.interp(u, x)));
     }
 }
 
@@ -140,6 +197,7 @@ pub fn run_paper_grid_with(
     let mut series = Vec::new();
     let mut tick_ms = ringswarm_proto::stats::DurationHist::with_digits(3);
     let mut v = Vec::new();
+    let mut u = Vec::new();
     let mut state = mission.compute(0.0, 0, n_live);
     // no mass coordinate in the grid law: ingest exact counts so the monitor reports 0 error
     let cuts = Mission::new(s);
@@ -170,7 +228,7 @@ pub fn run_paper_grid_with(
             state = mission.compute(t, k, n_live);
         }
         let f = &state.fields;
-        let u = law.controls(&xs, &state.rho_d, &f.vd, &f.jd, dt, Some(f.x_c));
+        law.controls_into(&xs, &state.rho_d, &f.vd, &f.jd, dt, Some(f.x_c), &mut u);
         world.velocities(&xs, t, &mut v);
         for ((x, vi), ui) in xs.iter_mut().zip(&v).zip(&u) {
             *x = wrap(*x + dt * (vi + ui));

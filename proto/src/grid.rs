@@ -147,6 +147,29 @@ impl Convolver {
         self.grid
     }
 
+    /// g ∗ v on the grid into `out`, with the FFT buffers of `work` reused (no allocation
+    /// once `work` has grown to the grid): the same arithmetic as [`Convolver::apply`].
+    pub fn apply_into(&self, v: &[f64], out: &mut Vec<f64>, work: &mut ConvWork) {
+        let m = self.grid.len();
+        work.buf.clear();
+        work.buf.extend(v.iter().map(|&r| Complex::new(r, 0.0)));
+        let need = self
+            .fwd
+            .get_inplace_scratch_len()
+            .max(self.inv.get_inplace_scratch_len());
+        work.scratch.resize(need, Complex::new(0.0, 0.0));
+        self.fwd
+            .process_with_scratch(&mut work.buf, &mut work.scratch);
+        for (b, k) in work.buf.iter_mut().zip(&self.kernel_hat) {
+            *b *= *k;
+        }
+        self.inv
+            .process_with_scratch(&mut work.buf, &mut work.scratch);
+        let scale = self.grid.h() / m as f64;
+        out.clear();
+        out.extend(work.buf.iter().map(|c| c.re * scale));
+    }
+
     /// g ∗ v on the grid.
     pub fn apply(&self, v: &[f64]) -> Vec<f64> {
         let m = self.grid.len();
@@ -159,6 +182,13 @@ impl Convolver {
         let scale = self.grid.h() / m as f64;
         buf.iter().map(|c| c.re * scale).collect()
     }
+}
+
+/// The FFT buffers of a [`Convolver`], kept by the caller across calls.
+#[derive(Debug, Clone, Default)]
+pub struct ConvWork {
+    buf: Vec<Complex<f64>>,
+    scratch: Vec<Complex<f64>>,
 }
 
 /// Direct O(M²) circular convolution, the reference for [`Convolver`].
@@ -193,6 +223,20 @@ mod tests {
             for (a, b) in fast.iter().zip(&slow) {
                 assert!((a - b).abs() < 1e-10, "Δ={delta}: {a} vs {b}");
             }
+        }
+    }
+
+    #[test]
+    fn apply_into_equals_apply_and_reuses_its_buffers() {
+        let grid = Grid::new(2048);
+        let f = Morse::new(0.5, 0.5);
+        let conv = Convolver::new(grid, |z| f.windowed(z, 0.3));
+        let mut work = ConvWork::default();
+        let mut out = Vec::new();
+        for mu in [0.3, -2.0] {
+            let rho = grid.sample(|x| 100.0 * VonMises::density(x, mu, 4.0));
+            conv.apply_into(&rho, &mut out, &mut work);
+            assert_eq!(out, conv.apply(&rho));
         }
     }
 

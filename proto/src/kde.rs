@@ -3,7 +3,8 @@
 //! K(z) = e^{κ cos z} / (2π I₀(κ)), κ = 1/σ². With σ = 0.1, κ = 100 and e^{κ} ≈ 2.7e43:
 //! we never form it, and write K(z) = e^{κ(cos z − 1)} / (2π I₀ₑ(κ)) with the exponentially
 //! scaled Bessel function I₀ₑ(κ) = e^{−κ} I₀(κ).
-use crate::ring::TAU;
+use crate::grid::{ConvWork, Convolver, Grid};
+use crate::ring::{wrap, TAU};
 
 /// Exponentially scaled modified Bessel function of the first kind, I₀ₑ(x) = e^{−|x|} I₀(x).
 ///
@@ -235,6 +236,57 @@ impl KdeTable {
     }
 }
 
+/// ρ on an M-point grid by linear binning and one FFT convolution, O(N + M log M) per call
+/// instead of O(N·support/h):
+///
+///   c_n = Σ_j [(1 − φ_j) 1{n = ⌊s_j⌋} + φ_j 1{n = ⌊s_j⌋ + 1}],  s_j = (x_j + π)/h, φ_j = s_j − ⌊s_j⌋,
+///   ρ_m = w Σ_n K(x_m − x_n) c_n,
+///
+/// i.e. each K(x_m − x_j) replaced by its linear interpolation between the two neighbouring
+/// grid offsets: relative error ≤ h²·max|K''|/(8 K(0)) ≈ (h/σ)²/8 (1.2e-4 at M = 2048,
+/// σ = 0.1). Plans, the kernel's transform and every buffer are kept across calls.
+#[derive(Debug)]
+pub struct BinnedKde {
+    grid: Grid,
+    conv: Convolver,
+    counts: Vec<f64>,
+    work: ConvWork,
+}
+
+impl BinnedKde {
+    pub fn new(kernel: &VonMises, m: usize) -> Self {
+        let grid = Grid::new(m);
+        Self {
+            grid,
+            conv: Convolver::new(grid, |z| kernel.k(z)),
+            counts: vec![0.0; m],
+            work: ConvWork::default(),
+        }
+    }
+
+    /// ρ(x_m) = w Σ_j K(x_m − x_j) (binned) into `out`, for positions on [−π, π).
+    pub fn kde_grid_into(&mut self, w: f64, positions: &[f64], out: &mut Vec<f64>) {
+        let m = self.grid.len();
+        let inv_h = 1.0 / self.grid.h();
+        self.counts.clear();
+        self.counts.resize(m, 0.0);
+        for &x in positions {
+            let s = (wrap(x) + std::f64::consts::PI) * inv_h;
+            let i = (s.floor() as usize).min(m - 1);
+            let fr = s - i as f64;
+            let j = if i + 1 == m { 0 } else { i + 1 };
+            self.counts[i] += 1.0 - fr;
+            self.counts[j] += fr;
+        }
+        // the convolver computes h Σ_n g(x_m − x_n) v_n: v = c·w/h gives w Σ_n K c_n
+        let scale = w * inv_h;
+        for c in &mut self.counts {
+            *c *= scale;
+        }
+        self.conv.apply_into(&self.counts, out, &mut self.work);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -284,6 +336,43 @@ mod tests {
         let b = t.kde_grid(1.0, &xs, 2048);
         for (x, y) in a.iter().zip(&b) {
             assert!((x - y).abs() < 1e-7 * k.peak());
+        }
+    }
+
+    #[test]
+    fn binned_kde_is_within_the_interpolation_bound_of_the_exact_one() {
+        let k = VonMises::with_sigma(0.1);
+        let xs = [
+            0.1,
+            0.2,
+            3.1,
+            -3.1,
+            -1.0,
+            3.13,
+            -std::f64::consts::PI,
+            0.100_01,
+        ];
+        for m in [512usize, 2048] {
+            let mut binned = BinnedKde::new(&k, m);
+            let mut out = Vec::new();
+            binned.kde_grid_into(2.0, &xs, &mut out);
+            let exact = k.kde_grid(2.0, &xs, m);
+            let h = TAU / m as f64;
+            // w·(h/σ)²/8 of the peak per agent (linear interpolation of K, |K''| ≤ K(0)/σ²),
+            // twice over for the FFT's rounding
+            let bound = 2.0 * 2.0 * xs.len() as f64 * k.peak() * (h / 0.1).powi(2) / 8.0;
+            for (a, b) in out.iter().zip(&exact) {
+                assert!(
+                    (a - b).abs() <= bound,
+                    "M = {m}: {a} vs {b} (bound {bound:e})"
+                );
+            }
+            // mass is kept exactly: ∫ρ = w·N
+            let mass: f64 = out.iter().sum::<f64>() * h;
+            assert!(
+                (mass - 2.0 * xs.len() as f64).abs() < 1e-9,
+                "M = {m}: {mass}"
+            );
         }
     }
 
