@@ -6,9 +6,10 @@
 //! - `field/vd`, `field/fhat_rhod`: the two FFT convolutions alone (f̃ ∗ ρ^d, f̂ ∗ ρ^d);
 //! - `field/pd`: the cumulative integral from the cut; `field/jd`: sampling the target's flux;
 //! - `monitor/kl`: D_KL(ρ̂ ‖ ρ̂^d) on the grid;
-//! - `world/velocities`: w Σ_{j≠i} f(d_ij) for every agent, N = 100, 1000 and 10⁴, throughput
-//!   in pairs (N(N−1)/2, each pair evaluated once), with ids in ring order (`sorted`, the
-//!   paper's start) and in an order unrelated to it (`shuffled`: as after agents overtook);
+//! - `world/velocities`: w Σ_{j≠i} f(d_ij) for every agent, N = 100, 1000 and 10⁴ (the exact
+//!   O(N log N) sum: sort, then one-sided recurrences), throughput in agents, with ids in ring
+//!   order (`sorted`, the paper's start) and in an order unrelated to it (`shuffled`: as after
+//!   agents overtook, the sort then has real work to do);
 //! - `coordinator/prepare_tick`: a whole tick of the coordinator (velocities, exact mass
 //!   counts, sector snapshots), N = 1000 and 10⁴.
 //!
@@ -151,11 +152,10 @@ fn bench_fields(c: &mut Criterion<ThreadCpuTime>) {
         let world = World::new(&scenario(&[format!("swarm.agents={n}")]));
         let sorted = evenly_spaced(n);
         // the same positions with ids in no relation to the order on the ring (a fixed
-        // pseudo-random permutation): the pair loop's sign and wrap branches stop being
-        // predictable, as in an engine run once agents overtook each other
+        // pseudo-random permutation), as in an engine run once agents overtook each other
         let shuffled = shuffle(&sorted);
         let mut v = Vec::new();
-        g.throughput(Throughput::Elements((n * (n - 1) / 2) as u64));
+        g.throughput(Throughput::Elements(n as u64));
         for (order, xs) in [("sorted", &sorted), ("shuffled", &shuffled)] {
             g.bench_function(BenchmarkId::new(order, format!("N={n}")), |b| {
                 b.iter(|| world.velocities(black_box(xs), 0.0, &mut v))
