@@ -84,10 +84,11 @@ pub struct EngineRow {
     pub tick_ms_p99: f64,
     /// Peak resident set of the child that ran the case (`VmHWM`), MiB.
     pub peak_rss_mb: f64,
-    /// Threads of that process at the end of the run (the engine is sequential: 1).
+    /// Threads of that process at the end of the run (the engine's scoped workers are gone
+    /// by then: 1).
     pub threads: usize,
-    /// Sector entries each agent read per tick, averaged (what every agent copies; for the
-    /// paper-grid controller, N: it reads every position).
+    /// Sector entries each agent read per tick, averaged (borrowed from the shared snapshot;
+    /// for the paper-grid controller, N: it reads every position).
     pub sensed_per_agent_tick: f64,
     /// Neighbours within r_s per agent and tick, averaged (paper-grid: N).
     pub neighbours_per_agent_tick: f64,
@@ -126,7 +127,7 @@ fn parse_delta(text: &str) -> Result<f64, String> {
 }
 
 /// Default ticks for N agents: round(2·10⁷ / N^1.5) within 10..=2000. A local-law tick costs
-/// ~N² (every agent reads its sectors' entries, about N·r_s/π of them), so this keeps the
+/// ~N² (every agent scans its sectors' entries, about N·r_s/π of them), so this keeps the
 /// N = 1000 and N = 10⁴ cases at tens of seconds each on a 2-core machine, and the N = 100
 /// case long enough (2000 ticks) for stable percentiles.
 pub fn default_ticks(n: usize) -> u64 {
