@@ -132,11 +132,14 @@ impl PaperGrid {
         let inv2h = 1.0 / (2.0 * g.h());
         let centred = |v: &[f64], i: usize| (v[(i + 1) % m] - v[(i + m - 1) % m]) * inv2h;
         b.q.clear();
-        for i in 0..m {
-            b.q.push(
-                self.kp * e[i] + self.ki * self.integral[i] - centred(jd, i) + centred(&b.flux, i),
-            );
-        }
+        b.q.extend(
+            e.iter()
+                .zip(&self.integral)
+                .enumerate()
+                .map(|(i, (ei, ii))| {
+                    self.kp * ei + self.ki * ii - centred(jd, i) + centred(&b.flux, i)
+                }),
+        );
         for (i, ei) in self.integral.iter_mut().zip(e) {
             *i += dt * ei;
         }
