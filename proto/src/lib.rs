@@ -10,6 +10,7 @@ pub mod iox;
 pub mod kde;
 pub mod kernel;
 pub mod msg;
+pub mod network;
 pub mod ring;
 pub mod scenario;
 pub mod sectors;
