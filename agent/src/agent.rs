@@ -4,6 +4,7 @@
 //! within r_s, update the mass coordinate, compute u_i, integrate x(k+1), publish.
 use crate::control::{ControlOutput, LocalLaw};
 use crate::mass;
+use crate::perception::Perception;
 use crate::plant;
 use crate::sensing::{Neighbourhood, Sensor};
 use ringswarm_proto::msg::{flags, AgentState, FieldError, MissionFields, SectorEntry, Tick};
@@ -47,6 +48,7 @@ pub struct Agent {
     tick: u64,
     dt: f64,
     sensor: Sensor,
+    perception: Perception,
     mode: MassCoordinate,
     law: LocalLaw,
     sectors: Sectors,
@@ -76,6 +78,7 @@ impl Agent {
             tick: 0,
             dt: scenario.plant.dt,
             sensor: Sensor::new(id, radius, scenario.swarm.agents),
+            perception: Perception::new(scenario, id),
             mode: scenario.control.mass_coordinate,
             law: LocalLaw::new(scenario),
             sectors: Sectors::for_radius(radius),
@@ -191,6 +194,8 @@ impl Agent {
             // the tick says which fields it is for; ours are older (or a forgery was refused)
             self.stats.fields_behind += 1;
         }
+        let read = entries.len() as u64;
+        let entries = self.perception.perceive(tick.tick, entries);
         let own = self.sensor.own(entries).ok_or(StepError::NotInSnapshot {
             id: self.id,
             tick: tick.tick,
@@ -218,7 +223,7 @@ impl Agent {
         self.x = plant::step(self.x, v_world, out.u, self.dt);
         self.tick = tick.tick.saturating_add(1);
         self.stats.ticks += 1;
-        self.stats.entries_read += entries.len() as u64;
+        self.stats.entries_read += read;
         self.stats.neighbours += nbhd.len() as u64;
         self.last = Some(out);
         self.nbhd = Some(nbhd);

@@ -8,6 +8,7 @@ pub mod agent;
 pub mod control;
 pub mod link;
 pub mod mass;
+pub mod perception;
 pub mod plant;
 pub mod process;
 pub mod report;

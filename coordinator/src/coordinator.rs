@@ -3,11 +3,17 @@
 //!
 //! Everything here is rebuilt from the agents' latest samples: a restarted coordinator that
 //! receives the same samples produces the same output.
+mod history;
+mod late_fields;
+
 use crate::mission::{Mission, MissionState};
 use crate::monitor;
 use crate::world::World;
 use ringswarm_proto::kde::VonMises;
+use history::History;
+use late_fields::LateFields;
 use ringswarm_proto::msg::{flags, AgentState, MissionFields, SectorEntry, Tick};
+use ringswarm_proto::network::OWNER_COPY;
 use ringswarm_proto::scenario::{MassCoordinate, Scenario};
 use ringswarm_proto::sectors::Sectors;
 
@@ -79,6 +85,10 @@ pub struct Coordinator {
     exact_tick: u64,
     /// max of [`Coordinator::record_mass_error`] since the last [`Coordinator::observe`].
     mass_err_window: i64,
+    /// `network.delay` > 0: the past states the snapshots show.
+    history: Option<History>,
+    /// `network.fields_delay` > 0: the fields still in flight.
+    late: Option<LateFields>,
 }
 
 impl Coordinator {
@@ -102,6 +112,10 @@ impl Coordinator {
             exact: vec![-1; n],
             exact_tick: 0,
             mass_err_window: 0,
+            history: (scenario.network.delay > 0)
+                .then(|| History::new(n, scenario.network.delay)),
+            late: (scenario.network.fields_delay > 0)
+                .then(|| LateFields::new(scenario.network.fields_delay)),
         }
     }
 
@@ -214,6 +228,13 @@ impl Coordinator {
 
     /// Builds tick `tick`: fields (if changed), world velocities and sector snapshots from the
     /// latest samples of live agents.
+    ///
+    /// With `network.delay` = D > 0 an entry shows x_j(k − D) and n_j(k − D) (what observers
+    /// perceive) beside the current v_world (nature's, for the plant of j), in the sector of
+    /// x_j(k − D); when the agent's current position lies in another sector, a copy flagged
+    /// [`OWNER_COPY`] goes there too, so that j finds its own v_world in the sectors its
+    /// sensing arc touches. Each agent appears at most once per sector (capacity N holds).
+    /// With `network.fields_delay` = F > 0 the published fields are those of F ticks ago.
     pub fn prepare_tick(&mut self, tick: u64) -> TickOutput<'_> {
         let t = tick as f64 * self.scenario.plant.dt;
         self.ids.clear();
@@ -232,9 +253,14 @@ impl Coordinator {
         if self.mission.needs_update(n_live, tick) {
             self.state = Some(self.mission.compute(t, tick, n_live));
         }
-        let (fields_version, x_c) = match &self.state {
-            Some(st) => (st.fields.version, st.fields.x_c),
-            None => (0, -std::f64::consts::PI),
+        let x_c = match &self.state {
+            Some(st) => st.fields.x_c,
+            None => -std::f64::consts::PI,
+        };
+        let fields_version = match (&self.state, &mut self.late) {
+            (Some(st), Some(late)) => late.at(tick, &st.fields).version,
+            (Some(st), None) => st.fields.version,
+            (None, _) => 0,
         };
         let exact = monitor::exact_counts(&self.xs, x_c);
         self.exact.iter_mut().for_each(|e| *e = -1);
@@ -242,27 +268,56 @@ impl Coordinator {
             self.exact[id as usize] = e;
         }
         self.exact_tick = tick;
-        if self.scenario.control.mass_coordinate == MassCoordinate::Oracle {
+        let oracle = self.scenario.control.mass_coordinate == MassCoordinate::Oracle;
+        if oracle {
             masses = exact;
         }
         self.world.velocities(&self.xs, t, &mut self.vs);
         for s in &mut self.snapshots {
             s.clear();
         }
+        if let Some(h) = &mut self.history {
+            for (id, l) in self.live.iter().enumerate() {
+                if !l {
+                    h.forget(id);
+                }
+            }
+        }
         for k in 0..self.ids.len() {
             let x = self.xs[k];
-            self.snapshots[self.sectors.of(x)].push(SectorEntry {
+            let mut entry = SectorEntry {
                 id: self.ids[k],
                 flags: flags[k],
                 x,
                 mass: masses[k],
                 v_world: self.vs[k],
-            });
+            };
+            if let Some(h) = &mut self.history {
+                let (x_seen, n_seen) = h.record(entry.id as usize, tick, x, masses[k]);
+                // a (re)joining agent reads where its body is from its entry: show it now
+                if entry.flags & flags::JOINING == 0 {
+                    entry.x = x_seen;
+                }
+                // the oracle's count is the coordinator's own, of now
+                if !oracle && entry.flags & flags::JOINING == 0 {
+                    entry.mass = n_seen;
+                }
+            }
+            let (here, seen) = (self.sectors.of(x), self.sectors.of(entry.x));
+            self.snapshots[seen].push(entry);
+            if here != seen {
+                self.snapshots[here].push(SectorEntry {
+                    flags: entry.flags | OWNER_COPY,
+                    ..entry
+                });
+            }
         }
-        let fields = match &self.state {
-            Some(st) if st.fields.version != self.published_version => Some(&st.fields),
-            _ => None,
-        };
+        let fields = match (&self.state, &self.late) {
+            (Some(_), Some(late)) => late.visible(),
+            (Some(st), None) => Some(&st.fields),
+            (None, _) => None,
+        }
+        .filter(|f| f.version != self.published_version);
         self.published_version = fields_version;
         TickOutput {
             tick: Tick {
@@ -397,5 +452,39 @@ mod tests {
         c.ingest(bad).expect("ingest");
         assert_eq!(c.record_mass_error(), i64::MAX);
         assert_eq!(c.observe(1).mass_err, i64::MAX);
+    }
+
+    #[test]
+    fn with_a_delay_observers_see_the_past_and_the_owner_finds_its_entry_where_it_is() {
+        let s = Scenario::from_sources(
+            None,
+            &["swarm.agents=2".to_string(), "network.delay=2".to_string()],
+        )
+        .expect("scenario");
+        let mut c = Coordinator::new(&s);
+        // agent 1 jumps across the ring at tick 1: its sector changes at once
+        let path = [-3.0, 3.0, 3.0, 3.0];
+        let mut seen = Vec::new();
+        for (k, &x) in path.iter().enumerate() {
+            c.ingest(state(0, k as u64, 0.0)).expect("ingest");
+            c.ingest(state(1, k as u64, x)).expect("ingest");
+            let sectors = c.sectors();
+            let out = c.prepare_tick(k as u64);
+            let mine: Vec<(usize, SectorEntry)> = out
+                .sectors
+                .iter()
+                .enumerate()
+                .flat_map(|(i, es)| es.iter().filter(|e| e.id == 1).map(move |e| (i, *e)))
+                .collect();
+            // exactly one entry for the observers, in the sector of the perceived position
+            let plain: Vec<_> = mine.iter().filter(|m| m.1.flags & OWNER_COPY == 0).collect();
+            assert_eq!(plain.len(), 1);
+            assert_eq!(plain[0].0, sectors.of(plain[0].1.x));
+            // and the owner's v_world in the sector it is in now
+            assert!(mine.iter().any(|m| m.0 == sectors.of(x)));
+            assert!(mine.iter().all(|m| m.1.v_world == plain[0].1.v_world));
+            seen.push(plain[0].1.x);
+        }
+        assert_eq!(seen, [-3.0, -3.0, -3.0, 3.0]);
     }
 }

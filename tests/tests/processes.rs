@@ -84,6 +84,40 @@ fn processes_equal_inprocess_to_1e_9() {
     }
 }
 
+/// With sensing delay, jitter, loss and a fields delay on, the processes still equal the
+/// in-process engine to 1e-9 rad (every draw is keyed by seed, observer, observed, tick), and
+/// the network visibly changed the run.
+#[test]
+fn processes_equal_inprocess_with_delay_jitter_and_loss() {
+    let net = [
+        "swarm.agents=20",
+        "plant.t_final=0.5",
+        "runtime.deadline_ms=4000",
+        "runtime.seed=11",
+        "network.delay=5",
+        "network.jitter=3",
+        "network.loss=0.2",
+        "network.fields_delay=2",
+    ];
+    let s = scenario(&net);
+    let a = processes(&s, "equiv-network");
+    let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
+    let ideal = run_inprocess(&scenario(&net[..4]), &mut |_| {}).expect("inprocess, ideal");
+    assert!(a.summary.complete);
+    assert_eq!(a.summary.ticks, b.summary.ticks);
+    assert_eq!(a.summary.final_positions.len(), 20);
+    let gap = |p: &RunRecord, q: &RunRecord| {
+        p.summary
+            .final_positions
+            .iter()
+            .zip(&q.summary.final_positions)
+            .map(|(x, y)| (x.1 - y.1).abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(gap(&a, &b) <= 1e-9, "processes vs inprocess: {}", gap(&a, &b));
+    assert!(gap(&b, &ideal) > 1e-6, "the network changed nothing");
+}
+
 #[test]
 fn sector_sensing_reads_neighbours_not_n() {
     let narrow = processes(
