@@ -2,6 +2,7 @@
 //! [`Bus`], stepped in lock-step order (DESIGN §7). Deterministic; the oracle for the
 //! multi-process runtime.
 use crate::bus::Bus;
+use crate::plot::spacetime::Frame;
 use crate::reference;
 use crate::report::{Percentiles, Progress, RunRecord, Summary};
 use anyhow::{Context, Result};
@@ -62,9 +63,15 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
     let mut tick_ms = ringswarm_proto::stats::DurationHist::with_digits(3);
     let mut states = Vec::with_capacity(agents.len());
     let mut mass_err_max = 0i64;
+    let mut frames = Vec::new();
+    let frame = |c: &Coordinator, k: u64| Frame {
+        t: k as f64 * s.plant.dt,
+        xs: c.positions(),
+    };
     for k in 0..steps {
         if k % every == 0 {
             record(&mut coord, k, s, &mut series, progress);
+            frames.push(frame(&coord, k));
         }
         let t0 = Instant::now();
         let out = coord.prepare_tick(k);
@@ -87,6 +94,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
         tick_ms.record(t0.elapsed());
     }
     record(&mut coord, steps, s, &mut series, progress);
+    frames.push(frame(&coord, steps));
     let (entries, neighbours, ticks) = agents.iter().fold((0u64, 0u64, 0u64), |acc, a| {
         let st = a.stats();
         (
@@ -123,6 +131,7 @@ fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunReco
     rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);
     rec.summary.entries_rejected = agents.iter().map(|a| a.stats().entries_rejected).sum();
     rec.summary.fields_behind = agents.iter().map(|a| a.stats().fields_behind).sum();
+    rec.frames = frames;
     Ok(rec)
 }
 
@@ -203,6 +212,7 @@ pub(crate) fn finish(
         timeseries: series,
         rho,
         rho_d,
+        frames: Vec::new(),
         error: None,
     }
 }

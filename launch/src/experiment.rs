@@ -1,5 +1,8 @@
 //! `ringswarm experiment NAME`: the paper's experiments (DESIGN §9), each case run in-process
-//! with the local law and, beside it, the paper-grid reference.
+//! with the local law and, beside it, the paper-grid reference; and the network experiments
+//! (`delay`, `loss`: [`network`]), local law only.
+pub mod network;
+
 use crate::engine::run_inprocess;
 use crate::plot::{line_plot, points_plot, Series, YScale};
 use crate::report::RunRecord;
@@ -16,6 +19,10 @@ pub enum ExperimentName {
     Kernel,
     Integral,
     All,
+    /// Sensing delay sweep (not in `all`).
+    Delay,
+    /// Entry-loss sweep (not in `all`).
+    Loss,
 }
 
 impl std::fmt::Display for ExperimentName {
@@ -26,6 +33,8 @@ impl std::fmt::Display for ExperimentName {
             Self::Kernel => "kernel",
             Self::Integral => "integral",
             Self::All => "all",
+            Self::Delay => "delay",
+            Self::Loss => "loss",
         })
     }
 }
@@ -58,6 +67,9 @@ pub struct CaseResult {
     pub wall_s: f64,
     /// [t, KL] every 0.1.
     pub kl: Vec<[f64; 2]>,
+    /// `delay` and `loss` cases: delay, K_p·τ, oscillation, settled.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub network: Option<network::NetworkCase>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -201,6 +213,8 @@ pub fn cases(name: ExperimentName, scale: Scale, sets: &[String]) -> Result<Vec<
                     push_both(&mut out, "integral", &format!("G=L=0.9 ki={ki}"), &s);
                 }
             }
+            ExperimentName::Delay => out.extend(network::delay_cases(&b)),
+            ExperimentName::Loss => out.extend(network::loss_cases(&b)),
             ExperimentName::All => {}
         }
     }
@@ -239,6 +253,7 @@ fn case_result(c: &Case, rec: &RunRecord) -> CaseResult {
         mass_coord_error_max: rec.summary.mass_coord_error_max,
         wall_s: rec.summary.wall_s,
         kl: rec.summary.kl.clone(),
+        network: matches!(c.experiment, "delay" | "loss").then(|| network::network_case(s, rec)),
     }
 }
 
@@ -311,6 +326,9 @@ pub fn run(
     std::fs::write(&path, serde_json::to_string_pretty(&res)?)
         .with_context(|| format!("writing {}", path.display()))?;
     plots(&res, out)?;
+    if matches!(name, ExperimentName::Delay | ExperimentName::Loss) {
+        network::spacetimes(&cases, out)?;
+    }
     print!("{}", table(&res));
     println!(
         "{} cases in {:.1} s -> {}",
@@ -323,6 +341,9 @@ pub fn run(
 
 /// A Markdown table: one row per case.
 pub fn table(res: &Results) -> String {
+    if matches!(res.experiment.as_str(), "delay" | "loss") {
+        return network::table(res);
+    }
     let mut t = format!(
         "\n### {} ({} scale)\n\n| experiment | case | final KL | KL(t=3) | max mass-coord error |\n|---|---|---:|---:|---:|\n",
         res.experiment, res.scale
@@ -342,7 +363,9 @@ fn plots(res: &Results, out: &Path) -> Result<()> {
     for e in experiments {
         let cases: Vec<&CaseResult> = res.cases.iter().filter(|c| c.experiment == e).collect();
         let title = format!("{e} ({} scale)", res.scale);
-        if e == "limited-sensing" {
+        if matches!(e, "delay" | "loss") {
+            network::plots(res, out, &[])?;
+        } else if e == "limited-sensing" {
             // final KL vs Δ/π, one line per (K_p, variant)
             let mut keys: Vec<(f64, String)> = Vec::new();
             for c in &cases {

@@ -114,7 +114,7 @@ struct RunArgs {
 
 #[derive(clap::Args, Debug)]
 struct ExperimentArgs {
-    /// limited-sensing | disturbance | kernel | integral | all
+    /// limited-sensing | disturbance | kernel | integral | all (the paper's set) | delay | loss
     name: ExperimentName,
     /// Interaction scale: count (w = 1, the paper's) or mean-field (w = 1/N).
     #[arg(long, default_value = "count")]

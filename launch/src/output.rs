@@ -129,5 +129,6 @@ pub fn write_run(dir: &Path, rec: &RunRecord, grid: usize) -> Result<()> {
             &target,
         )?;
     }
+    crate::plot::spacetime::for_run(&dir.join("spacetime"), rec)?;
     Ok(())
 }

@@ -5,6 +5,8 @@
 //! the `sans-serif` family through plotters' `ab_glyph` backend), so plots look
 //! the same on any machine, without system fontconfig.
 
+pub mod spacetime;
+
 use std::ffi::OsString;
 use std::ops::Range;
 use std::path::{Path, PathBuf};

@@ -1,0 +1,137 @@
+//! Network effects (`network.*`): the delay and loss experiments end to end on a reduced
+//! set-up, what loss and delay do to a full run, and bad values at the command line.
+use ringswarm_launch::engine::run_inprocess;
+use ringswarm_proto::scenario::Scenario;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn ringswarm(args: &[&str]) -> Output {
+    let bin = ringswarm_launch::processes::binary("ringswarm").expect("ringswarm binary");
+    Command::new(bin).args(args).output().expect("run ringswarm")
+}
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ringswarm-net-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn results(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("results.json")).expect("results.json");
+    serde_json::from_str(&text).expect("results.json parses")
+}
+
+fn scenario(sets: &[&str]) -> Scenario {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    Scenario::from_sources(None, &sets).expect("scenario")
+}
+
+/// `experiment NAME` on N = 20, t_f = 1.2: every case of the grid, its network columns, the
+/// plots and the space-time pictures.
+fn experiment(name: &str, cases: usize, plots: &[&str]) -> serde_json::Value {
+    let out = out_dir(name);
+    let o = ringswarm(&[
+        "experiment",
+        name,
+        "--quiet",
+        "--set",
+        "swarm.agents=20",
+        "--set",
+        "plant.t_final=1.2",
+        "--out",
+        out.to_str().expect("utf-8 path"),
+    ]);
+    assert!(
+        o.status.success(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("K_p·τ") && table.contains("settled"), "{table}");
+    let r = results(&out);
+    let cs = r["cases"].as_array().expect("cases");
+    assert_eq!(cs.len(), cases);
+    for c in cs {
+        assert!(c["final_kl"].as_f64().is_some_and(f64::is_finite), "{c}");
+        assert!(c["network"]["max_kl_after_1"].as_f64().is_some(), "{c}");
+        assert!(c["network"]["settled"].is_boolean(), "{c}");
+    }
+    for p in plots {
+        assert!(out.join(format!("{p}.png")).exists(), "{p}.png");
+        assert!(out.join(format!("{p}.svg")).exists(), "{p}.svg");
+    }
+    let pictures = std::fs::read_dir(&out)
+        .expect("out dir")
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("spacetime-"))
+        .count();
+    assert!(pictures >= 4, "{pictures} space-time files");
+    let _ = std::fs::remove_dir_all(&out);
+    r
+}
+
+#[test]
+fn experiment_delay_runs_its_grid_with_kp_tau_and_the_plot() {
+    let r = experiment("delay", 2 * 2 * 8, &["delay"]);
+    let cs = r["cases"].as_array().expect("cases");
+    let kp_tau: Vec<f64> = cs
+        .iter()
+        .filter_map(|c| c["network"]["kp_tau"].as_f64())
+        .collect();
+    // K_p = 10, Δ = 0.2π first: delays 0..200 ticks at dt = 1e-3
+    assert_eq!(kp_tau[..8], [0.0, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0]);
+}
+
+#[test]
+fn experiment_loss_runs_its_grid_with_the_mass_error() {
+    let r = experiment("loss", 2 * 2 * 6, &["loss", "loss-mass-error"]);
+    let cs = r["cases"].as_array().expect("cases");
+    assert!(cs.iter().all(|c| c["mass_coord_error_max"].is_i64()));
+    assert!(cs.iter().all(|c| c["network"]["loss"].is_f64()));
+}
+
+#[test]
+fn bad_network_values_exit_2_naming_the_key() {
+    for (set, key) in [
+        ("network.loss=1.5", "network.loss"),
+        ("network.delay=-1", "network.delay"),
+        ("network.jitter=100000", "network.jitter"),
+    ] {
+        let o = ringswarm(&["run", "--engine", "inprocess", "--quiet", "--set", set]);
+        assert_eq!(o.status.code(), Some(2), "{set}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(key), "{set}: {err}");
+    }
+}
+
+/// The default run with a loss probability of 0.3 still converges (measured: see README,
+/// "Delay and loss").
+#[test]
+fn a_loss_of_0_3_still_converges() {
+    let lossy = run_inprocess(&scenario(&["network.loss=0.3"]), &mut |_| {}).expect("run");
+    let ideal = run_inprocess(&scenario(&[]), &mut |_| {}).expect("run");
+    assert!(
+        lossy.summary.final_kl < 2.0 * ideal.summary.final_kl,
+        "{} vs {}",
+        lossy.summary.final_kl,
+        ideal.summary.final_kl
+    );
+}
+
+/// K_p = 100 with Δ = π: a delay well inside the margin K_p τ < π/2 changes little, one far
+/// beyond it does not settle.
+#[test]
+fn a_delay_beyond_the_margin_destabilises_and_one_inside_does_not() {
+    let run = |delay: u64| {
+        run_inprocess(
+            &scenario(&["control.kp=100", &format!("network.delay={delay}")]),
+            &mut |_| {},
+        )
+        .expect("run")
+        .summary
+        .final_kl
+    };
+    let (none, inside, beyond) = (run(0), run(2), run(50));
+    assert!(inside < 1.5 * none, "delay 2: {inside} vs {none}");
+    assert!(beyond > 5.0 * none, "delay 50: {beyond} vs {none}");
+}
