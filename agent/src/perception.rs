@@ -118,7 +118,9 @@ impl Perception {
     /// (x, n) of `id` in the snapshot received at `tick`, if it is still kept and held `id`.
     fn older(&self, tick: Option<u64>, id: u32) -> Option<(f64, i64)> {
         let tick = tick?;
-        let slot = self.history.get((tick % self.history.len() as u64) as usize)?;
+        let slot = self
+            .history
+            .get((tick % self.history.len() as u64) as usize)?;
         if slot.tick != Some(tick) {
             return None;
         }
@@ -171,7 +173,11 @@ mod tests {
         assert_eq!(q.perceive(7, &es), p.perceive(7, &es));
         // another agent's owner copy is dropped, its own kept
         let mut d = Perception::new(&scenario(&["network.delay=2"]), 0);
-        let es = [entry(0, 0.0, OWNER_COPY), entry(1, 0.1, OWNER_COPY), entry(1, 0.2, 0)];
+        let es = [
+            entry(0, 0.0, OWNER_COPY),
+            entry(1, 0.1, OWNER_COPY),
+            entry(1, 0.2, 0),
+        ];
         assert_eq!(d.perceive(0, &es), &[es[0], es[2]]);
     }
 

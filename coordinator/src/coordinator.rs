@@ -9,9 +9,9 @@ mod late_fields;
 use crate::mission::{Mission, MissionState};
 use crate::monitor;
 use crate::world::World;
-use ringswarm_proto::kde::VonMises;
 use history::History;
 use late_fields::LateFields;
+use ringswarm_proto::kde::VonMises;
 use ringswarm_proto::msg::{flags, AgentState, MissionFields, SectorEntry, Tick};
 use ringswarm_proto::network::OWNER_COPY;
 use ringswarm_proto::scenario::{MassCoordinate, Scenario};
@@ -112,8 +112,7 @@ impl Coordinator {
             exact: vec![-1; n],
             exact_tick: 0,
             mass_err_window: 0,
-            history: (scenario.network.delay > 0)
-                .then(|| History::new(n, scenario.network.delay)),
+            history: (scenario.network.delay > 0).then(|| History::new(n, scenario.network.delay)),
             late: (scenario.network.fields_delay > 0)
                 .then(|| LateFields::new(scenario.network.fields_delay)),
         }
@@ -477,7 +476,10 @@ mod tests {
                 .flat_map(|(i, es)| es.iter().filter(|e| e.id == 1).map(move |e| (i, *e)))
                 .collect();
             // exactly one entry for the observers, in the sector of the perceived position
-            let plain: Vec<_> = mine.iter().filter(|m| m.1.flags & OWNER_COPY == 0).collect();
+            let plain: Vec<_> = mine
+                .iter()
+                .filter(|m| m.1.flags & OWNER_COPY == 0)
+                .collect();
             assert_eq!(plain.len(), 1);
             assert_eq!(plain[0].0, sectors.of(plain[0].1.x));
             // and the owner's v_world in the sector it is in now

@@ -178,7 +178,10 @@ mod tests {
             )
         });
         assert!(r.abs() < bound, "observer/observed swapped: r = {r}");
-        let mean = (0..N).map(|k| uniform(3, 0, 0, k, Stream::Loss)).sum::<f64>() / N as f64;
+        let mean = (0..N)
+            .map(|k| uniform(3, 0, 0, k, Stream::Loss))
+            .sum::<f64>()
+            / N as f64;
         assert!((mean - 0.5).abs() < 5.0 * (1.0 / 12.0 / N as f64).sqrt());
     }
 }

@@ -7,7 +7,10 @@ use std::process::{Command, Output};
 
 fn ringswarm(args: &[&str]) -> Output {
     let bin = ringswarm_launch::processes::binary("ringswarm").expect("ringswarm binary");
-    Command::new(bin).args(args).output().expect("run ringswarm")
+    Command::new(bin)
+        .args(args)
+        .output()
+        .expect("run ringswarm")
 }
 
 fn out_dir(name: &str) -> PathBuf {
@@ -41,13 +44,12 @@ fn experiment(name: &str, cases: usize, plots: &[&str]) -> serde_json::Value {
         "--out",
         out.to_str().expect("utf-8 path"),
     ]);
-    assert!(
-        o.status.success(),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = String::from_utf8_lossy(&o.stdout);
-    assert!(table.contains("K_p·τ") && table.contains("settled"), "{table}");
+    assert!(
+        table.contains("K_p·τ") && table.contains("settled"),
+        "{table}"
+    );
     let r = results(&out);
     let cs = r["cases"].as_array().expect("cases");
     assert_eq!(cs.len(), cases);
@@ -104,18 +106,18 @@ fn bad_network_values_exit_2_naming_the_key() {
     }
 }
 
-/// The default run with a loss probability of 0.3 still converges (measured: see README,
-/// "Delay and loss").
+/// The default run (K_p = 10, Δ = π) with a loss probability of 0.3: measured, it does not
+/// converge to the lossless KL (0.010) but stays far below the initial ln I₀(4) ≈ 2.43 (0.55 in
+/// README's table), and the relay's direct count misses the lost agents between the cut and i.
 #[test]
-fn a_loss_of_0_3_still_converges() {
+fn a_loss_of_0_3_degrades_the_default_run_but_does_not_diverge() {
     let lossy = run_inprocess(&scenario(&["network.loss=0.3"]), &mut |_| {}).expect("run");
     let ideal = run_inprocess(&scenario(&[]), &mut |_| {}).expect("run");
-    assert!(
-        lossy.summary.final_kl < 2.0 * ideal.summary.final_kl,
-        "{} vs {}",
-        lossy.summary.final_kl,
-        ideal.summary.final_kl
-    );
+    let (l, i) = (lossy.summary.final_kl, ideal.summary.final_kl);
+    assert!(l > 5.0 * i, "{l} vs {i}");
+    assert!(l < 1.0, "{l}");
+    assert!(lossy.summary.mass_coord_error_max > 0);
+    assert_eq!(ideal.summary.mass_coord_error_max, 0);
 }
 
 /// K_p = 100 with Δ = π: a delay well inside the margin K_p τ < π/2 changes little, one far

@@ -114,7 +114,11 @@ fn processes_equal_inprocess_with_delay_jitter_and_loss() {
             .map(|(x, y)| (x.1 - y.1).abs())
             .fold(0.0, f64::max)
     };
-    assert!(gap(&a, &b) <= 1e-9, "processes vs inprocess: {}", gap(&a, &b));
+    assert!(
+        gap(&a, &b) <= 1e-9,
+        "processes vs inprocess: {}",
+        gap(&a, &b)
+    );
     assert!(gap(&b, &ideal) > 1e-6, "the network changed nothing");
 }
 

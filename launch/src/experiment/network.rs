@@ -75,7 +75,12 @@ fn grid(experiment: &'static str, settings: &[(String, Scenario)]) -> Vec<Case> 
 pub(super) fn delay_cases(b: &Scenario) -> Vec<Case> {
     let settings: Vec<(String, Scenario)> = DELAYS
         .iter()
-        .map(|&d| (format!("delay={d}"), super::with(b, |s| s.network.delay = d)))
+        .map(|&d| {
+            (
+                format!("delay={d}"),
+                super::with(b, |s| s.network.delay = d),
+            )
+        })
         .collect();
     grid("delay", &settings)
 }
@@ -129,7 +134,7 @@ pub fn margin_kp_tau(own_share: f64) -> f64 {
 }
 
 /// Cases drawn as space-time pictures: K_p = 100, Δ = π, the settings below.
-const PICTURED: [&str; 5] = ["delay=0", "delay=10", "delay=20", "loss=0.3", "loss=0.8"];
+const PICTURED: [&str; 5] = ["delay=0", "delay=20", "delay=50", "loss=0.3", "loss=0.8"];
 
 /// Re-runs the [`PICTURED`] cases of `cases` and writes `spacetime-<case>.png/.svg` for each.
 pub(super) fn spacetimes(cases: &[Case], out: &Path) -> Result<()> {
@@ -234,7 +239,13 @@ pub(super) fn plots(res: &Results, out: &Path, latency: &[(String, f64)]) -> Res
                 });
             }
         }
-        loglog_plot(&out.join("delay"), &title, "K_p·τ (τ = delay·dt)", "D_KL", &series)?;
+        loglog_plot(
+            &out.join("delay"),
+            &title,
+            "K_p·τ (τ = delay·dt)",
+            "D_KL",
+            &series,
+        )?;
     } else {
         let line = |f: &dyn Fn(&CaseResult) -> f64| -> Vec<Series> {
             groups

@@ -37,7 +37,11 @@ fn ramp(v: f64) -> RGBColor {
         (94, 201, 98),
         (253, 231, 37),
     ];
-    let v = if v.is_finite() { v.clamp(0.0, 1.0) } else { 0.0 };
+    let v = if v.is_finite() {
+        v.clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     let f = v * (A.len() - 1) as f64;
     let i = (f.floor() as usize).min(A.len() - 2);
     let u = f - i as f64;
