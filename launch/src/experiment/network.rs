@@ -5,7 +5,9 @@
 //! ẋ_i ≈ −K_p E(x_i)/ρ(x_i), E = P^d − P. Its own position enters undelayed and its neighbours'
 //! D ticks late: for a long-wave perturbation e of the swarm,
 //!
-//!     ė(t) = −a e(t) − b e(t − τ),   a = K_p·wK(0)/ρ,  b = K_p·(1 − wK(0)/ρ),  τ = D·dt,
+//! ```text
+//! ė(t) = −a e(t) − b e(t − τ),   a = K_p·wK(0)/ρ,  b = K_p·(1 − wK(0)/ρ),  τ = D·dt,
+//! ```
 //!
 //! (wK(0) is the agent's own share of the KDE ρ(x_i)). With a = 0 this is the classic
 //! ė = −K_p e(t − τ): the characteristic equation s + K_p e^{−sτ} = 0 has a root on the
