@@ -5,6 +5,7 @@
 mod parallel;
 
 use crate::bus::Bus;
+use crate::plot::spacetime::Frame;
 use crate::reference;
 use crate::report::{Percentiles, Progress, RunRecord, Summary};
 use anyhow::{Context, Result};
@@ -73,9 +74,15 @@ fn run_local_on(
     let mut tick_ms = ringswarm_proto::stats::DurationHist::with_digits(3);
     let mut states = Vec::with_capacity(agents.len());
     let mut mass_err_max = 0i64;
+    let mut frames = Vec::new();
+    let frame = |c: &Coordinator, k: u64| Frame {
+        t: k as f64 * s.plant.dt,
+        xs: c.positions(),
+    };
     for k in 0..steps {
         if k % every == 0 {
             record(&mut coord, k, s, &mut series, progress);
+            frames.push(frame(&coord, k));
         }
         let t0 = Instant::now();
         let out = coord.prepare_tick(k);
@@ -92,6 +99,7 @@ fn run_local_on(
         tick_ms.record(t0.elapsed());
     }
     record(&mut coord, steps, s, &mut series, progress);
+    frames.push(frame(&coord, steps));
     let (entries, neighbours, ticks) = agents.iter().fold((0u64, 0u64, 0u64), |acc, a| {
         let st = a.stats();
         (
@@ -128,6 +136,7 @@ fn run_local_on(
     rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);
     rec.summary.entries_rejected = agents.iter().map(|a| a.stats().entries_rejected).sum();
     rec.summary.fields_behind = agents.iter().map(|a| a.stats().fields_behind).sum();
+    rec.frames = frames;
     Ok(rec)
 }
 
@@ -208,6 +217,7 @@ pub(crate) fn finish(
         timeseries: series,
         rho,
         rho_d,
+        frames: Vec::new(),
         error: None,
     }
 }
