@@ -1,4 +1,4 @@
-//! The plant: nature's forward Euler step (DESIGN §1, §7),
+//! The plant: nature's forward Euler step (ARCHITECTURE.md: model, timing),
 //! x(k+1) = wrap(x(k) + dt·(v_world + u_i)).
 use ringswarm_proto::ring::wrap;
 

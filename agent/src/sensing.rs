@@ -1,5 +1,5 @@
 //! What an agent's sensors report: its own entry (for the plant) and the neighbours within r_s
-//! (for the law), and nothing else (DESIGN §3).
+//! (for the law), and nothing else (ARCHITECTURE.md: knowledge).
 //!
 //! A [`Sensor`] owns r_s and is the only way to build a [`Neighbourhood`]: the world's sector
 //! entries go in, the agent's own entry is split off (its world velocity is nature's, read by

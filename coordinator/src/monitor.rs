@@ -1,4 +1,4 @@
-//! The monitor: what a run is judged by (DESIGN §1, §4).
+//! The monitor: what a run is judged by (ARCHITECTURE.md: model, mass coordinate).
 use ringswarm_proto::grid::Grid;
 use ringswarm_proto::kde::VonMises;
 use ringswarm_proto::ring::{ccw, TAU};
@@ -41,7 +41,7 @@ pub fn min_gap(positions: &[f64]) -> f64 {
 }
 
 /// Exact mass coordinates: for each agent, the number of agents counter-clockwise between the
-/// cut x_c and it (what the relay estimates; DESIGN §4).
+/// cut x_c and it (what the relay estimates; ARCHITECTURE.md: mass coordinate).
 pub fn exact_counts(positions: &[f64], x_c: f64) -> Vec<i64> {
     let mut order: Vec<(f64, usize)> = positions
         .iter()

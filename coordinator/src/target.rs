@@ -1,4 +1,4 @@
-//! Desired densities ρ^d (DESIGN §1): shapes of unit mass, scaled to w·N_live by the mission.
+//! Desired densities ρ^d (ARCHITECTURE.md: model): shapes of unit mass, scaled to w·N_live by the mission.
 use ringswarm_proto::kde::VonMises;
 use ringswarm_proto::ring::{wrap, TAU};
 use ringswarm_proto::scenario::{TargetKind, TargetSpec};

@@ -1,5 +1,5 @@
 //! ringswarm-launch: the `ringswarm` CLI as a library — engines, the paper-grid reference,
-//! experiments and the output contract (DESIGN §5, §9, §10).
+//! experiments and the output contract (ARCHITECTURE.md: processes; README: experiments, CLI).
 pub mod bench;
 pub mod bus;
 pub mod effects;

@@ -1,4 +1,4 @@
-//! `ringswarm`: run scenarios, the paper's experiments and benchmarks (DESIGN §10).
+//! `ringswarm`: run scenarios, the paper's experiments and benchmarks (README: CLI).
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};

@@ -1,4 +1,4 @@
-//! What a run reports (DESIGN §10): the `summary.json` record and the series behind the CSV
+//! What a run reports (README: CLI): the `summary.json` record and the series behind the CSV
 //! and the plots.
 use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_proto::stats::{DurationHist, Summary as StatSummary};

@@ -1,5 +1,5 @@
 //! The orphan guard: an agent or coordinator process must not outlive the launcher that
-//! started it (DESIGN §5, dora-style). Two mechanisms: the kernel's parent-death signal, and a
+//! started it (ARCHITECTURE.md: processes, dora-style). Two mechanisms: the kernel's parent-death signal, and a
 //! watchdog thread that notices re-parenting (it covers the race where the parent died before
 //! `prctl` ran, and parents whose spawning thread is not the main thread).
 use std::time::Duration;

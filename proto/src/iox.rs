@@ -1,4 +1,4 @@
-//! iceoryx2 plumbing that the coordinator and every agent must agree on (DESIGN §6): one
+//! iceoryx2 plumbing that the coordinator and every agent must agree on (ARCHITECTURE.md: iceoryx2 services): one
 //! isolated namespace per run, the service names, how each service is sized, the node names,
 //! the errors, and the janitor that removes what dead runs left behind.
 //!
@@ -453,7 +453,7 @@ impl RunNamespace {
         Ok(removed)
     }
 
-    /// The agents of this run by node state (DESIGN §8): `alive` has a node that is alive (or
+    /// The agents of this run by node state (ARCHITECTURE.md: faults): `alive` has a node that is alive (or
     /// cannot be inspected); `dead` has only dead nodes (the process is gone without cleaning
     /// up; a SIGSTOPped process stays alive). A restarted agent has a dead and an alive node: it
     /// is alive. Lists the node directory (milliseconds): call it on a deadline miss.

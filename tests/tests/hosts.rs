@@ -201,7 +201,7 @@ fn remote_host(h: &TwoHosts, out: &Path) -> (Child, PathBuf) {
     (c, log)
 }
 
-/// DESIGN §7 across hosts: lock-step with 10 of 20 agents on the other host equals the
+/// ARCHITECTURE.md: timing across hosts: lock-step with 10 of 20 agents on the other host equals the
 /// in-process run to 1e-9 rad; the outputs say which host ran which agent, and neither host
 /// leaves anything behind.
 #[test]

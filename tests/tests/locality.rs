@@ -1,5 +1,5 @@
-//! The controller sees only neighbours within r_s (DESIGN §3), and with Δ = π the law reduces
-//! to the cancellation of DESIGN §2.
+//! The controller sees only neighbours within r_s (ARCHITECTURE.md: knowledge), and with Δ = π the law reduces
+//! to the cancellation of ARCHITECTURE.md: law.
 use ringswarm_agent::Agent;
 use ringswarm_coordinator::Coordinator;
 use ringswarm_proto::msg::SectorEntry;

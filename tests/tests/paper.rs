@@ -1,4 +1,4 @@
-//! The paper's experiments (DESIGN §9) in the count scale: the local law against the
+//! The paper's experiments (README: experiments) in the count scale: the local law against the
 //! paper-grid reference, and the paper's claims.
 //!
 //! One test function so the ~80 runs are shared (run on all cores by `run_cases`).

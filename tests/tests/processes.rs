@@ -1,4 +1,4 @@
-//! The multi-process runtime (DESIGN §5–§7): real coordinator and agent processes over
+//! The multi-process runtime (ARCHITECTURE.md: processes, iceoryx2 services, timing): real coordinator and agent processes over
 //! iceoryx2 (the equivalence test over the Unix-socket transport too; the rest of uds is
 //! `uds.rs`), against the in-process oracle.
 use ringswarm_launch::engine::run_inprocess;
@@ -45,7 +45,7 @@ fn processes_mentioning(needle: &str) -> Vec<u32> {
 }
 
 /// Over every transport (iceoryx2, uds): the multi-process lock-step run equals the
-/// in-process engine (DESIGN §7).
+/// in-process engine (ARCHITECTURE.md: timing).
 #[test]
 fn processes_equal_inprocess_to_1e_9() {
     for transport in Transport::ALL {

@@ -1,5 +1,5 @@
 //! Fault injection: which scenario times the coordinator stops at, and the signals sent there
-//! (DESIGN §8). The coordinator's own outage and stop are timed by the wall clock.
+//! (ARCHITECTURE.md: faults). The coordinator's own outage and stop are timed by the wall clock.
 use super::{Spawn, Supervisor};
 use crate::fault::Step;
 use anyhow::Result;
