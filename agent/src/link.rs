@@ -27,11 +27,11 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::{ipc, CallbackProgression, PortFactory as _, SignalHandlingMode};
+use iceoryx2::prelude::{ipc, PortFactory as _};
 use iceoryx2::service::builder::event::EventOpenError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
-use iceoryx2::waitset::{WaitSet, WaitSetBuilder, WaitSetRunError};
+use iceoryx2::waitset::WaitSet;
 use ringswarm_proto::iox::{self, names, IoxError, RunNamespace, RunShape, Services};
 use ringswarm_proto::msg::{
     AgentState, BlobHeader, FieldsHeader, MissionFields, SectorEntry, Tick,
@@ -330,7 +330,8 @@ impl IoxAgent {
         };
         let t_open = t0.elapsed();
         let sectors = opened.shape.sectors;
-        let waitset = attach_once(&opened.tick_listener, &ns.service_name(names::TICK))?;
+        let waitset =
+            iox::waitset::attach_once(&opened.tick_listener, &ns.service_name(names::TICK))?;
         // start-up breakdown (RINGSWARM_LOG=ringswarm_agent::link=debug)
         tracing::debug!(
             agent = id,
@@ -517,28 +518,6 @@ impl IoxAgent {
     }
 }
 
-/// A wait set holding `listener` for the endpoint's lifetime.
-///
-/// `attach_notification` returns a guard that borrows both the wait set and the listener and
-/// detaches on drop; the endpoint owns both, so the guard is forgotten instead: the listener
-/// stays attached until its socket is closed, which removes it from the epoll set (epoll(7)),
-/// and the listener field drops before the wait set. Signal handling is left to the agent
-/// process (its own SIGTERM/SIGINT handler), not to iceoryx2.
-fn attach_once(
-    listener: &Listener<ipc::Service>,
-    name: &str,
-) -> Result<WaitSet<ipc::Service>, IoxError> {
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| IoxError::wait(name, format!("wait set: {e:?}")))?;
-    let guard = waitset
-        .attach_notification(listener)
-        .map_err(|e| IoxError::wait(name, format!("attach to the wait set: {e:?}")))?;
-    std::mem::forget(guard);
-    Ok(waitset)
-}
-
 /// The newest blob on the params subscriber, if any. A sample whose length disagrees with its
 /// header comes back empty: it cannot decode, so the caller rejects and counts it.
 fn blob_of(
@@ -557,33 +536,6 @@ fn blob_of(
         });
     }
     Ok(newest)
-}
-
-/// Rebuilds [`MissionFields`] from a fields sample. A payload that is not 4·grid long is passed
-/// on as an unusable sample (everything in `vd`, the rest empty) so the agent's validation
-/// rejects and counts it, like any other corrupted field.
-fn fields_from(h: &FieldsHeader, data: &[f64]) -> MissionFields {
-    let g = h.grid as usize;
-    let (vd, fhat_rhod, pd, jd) = if g > 0 && data.len() == 4 * g {
-        (
-            data[..g].to_vec(),
-            data[g..2 * g].to_vec(),
-            data[2 * g..3 * g].to_vec(),
-            data[3 * g..].to_vec(),
-        )
-    } else {
-        (data.to_vec(), Vec::new(), Vec::new(), Vec::new())
-    };
-    MissionFields {
-        version: h.version,
-        tick: h.tick,
-        x_c: h.x_c,
-        n_live: h.n_live,
-        vd,
-        fhat_rhod,
-        pd,
-        jd,
-    }
 }
 
 impl AgentLink for IoxAgent {
@@ -620,23 +572,8 @@ impl AgentLink for IoxAgent {
             if now >= deadline {
                 return Ok(None);
             }
-            let mut fired = false;
-            // a signal (SIGSTOP/SIGCONT of this process, a straggler fault) interrupts the
-            // wait: that is a spurious wake-up, not an error
-            match self.waitset.wait_and_process_once_with_timeout(
-                |_| {
-                    fired = true;
-                    CallbackProgression::Continue
-                },
-                deadline - now,
-            ) {
-                Ok(_) => {}
-                Err(
-                    e @ (WaitSetRunError::InsufficientPermissions
-                    | WaitSetRunError::InternalError
-                    | WaitSetRunError::NoAttachments),
-                ) => return Err(IoxError::wait(&self.names.tick, format!("{e:?}"))),
-            }
+            // a signal interrupting the wait is a spurious wake-up (`fired` false)
+            let fired = iox::waitset::wait_once(&self.waitset, deadline - now, &self.names.tick)?;
             if fired {
                 self.stats.wakeups += 1;
                 self.drain_tick_events()?;
@@ -657,7 +594,10 @@ impl AgentLink for IoxAgent {
             .receive()
             .map_err(|e| IoxError::receive(&self.names.fields, e))?
         {
-            newest = Some(Arc::new(fields_from(s.user_header(), s.payload())));
+            newest = Some(Arc::new(MissionFields::from_sample(
+                s.user_header(),
+                s.payload(),
+            )));
             self.stats.fields_received += 1;
         }
         Ok(newest)

@@ -48,32 +48,9 @@ pub struct FieldsSnap {
 }
 
 impl FieldsSnap {
-    /// Rebuilds [`MissionFields`] the way an agent does from its sample; a payload that is not
-    /// 4·grid long stays unusable (everything in `vd`) so the agents reject and count it.
+    /// Rebuilds [`MissionFields`] the way an agent does from its sample.
     pub fn to_fields(&self) -> MissionFields {
-        let h = &self.header;
-        let g = h.grid as usize;
-        let d = &self.data;
-        let (vd, fhat_rhod, pd, jd) = if g > 0 && d.len() == 4 * g {
-            (
-                d[..g].to_vec(),
-                d[g..2 * g].to_vec(),
-                d[2 * g..3 * g].to_vec(),
-                d[3 * g..].to_vec(),
-            )
-        } else {
-            (d.clone(), Vec::new(), Vec::new(), Vec::new())
-        };
-        MissionFields {
-            version: h.version,
-            tick: h.tick,
-            x_c: h.x_c,
-            n_live: h.n_live,
-            vd,
-            fhat_rhod,
-            pd,
-            jd,
-        }
+        MissionFields::from_sample(&self.header, &self.data)
     }
 }
 

@@ -24,9 +24,9 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::{ipc, CallbackProgression, SignalHandlingMode};
+use iceoryx2::prelude::ipc;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
-use iceoryx2::waitset::{WaitSet, WaitSetBuilder, WaitSetRunError};
+use iceoryx2::waitset::WaitSet;
 use ringswarm_proto::iox::{
     self, names, AgentLiveness, IoxError, RunNamespace, RunShape, Services, COORDINATOR_NODE,
     MAX_PARAMS,
@@ -270,7 +270,7 @@ impl IoxWorld {
             .create()
             .map_err(|e| port(svc.ready().name(ns), "listener")(&e))?;
 
-        let waitset = attach_once(&ready_listener, &svc.ready().name(ns))?;
+        let waitset = iox::waitset::attach_once(&ready_listener, &svc.ready().name(ns))?;
         // start-up breakdown (RINGSWARM_LOG=ringswarm_coordinator::link=debug)
         tracing::debug!(
             agents = n_agents,
@@ -417,23 +417,8 @@ impl IoxWorld {
             }
             // Block in the wait set until the `ready` socket is readable; the drain at the top
             // of the loop then marks the buckets of the ids it delivers.
-            let mut fired = false;
-            // a signal (SIGSTOP/SIGCONT of this process) interrupts the wait: a spurious
-            // wake-up, not an error
-            match self.waitset.wait_and_process_once_with_timeout(
-                |_| {
-                    fired = true;
-                    CallbackProgression::Continue
-                },
-                deadline - now,
-            ) {
-                Ok(_) => {}
-                Err(
-                    e @ (WaitSetRunError::InsufficientPermissions
-                    | WaitSetRunError::InternalError
-                    | WaitSetRunError::NoAttachments),
-                ) => return Err(IoxError::wait(&self.names.ready, format!("{e:?}"))),
-            }
+            // a signal interrupting the wait is a spurious wake-up (`fired` false)
+            let fired = iox::waitset::wait_once(&self.waitset, deadline - now, &self.names.ready)?;
             if fired {
                 self.stats.wakeups += 1;
             } else {
@@ -441,25 +426,6 @@ impl IoxWorld {
             }
         }
     }
-}
-
-/// A wait set holding `listener` for the endpoint's lifetime: the attachment guard borrows
-/// both, so it is forgotten rather than stored; closing the listener's socket (the listener
-/// field drops first) removes it from the epoll set (epoll(7)). Signals stay the
-/// coordinator's own to handle.
-fn attach_once(
-    listener: &Listener<ipc::Service>,
-    name: &str,
-) -> Result<WaitSet<ipc::Service>, IoxError> {
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| IoxError::wait(name, format!("wait set: {e:?}")))?;
-    let guard = waitset
-        .attach_notification(listener)
-        .map_err(|e| IoxError::wait(name, format!("attach to the wait set: {e:?}")))?;
-    std::mem::forget(guard);
-    Ok(waitset)
 }
 
 impl WorldLink for IoxWorld {

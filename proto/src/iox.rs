@@ -14,6 +14,7 @@
 //!   liveness check and in the janitor, never inside agents or the tick loop (upstream races
 //!   #1578, #1880 hit concurrent cleanups).
 pub mod services;
+pub mod waitset;
 
 pub use services::{EventSpec, PubSubSpec, Services};
 

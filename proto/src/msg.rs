@@ -143,6 +143,34 @@ pub enum FieldError {
 }
 
 impl MissionFields {
+    /// Rebuilds the fields from a `fields` sample: header `h` and the payload, the four grid
+    /// arrays concatenated. A payload that is not 4·grid long is passed on as an unusable sample
+    /// (everything in `vd`, the rest empty), so the reader's [`MissionFields::validate`] rejects
+    /// and counts it like any other corrupted field.
+    pub fn from_sample(h: &FieldsHeader, data: &[f64]) -> MissionFields {
+        let g = h.grid as usize;
+        let (vd, fhat_rhod, pd, jd) = if g > 0 && data.len() == 4 * g {
+            (
+                data[..g].to_vec(),
+                data[g..2 * g].to_vec(),
+                data[2 * g..3 * g].to_vec(),
+                data[3 * g..].to_vec(),
+            )
+        } else {
+            (data.to_vec(), Vec::new(), Vec::new(), Vec::new())
+        };
+        MissionFields {
+            version: h.version,
+            tick: h.tick,
+            x_c: h.x_c,
+            n_live: h.n_live,
+            vd,
+            fhat_rhod,
+            pd,
+            jd,
+        }
+    }
+
     /// Accepts a sample only if every array has the grid's size, all values are finite and the
     /// version is newer than the one already applied (an equal version is a duplicate or a forgery).
     pub fn validate(&self, grid: usize, applied_version: Option<u64>) -> Result<(), FieldError> {
