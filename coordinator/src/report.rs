@@ -6,7 +6,13 @@ use serde::{Deserialize, Serialize};
 #[serde(tag = "kind", rename_all = "kebab-case")]
 pub enum Report {
     /// Every service exists; agents may open them.
-    Ready { agents: usize, sectors: usize },
+    Ready {
+        agents: usize,
+        sectors: usize,
+        /// How the world's loop is scheduled: `normal`, `fifo`, or `normal (fifo refused: …)`.
+        #[serde(default)]
+        sched: String,
+    },
     /// All agents published their initial state.
     Started { startup_s: f64 },
     /// A monitor sample (every 0.1 time units).

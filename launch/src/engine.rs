@@ -204,6 +204,7 @@ pub(crate) fn finish(
             params_rejected: 0,
             run_id: String::new(),
             startup_s: 0.0,
+            world_sched: None,
             shutdown_s: 0.0,
             stale_agent_ticks: 0,
             free: None,

@@ -143,6 +143,9 @@ pub struct Summary {
     pub run_id: String,
     /// Seconds from spawning the coordinator to every agent's initial state (processes).
     pub startup_s: f64,
+    /// Processes: how the world's loop was scheduled (`normal`, `fifo`, or `normal (fifo
+    /// refused: …)`), with agents at niceness `runtime.agent_nice` below it.
+    pub world_sched: Option<String>,
     /// Seconds from the coordinator's final report to the last child reaped (processes).
     pub shutdown_s: f64,
     /// Agent-ticks whose state missed the deadline (the stale state was used).

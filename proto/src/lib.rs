@@ -13,6 +13,7 @@ pub mod msg;
 pub mod network;
 pub mod ring;
 pub mod scenario;
+pub mod sched;
 pub mod sectors;
 pub mod stats;
 pub mod transport;

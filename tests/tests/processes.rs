@@ -572,3 +572,69 @@ fn a_thousand_agents_start_with_the_defaults() {
     assert_eq!(rec.summary.ticks, 20);
     assert_eq!(rec.summary.agents_live, 1000);
 }
+
+/// Niceness of process `pid` (field 19 of `/proc/PID/stat`, counted after the command name).
+fn nice_of(pid: u32) -> Option<i32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let rest = &stat[stat.rfind(')')? + 1..];
+    rest.split_whitespace().nth(16)?.parse().ok()
+}
+
+/// `runtime.agent_nice`: every agent runs that much below the world; the coordinator keeps
+/// the launcher's priority, and summary.json says how the world was scheduled.
+#[test]
+fn agents_run_below_the_world() {
+    let out = out_dir("nice");
+    let mut l = launcher(
+        &[
+            "--agents",
+            "6",
+            "--set",
+            "plant.t_final=3",
+            "--set",
+            "runtime.agent_nice=7",
+            "--set",
+            "runtime.world_sched=normal",
+        ],
+        &out,
+    );
+    let own = nice_of(std::process::id()).expect("own niceness");
+    let mut seen = (Vec::new(), None);
+    let started = wait_for(
+        || {
+            let kids = children_of(l.id());
+            let agents: Vec<i32> = kids
+                .iter()
+                .filter(|&&p| {
+                    std::fs::read(format!("/proc/{p}/cmdline"))
+                        .map(|c| String::from_utf8_lossy(&c).contains("ringswarm-agent"))
+                        .unwrap_or(false)
+                })
+                .filter_map(|&p| nice_of(p))
+                .collect();
+            let coord = kids
+                .iter()
+                .find(|&&p| {
+                    std::fs::read(format!("/proc/{p}/cmdline"))
+                        .map(|c| String::from_utf8_lossy(&c).contains("ringswarm-coordinator"))
+                        .unwrap_or(false)
+                })
+                .and_then(|&p| nice_of(p));
+            seen = (agents, coord);
+            seen.0.len() == 6 && seen.1.is_some()
+        },
+        30.0,
+    );
+    assert!(started, "6 agents and a coordinator: saw {seen:?}");
+    assert!(seen.0.iter().all(|&n| n == (own + 7).min(19)), "{seen:?}");
+    assert_eq!(
+        seen.1,
+        Some(own),
+        "the coordinator keeps the launcher's niceness"
+    );
+    let status = l.wait().expect("launcher");
+    assert!(status.success(), "{status}");
+    let sm = summary_in(&out);
+    assert_eq!(sm["world_sched"], "normal");
+    assert_left_nothing(l.id(), &sm);
+}

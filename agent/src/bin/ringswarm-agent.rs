@@ -45,6 +45,9 @@ struct Args {
     /// iceoryx2 | uds: what the coordinator of this run listens on (its `runtime.transport`).
     #[arg(long, default_value = "iceoryx2")]
     transport: Transport,
+    /// Niceness to take at start, 0..=19 (`runtime.agent_nice`: agents below the world).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(i32).range(0..=19))]
+    nice: i32,
 }
 
 /// The one transport-specific step of start-up: wait for the mission parameters (iceoryx2:
@@ -67,8 +70,18 @@ impl WaitParams for UdsAgent {
 
 fn main() {
     ringswarm_proto::guard::init_logs();
+    let args = Args::parse();
+    // first, so that every thread started afterwards (the guard's too) inherits it
+    if args.nice > 0 {
+        if let Err(e) = ringswarm_proto::sched::nice_self(args.nice) {
+            tracing::warn!(
+                "--nice {}: {e}; running at the launcher's priority",
+                args.nice
+            );
+        }
+    }
     ringswarm_proto::guard::arm(Duration::from_millis(200));
-    match run(Args::parse()) {
+    match run(args) {
         Ok(Exit::Stopped | Exit::Signalled) => {}
         Ok(Exit::CoordinatorLost) => {
             eprintln!("agent: no tick from the coordinator within the grace period; stopped");

@@ -9,7 +9,7 @@ use ringswarm_coordinator::runtime::{self, Options};
 use ringswarm_coordinator::uds::UdsWorld;
 use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::msg::MissionParams;
-use ringswarm_proto::scenario::{Scenario, Transport};
+use ringswarm_proto::scenario::{Scenario, Transport, WorldSched};
 use ringswarm_proto::sectors::Sectors;
 use ringswarm_proto::transport::WorldLink;
 use std::io::Write;
@@ -143,7 +143,23 @@ fn serve<W: WorldLink>(
 ) -> Result<()> {
     let n = scenario.swarm.agents;
     let sectors = Sectors::for_radius(scenario.sensing_radius()).count();
-    emit(Report::Ready { agents: n, sectors });
+    let sched = match scenario.runtime.world_sched {
+        WorldSched::Normal => "normal".to_string(),
+        WorldSched::Fifo => match ringswarm_proto::sched::fifo_self() {
+            Ok(()) => "fifo".to_string(),
+            Err(e) => {
+                tracing::warn!(
+                    "runtime.world_sched = fifo: {e}; the world runs at normal priority"
+                );
+                format!("normal ({e})")
+            }
+        },
+    };
+    emit(Report::Ready {
+        agents: n,
+        sectors,
+        sched,
+    });
     let mut coord = Coordinator::new(scenario);
     coord.set_epoch(a.epoch);
     let dt = scenario.plant.dt;

@@ -54,6 +54,16 @@ pub struct FloorResult {
     /// Notify all → all answers in, per round.
     pub tick: Summary,
     pub startup_s: f64,
+    /// (world + Σ agents) CPU over the timed rounds / (N × rounds), µs: what waking and
+    /// answering alone cost, the floor of `cpu_us_per_agent_tick`.
+    #[serde(default)]
+    pub cpu_us_per_agent_tick: Option<f64>,
+}
+
+/// What a floor agent prints when told to stop: its CPU over the timed rounds.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+struct AgentCpu {
+    cpu_s: f64,
 }
 
 /// Runs the probe for `agents` in a child `floor-world` process.
@@ -151,7 +161,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             .arg(a.agents.to_string())
             .env(PARENT_ENV, &me)
             .stdin(Stdio::null())
-            .stdout(Stdio::null())
+            .stdout(Stdio::piped())
             .process_group(0)
             .spawn()
             .context("spawning a floor agent")?;
@@ -187,7 +197,11 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     collect(1, &mut seen)?;
     let startup_s = started.elapsed().as_secs_f64();
     let mut hist = DurationHist::new();
+    let mut world_cpu = 0.0;
     for r in 0..WARMUP + a.ticks {
+        if r == WARMUP {
+            world_cpu = super::machine::cpu_seconds()?;
+        }
         let t0 = Instant::now();
         notifier
             .notify()
@@ -197,16 +211,28 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             hist.record(t0.elapsed());
         }
     }
+    world_cpu = super::machine::cpu_seconds()? - world_cpu;
     notifier
         .notify_with_custom_event_id(EventId::new(STOP))
         .map_err(|e| anyhow::anyhow!("notify stop: {e}"))?;
     let deadline = Instant::now() + Duration::from_secs(5);
+    let mut agents_cpu = Some(0.0);
     for c in &mut agents.0 {
         while c.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
             std::thread::sleep(Duration::from_millis(5));
         }
+        // an agent that printed nothing leaves the CPU column empty rather than low
+        let mut line = String::new();
+        let cpu = c
+            .stdout
+            .take()
+            .and_then(|mut so| std::io::Read::read_to_string(&mut so, &mut line).ok())
+            .and_then(|_| serde_json::from_str::<AgentCpu>(line.trim()).ok());
+        agents_cpu = agents_cpu.zip(cpu).map(|(sum, c)| sum + c.cpu_s);
     }
     drop(agents);
+    let cpu_us_per_agent_tick =
+        agents_cpu.map(|a_cpu| (world_cpu + a_cpu) * 1e6 / (n * a.ticks.max(1)) as f64);
     drop((listener, notifier, ready, tick, node));
     println!(
         "{}",
@@ -214,6 +240,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             agents: n,
             tick: hist.summary(),
             startup_s,
+            cpu_us_per_agent_tick,
         })?
     );
     Ok(())
@@ -251,6 +278,8 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
     notifier
         .notify()
         .map_err(|e| anyhow::anyhow!("hello: {e}"))?;
+    // CPU from the first timed round's wake-up on (the world times rounds after WARMUP)
+    let (mut gos, mut cpu_from) = (0usize, 0.0);
     loop {
         let (mut go, mut stop) = (false, false);
         match listener.timed_wait(
@@ -267,9 +296,15 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
             Err(e) => bail!("waiting on tick: {e}"),
         }
         if stop {
+            let cpu_s = super::machine::cpu_seconds()? - cpu_from;
+            println!("{}", serde_json::to_string(&AgentCpu { cpu_s })?);
             return Ok(());
         }
         if go {
+            gos += 1;
+            if gos == WARMUP + 1 {
+                cpu_from = super::machine::cpu_seconds()?;
+            }
             notifier
                 .notify()
                 .map_err(|e| anyhow::anyhow!("ready: {e}"))?;

@@ -53,3 +53,11 @@ pub fn loadavg() -> String {
         .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
         .unwrap_or_default()
 }
+
+/// User + system CPU seconds of this process so far (`getrusage(RUSAGE_SELF)`).
+pub fn cpu_seconds() -> anyhow::Result<f64> {
+    use nix::sys::resource::{getrusage, UsageWho};
+    use nix::sys::time::TimeValLike;
+    let u = getrusage(UsageWho::RUSAGE_SELF)?;
+    Ok((u.user_time().num_microseconds() + u.system_time().num_microseconds()) as f64 * 1e-6)
+}

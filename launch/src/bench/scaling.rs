@@ -198,7 +198,7 @@ fn floor_row(n: usize, ticks: usize) -> Result<ScalingRow> {
         tick_ms_p50: f.tick.p50_us / 1e3,
         tick_ms_p99: f.tick.p99_us / 1e3,
         wall_per_sim_s: f64::NAN,
-        cpu_us_per_agent_tick: None,
+        cpu_us_per_agent_tick: f.cpu_us_per_agent_tick,
         vs_floor: None,
         vs_inprocess: None,
         startup_s: Some(f.startup_s),

@@ -89,6 +89,9 @@ impl Supervisor<'_> {
                 cmd.arg("--join");
             }
         }
+        if self.s.runtime.agent_nice > 0 {
+            cmd.arg("--nice").arg(self.s.runtime.agent_nice.to_string());
+        }
         if self.s.runtime.sync == SyncMode::Free {
             cmd.arg("--free-rate")
                 .arg(self.s.runtime.rate_hz.to_string());

@@ -35,8 +35,9 @@ impl Supervisor<'_> {
                         Event::Line { epoch, line } => {
                             if epoch != self.epoch { continue; }
                             match serde_json::from_str::<Report>(&line) {
-                                Ok(Report::Ready { .. }) if !agents_started => {
+                                Ok(Report::Ready { sched, .. }) if !agents_started => {
                                     agents_started = true;
+                                    self.world_sched = Some(sched);
                                     self.spawn_bridge()?;
                                     let n = self.s.swarm.agents - self.s.swarm.late_join;
                                     for id in 0..n as u32 {

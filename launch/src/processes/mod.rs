@@ -222,6 +222,8 @@ struct Supervisor<'a> {
     agent_failures: Vec<(u32, Option<i32>)>,
     run_started: bool,
     startup_s: f64,
+    /// How the coordinator said its loop is scheduled (`Ready.sched`).
+    world_sched: Option<String>,
     final_at: Option<Instant>,
     resources: Option<crate::report::Resources>,
     last_tick: u64,
@@ -272,6 +274,7 @@ impl<'a> Supervisor<'a> {
             agent_failures: Vec::new(),
             run_started: false,
             startup_s: 0.0,
+            world_sched: None,
             final_at: None,
             resources: None,
             last_tick: 0,

@@ -124,6 +124,7 @@ impl Supervisor<'_> {
         rec.summary.note = ended.note;
         rec.summary.run_id = self.ns.run().to_string();
         rec.summary.startup_s = self.startup_s;
+        rec.summary.world_sched = self.world_sched.clone();
         rec.summary.shutdown_s = self.final_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
         rec.summary.stale_agent_ticks = stale;
         rec.summary.resources = self.resources;

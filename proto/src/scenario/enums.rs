@@ -127,7 +127,17 @@ kebab_enum! {
 }
 
 kebab_enum! {
-    /// Timing of agent updates (§7).
+    /// How the world (the coordinator process) is scheduled against its agents.
+    pub enum WorldSched {
+        /// The default time-sharing class (agents below it by `runtime.agent_nice`).
+        Normal => "normal",
+        /// `SCHED_FIFO`: the world's loop preempts every agent (root or `CAP_SYS_NICE`).
+        Fifo => "fifo",
+    }
+}
+
+kebab_enum! {
+    /// Timing of agent updates (ARCHITECTURE.md: timing).
     pub enum SyncMode {
         /// Barrier per tick; equals the in-process run.
         Lockstep => "lockstep",

@@ -45,6 +45,8 @@ impl Scenario {
         "runtime.deadline_ms",
         "runtime.coordinator_grace",
         "runtime.max_staleness",
+        "runtime.agent_nice",
+        "runtime.world_sched",
         "network.delay",
         "network.jitter",
         "network.loss",

@@ -22,6 +22,7 @@ use serde::{Deserialize, Serialize};
 pub use angle::{parse_angle, Angle};
 pub use enums::{
     ControllerKind, CutKind, Engine, MassCoordinate, Scale, SyncMode, TargetKind, Transport,
+    WorldSched,
 };
 pub use sections::{
     Control, Disturbance, KernelParams, Network, Plant, Runtime, Swarm, TargetSpec,

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use super::angle;
 use super::enums::{
     ControllerKind, CutKind, Engine, MassCoordinate, Scale, SyncMode, TargetKind, Transport,
+    WorldSched,
 };
 use super::modes;
 
@@ -193,6 +194,13 @@ pub struct Runtime {
     /// `runtime.max_staleness`: free mode, own steps an agent keeps moving on the same world
     /// tick (stale neighbours, velocity, fields) before it holds its position, in 1..=1000000.
     pub max_staleness: u64,
+    /// `runtime.agent_nice`: niceness every agent process takes at start, in 0..=19. Agents
+    /// below the world keep the world's clock (free mode) and fan-out from being starved when
+    /// N agents share few cores; 0 = the launcher's own.
+    pub agent_nice: u64,
+    /// `runtime.world_sched`: normal | fifo (the coordinator under `SCHED_FIFO`; if the machine
+    /// refuses, the run goes on at normal priority and summary.json says so).
+    pub world_sched: WorldSched,
 }
 
 impl Default for Runtime {
@@ -207,6 +215,8 @@ impl Default for Runtime {
             deadline_ms: 200.0,
             coordinator_grace: 5.0,
             max_staleness: 200,
+            agent_nice: 10,
+            world_sched: WorldSched::Normal,
         }
     }
 }

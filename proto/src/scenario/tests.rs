@@ -400,3 +400,20 @@ fn enums_display_kebab_case() {
     }
     assert!("nope".parse::<Engine>().is_err());
 }
+
+#[test]
+fn scheduling_keys_are_validated() {
+    assert_rejects(&["runtime.agent_nice=20"], "runtime.agent_nice");
+    let msg = err_with_sets(&["runtime.world_sched=rt"]).to_string();
+    assert!(
+        msg.contains("runtime.world_sched") && msg.contains("`fifo`"),
+        "{msg}"
+    );
+    let sets = [
+        "runtime.agent_nice=0".to_string(),
+        "runtime.world_sched=fifo".to_string(),
+    ];
+    let s = Scenario::from_sources(None, &sets).expect("valid");
+    assert_eq!(s.runtime.agent_nice, 0);
+    assert_eq!(s.runtime.world_sched, WorldSched::Fifo);
+}

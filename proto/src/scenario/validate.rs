@@ -178,6 +178,7 @@ impl Scenario {
             ));
         }
         int_range("runtime.max_staleness", r.max_staleness, 1, 1_000_000, "")?;
+        int_range("runtime.agent_nice", r.agent_nice, 0, 19, "")?;
         int_range("network.delay", n.delay, 0, 10_000, " (ticks)")?;
         int_range("network.jitter", n.jitter, 0, 1_000, " (ticks)")?;
         range("network.loss", n.loss, (Included(0.0), Excluded(1.0)))?;
