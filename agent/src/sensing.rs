@@ -28,19 +28,40 @@ pub struct Neighbour {
 /// Stored as a struct of arrays: the law's inner loop streams the offsets d_ij (and, near the
 /// cut, the positions x_j) from contiguous slices ([`Neighbourhood::offsets`],
 /// [`Neighbourhood::positions`]); the relay reads the rest through [`Neighbourhood::iter`].
-#[derive(Debug, Clone, PartialEq)]
+/// The arrays keep their high-water length (only the first `len` entries are live), so the
+/// sensor writes every entry unconditionally and advances by whether it is kept: one
+/// predictable loop instead of a branch and four pushes per entry.
+#[derive(Debug, Clone)]
 pub struct Neighbourhood {
     radius: f64,
+    len: usize,
+    /// Index of the nearest neighbour behind i (d_ij > 0), found while sensing.
+    left: Option<usize>,
     ids: Vec<u32>,
     xs: Vec<f64>,
     ds: Vec<f64>,
     masses: Vec<i64>,
 }
 
+impl PartialEq for Neighbourhood {
+    /// Equal when they hold the same neighbours with the same radius (storage beyond the live
+    /// entries does not count).
+    fn eq(&self, other: &Self) -> bool {
+        self.radius == other.radius
+            && self.left == other.left
+            && self.ids() == other.ids()
+            && self.positions() == other.positions()
+            && self.offsets() == other.offsets()
+            && self.masses() == other.masses()
+    }
+}
+
 impl Neighbourhood {
     fn empty(radius: f64) -> Self {
         Self {
             radius,
+            len: 0,
+            left: None,
             ids: Vec::new(),
             xs: Vec::new(),
             ds: Vec::new(),
@@ -48,19 +69,14 @@ impl Neighbourhood {
         }
     }
 
-    /// Empties the set, keeping its storage (no allocation per tick once warm).
-    fn clear(&mut self) {
-        self.ids.clear();
-        self.xs.clear();
-        self.ds.clear();
-        self.masses.clear();
-    }
-
-    fn push(&mut self, n: Neighbour) {
-        self.ids.push(n.id);
-        self.xs.push(n.x);
-        self.ds.push(n.d);
-        self.masses.push(n.mass);
+    /// Room for `n` entries written unconditionally (grows once, then no allocation per tick).
+    fn make_room(&mut self, n: usize) {
+        if self.ids.len() < n {
+            self.ids.resize(n, 0);
+            self.xs.resize(n, 0.0);
+            self.ds.resize(n, 0.0);
+            self.masses.resize(n, 0);
+        }
     }
 
     pub fn radius(&self) -> f64 {
@@ -69,7 +85,7 @@ impl Neighbourhood {
 
     /// The neighbours, by value, in canonical order.
     pub fn iter(&self) -> impl Iterator<Item = Neighbour> + '_ {
-        (0..self.ids.len()).map(|k| self.get(k))
+        (0..self.len).map(|k| self.get(k))
     }
 
     fn get(&self, k: usize) -> Neighbour {
@@ -81,34 +97,36 @@ impl Neighbourhood {
         }
     }
 
+    fn ids(&self) -> &[u32] {
+        &self.ids[..self.len]
+    }
+
+    fn masses(&self) -> &[i64] {
+        &self.masses[..self.len]
+    }
+
     /// d_ij of every neighbour, in canonical order.
     pub fn offsets(&self) -> &[f64] {
-        &self.ds
+        &self.ds[..self.len]
     }
 
     /// x_j of every neighbour, in canonical order (index-aligned with [`Self::offsets`]).
     pub fn positions(&self) -> &[f64] {
-        &self.xs
+        &self.xs[..self.len]
     }
 
     pub fn len(&self) -> usize {
-        self.ids.len()
+        self.len
     }
 
     pub fn is_empty(&self) -> bool {
-        self.ids.is_empty()
+        self.len == 0
     }
 
     /// The nearest sensed neighbour behind i (clockwise side, d_ij > 0), if any (the first of
     /// equally near ones).
     pub fn left(&self) -> Option<Neighbour> {
-        let mut best: Option<usize> = None;
-        for (k, &d) in self.ds.iter().enumerate() {
-            if d > 0.0 && best.is_none_or(|b| d < self.ds[b]) {
-                best = Some(k);
-            }
-        }
-        best.map(|k| self.get(k))
+        self.left.map(|k| self.get(k))
     }
 }
 
@@ -197,6 +215,10 @@ impl Sensor {
 
     /// The neighbours within r_s of `x_i` among `entries` (the own entry excluded, corrupted
     /// ones counted and dropped), into the storage of `reuse` (no allocation per tick).
+    ///
+    /// Per entry: the check (x ∈ [−π, π), which also refuses NaN and ±∞; n_j ∈ 0..=N), then
+    /// d_ij = wrap(x_i − x_j), kept iff |d_ij| ≤ r_s and j ≠ i. The nearest neighbour behind i
+    /// (smallest d_ij > 0, the first of equals) is tracked on the way, for the relay.
     pub fn neighbours(
         &mut self,
         x_i: f64,
@@ -205,23 +227,39 @@ impl Sensor {
     ) -> Neighbourhood {
         let mut n = reuse.unwrap_or_else(|| Neighbourhood::empty(self.radius));
         n.radius = self.radius;
-        n.clear();
-        for e in entries.iter().filter(|e| e.id != self.id) {
-            if let Err(why) = self.check(e) {
-                self.rejected += 1;
-                tracing::debug!(agent = self.id, "sector entry refused ({why:?}): {e:?}");
+        n.make_room(entries.len());
+        let (me, radius, top) = (self.id, self.radius, self.n_agents.max(0) as u64);
+        let mut len = 0;
+        let mut left = None;
+        let mut left_d = f64::INFINITY;
+        let (ids, xs) = (&mut n.ids[..entries.len()], &mut n.xs[..entries.len()]);
+        let (ds, masses) = (&mut n.ds[..entries.len()], &mut n.masses[..entries.len()]);
+        for e in entries {
+            // non-short-circuit: one test, no branch per condition
+            let sound = (e.x >= -PI) & (e.x < PI) & ((e.mass as u64) <= top);
+            if !sound {
+                if let (true, Err(why)) = (e.id != me, self.check(e)) {
+                    self.rejected += 1;
+                    tracing::debug!(agent = me, "sector entry refused ({why:?}): {e:?}");
+                }
                 continue;
             }
             let d = dist(x_i, e.x);
-            if d.abs() <= self.radius {
-                n.push(Neighbour {
-                    id: e.id,
-                    x: e.x,
-                    d,
-                    mass: e.mass,
-                });
+            let keep = (d.abs() <= radius) & (e.id != me);
+            // len ≤ the entry's index < entries.len(): always in bounds
+            ids[len] = e.id;
+            xs[len] = e.x;
+            ds[len] = d;
+            masses[len] = e.mass;
+            let nearer = keep & (d > 0.0) & (d < left_d);
+            if nearer {
+                left_d = d;
+                left = Some(len);
             }
+            len += usize::from(keep);
         }
+        n.len = len;
+        n.left = left;
         n
     }
 }
@@ -283,5 +321,27 @@ mod tests {
         assert_eq!(s.rejected(), 6);
         assert_eq!(s.own(&[]), None);
         assert_eq!(s.rejected(), 6);
+    }
+
+    #[test]
+    fn reused_storage_never_leaks_and_left_is_the_nearest_behind() {
+        let mut s = Sensor::new(0, 1.0, 10);
+        let many: Vec<SectorEntry> = (1..9).map(|i| entry(i, 0.1 * i as f64, 1)).collect();
+        let n = s.neighbours(0.0, &many, None);
+        assert_eq!(n.len(), 8);
+        // fewer entries into the same storage: only the new ones are live
+        let few = [
+            entry(1, -0.2, 1),
+            entry(2, -0.1, 2),
+            entry(3, -0.1, 3),
+            entry(4, 0.3, 4),
+        ];
+        let n = s.neighbours(0.0, &few, Some(n));
+        assert_eq!(n.len(), 4);
+        assert_eq!(n, s.neighbours(0.0, &few, None));
+        // d = x_i − x_j > 0 behind: ids 2 and 3 are equally near, the first one wins
+        assert_eq!(n.left().map(|l| l.id), Some(2));
+        let ahead = s.neighbours(0.0, &few[3..], Some(n));
+        assert_eq!(ahead.left(), None);
     }
 }
