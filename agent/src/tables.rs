@@ -142,7 +142,8 @@ impl KernelTables {
     #[inline]
     pub fn at(&self, z: f64) -> Lookup {
         let s = (z + PI) * self.inv_h;
-        let i = (s as usize).min(TABLE_CELLS - 1);
+        // s ∈ [0, M]: the signed cast is one instruction (the unsigned one two), same index
+        let i = (s as i64).clamp(0, TABLE_CELLS as i64 - 1) as usize;
         let fr = s - i as f64;
         let c = &self.cells[i];
         let step = if z > 0.0 { 1.0 } else { 0.0 };

@@ -46,6 +46,15 @@ pub fn run_inprocess(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result
     }
 }
 
+/// The threads that step the agents of `s` in-process: the local law's [`parallel::Stepper`]
+/// (cores, but ≥ 256 agents each); the paper-grid reference runs on the calling thread.
+pub fn worker_threads(s: &Scenario) -> usize {
+    match s.control.controller {
+        ControllerKind::Local => parallel::Stepper::new(s.swarm.agents).threads(),
+        ControllerKind::PaperGrid => 1,
+    }
+}
+
 fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunRecord> {
     run_local_on(s, progress, parallel::Stepper::new(s.swarm.agents))
 }
@@ -263,5 +272,23 @@ mod tests {
             .final_positions
             .iter()
             .any(|&(id, x)| (x - start[id as usize]).abs() > 1e-3));
+    }
+
+    #[test]
+    fn worker_threads_are_the_ones_the_stepper_uses() {
+        let at = |n: usize, c: &str| {
+            Scenario::from_sources(
+                None,
+                &[
+                    format!("swarm.agents={n}"),
+                    format!("control.controller={c}"),
+                ],
+            )
+            .expect("scenario")
+        };
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        assert_eq!(worker_threads(&at(10_000, "local")), cores.min(39));
+        assert_eq!(worker_threads(&at(100, "local")), 1);
+        assert_eq!(worker_threads(&at(10_000, "paper-grid")), 1);
     }
 }

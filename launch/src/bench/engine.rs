@@ -13,7 +13,7 @@
 //! (t_final = ticks · dt). The default tick count shrinks with N (see [`default_ticks`]): an
 //! N = 10⁴ tick of the local law costs seconds, an N = 100 tick a fraction of a millisecond.
 use super::Machine;
-use crate::engine::{run_inprocess, steps};
+use crate::engine::{run_inprocess, steps, worker_threads};
 use crate::plot::{loglog_plot, StyledSeries};
 use anyhow::{bail, Context, Result};
 use ringswarm_proto::scenario::{parse_angle, ControllerKind, Scenario, ScenarioError};
@@ -84,8 +84,8 @@ pub struct EngineRow {
     pub tick_ms_p99: f64,
     /// Peak resident set of the child that ran the case (`VmHWM`), MiB.
     pub peak_rss_mb: f64,
-    /// Threads of that process at the end of the run (the engine's scoped workers are gone
-    /// by then: 1).
+    /// Worker threads that stepped the agents (the engine's own count, calling thread
+    /// included: sampling `/proc` after the run would miss the scoped workers).
     pub threads: usize,
     /// Sector entries each agent read per tick, averaged (borrowed from the shared snapshot;
     /// for the paper-grid controller, N: it reads every position).
@@ -206,7 +206,7 @@ pub fn run_case(a: &CaseArgs) -> Result<()> {
         tick_ms_p50: sm.tick_ms.p50,
         tick_ms_p99: sm.tick_ms.p99,
         peak_rss_mb: proc.vm_hwm_kb as f64 / 1024.0,
-        threads: proc.threads,
+        threads: worker_threads(&s),
         sensed_per_agent_tick: sm.samples_received_per_agent_tick,
         neighbours_per_agent_tick: sm.neighbours_per_agent_tick,
     };
@@ -226,7 +226,6 @@ fn cpu_seconds() -> Result<f64> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct ProcStatus {
     vm_hwm_kb: u64,
-    threads: usize,
 }
 
 impl ProcStatus {
@@ -251,7 +250,6 @@ impl ProcStatus {
         };
         Ok(Self {
             vm_hwm_kb: field("VmHWM:")?,
-            threads: field("Threads:")? as usize,
         })
     }
 }
@@ -508,10 +506,7 @@ mod tests {
         let text = "Name:\tx\nVmHWM:\t  123456 kB\nThreads:\t1\n";
         assert_eq!(
             ProcStatus::parse(text).expect("parse"),
-            ProcStatus {
-                vm_hwm_kb: 123_456,
-                threads: 1
-            }
+            ProcStatus { vm_hwm_kb: 123_456 }
         );
         assert!(ProcStatus::parse("Threads: 1\n").is_err());
     }

@@ -46,6 +46,11 @@ impl Stepper {
         }
     }
 
+    /// The worker threads a tick runs on (the calling one included).
+    pub fn threads(&self) -> usize {
+        self.scratch.len()
+    }
+
     /// Steps every agent for `tick` from the snapshot on `bus`; their new states, in the
     /// agents' order, into `states`.
     pub fn step(
