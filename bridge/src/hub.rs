@@ -10,11 +10,18 @@
 //!   is published and signalled as the agent would, and the host's wanted sectors are stored
 //!   before, so the next tick carries them. [`Up::Gone`] drops that agent's node: the
 //!   coordinator then finds it dead as it would a local agent.
+//! - **a lost host** ([`crate::watch`]: its bridge's liveliness token withdrawn, or nothing
+//!   heard for the host timeout): every node it stood in for is dropped at once, the hub says
+//!   `host_lost` on stdout and relays nothing more to that host. The coordinator finds its
+//!   agents dead and the run goes on with the others.
+//! - **the coordinator's death** does not end the hub: its ports stay open on the services
+//!   the agents hold, and a resumed coordinator (`--resume`) publishes on them again.
 //!
 //! The coordinator publishes the next tick only after every state is in, so the wanted set a
 //! tick is sent with is the one its states came with.
 use crate::creds::Credentials;
 use crate::wire::{self, Down, FieldsSnap, Hello, SectorSnap, Up, Welcome, BRIDGE_PROTO};
+use crate::watch::{HostWatch, Lost};
 use crate::{keys, zconf, BridgeError};
 use iceoryx2::node::Node;
 use iceoryx2::port::event_id::EventId;
@@ -52,9 +59,11 @@ pub struct HubOptions {
     pub credentials: PathBuf,
     /// How long to wait for the run's services and parameters.
     pub open_timeout: Duration,
+    /// Nothing heard from the remote host this long ⇒ it is lost ([`crate::watch`]).
+    pub host_timeout: Duration,
 }
 
-/// One JSON line on stdout for the launcher (`listening`, `joined`, `stopped`).
+/// One JSON line on stdout for the launcher (`listening`, `joined`, `host_lost`, `stopped`).
 fn report(v: serde_json::Value) {
     println!("{v}");
 }
@@ -126,19 +135,22 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     report(serde_json::json!({"event": "listening", "endpoint": o.listen, "run": o.run}));
 
     let want = Arc::new(AtomicU64::new(0));
-    let stop = Arc::new(AtomicBool::new(false));
+    let flags = Arc::new(Flags::default());
+    let watch = HostWatch::declare(&session, &o.run, o.host_timeout)?;
     let up = {
-        let (session, ns, want, stop) = (session.clone(), ns.clone(), want.clone(), stop.clone());
+        let (session, ns, want, flags) = (session.clone(), ns.clone(), want.clone(), flags.clone());
         let (ids, n) = (o.remote.clone(), o.n_agents);
         std::thread::Builder::new()
             .name("uplink".into())
-            .spawn(move || uplink(&session, &ns, n, &ids, &want, &stop))
+            .spawn(move || uplink(&session, &ns, n, &ids, &want, &flags, watch))
             .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
     };
     let mut counts = RelayCounts::default();
-    let r = down.relay(&publisher, &want, &mut counts);
+    let r = down.relay(&publisher, &want, &flags.lost, &mut counts);
+    // from here on the remote host may leave (its run is over): that is no loss
+    flags.ended.store(true, Ordering::SeqCst);
     std::thread::sleep(LINGER);
-    stop.store(true, Ordering::SeqCst);
+    flags.stop.store(true, Ordering::SeqCst);
     let u = up
         .join()
         .map_err(|_| BridgeError::Protocol("the uplink thread panicked".into()))?;
@@ -150,6 +162,15 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
         "bytes_down": counts.bytes_down,
     }));
     r.and(u)
+}
+
+/// What the two sides tell each other: the run ended (stop tick relayed), the host is lost,
+/// the uplink is to stop.
+#[derive(Debug, Default)]
+struct Flags {
+    ended: AtomicBool,
+    lost: AtomicBool,
+    stop: AtomicBool,
 }
 
 /// What the down side relayed: ticks, sector snapshots sent against those the coordinator
@@ -316,12 +337,14 @@ impl Downlink {
         &mut self,
         publisher: &zenoh::pubsub::Publisher<'_>,
         want: &AtomicU64,
+        lost: &AtomicBool,
         counts: &mut RelayCounts,
     ) -> Result<(), BridgeError> {
         let tick_name = self.ns.service_name(names::TICK);
         let mut copies: Vec<(Option<u64>, Vec<SectorEntry>)> =
             vec![(None, Vec::new()); self.shape.sectors];
         let mut last: Option<u64> = None;
+        let mut send_errors = 0u64;
         loop {
             match self.tick_listener.timed_wait(|_| {}, WAKE) {
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
@@ -384,11 +407,16 @@ impl Downlink {
                     sectors,
                 },
             )?;
-            counts.bytes_down += msg.len() as u64;
-            publisher
-                .put(msg)
-                .wait()
-                .map_err(|e| BridgeError::zenoh("sending a tick", e))?;
+            // a lost host gets nothing more; a failed send is the watch's business, not fatal
+            if !lost.load(Ordering::SeqCst) {
+                counts.bytes_down += msg.len() as u64;
+                if let Err(e) = publisher.put(msg).wait() {
+                    send_errors += 1;
+                    if send_errors == 1 {
+                        tracing::warn!("sending tick {} to the remote host: {e}", tick.tick);
+                    }
+                }
+            }
             if tick.stop != 0 {
                 return Ok(());
             }
@@ -436,6 +464,8 @@ impl Stand {
         })
     }
 
+    /// Publishes and signals `st`. An error (e.g. while the coordinator is down) is the
+    /// caller's to count: the agent would simply try again with its next state.
     fn publish(&self, st: &AgentState) -> Result<(), IoxError> {
         self.states
             .send_copy(*st)
@@ -447,14 +477,16 @@ impl Stand {
     }
 }
 
-/// The up thread: remote states into the local services, as the remote agents would.
+/// The up thread: remote states into the local services, as the remote agents would; the
+/// host's liveliness and silence watched between messages.
 fn uplink(
     session: &zenoh::Session,
     ns: &RunNamespace,
     n: usize,
     ids: &[u32],
     want: &AtomicU64,
-    stop: &AtomicBool,
+    flags: &Flags,
+    mut watch: HostWatch,
 ) -> Result<(), BridgeError> {
     let mut stands = BTreeMap::new();
     for &id in ids {
@@ -465,20 +497,40 @@ fn uplink(
         .declare_subscriber(&key)
         .wait()
         .map_err(|e| BridgeError::zenoh(format!("subscribing to {key}"), e))?;
-    let mut refused = 0u64;
-    while !stop.load(Ordering::SeqCst) {
-        let sample = match sub.recv_timeout(WAKE) {
+    let (mut refused, mut publish_errors) = (0u64, 0u64);
+    let mut last_check = Instant::now();
+    while !flags.stop.load(Ordering::SeqCst) {
+        let now = Instant::now();
+        if now.duration_since(last_check) >= CHECK && !flags.lost.load(Ordering::SeqCst) {
+            last_check = now;
+            if let Some(why) = watch.check(now) {
+                if !flags.ended.load(Ordering::SeqCst) {
+                    lose_host(&mut stands, why, flags);
+                }
+            }
+        }
+        let sample = match sub.recv_timeout(CHECK) {
             Ok(Some(s)) => s,
             Ok(None) => continue,
             Err(e) => return Err(BridgeError::zenoh("receiving states", e)),
         };
+        if flags.lost.load(Ordering::SeqCst) {
+            // a lost host is final: what it still sends is dropped
+            continue;
+        }
+        watch.heard(Instant::now());
         match wire::decode::<Up>("up", &sample.payload().to_bytes()) {
             Ok(Up::States { states, want: w }) => {
                 // before the states: the tick they complete must carry these sectors
                 want.store(w, Ordering::SeqCst);
                 for st in &states {
                     match stands.get(&st.id) {
-                        Some(stand) => stand.publish(st)?,
+                        Some(stand) => {
+                            if let Err(e) = stand.publish(st) {
+                                publish_errors += 1;
+                                tracing::debug!("state of agent {}: {e} ({publish_errors} so far)", st.id);
+                            }
+                        }
                         None => {
                             refused += 1;
                             tracing::warn!("state for agent {} not hosted remotely: dropped ({refused} so far)", st.id);
@@ -500,4 +552,26 @@ fn uplink(
         }
     }
     Ok(())
+}
+
+/// How often the uplink looks at the host's liveliness and silence.
+const CHECK: Duration = Duration::from_millis(100);
+
+/// Gives the remote host up: its agents' nodes are dropped (the coordinator finds them dead),
+/// the launcher is told, and the down side stops relaying to it.
+fn lose_host(stands: &mut BTreeMap<u32, Stand>, why: Lost, flags: &Flags) {
+    flags.lost.store(true, Ordering::SeqCst);
+    let ids: Vec<u32> = stands.keys().copied().collect();
+    stands.clear();
+    tracing::warn!("remote host lost: {}; agents {ids:?} dropped", why.reason());
+    let unix_ms = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64);
+    report(serde_json::json!({
+        "event": "host_lost",
+        "reason": why.reason(),
+        "silent_s": match why { Lost::Silent(d) => Some(d.as_secs_f64()), Lost::Withdrawn => None },
+        "agents": ids,
+        "unix_ms": unix_ms,
+    }));
 }

@@ -16,3 +16,10 @@ pub fn down(run: &str) -> String {
 pub fn up(run: &str) -> String {
     format!("ringswarm/{run}/up")
 }
+
+/// `ringswarm/<run>/alive`: the remote bridge's Zenoh liveliness token. Zenoh withdraws it when
+/// that bridge's session ends (its process died, its TCP connection closed, or its lease of
+/// 10 s expired), which is how the hub learns that the host is gone.
+pub fn alive(run: &str) -> String {
+    format!("ringswarm/{run}/alive")
+}

@@ -16,6 +16,7 @@ pub mod hub;
 pub mod keys;
 pub mod replay;
 pub mod want;
+pub mod watch;
 pub mod wire;
 pub mod zconf;
 

@@ -3,7 +3,7 @@
 //! them (`ringswarm run --listen …`, `ringswarm host --connect …`).
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use ringswarm_bridge::{hub, replay};
+use ringswarm_bridge::{hub, replay, watch};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -39,6 +39,10 @@ enum Side {
         /// Seconds to wait for the run's services and parameters, in [0, 1e6].
         #[arg(long, default_value_t = 30.0, value_parser = ringswarm_proto::clock::parse_seconds)]
         open_timeout: f64,
+        /// Seconds without a word from the remote host before it is lost (its agents are then
+        /// dead to the run), in [1, 9]; a partition shorter than this only makes them stragglers.
+        #[arg(long, default_value_t = watch::DEFAULT_HOST_TIMEOUT_S, value_parser = watch::parse_host_timeout)]
+        host_timeout: f64,
     },
     /// On another host: replays the run's services to this host's agents.
     Remote {
@@ -74,6 +78,7 @@ fn main() -> Result<()> {
             listen,
             credentials,
             open_timeout,
+            host_timeout,
         } => hub::run(&hub::HubOptions {
             run,
             n_agents: agents,
@@ -81,6 +86,7 @@ fn main() -> Result<()> {
             listen,
             credentials,
             open_timeout: Duration::from_secs_f64(open_timeout),
+            host_timeout: Duration::from_secs_f64(host_timeout),
         })
         .context("hub bridge"),
         Side::Remote {

@@ -10,11 +10,19 @@
 //!   sectors; agents whose process is gone (no live iceoryx2 node) are reported as
 //!   [`Up::Gone`].
 //!
+//! The bridge holds a Zenoh liveliness token for as long as it runs and sends something up at
+//! least every [`BEAT`] (an empty batch when its agents are quiet), so the hub can tell a lost
+//! host from a quiet one ([`crate::watch`]). If the hub stops relaying (it lost this host, or
+//! its own host went down) the agents hold and stop by themselves after
+//! `runtime.coordinator_grace`; once none is left without the stop tick, the bridge ends with
+//! an error saying the host lost the run.
+//!
 //! Zenoh messages arrive on a thread of their own, which queues them and wakes the main
 //! thread through the local `ready` event: one thread owns the (non-`Send`) iceoryx2 world
 //! and nothing polls.
 use crate::creds::Credentials;
 use crate::want::Want;
+use crate::watch::BEAT;
 use crate::wire::{self, Down, Hello, Up, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
 use iceoryx2::port::event_id::EventId;
@@ -155,6 +163,12 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
         .express(true)
         .wait()
         .map_err(|e| BridgeError::zenoh("declaring the up publisher", e))?;
+    let token_key = keys::alive(&w.run);
+    let _alive = session
+        .liveliness()
+        .declare_token(&token_key)
+        .wait()
+        .map_err(|e| BridgeError::zenoh(format!("declaring {token_key}"), e))?;
     let (tx, rx) = mpsc::channel::<Vec<u8>>();
     let wake_id = w.agents.first().copied().unwrap_or(0);
     let down = {
@@ -183,6 +197,8 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
     let mut snapshots: Vec<Vec<SectorEntry>> = vec![Vec::new(); sectors];
     let mut stopped_at: Option<Instant> = None;
     let mut last_check = Instant::now();
+    let mut last_sent = Instant::now();
+    let mut any_alive_once = false;
     let ready_name = svc.ready().name(&ns);
     loop {
         match listener.timed_wait(|_| {}, WAKE) {
@@ -192,7 +208,9 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
         states.clear();
         world.collect_states_for(ANY_TICK, 0, Instant::now(), &mut states)?;
         states.retain(|s| mine.contains(&s.id));
-        if !states.is_empty() {
+        // the heartbeat: an empty batch when nothing else went up for a beat
+        if !states.is_empty() || last_sent.elapsed() >= BEAT {
+            last_sent = Instant::now();
             for s in &states {
                 seen.insert(s.id);
                 want.saw(s.id, s.x.is_finite().then_some(s.x));
@@ -248,11 +266,17 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
                         .map_err(|e| BridgeError::zenoh("sending gone", e))?;
                     world.cleanup_dead()?;
                 }
+                let any_alive = mine.iter().any(|&id| l.is_alive(id));
+                any_alive_once |= any_alive;
                 if let Some(at) = stopped_at {
-                    let any_alive = mine.iter().any(|&id| l.is_alive(id));
                     if !any_alive || at.elapsed() >= STOP_GRACE {
                         break;
                     }
+                } else if any_alive_once && !any_alive {
+                    return Err(BridgeError::Protocol(format!(
+                        "this host lost the run: no stop tick came and all its agents {:?}                          stopped by themselves (the hub gave this host up, or its own host is                          down)",
+                        w.agents
+                    )));
                 }
             }
         }

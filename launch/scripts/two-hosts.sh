@@ -11,6 +11,10 @@
 #   two-hosts.sh link TAG up|down   takes the wire between the hosts down or up (partition)
 #   two-hosts.sh down TAG           removes both namespaces (and the veth with them)
 #
+# With TWO_HOSTS_SHM_LOG=FILE, `exec` runs CMD as a child instead of exec'ing it and, once CMD
+# ended, lists what is left in that host's /dev/shm into FILE (empty: nothing left behind);
+# the exit status is CMD's.
+#
 # Names carry TAG (≤ 8 chars of [a-z0-9]) so parallel invocations never collide; `up` removes
 # whatever it made if a step fails.
 set -euo pipefail
@@ -19,7 +23,7 @@ ADDR_A=10.77.0.1
 ADDR_B=10.77.0.2
 
 usage() {
-    sed -n '2,14p' "$0" >&2
+    sed -n '2,18p' "$0" >&2
     exit 2
 }
 
@@ -90,6 +94,13 @@ run_on() { # TAG HOST CMD…
     [[ $# -gt 0 ]] || usage
     local ns
     ns=$(ns_of "$tag" "$host")
+    if [[ -n "${TWO_HOSTS_SHM_LOG:-}" ]]; then
+        # the host's /dev/shm vanishes with its mount namespace: look before it does
+        exec ip netns exec "$ns" unshare --mount --propagation private \
+            sh -c 'mount -t tmpfs -o mode=1777 tmpfs /dev/shm || exit 1
+                   "$@"; rc=$?
+                   (cd /dev/shm && find . -mindepth 1) >"$TWO_HOSTS_SHM_LOG"; exit $rc' sh "$@"
+    fi
     exec ip netns exec "$ns" unshare --mount --propagation private \
         sh -c 'mount -t tmpfs -o mode=1777 tmpfs /dev/shm && exec "$@"' sh "$@"
 }

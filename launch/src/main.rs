@@ -131,6 +131,10 @@ struct RunArgs {
     /// Agent ids A..B (B exclusive) run by the host that joins with `ringswarm host`.
     #[arg(long, requires = "listen", value_parser = ringswarm_launch::hosts::parse_range)]
     remote_agents: Option<std::ops::Range<u32>>,
+    /// Seconds without a word from the remote host before it is given up, its agents dead to
+    /// the run, in [1, 9] (default 3); a shorter partition only makes them stragglers.
+    #[arg(long, requires = "listen", value_parser = ringswarm_launch::hosts::parse_host_timeout)]
+    host_timeout: Option<f64>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -361,16 +365,19 @@ fn remote_of(
     if s.runtime.engine != Engine::Processes || s.runtime.transport != Transport::Iceoryx2 {
         return Err(usage("needs --engine processes over the iceoryx2 transport").into());
     }
-    if !faults.is_empty() || s.swarm.late_join > 0 {
-        return Err(usage("--fault and swarm.late_join are not supported across hosts yet").into());
+    if s.swarm.late_join > 0 {
+        return Err(usage("swarm.late_join is not supported across hosts yet").into());
     }
+    ringswarm_launch::hosts::check_faults(faults)?;
     ringswarm_launch::hosts::check_endpoint(listen)?;
     ringswarm_launch::hosts::check_remote_ids(ids, s.swarm.agents)?;
-    Ok(Some(ringswarm_launch::hosts::Remote::prepare(
+    Ok(Some(ringswarm_launch::hosts::Remote::prepare_with(
         ids.clone(),
         listen,
         s.swarm.agents,
         out,
+        args.host_timeout
+            .unwrap_or(ringswarm_launch::hosts::DEFAULT_HOST_TIMEOUT_S),
     )?))
 }
 

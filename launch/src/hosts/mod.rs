@@ -27,11 +27,27 @@ pub struct Remote {
     pub joined: Arc<Mutex<Option<String>>>,
     /// The hub's closing counts (ticks, sectors sent and offered, bytes), once it stopped.
     pub relay: Arc<Mutex<Option<serde_json::Value>>>,
+    /// Seconds without a word from the remote host before the hub gives it up
+    /// (`--host-timeout`).
+    pub host_timeout: f64,
+    /// The hub's `host_lost` report (reason, agents, when), if it gave the host up.
+    pub lost: Arc<Mutex<Option<serde_json::Value>>>,
 }
 
 impl Remote {
     /// Makes the run's credentials in `out` and checks the ids against N.
     pub fn prepare(ids: Range<u32>, listen: &str, n_agents: usize, out: &Path) -> Result<Self> {
+        Self::prepare_with(ids, listen, n_agents, out, DEFAULT_HOST_TIMEOUT_S)
+    }
+
+    /// [`Remote::prepare`] with a host timeout (seconds, checked by [`parse_host_timeout`]).
+    pub fn prepare_with(
+        ids: Range<u32>,
+        listen: &str,
+        n_agents: usize,
+        out: &Path,
+        host_timeout: f64,
+    ) -> Result<Self> {
         check_remote_ids(&ids, n_agents)?;
         check_endpoint(listen)?;
         std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -43,6 +59,8 @@ impl Remote {
             credentials,
             joined: Arc::new(Mutex::new(None)),
             relay: Arc::new(Mutex::new(None)),
+            host_timeout,
+            lost: Arc::new(Mutex::new(None)),
         })
     }
 
@@ -50,9 +68,56 @@ impl Remote {
         self.ids.contains(&id)
     }
 
+    /// The hub's `host_lost` report, if it gave the remote host up.
+    pub fn lost_report(&self) -> Option<serde_json::Value> {
+        self.lost.lock().ok().and_then(|g| g.clone())
+    }
+
     /// The joined host's name, if the remote host joined.
     pub fn joined_host(&self) -> Option<String> {
         self.joined.lock().ok().and_then(|g| g.clone())
+    }
+}
+
+/// The hub's default host timeout, seconds (the bridge's `--host-timeout` default).
+pub const DEFAULT_HOST_TIMEOUT_S: f64 = 3.0;
+
+/// `--host-timeout SECONDS`: how long the hub waits, hearing nothing from the remote host,
+/// before it gives the host up (its agents are then dead to the run). In [1, 9] s: at least
+/// four of the remote bridge's 250 ms heartbeats, and below Zenoh's 10 s lease (the same range
+/// the bridge checks). A partition shorter than this only makes the host's agents stragglers.
+pub fn parse_host_timeout(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("--host-timeout {text:?}: expected seconds, e.g. 3"))?;
+    if !(1.0..=9.0).contains(&v) {
+        return Err(format!(
+            "--host-timeout {v}: must be in [1, 9] s (at least 4 heartbeats of 250 ms, below \
+             Zenoh's 10 s lease)"
+        ));
+    }
+    Ok(v)
+}
+
+/// The faults a run with remote agents can take: only the coordinator's (kill or stop of the
+/// coordinator on this host); the remote agents' processes are another launcher's.
+pub fn check_faults(
+    faults: &[crate::fault::FaultSpec],
+) -> Result<(), ringswarm_proto::scenario::ScenarioError> {
+    match faults
+        .iter()
+        .find(|f| f.target != crate::fault::Target::Coordinator)
+    {
+        None => Ok(()),
+        Some(f) => Err(ringswarm_proto::scenario::ScenarioError::Invalid {
+            key: "--fault".into(),
+            reason: format!(
+                "{:?}: with --remote-agents only the coordinator's faults \
+                 (kill:coordinator@T[..T2], stop:coordinator@T..T2) are supported",
+                f.text
+            ),
+        }),
     }
 }
 
@@ -147,6 +212,8 @@ pub fn write_hosts(out: &Path, n_agents: usize, remote: &Remote) -> Result<()> {
                 "endpoint": remote.listen,
                 "agents": remote.ids.clone().collect::<Vec<u32>>(),
                 "relay": remote.relay.lock().ok().and_then(|g| g.clone()),
+                "host_timeout_s": remote.host_timeout,
+                "lost": remote.lost_report(),
             },
         ]
     });

@@ -53,6 +53,8 @@ impl Supervisor<'_> {
             .arg(&r.listen)
             .arg("--credentials")
             .arg(&r.credentials)
+            .arg("--host-timeout")
+            .arg(r.host_timeout.to_string())
             .env(PARENT_ENV, &self.me)
             .process_group(0)
             .stdin(Stdio::null())
@@ -61,7 +63,7 @@ impl Supervisor<'_> {
             .spawn()
             .with_context(|| format!("spawning {}", bin.display()))?;
         let stdout = child.stdout.take().context("bridge stdout")?;
-        let (joined, relay) = (r.joined.clone(), r.relay.clone());
+        let (joined, relay, lost) = (r.joined.clone(), r.relay.clone(), r.lost.clone());
         let (listen, creds) = (r.listen.clone(), r.credentials.clone());
         let lines = tokio::spawn(async move {
             let mut lines = BufReader::new(stdout).lines();
@@ -81,6 +83,16 @@ impl Supervisor<'_> {
                         tracing::info!("host {host} joined with agents {}", v["agents"]);
                         if let Ok(mut g) = joined.lock() {
                             *g = Some(host);
+                        }
+                    }
+                    Some("host_lost") => {
+                        tracing::warn!(
+                            "the remote host is lost ({}): agents {} are dead to this run",
+                            v["reason"].as_str().unwrap_or("?"),
+                            v["agents"]
+                        );
+                        if let Ok(mut g) = lost.lock() {
+                            *g = Some(v);
                         }
                     }
                     Some("stopped") => {
@@ -202,7 +214,9 @@ async fn supervise(
     for &id in ids {
         sup.spawn_agent(id, Spawn::Launch)?;
     }
-    let mut bridge_done = false;
+    // set once the bridge ended: this host's agents get until then to stop by themselves
+    let mut give_up_at: Option<tokio::time::Instant> = None;
+    let mut bridge_end: Option<BridgeEnd> = None;
     let mut interrupts = 0;
     let result = loop {
         if sup.running == 0 {
@@ -220,15 +234,31 @@ async fn supervise(
                 Some(_) => {}
                 None => break Ok(()),
             },
-            st = bridge.wait(), if !bridge_done => {
-                bridge_done = true;
-                let code = st.ok().and_then(|s| s.code());
-                if code != Some(0) {
-                    tracing::warn!("the bridge exited ({code:?}): stopping this host's agents");
+            st = bridge.wait(), if bridge_end.is_none() => {
+                let end = BridgeEnd::of(st);
+                // after the stop tick the agents are ending already; otherwise they have lost
+                // their world and hold until runtime.coordinator_grace, then stop (exit 4)
+                let wait = if end.clean {
+                    GRACE
+                } else {
+                    tracing::warn!(
+                        "the bridge {}: this host lost the run; its agents hold and stop by \
+                         themselves within runtime.coordinator_grace = {} s",
+                        end.what, s.runtime.coordinator_grace
+                    );
+                    Duration::from_secs_f64(s.runtime.coordinator_grace) + GRACE
+                };
+                give_up_at = Some(tokio::time::Instant::now() + wait);
+                bridge_end = Some(end);
+            }
+            _ = async {
+                match give_up_at {
+                    Some(at) => tokio::time::sleep_until(at).await,
+                    None => std::future::pending::<()>().await,
                 }
-                // the agents have lost the run either way: they get their grace, then the
-                // staged stop
-                tokio::time::sleep(GRACE).await;
+            } => {
+                give_up_at = None;
+                tracing::warn!("agents still running after the bridge ended: stopping them");
                 sup.staged_stop().await;
             }
             _ = tokio::signal::ctrl_c() => {
@@ -244,10 +274,55 @@ async fn supervise(
     };
     sup.kill_all();
     sup.reap(Duration::from_secs(2)).await;
-    if !bridge_done {
+    if bridge_end.is_none() {
         let _ = bridge
             .id()
             .map(|p| kill(Pid::from_raw(p as i32), Signal::SIGTERM));
     }
-    result
+    match bridge_end {
+        Some(end) if !end.clean => {
+            let held = sup
+                .agent_failures
+                .iter()
+                .filter(|(_, st)| *st == Some(4))
+                .count();
+            bail!(
+                "the bridge {} before the run's end: this host lost the run ({held} of its {} \
+                 agents held and stopped by themselves after runtime.coordinator_grace)",
+                end.what,
+                ids.len()
+            )
+        }
+        _ => result,
+    }
+}
+
+/// How the remote bridge ended: cleanly (exit 0, after the stop tick) or not, and in words.
+struct BridgeEnd {
+    clean: bool,
+    what: String,
+}
+
+impl BridgeEnd {
+    fn of(st: std::io::Result<std::process::ExitStatus>) -> Self {
+        use std::os::unix::process::ExitStatusExt;
+        match st {
+            Ok(s) if s.success() => Self {
+                clean: true,
+                what: "exited 0".into(),
+            },
+            Ok(s) => Self {
+                clean: false,
+                what: match (s.code(), s.signal()) {
+                    (Some(c), _) => format!("exited with status {c} (see its error above)"),
+                    (None, Some(sig)) => format!("was killed by signal {sig}"),
+                    _ => format!("ended ({s})"),
+                },
+            },
+            Err(e) => Self {
+                clean: false,
+                what: format!("could not be waited for ({e})"),
+            },
+        }
+    }
 }

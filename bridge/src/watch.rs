@@ -1,0 +1,127 @@
+//! Whether the remote host is still there, as the hub sees it. Two signs, whichever comes
+//! first:
+//!
+//! - **withdrawn**: the remote bridge holds a Zenoh liveliness token ([`crate::keys::alive`]);
+//!   Zenoh withdraws it the moment that bridge's session ends — at once when its process dies
+//!   (the kernel closes its TCP connection), after Zenoh's 10 s lease on a silent link;
+//! - **silent**: the remote bridge sends something up at least every [`BEAT`] (its agents'
+//!   states, or an empty batch as a heartbeat), so nothing heard for the host timeout `T`
+//!   means the link is cut: a partition shorter than `T` only makes the host's agents
+//!   stragglers, a longer one loses the host.
+//!
+//! A lost host is final for the run: the hub drops its agents' nodes, the coordinator finds
+//! them dead (N_live shrinks, ρ^d is rescaled) and nothing is relayed to that host any more.
+use crate::{keys, BridgeError};
+use std::ops::RangeInclusive;
+use std::time::{Duration, Instant};
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::sample::{Sample, SampleKind};
+use zenoh::Wait;
+
+/// The longest a healthy remote bridge stays silent: it sends an empty batch when it has sent
+/// nothing for this long.
+pub const BEAT: Duration = Duration::from_millis(250);
+
+/// Allowed host timeouts, seconds: at least 4 beats, and below Zenoh's 10 s lease, so the
+/// hub's own timer (not a closed session) decides what a partition is.
+pub const HOST_TIMEOUT_S: RangeInclusive<f64> = 1.0..=9.0;
+
+/// The default host timeout, seconds.
+pub const DEFAULT_HOST_TIMEOUT_S: f64 = 3.0;
+
+/// `--host-timeout SECONDS`, checked against [`HOST_TIMEOUT_S`].
+pub fn parse_host_timeout(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("--host-timeout {text:?}: expected seconds, e.g. 3"))?;
+    if !HOST_TIMEOUT_S.contains(&v) {
+        return Err(format!(
+            "--host-timeout {v}: must be in [{}, {}] s (at least 4 heartbeats of {} ms, below \
+             Zenoh's 10 s lease)",
+            HOST_TIMEOUT_S.start(),
+            HOST_TIMEOUT_S.end(),
+            BEAT.as_millis()
+        ));
+    }
+    Ok(v)
+}
+
+/// Why the hub gave a host up.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Lost {
+    /// Its liveliness token was withdrawn: its bridge's session ended.
+    Withdrawn,
+    /// Nothing heard from it for this long (≥ the host timeout).
+    Silent(Duration),
+}
+
+impl Lost {
+    pub fn reason(&self) -> String {
+        match self {
+            Lost::Withdrawn => "its bridge's Zenoh session ended (liveliness token withdrawn)".into(),
+            Lost::Silent(d) => format!("nothing heard from it for {:.2} s", d.as_secs_f64()),
+        }
+    }
+}
+
+/// The hub's watch over one remote host.
+pub struct HostWatch {
+    tokens: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
+    timeout: Duration,
+    last_heard: Option<Instant>,
+}
+
+impl HostWatch {
+    /// Subscribes to the run's liveliness token; the silence timer starts at the first message.
+    pub fn declare(
+        session: &zenoh::Session,
+        run: &str,
+        timeout: Duration,
+    ) -> Result<Self, BridgeError> {
+        let key = keys::alive(run);
+        let tokens = session
+            .liveliness()
+            .declare_subscriber(&key)
+            .history(true)
+            .wait()
+            .map_err(|e| BridgeError::zenoh(format!("watching {key}"), e))?;
+        Ok(Self {
+            tokens,
+            timeout,
+            last_heard: None,
+        })
+    }
+
+    /// Something arrived from the host.
+    pub fn heard(&mut self, now: Instant) {
+        self.last_heard = Some(now);
+    }
+
+    /// Whether the host is lost by now.
+    pub fn check(&mut self, now: Instant) -> Option<Lost> {
+        while let Ok(Some(s)) = self.tokens.try_recv() {
+            match s.kind() {
+                SampleKind::Put => tracing::info!("remote host alive ({})", s.key_expr()),
+                SampleKind::Delete => return Some(Lost::Withdrawn),
+            }
+        }
+        let quiet = now.duration_since(self.last_heard?);
+        (quiet >= self.timeout).then_some(Lost::Silent(quiet))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_host_timeout_is_range_checked() {
+        assert_eq!(parse_host_timeout("3"), Ok(3.0));
+        assert_eq!(parse_host_timeout("9"), Ok(9.0));
+        for bad in ["0.5", "10", "nan", "-1", "x", "inf"] {
+            let e = parse_host_timeout(bad).expect_err(bad);
+            assert!(e.contains("--host-timeout"), "{e}");
+        }
+    }
+}
