@@ -174,7 +174,7 @@ struct Flags {
 }
 
 /// What the down side relayed: ticks, sector snapshots sent against those the coordinator
-/// published (S per tick), bytes.
+/// published (S per tick), bytes; ticks after the host was lost are not relayed, not counted.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct RelayCounts {
     pub ticks: u64,
@@ -396,9 +396,7 @@ impl Downlink {
                     entries: c.1.clone(),
                 })
                 .collect();
-            counts.ticks += 1;
-            counts.sectors_sent += sectors.len() as u64;
-            counts.sectors_offered += self.shape.sectors as u64;
+            let n_sent = sectors.len() as u64;
             let msg = wire::encode(
                 "down",
                 &Down::Tick {
@@ -409,6 +407,9 @@ impl Downlink {
             )?;
             // a lost host gets nothing more; a failed send is the watch's business, not fatal
             if !lost.load(Ordering::SeqCst) {
+                counts.ticks += 1;
+                counts.sectors_sent += n_sent;
+                counts.sectors_offered += self.shape.sectors as u64;
                 counts.bytes_down += msg.len() as u64;
                 if let Err(e) = publisher.put(msg).wait() {
                     send_errors += 1;

@@ -74,6 +74,8 @@ impl TwoHosts {
             .args(["exec", &self.tag, host])
             .args(args)
             .env("TWO_HOSTS_SHM_LOG", shm)
+            // the launcher's info lines say when agents rejoin
+            .env("RINGSWARM_LOG", "warn,ringswarm_launch=info")
             .stdin(Stdio::null())
             .stdout(f.try_clone().expect("log"))
             .stderr(f)
@@ -116,6 +118,13 @@ fn out_dir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("out dir");
     d
+}
+
+/// Removes a passed test's outputs (kept with RINGSWARM_KEEP_OUT=1, to look at them).
+fn clean(out: &Path) {
+    if std::env::var_os("RINGSWARM_KEEP_OUT").is_none() {
+        let _ = std::fs::remove_dir_all(out);
+    }
 }
 
 fn wait_for(mut cond: impl FnMut() -> bool, secs: f64) -> bool {
@@ -190,7 +199,7 @@ fn cmdline(pid: u32) -> Vec<String> {
         .unwrap_or_default()
 }
 
-/// The launcher a host's `sh` wrapper runs (its only child).
+/// The launcher a host's `sh` wrapper runs (its child once `mount` is done).
 fn launcher_of(sh: u32) -> u32 {
     let mut pid = None;
     assert!(
@@ -198,7 +207,11 @@ fn launcher_of(sh: u32) -> u32 {
             || {
                 pid = std::fs::read_to_string(format!("/proc/{sh}/task/{sh}/children"))
                     .ok()
-                    .and_then(|t| t.split_whitespace().next().and_then(|p| p.parse().ok()));
+                    .and_then(|t| {
+                        t.split_whitespace()
+                            .filter_map(|p| p.parse::<u32>().ok())
+                            .find(|&p| cmdline(p).first().is_some_and(|c| c.ends_with("/ringswarm")))
+                    });
                 pid.is_some()
             },
             20.0
@@ -389,7 +402,7 @@ fn a_sigkilled_remote_bridge_loses_its_host_and_the_run_goes_on() {
         return;
     };
     let out = out_dir("bridge-kill");
-    let sets = ["plant.t_final=4", "runtime.coordinator_grace=2"];
+    let sets = ["plant.t_final=12", "runtime.coordinator_grace=2"];
     let mut a = coordinator_host(&h, &out, &[], &sets);
     let mut b = remote_host(&h, &out);
     wait_for_remote_agents(&b);
@@ -428,7 +441,7 @@ fn a_sigkilled_remote_bridge_loses_its_host_and_the_run_goes_on() {
     );
     a.left_nothing("coordinator host");
     b.left_nothing("remote host");
-    let _ = std::fs::remove_dir_all(&out);
+    clean(&out);
 }
 
 /// A partition of the remote host shorter than the host timeout: the link goes down for 1.5 s.
@@ -443,7 +456,7 @@ fn a_short_partition_makes_stragglers_that_rejoin() {
         return;
     };
     let out = out_dir("partition");
-    let sets = ["plant.t_final=12", "runtime.coordinator_grace=20"];
+    let sets = ["plant.t_final=20", "runtime.coordinator_grace=20"];
     let mut a = coordinator_host(&h, &out, &["--host-timeout", "8"], &sets);
     let mut b = remote_host(&h, &out);
     wait_for_remote_agents(&b);
@@ -470,7 +483,7 @@ fn a_short_partition_makes_stragglers_that_rejoin() {
     assert!(summary["final_kl"].as_f64().is_some_and(f64::is_finite));
     a.left_nothing("coordinator host");
     b.left_nothing("remote host");
-    let _ = std::fs::remove_dir_all(&out);
+    clean(&out);
 }
 
 /// A partition longer than the host timeout (`--host-timeout 1`, 3 s cut) is a lost host, as
@@ -483,7 +496,7 @@ fn a_long_partition_loses_the_host() {
         return;
     };
     let out = out_dir("long-partition");
-    let sets = ["plant.t_final=6", "runtime.coordinator_grace=2"];
+    let sets = ["plant.t_final=12", "runtime.coordinator_grace=2"];
     let mut a = coordinator_host(&h, &out, &["--host-timeout", "1"], &sets);
     let mut b = remote_host(&h, &out);
     wait_for_remote_agents(&b);
@@ -498,7 +511,7 @@ fn a_long_partition_loses_the_host() {
     assert!((1.0..2.5).contains(&silent), "{lost}");
     a.left_nothing("coordinator host");
     b.left_nothing("remote host");
-    let _ = std::fs::remove_dir_all(&out);
+    clean(&out);
 }
 
 /// The coordinator's host restarts its coordinator with remote agents
@@ -549,7 +562,7 @@ fn a_coordinator_restart_resumes_the_remote_agents_exactly() {
     assert!((kl - oracle.summary.final_kl).abs() <= 1e-9, "KL {kl} vs {}", oracle.summary.final_kl);
     a.left_nothing("coordinator host");
     b.left_nothing("remote host");
-    let _ = std::fs::remove_dir_all(&out);
+    clean(&out);
 }
 
 /// `--host-timeout` outside [1, 9] s, and an agent fault across hosts, are usage errors (exit
