@@ -274,27 +274,38 @@ async fn supervise(
     };
     sup.kill_all();
     sup.reap(Duration::from_secs(2)).await;
-    if bridge_end.is_none() {
-        let _ = bridge
-            .id()
-            .map(|p| kill(Pid::from_raw(p as i32), Signal::SIGTERM));
+    // the bridge ends by itself once this host's agents are gone (after the stop tick, or
+    // with an error when they stopped without one)
+    let end = match bridge_end {
+        Some(end) => end,
+        None => match tokio::time::timeout(GRACE, bridge.wait()).await {
+            Ok(st) => BridgeEnd::of(st),
+            Err(_) => {
+                let _ = bridge
+                    .id()
+                    .map(|p| kill(Pid::from_raw(p as i32), Signal::SIGTERM));
+                BridgeEnd {
+                    clean: true,
+                    what: "was stopped".into(),
+                }
+            }
+        },
+    };
+    // exit 4: an agent stopped by itself, no tick having come within runtime.coordinator_grace
+    let held = sup
+        .agent_failures
+        .iter()
+        .filter(|(_, st)| *st == Some(4))
+        .count();
+    if !end.clean || held > 0 {
+        bail!(
+            "the bridge {} and no stop tick came: this host lost the run ({held} of its {} \
+             agents held and stopped by themselves after runtime.coordinator_grace)",
+            end.what,
+            ids.len()
+        )
     }
-    match bridge_end {
-        Some(end) if !end.clean => {
-            let held = sup
-                .agent_failures
-                .iter()
-                .filter(|(_, st)| *st == Some(4))
-                .count();
-            bail!(
-                "the bridge {} before the run's end: this host lost the run ({held} of its {} \
-                 agents held and stopped by themselves after runtime.coordinator_grace)",
-                end.what,
-                ids.len()
-            )
-        }
-        _ => result,
-    }
+    result
 }
 
 /// How the remote bridge ended: cleanly (exit 0, after the stop tick) or not, and in words.
