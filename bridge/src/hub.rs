@@ -20,8 +20,8 @@
 //! The coordinator publishes the next tick only after every state is in, so the wanted set a
 //! tick is sent with is the one its states came with.
 use crate::creds::Credentials;
-use crate::wire::{self, Down, FieldsSnap, Hello, SectorSnap, Up, Welcome, BRIDGE_PROTO};
 use crate::watch::{HostWatch, Lost};
+use crate::wire::{self, Down, FieldsSnap, Hello, SectorSnap, Up, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
 use iceoryx2::node::Node;
 use iceoryx2::port::event_id::EventId;
@@ -529,7 +529,10 @@ fn uplink(
                         Some(stand) => {
                             if let Err(e) = stand.publish(st) {
                                 publish_errors += 1;
-                                tracing::debug!("state of agent {}: {e} ({publish_errors} so far)", st.id);
+                                tracing::debug!(
+                                    "state of agent {}: {e} ({publish_errors} so far)",
+                                    st.id
+                                );
                             }
                         }
                         None => {

@@ -59,7 +59,9 @@ pub enum Lost {
 impl Lost {
     pub fn reason(&self) -> String {
         match self {
-            Lost::Withdrawn => "its bridge's Zenoh session ended (liveliness token withdrawn)".into(),
+            Lost::Withdrawn => {
+                "its bridge's Zenoh session ended (liveliness token withdrawn)".into()
+            }
             Lost::Silent(d) => format!("nothing heard from it for {:.2} s", d.as_secs_f64()),
         }
     }

@@ -153,7 +153,10 @@ fn finish(c: &mut Child, secs: f64, what: &str, log: &Path) -> std::process::Exi
         None => {
             let _ = c.kill();
             let _ = c.wait();
-            panic!("{what} did not end within {secs} s; its log:\n{}", log_of(log));
+            panic!(
+                "{what} did not end within {secs} s; its log:\n{}",
+                log_of(log)
+            );
         }
     }
 }
@@ -210,7 +213,11 @@ fn launcher_of(sh: u32) -> u32 {
                     .and_then(|t| {
                         t.split_whitespace()
                             .filter_map(|p| p.parse::<u32>().ok())
-                            .find(|&p| cmdline(p).first().is_some_and(|c| c.ends_with("/ringswarm")))
+                            .find(|&p| {
+                                cmdline(p)
+                                    .first()
+                                    .is_some_and(|c| c.ends_with("/ringswarm"))
+                            })
                     });
                 pid.is_some()
             },
@@ -362,7 +369,11 @@ fn assert_went_on_without_the_host(out: &Path, a: &HostRun) -> serde_json::Value
     assert_eq!(summary["complete"], true, "{summary}\n{}", a.log());
     assert_eq!(summary["agents_live"].as_u64(), Some(16), "{}", a.log());
     let ids = ids_of(&summary);
-    assert_eq!(ids, (0..16).collect::<Vec<u64>>(), "the remote agents are out");
+    assert_eq!(
+        ids,
+        (0..16).collect::<Vec<u64>>(),
+        "the remote agents are out"
+    );
     let kl = summary["kl"].as_array().expect("kl");
     let first = kl.first().and_then(|p| p[1].as_f64()).expect("kl(0)");
     let last = summary["final_kl"].as_f64().expect("final KL");
@@ -435,10 +446,7 @@ fn a_sigkilled_remote_bridge_loses_its_host_and_the_run_goes_on() {
         .collect();
     assert_eq!(live.first(), Some(&20), "{series}");
     assert_eq!(live.last(), Some(&16), "{series}");
-    assert!(
-        live.windows(2).all(|w| w[1] <= w[0]),
-        "nobody comes back"
-    );
+    assert!(live.windows(2).all(|w| w[1] <= w[0]), "nobody comes back");
     a.left_nothing("coordinator host");
     b.left_nothing("remote host");
     clean(&out);
@@ -526,12 +534,7 @@ fn a_coordinator_restart_resumes_the_remote_agents_exactly() {
     };
     let out = out_dir("coord-restart");
     let sets = ["plant.t_final=2", "runtime.deadline_ms=4000"];
-    let mut a = coordinator_host(
-        &h,
-        &out,
-        &["--fault", "kill:coordinator@1.0..1.2"],
-        &sets,
-    );
+    let mut a = coordinator_host(&h, &out, &["--fault", "kill:coordinator@1.0..1.2"], &sets);
     let mut b = remote_host(&h, &out);
     let sa = a.finish(240.0, "the coordinator host");
     assert!(sa.success(), "coordinator host failed:\n{}", a.log());
@@ -559,7 +562,11 @@ fn a_coordinator_restart_resumes_the_remote_agents_exactly() {
     eprintln!("coordinator restart across hosts vs in-process: max |dx| = {worst:e} rad");
     assert!(worst <= 1e-9, "max |dx| = {worst:e}");
     let kl = summary["final_kl"].as_f64().expect("final KL");
-    assert!((kl - oracle.summary.final_kl).abs() <= 1e-9, "KL {kl} vs {}", oracle.summary.final_kl);
+    assert!(
+        (kl - oracle.summary.final_kl).abs() <= 1e-9,
+        "KL {kl} vs {}",
+        oracle.summary.final_kl
+    );
     a.left_nothing("coordinator host");
     b.left_nothing("remote host");
     clean(&out);
