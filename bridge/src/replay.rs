@@ -274,7 +274,9 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
                     }
                 } else if any_alive_once && !any_alive {
                     return Err(BridgeError::Protocol(format!(
-                        "this host lost the run: no stop tick came and all its agents {:?}                          stopped by themselves (the hub gave this host up, or its own host is                          down)",
+                        "this host lost the run: no stop tick came and all its agents {:?} \
+                         stopped by themselves (the hub gave this host up, or its own host is \
+                         down)",
                         w.agents
                     )));
                 }
