@@ -270,6 +270,20 @@ mod tests {
     }
 
     #[test]
+    fn host_timeouts_and_faults_across_hosts() {
+        assert_eq!(parse_host_timeout("3"), Ok(3.0));
+        for bad in ["0.9", "9.5", "nan", "x"] {
+            let e = parse_host_timeout(bad).expect_err(bad);
+            assert!(e.starts_with("--host-timeout"), "{e}");
+        }
+        let spec = |t: &str| t.parse::<crate::fault::FaultSpec>().expect("spec");
+        assert!(check_faults(&[spec("kill:coordinator@1.0..1.2")]).is_ok());
+        let e = check_faults(&[spec("kill:coordinator@1"), spec("stop:agent=3@1..2")])
+            .expect_err("an agent fault across hosts");
+        assert!(e.to_string().contains("stop:agent=3@1..2"), "{e}");
+    }
+
+    #[test]
     fn credentials_are_private_and_fresh() {
         use std::os::unix::fs::PermissionsExt;
         let d = std::env::temp_dir().join(format!("rs-creds-{}", std::process::id()));
