@@ -1,4 +1,6 @@
 //! The monitor: what a run is judged by (ARCHITECTURE.md: model, mass coordinate).
+use crate::coordinator::Coordinator;
+use crate::report::Report;
 use ringswarm_proto::grid::Grid;
 use ringswarm_proto::kde::VonMises;
 use ringswarm_proto::ring::{ccw, TAU};
@@ -54,6 +56,15 @@ pub fn exact_counts(positions: &[f64], x_c: f64) -> Vec<i64> {
         out[i] = rank as i64;
     }
     out
+}
+
+/// The [`Report::Positions`] of the sample at `tick`: every live agent's (id, x), in id order.
+pub fn positions(coord: &Coordinator, tick: u64) -> Report {
+    Report::Positions {
+        tick,
+        t: tick as f64 * coord.scenario().plant.dt,
+        xs: coord.live_states().map(|st| (st.id, st.x)).collect(),
+    }
 }
 
 #[cfg(test)]

@@ -21,6 +21,15 @@ pub enum Report {
         mass_err_window: i64,
         n_live: u32,
     },
+    /// The live agents' positions at a monitor sample, right after its `Obs` (same tick): what
+    /// the launcher draws the run's space-time picture from and writes to `positions.csv`.
+    /// (id, x) in id order at full precision (shortest round-trip decimal), so the picture of a
+    /// processes run equals the in-process one; a line is ≤ ~26 bytes per agent.
+    Positions {
+        tick: u64,
+        t: f64,
+        xs: Vec<(u32, f64)>,
+    },
     /// Tick `tick` is about to be published; the launcher may inject faults now (lock-step
     /// and free both wait for its go-ahead, see `ringswarm-coordinator --marks`).
     Mark { tick: u64, t: f64 },

@@ -111,6 +111,7 @@ pub fn run<W: WorldLink>(
         if k % every == 0 {
             if k > k0 || !opts.resume {
                 emit(obs(coord.observe(k)));
+                emit(crate::monitor::positions(coord, k));
             }
             // stragglers that died meanwhile, and (free mode) anyone who died
             check_liveness(coord, link, k, free, &mut faults, emit)?;
@@ -176,6 +177,7 @@ pub fn run<W: WorldLink>(
     }
     if complete {
         emit(obs(coord.observe(k)));
+        emit(crate::monitor::positions(coord, k));
     }
     // ask the agents to stop
     let out = coord.prepare_tick(k);

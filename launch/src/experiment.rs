@@ -77,6 +77,9 @@ pub struct Results {
     pub experiment: String,
     pub scale: String,
     pub cases: Vec<CaseResult>,
+    /// `delay`: the free-mode processes runs at their measured latency.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub free: Vec<network::free::FreeCase>,
     pub wall_s: f64,
 }
 
@@ -302,6 +305,7 @@ pub fn run(
     sets: &[String],
     out: &Path,
     quiet: bool,
+    free_rates: &[f64],
 ) -> Result<()> {
     let started = std::time::Instant::now();
     let cases = cases(name, scale, sets)?;
@@ -315,10 +319,15 @@ pub fn run(
         pb.set_message(c.name.clone());
     })?;
     pb.finish_and_clear();
+    let free = match name {
+        ExperimentName::Delay => network::free::run(&base(scale, sets)?, free_rates, out, quiet)?,
+        _ => Vec::new(),
+    };
     let res = Results {
         experiment: name.to_string(),
         scale: scale.to_string(),
         cases: results,
+        free,
         wall_s: started.elapsed().as_secs_f64(),
     };
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -364,7 +373,7 @@ fn plots(res: &Results, out: &Path) -> Result<()> {
         let cases: Vec<&CaseResult> = res.cases.iter().filter(|c| c.experiment == e).collect();
         let title = format!("{e} ({} scale)", res.scale);
         if matches!(e, "delay" | "loss") {
-            network::plots(res, out, &[])?;
+            network::plots(res, out)?;
         } else if e == "limited-sensing" {
             // final KL vs Δ/π, one line per (K_p, variant)
             let mut keys: Vec<(f64, String)> = Vec::new();

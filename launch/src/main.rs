@@ -148,6 +148,11 @@ struct ExperimentArgs {
     sets: Vec<String>,
     #[arg(long)]
     quiet: bool,
+    /// `delay`: free-mode processes runs at these rates (Hz, each in (0, 1e5]), drawn at their
+    /// measured publish→use latency; `none` skips them.
+    #[arg(long, value_name = "HZ,…|none", default_value = experiment::network::free::DEFAULT_RATES,
+          value_parser = experiment::network::free::parse_rates)]
+    free_rates: experiment::network::free::FreeRates,
 }
 
 /// Exit code for bad input (scenario, flags): nothing was started.
@@ -396,7 +401,14 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| default_out_dir(&format!("experiment-{}", args.name)));
-    experiment::run(args.name, args.scale, &args.sets, &out, args.quiet)
+    experiment::run(
+        args.name,
+        args.scale,
+        &args.sets,
+        &out,
+        args.quiet,
+        &args.free_rates.0,
+    )
 }
 
 fn run_bench(a: BenchArgs) -> Result<()> {

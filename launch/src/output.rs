@@ -130,5 +130,6 @@ pub fn write_run(dir: &Path, rec: &RunRecord, grid: usize) -> Result<()> {
         )?;
     }
     crate::plot::spacetime::for_run(&dir.join("spacetime"), rec)?;
+    crate::plot::spacetime::write_csv(&dir.join("positions.csv"), rec)?;
     Ok(())
 }

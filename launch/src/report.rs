@@ -172,7 +172,7 @@ pub struct RunRecord {
     pub timeseries: Vec<Observation>,
     /// Final KDE and target on the grid.
     pub rho: Vec<f64>,
-    /// Live agents' positions every recording interval (in-process runs; for `spacetime`).
+    /// Every agent's position at each monitor sample (`spacetime.png`, `positions.csv`).
     pub frames: Vec<crate::plot::spacetime::Frame>,
     pub rho_d: Vec<f64>,
     /// Set when the run failed (e.g. the coordinator crashed, not by a fault): the record

@@ -137,3 +137,112 @@ fn a_delay_beyond_the_margin_destabilises_and_one_inside_does_not() {
     assert!(inside < 1.5 * none, "delay 2: {inside} vs {none}");
     assert!(beyond > 5.0 * none, "delay 50: {beyond} vs {none}");
 }
+
+/// `--free-rates`: out-of-range or malformed values are refused before anything runs.
+#[test]
+fn bad_free_rates_exit_2_naming_the_flag() {
+    for bad in ["0", "2e5", "fast"] {
+        let o = ringswarm(&["experiment", "delay", "--quiet", "--free-rates", bad]);
+        assert_eq!(o.status.code(), Some(2), "{bad}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("--free-rates") && err.contains("(0, 1e5]"), "{bad}: {err}");
+    }
+}
+
+/// `experiment delay` with one free-mode rate on N = 10, t_f = 0.3: the `free` entries (both
+/// K_p at Δ = π) carry a positive latency in ticks, converted as L·r/10⁶, the plot is written,
+/// and each free run's own outputs include its space-time picture (free mode, processes).
+#[test]
+fn experiment_delay_places_free_mode_runs_at_their_measured_latency() {
+    let out = out_dir("delay-free");
+    let o = ringswarm(&[
+        "experiment",
+        "delay",
+        "--quiet",
+        "--set",
+        "swarm.agents=10",
+        "--set",
+        "plant.t_final=0.3",
+        "--free-rates",
+        "200",
+        "--out",
+        out.to_str().expect("utf-8 path"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("free mode"));
+    let r = results(&out);
+    let free = r["free"].as_array().expect("free array");
+    assert_eq!(free.len(), 2, "{free:?}");
+    for f in free {
+        let ticks = f["latency_ticks_p50"].as_f64().expect("ticks");
+        let us = f["latency_us"]["p50"].as_f64().expect("µs");
+        let rate = f["agent_rate_hz"].as_f64().expect("agent rate");
+        assert!(ticks > 0.0 && us > 0.0 && rate > 0.0, "{f}");
+        assert!((ticks - us * rate / 1e6).abs() < 1e-9 * ticks.max(1.0), "{f}");
+        let kp = f["kp"].as_f64().expect("kp");
+        let kp_tau = f["kp_tau_p50"].as_f64().expect("kp_tau");
+        assert!((kp_tau - kp * ticks * 1e-3).abs() < 1e-12, "{f}");
+        assert!(f["final_kl"].as_f64().is_some_and(f64::is_finite), "{f}");
+        assert_eq!(f["rate_hz"].as_f64(), Some(200.0));
+        let run = out.join(f["out"].as_str().expect("out"));
+        for file in ["summary.json", "spacetime.png", "spacetime.svg", "positions.csv"] {
+            assert!(run.join(file).exists(), "{}", run.join(file).display());
+        }
+    }
+    for ext in ["png", "svg"] {
+        assert!(out.join(format!("delay.{ext}")).exists());
+    }
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `positions.csv` as rows of (t, every agent's x).
+fn positions(dir: &Path) -> Vec<(f64, Vec<f64>)> {
+    let text = std::fs::read_to_string(dir.join("positions.csv")).expect("positions.csv");
+    let mut lines = text.lines();
+    let head = lines.next().expect("header");
+    assert!(head.starts_with("tick,t,x_0,"), "{head}");
+    lines
+        .map(|l| {
+            let cells: Vec<&str> = l.split(',').collect();
+            let t = cells[1].parse().expect("t");
+            let xs = cells[2..]
+                .iter()
+                .map(|c| c.parse().expect("x"))
+                .collect();
+            (t, xs)
+        })
+        .collect()
+}
+
+/// A lock-step processes `run` (N = 12, t_f = 0.5) over each transport writes the space-time
+/// picture and `positions.csv`, and the positions at every sample equal the in-process run's
+/// to 1e-9 rad.
+#[test]
+fn processes_runs_record_positions_equal_to_inprocess_and_draw_the_spacetime() {
+    let sets = ["swarm.agents=12", "plant.t_final=0.5", "control.kp=100"];
+    let oracle = run_inprocess(&scenario(&sets), &mut |_| {}).expect("in-process run");
+    assert_eq!(oracle.frames.len(), 6);
+    for transport in ["iceoryx2", "uds"] {
+        let out = out_dir(&format!("pos-{transport}"));
+        let mut args = vec!["run", "--quiet", "--transport", transport];
+        for s in &sets {
+            args.extend(["--set", s]);
+        }
+        args.extend(["--out", out.to_str().expect("utf-8 path")]);
+        let o = ringswarm(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for f in ["spacetime.png", "spacetime.svg"] {
+            assert!(out.join(f).exists(), "{transport}: {f}");
+        }
+        let rows = positions(&out);
+        assert_eq!(rows.len(), oracle.frames.len(), "{transport}");
+        for ((t, xs), f) in rows.iter().zip(&oracle.frames) {
+            assert!((t - f.t).abs() < 1e-12, "{transport}: t {t} vs {}", f.t);
+            assert_eq!(xs.len(), f.xs.len());
+            for (a, b) in xs.iter().zip(&f.xs) {
+                assert!((a - b).abs() < 1e-9, "{transport} t = {t}: {a} vs {b}");
+            }
+        }
+        let _ = std::fs::remove_dir_all(&out);
+    }
+}

@@ -13,8 +13,11 @@
 //! ė = −K_p e(t − τ): the characteristic equation s + K_p e^{−sτ} = 0 has a root on the
 //! imaginary axis s = iω when ω = K_p and ωτ = π/2, so it is stable iff K_p τ < π/2. With
 //! a > 0 (0 ≤ r = a/b < 1) the boundary moves out to b τ = arccos(−r)/√(1 − r²).
+pub mod free;
+
 use super::{Case, CaseResult, Results};
-use crate::plot::{loglog_plot, points_plot, Series, StyledSeries, YScale};
+use crate::plot::delay::{delay_plot, FreePoint};
+use crate::plot::{points_plot, Series, StyledSeries, YScale};
 use crate::report::RunRecord;
 use anyhow::Result;
 use ringswarm_proto::scenario::Scenario;
@@ -95,8 +98,17 @@ pub(super) fn loss_cases(b: &Scenario) -> Vec<Case> {
     grid("loss", &settings)
 }
 
-/// The network columns of a delay or loss case.
-pub(super) fn network_case(s: &Scenario, rec: &RunRecord) -> NetworkCase {
+/// What a run's KL series says about oscillation and settling.
+pub(super) struct KlStats {
+    /// max KL over t ≥ 1.
+    pub max_kl_after_1: f64,
+    /// max − min of KL over the last time unit (at the 0.1 sampling).
+    pub amplitude: f64,
+    pub settled: bool,
+}
+
+/// [`KlStats`] of `rec`'s KL series.
+pub(super) fn kl_stats(rec: &RunRecord) -> KlStats {
     let kl = &rec.summary.kl;
     let t_end = kl.last().map_or(0.0, |p| p[0]);
     let last: Vec<f64> = kl
@@ -108,19 +120,29 @@ pub(super) fn network_case(s: &Scenario, rec: &RunRecord) -> NetworkCase {
     let lo = last.iter().copied().fold(f64::INFINITY, f64::min);
     let mean = last.iter().sum::<f64>() / last.len().max(1) as f64;
     let amplitude = hi - lo;
+    KlStats {
+        max_kl_after_1: kl
+            .iter()
+            .filter(|p| p[0] >= 1.0)
+            .map(|p| p[1])
+            .fold(f64::NAN, f64::max),
+        amplitude,
+        settled: amplitude <= SETTLED_SPREAD * mean && rec.summary.final_kl <= SETTLED_KL,
+    }
+}
+
+/// The network columns of a delay or loss case.
+pub(super) fn network_case(s: &Scenario, rec: &RunRecord) -> NetworkCase {
+    let st = kl_stats(rec);
     let tau = s.network.delay as f64 * s.plant.dt;
     NetworkCase {
         delay: s.network.delay,
         loss: s.network.loss,
         tau,
         kp_tau: s.control.kp * tau,
-        max_kl_after_1: kl
-            .iter()
-            .filter(|p| p[0] >= 1.0)
-            .map(|p| p[1])
-            .fold(f64::NAN, f64::max),
-        kl_amplitude_last: amplitude,
-        settled: amplitude <= SETTLED_SPREAD * mean && rec.summary.final_kl <= SETTLED_KL,
+        max_kl_after_1: st.max_kl_after_1,
+        kl_amplitude_last: st.amplitude,
+        settled: st.settled,
     }
 }
 
@@ -173,6 +195,9 @@ pub(super) fn table(res: &Results) -> String {
             c.mass_coord_error_max
         ));
     }
+    if !res.free.is_empty() {
+        t.push_str(&free::table(&res.free));
+    }
     t
 }
 
@@ -193,9 +218,10 @@ fn by_kp_delta(cases: &[&CaseResult]) -> Vec<(String, Vec<CaseResult>)> {
 }
 
 /// `delay`: final KL and max KL after t = 1 against K_p·τ (log–log; delay 0 is in the table),
-/// with the margin K_p τ = π/2 as a dashed vertical line. `loss`: final KL and the
-/// mass-coordinate error against the loss probability.
-pub(super) fn plots(res: &Results, out: &Path, latency: &[(String, f64)]) -> Result<()> {
+/// with the margin K_p τ = π/2 as a dashed vertical line and the free-mode runs
+/// (`res.free`) at their measured K_p·τ. `loss`: final KL and the mass-coordinate error
+/// against the loss probability.
+pub(super) fn plots(res: &Results, out: &Path) -> Result<()> {
     let cases: Vec<&CaseResult> = res.cases.iter().filter(|c| c.network.is_some()).collect();
     let groups = by_kp_delta(&cases);
     let title = format!("{} ({} scale)", res.experiment, res.scale);
@@ -227,26 +253,39 @@ pub(super) fn plots(res: &Results, out: &Path, latency: &[(String, f64)]) -> Res
                 dashed: true,
             });
         }
+        let free: Vec<FreePoint> = res
+            .free
+            .iter()
+            .map(|c| FreePoint {
+                label: format!(
+                    "free {} Hz, K_p = {}: final KL at K_p·τ(p50), whisker to p99",
+                    c.rate_hz, c.kp
+                ),
+                x: c.kp_tau_p50,
+                x_p99: c.kp_tau_p99,
+                y: c.final_kl,
+            })
+            .collect();
+        for p in &free {
+            if p.y.is_finite() && p.y > 0.0 {
+                y0 = y0.min(p.y);
+                y1 = y1.max(p.y);
+            }
+        }
         if y1 > 0.0 {
             series.push(StyledSeries {
                 label: "K_p τ = π/2 (margin of ė = −K_p e(t − τ))".to_string(),
                 points: vec![(PI / 2.0, y0), (PI / 2.0, y1)],
                 dashed: true,
             });
-            for (label, kp_tau) in latency {
-                series.push(StyledSeries {
-                    label: label.clone(),
-                    points: vec![(*kp_tau, y0), (*kp_tau, y1)],
-                    dashed: true,
-                });
-            }
         }
-        loglog_plot(
+        delay_plot(
             &out.join("delay"),
             &title,
-            "K_p·τ (τ = delay·dt)",
+            "K_p·τ (τ = delay·dt; free mode: τ = p50 latency × agent rate × dt)",
             "D_KL",
             &series,
+            &free,
         )?;
     } else {
         let line = |f: &dyn Fn(&CaseResult) -> f64| -> Vec<Series> {

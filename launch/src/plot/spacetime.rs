@@ -13,11 +13,64 @@ use std::path::Path;
 const NX: usize = 256;
 const SIZE: (u32, u32) = (900, 700);
 
-/// Positions of the live agents at one recorded time.
+/// Every agent's position at one recorded time (the monitor samples, every 0.1): `xs[i]` is
+/// agent i's, NaN while it is not live (a processes run with faults; in-process every agent is
+/// live, so `xs` is the live positions in id order).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
     pub t: f64,
     pub xs: Vec<f64>,
+}
+
+impl Frame {
+    /// The frame of `n` agents at `t` from the live ones' (id, x); ids ≥ n are ignored.
+    pub fn from_ids(t: f64, n: usize, live: &[(u32, f64)]) -> Self {
+        let mut xs = vec![f64::NAN; n];
+        for &(id, x) in live {
+            if let Some(slot) = xs.get_mut(id as usize) {
+                *slot = x;
+            }
+        }
+        Self { t, xs }
+    }
+
+    /// Positions of the live agents (the finite entries).
+    fn live(&self) -> impl Iterator<Item = f64> + '_ {
+        self.xs.iter().copied().filter(|x| x.is_finite())
+    }
+}
+
+/// `positions.csv`: `tick,t,x_0,…,x_{N−1}`, one row per frame, an empty cell where an agent was
+/// not live. Nothing when the run recorded no frames.
+pub fn write_csv(path: &Path, rec: &crate::report::RunRecord) -> Result<()> {
+    use anyhow::Context;
+    use std::io::Write;
+    let Some(first) = rec.frames.first() else {
+        return Ok(());
+    };
+    let dt = rec.summary.params.plant.dt;
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+    );
+    let head: Vec<String> = (0..first.xs.len()).map(|i| format!("x_{i}")).collect();
+    writeln!(f, "tick,t,{}", head.join(","))?;
+    for fr in &rec.frames {
+        let cells: Vec<String> = fr
+            .xs
+            .iter()
+            .map(|x| {
+                if x.is_finite() {
+                    x.to_string()
+                } else {
+                    String::new()
+                }
+            })
+            .collect();
+        let tick = (fr.t / dt).round() as u64;
+        writeln!(f, "{tick},{},{}", fr.t, cells.join(","))?;
+    }
+    f.flush()
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 /// ρ(x_m, t) on NX cell centres x_m = −π + 2π(m + ½)/NX, for one frame.
@@ -104,7 +157,7 @@ impl Render for Picture<'_> {
 
 /// `<stem>.png/.svg` of a run from its recorded frames, the target's mode at each frame's
 /// time computed by the mission (argmax of ρ^d on the grid). Nothing when the run recorded no
-/// frames (the processes engine does not send positions at the recording interval).
+/// frames (a processes run whose coordinator never reported a sample).
 pub fn for_run(stem: &Path, rec: &crate::report::RunRecord) -> Result<()> {
     if rec.frames.is_empty() {
         return Ok(());
@@ -117,7 +170,9 @@ pub fn for_run(stem: &Path, rec: &crate::report::RunRecord) -> Result<()> {
         .iter()
         .map(|f| {
             let tick = (f.t / s.plant.dt).round() as u64;
-            let rho_d = mission.compute(f.t, tick, f.xs.len().max(1) as u32).rho_d;
+            let rho_d = mission
+                .compute(f.t, tick, f.live().count().max(1) as u32)
+                .rho_d;
             let m = rho_d
                 .iter()
                 .enumerate()
@@ -136,7 +191,7 @@ pub fn for_run(stem: &Path, rec: &crate::report::RunRecord) -> Result<()> {
     )
 }
 
-/// Draws `frames` (each the agents' positions at time t) as ρ(x, t) with the KDE kernel of
+/// Draws `frames` (each the agents' positions at time t; NaN entries are left out) as ρ(x, t) with the KDE kernel of
 /// concentration `kappa` and interaction scale `w`, and `mode` as (x, t) points.
 pub fn spacetime_plot(
     stem: &Path,
@@ -151,7 +206,7 @@ pub fn spacetime_plot(
         .iter()
         .map(|f| {
             let mut row = vec![0.0; NX];
-            density(&kde, w, &f.xs, &mut row);
+            density(&kde, w, &f.live().collect::<Vec<_>>(), &mut row);
             (f.t, row)
         })
         .collect();

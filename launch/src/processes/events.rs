@@ -58,6 +58,7 @@ impl Supervisor<'_> {
                                         self.sample_peak();
                                     }
                                 }
+                                Ok(Report::Positions { t, xs, .. }) => self.positions(t, &xs),
                                 Ok(Report::Mark { tick, t }) => {
                                     self.last_tick = self.last_tick.max(tick);
                                     self.apply_due(t).await?;

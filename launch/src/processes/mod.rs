@@ -218,6 +218,8 @@ struct Supervisor<'a> {
     timers: Vec<(Instant, usize)>,
     late_spawned: bool,
     series: Vec<Observation>,
+    /// Every agent's position at each monitor sample (NaN: not live), for `spacetime`.
+    frames: Vec<crate::plot::spacetime::Frame>,
     agent_stats: BTreeMap<u32, Vec<String>>,
     agent_failures: Vec<(u32, Option<i32>)>,
     run_started: bool,
@@ -268,6 +270,7 @@ impl<'a> Supervisor<'a> {
             timers: Vec::new(),
             late_spawned: false,
             series: Vec::new(),
+            frames: Vec::new(),
             agent_stats: BTreeMap::new(),
             agent_failures: Vec::new(),
             run_started: false,

@@ -117,6 +117,7 @@ impl Supervisor<'_> {
                 )
             }
         };
+        rec.frames = std::mem::take(&mut self.frames);
         rec.summary.complete = complete;
         if ended.failed {
             rec.error = ended.note.clone();
@@ -174,6 +175,18 @@ impl Supervisor<'_> {
         }
         tracing::info!("start-up {:.2} s", self.startup_s);
         rec
+    }
+}
+
+impl Supervisor<'_> {
+    /// A [`Report::Positions`](ringswarm_coordinator::report::Report::Positions) line: the
+    /// frame at `t`, agent i's position at `xs[i]` (NaN for an agent not live then).
+    pub(super) fn positions(&mut self, t: f64, xs: &[(u32, f64)]) {
+        self.frames.push(crate::plot::spacetime::Frame::from_ids(
+            t,
+            self.s.swarm.agents,
+            xs,
+        ));
     }
 }
 

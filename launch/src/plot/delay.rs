@@ -1,0 +1,178 @@
+//! The delay plot of `experiment delay`: the lock-step sweep's curves (KL against K_p·τ,
+//! log–log, as [`super::loglog_plot`] draws them) with the free-mode runs over them as large
+//! triangles at (K_p·τ at the p50 latency, final KL), a horizontal whisker reaching the p99.
+use super::{colour, write_both, Render, StyledSeries, FONT};
+use anyhow::Result;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::Path;
+
+/// One free-mode run on the delay plot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FreePoint {
+    pub label: String,
+    /// K_p·τ at the p50 latency.
+    pub x: f64,
+    /// K_p·τ at the p99 latency (the whisker's end).
+    pub x_p99: f64,
+    pub y: f64,
+}
+
+const SIZE: (u32, u32) = (1100, 650);
+
+struct Delay<'a> {
+    title: &'a str,
+    x_label: &'a str,
+    y_label: &'a str,
+    series: &'a [StyledSeries],
+    free: &'a [FreePoint],
+}
+
+fn usable(x: f64, y: f64) -> bool {
+    x.is_finite() && y.is_finite() && x > 0.0 && y > 0.0
+}
+
+impl Render for Delay<'_> {
+    fn render<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    where
+        DB: DrawingBackend,
+        DB::ErrorType: 'static,
+    {
+        root.fill(&WHITE)?;
+        let sweep = self.series.iter().flat_map(|s| s.points.iter().copied());
+        let free = self.free.iter().flat_map(|p| [(p.x, p.y), (p.x_p99, p.y)]);
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for (x, y) in sweep.chain(free).filter(|&(x, y)| usable(x, y)) {
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+        if x0 > x1 {
+            (x0, x1, y0, y1) = (1.0, 10.0, 1.0, 10.0);
+        }
+        let mut chart = ChartBuilder::on(root)
+            .caption(self.title, (FONT, 24))
+            .margin(16)
+            .x_label_area_size(50)
+            .y_label_area_size(70)
+            .build_cartesian_2d(
+                (x0 / 1.3..x1 * 1.3).log_scale(),
+                (y0 / 1.5..y1 * 1.5).log_scale(),
+            )?;
+        chart
+            .configure_mesh()
+            .x_desc(self.x_label)
+            .y_desc(self.y_label)
+            .label_style((FONT, 15))
+            .axis_desc_style((FONT, 17))
+            .draw()?;
+        for (i, s) in self.series.iter().enumerate() {
+            let c = colour(i);
+            let line = c.stroke_width(2);
+            let points: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .copied()
+                .filter(|&(x, y)| usable(x, y))
+                .collect();
+            let anno = if s.dashed {
+                chart.draw_series(DashedLineSeries::new(points.clone(), 8, 6, line))?
+            } else {
+                chart.draw_series(LineSeries::new(points.clone(), line))?
+            };
+            let dashed = s.dashed;
+            anno.label(s.label.clone()).legend(move |(lx, ly)| {
+                let end = if dashed { lx + 8 } else { lx + 20 };
+                PathElement::new(vec![(lx, ly), (end, ly)], line)
+            });
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+        }
+        for (j, p) in self.free.iter().enumerate() {
+            if !usable(p.x, p.y) {
+                continue;
+            }
+            let c = colour(self.series.len() + j);
+            if usable(p.x_p99, p.y) {
+                chart.draw_series(std::iter::once(PathElement::new(
+                    vec![(p.x, p.y), (p.x_p99, p.y)],
+                    c.stroke_width(2),
+                )))?;
+                chart.draw_series(std::iter::once(
+                    EmptyElement::at((p.x_p99, p.y))
+                        + PathElement::new(vec![(0, -6), (0, 6)], c.stroke_width(2)),
+                ))?;
+            }
+            chart
+                .draw_series(std::iter::once(TriangleMarker::new(
+                    (p.x, p.y),
+                    9,
+                    c.filled(),
+                )))?
+                .label(p.label.clone())
+                .legend(move |(lx, ly)| TriangleMarker::new((lx + 10, ly), 6, c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .margin(12)
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.35))
+            .draw()?;
+        Ok(())
+    }
+}
+
+/// `<stem>.png/.svg`: `series` as lines with markers (dashed ones dashed), `free` as
+/// triangles with p99 whiskers. Points that are not finite and positive are left out.
+pub fn delay_plot(
+    stem: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[StyledSeries],
+    free: &[FreePoint],
+) -> Result<()> {
+    write_both(
+        stem,
+        SIZE,
+        &Delay {
+            title,
+            x_label,
+            y_label,
+            series,
+            free,
+        },
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_delay_plot_is_written_with_free_points_and_without() {
+        let dir = std::env::temp_dir().join(format!("ringswarm-delay-plot-{}", std::process::id()));
+        let series = [StyledSeries {
+            label: "sweep".into(),
+            points: vec![(0.02, 0.3), (0.2, 0.4), (2.0, 1.2)],
+            dashed: false,
+        }];
+        let free = [FreePoint {
+            label: "free".into(),
+            x: 0.1,
+            x_p99: 0.5,
+            y: 0.01,
+        }];
+        for (stem, free) in [("with", &free[..]), ("without", &[][..])] {
+            let stem = dir.join(stem);
+            delay_plot(&stem, "t", "x", "y", &series, free).expect("plot");
+            for ext in ["png", "svg"] {
+                let f = stem.with_extension(ext);
+                assert!(std::fs::metadata(&f).is_ok_and(|m| m.len() > 1000), "{f:?}");
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
