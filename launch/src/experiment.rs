@@ -339,8 +339,12 @@ pub fn run(
         network::spacetimes(&cases, out)?;
     }
     print!("{}", table(&res));
+    let free = match res.free.len() {
+        0 => String::new(),
+        n => format!(" (+ {n} free-mode processes runs)"),
+    };
     println!(
-        "{} cases in {:.1} s -> {}",
+        "{} cases{free} in {:.1} s -> {}",
         res.cases.len(),
         res.wall_s,
         out.display()

@@ -145,7 +145,10 @@ fn bad_free_rates_exit_2_naming_the_flag() {
         let o = ringswarm(&["experiment", "delay", "--quiet", "--free-rates", bad]);
         assert_eq!(o.status.code(), Some(2), "{bad}");
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains("--free-rates") && err.contains("(0, 1e5]"), "{bad}: {err}");
+        assert!(
+            err.contains("--free-rates") && err.contains("(0, 1e5]"),
+            "{bad}: {err}"
+        );
     }
 }
 
@@ -178,14 +181,22 @@ fn experiment_delay_places_free_mode_runs_at_their_measured_latency() {
         let us = f["latency_us"]["p50"].as_f64().expect("µs");
         let rate = f["agent_rate_hz"].as_f64().expect("agent rate");
         assert!(ticks > 0.0 && us > 0.0 && rate > 0.0, "{f}");
-        assert!((ticks - us * rate / 1e6).abs() < 1e-9 * ticks.max(1.0), "{f}");
+        assert!(
+            (ticks - us * rate / 1e6).abs() < 1e-9 * ticks.max(1.0),
+            "{f}"
+        );
         let kp = f["kp"].as_f64().expect("kp");
         let kp_tau = f["kp_tau_p50"].as_f64().expect("kp_tau");
         assert!((kp_tau - kp * ticks * 1e-3).abs() < 1e-12, "{f}");
         assert!(f["final_kl"].as_f64().is_some_and(f64::is_finite), "{f}");
         assert_eq!(f["rate_hz"].as_f64(), Some(200.0));
         let run = out.join(f["out"].as_str().expect("out"));
-        for file in ["summary.json", "spacetime.png", "spacetime.svg", "positions.csv"] {
+        for file in [
+            "summary.json",
+            "spacetime.png",
+            "spacetime.svg",
+            "positions.csv",
+        ] {
             assert!(run.join(file).exists(), "{}", run.join(file).display());
         }
     }
@@ -205,10 +216,7 @@ fn positions(dir: &Path) -> Vec<(f64, Vec<f64>)> {
         .map(|l| {
             let cells: Vec<&str> = l.split(',').collect();
             let t = cells[1].parse().expect("t");
-            let xs = cells[2..]
-                .iter()
-                .map(|c| c.parse().expect("x"))
-                .collect();
+            let xs = cells[2..].iter().map(|c| c.parse().expect("x")).collect();
             (t, xs)
         })
         .collect()

@@ -18,7 +18,7 @@ pub struct FreePoint {
     pub y: f64,
 }
 
-const SIZE: (u32, u32) = (1100, 650);
+const SIZE: (u32, u32) = (1100, 720);
 
 struct Delay<'a> {
     title: &'a str,
@@ -26,6 +26,16 @@ struct Delay<'a> {
     y_label: &'a str,
     series: &'a [StyledSeries],
     free: &'a [FreePoint],
+}
+
+/// A log axis label with two significant digits below 1 (0.0067, 0.20), one above.
+fn decimal(v: f64) -> String {
+    let d = if v > 0.0 && v < 1.0 {
+        ((-v.log10()).ceil() as usize + 1).min(8)
+    } else {
+        1
+    };
+    format!("{v:.d$}")
 }
 
 fn usable(x: f64, y: f64) -> bool {
@@ -51,6 +61,12 @@ impl Render for Delay<'_> {
         if x0 > x1 {
             (x0, x1, y0, y1) = (1.0, 10.0, 1.0, 10.0);
         }
+        // room above the data for the legend (one row per curve and per free point)
+        let rows = (self.series.len() + self.free.len()) as f64;
+        let plot_px = f64::from(SIZE.1) - 130.0;
+        let data = ((plot_px - 24.0 - 19.0 * rows) / plot_px).clamp(0.3, 1.0);
+        let (ly0, ly1) = ((y0 / 1.5).ln(), (y1 * 1.5).ln());
+        let top = (ly0 + (ly1 - ly0) / data).exp();
         let mut chart = ChartBuilder::on(root)
             .caption(self.title, (FONT, 24))
             .margin(16)
@@ -58,12 +74,14 @@ impl Render for Delay<'_> {
             .y_label_area_size(70)
             .build_cartesian_2d(
                 (x0 / 1.3..x1 * 1.3).log_scale(),
-                (y0 / 1.5..y1 * 1.5).log_scale(),
+                (y0 / 1.5..top).log_scale(),
             )?;
         chart
             .configure_mesh()
             .x_desc(self.x_label)
             .y_desc(self.y_label)
+            .x_label_formatter(&|v| decimal(*v))
+            .y_label_formatter(&|v| decimal(*v))
             .label_style((FONT, 15))
             .axis_desc_style((FONT, 17))
             .draw()?;
@@ -150,6 +168,13 @@ pub fn delay_plot(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn axis_labels_keep_two_significant_digits_below_one() {
+        assert_eq!(decimal(0.0067), "0.0067");
+        assert_eq!(decimal(0.2), "0.20");
+        assert_eq!(decimal(2.0), "2.0");
+    }
 
     #[test]
     fn the_delay_plot_is_written_with_free_points_and_without() {
