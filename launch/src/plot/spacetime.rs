@@ -233,6 +233,19 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_frame_from_ids_leaves_dead_agents_out_of_the_density() {
+        let f = Frame::from_ids(0.5, 4, &[(0, -1.0), (2, 1.0), (9, 0.0)]);
+        assert_eq!(f.xs.len(), 4);
+        assert!(f.xs[1].is_nan() && f.xs[3].is_nan());
+        assert_eq!(f.live().collect::<Vec<_>>(), vec![-1.0, 1.0]);
+        let kde = VonMises::new(100.0);
+        let mut row = vec![0.0; NX];
+        density(&kde, 1.0, &f.live().collect::<Vec<_>>(), &mut row);
+        let mass: f64 = row.iter().sum::<f64>() * 2.0 * PI / NX as f64;
+        assert!((mass - 2.0).abs() < 1e-6, "{mass}");
+    }
+
+    #[test]
     fn the_density_of_a_frame_integrates_to_w_n_and_peaks_at_the_agents() {
         let kde = VonMises::new(100.0);
         let mut row = vec![0.0; NX];
