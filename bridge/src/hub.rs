@@ -14,6 +14,7 @@
 //! The coordinator publishes the next tick only after every state is in, so the wanted set a
 //! tick is sent with is the one its states came with.
 use crate::creds::Credentials;
+use crate::seal::{Dir, Seal};
 use crate::wire::{self, Down, FieldsSnap, Hello, SectorSnap, Up, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
 use iceoryx2::node::Node;
@@ -29,7 +30,7 @@ use ringswarm_proto::msg::{AgentState, BlobHeader, FieldsHeader, SectorEntry, Ti
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -39,6 +40,9 @@ type PubSub<T, H = ()> = publish_subscribe::PortFactory<ipc::Service, T, H>;
 const WAKE: Duration = Duration::from_millis(250);
 /// How long the hub stays after relaying the stop tick, so it reaches the remote host.
 const LINGER: Duration = Duration::from_millis(500);
+/// After the stop tick, how long it waits for the remote agents' exit reports (within the
+/// launcher's 2 s grace for the bridge).
+const EXITS_WAIT: Duration = Duration::from_millis(1500);
 
 /// What `ringswarm-bridge hub` is told.
 #[derive(Debug, Clone)]
@@ -76,9 +80,15 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
         .wait()
         .map_err(|e| BridgeError::zenoh(format!("listening on {}", o.listen), e))?;
 
+    // security: one bridge joins; its Welcome carries a fresh key that seals every later
+    // message both ways (crate::seal), so a second session with the same credentials can
+    // neither join nor publish anything the hub or the remote host would accept
+    let seal = Arc::new(OnceLock::<Seal>::new());
+    let fresh = Seal::fresh().map_err(|e| BridgeError::Protocol(format!("/dev/urandom: {e}")))?;
     let welcome = wire::encode(
         "welcome",
         &Welcome {
+            seal_key: fresh.key(),
             proto: BRIDGE_PROTO.into(),
             run: o.run.clone(),
             n_agents: shape.n_agents as u32,
@@ -93,6 +103,10 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     let j = joined.clone();
     let remote_ids = o.remote.clone();
     let reply_key = key.clone();
+    let (sealed, key_bytes) = (seal.clone(), fresh.key());
+    drop(fresh);
+    let refused_hellos = Arc::new(AtomicU64::new(0));
+    let rh = refused_hellos.clone();
     let _queryable = session
         .declare_queryable(&key)
         .callback(move |q| {
@@ -101,9 +115,22 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
                 .map(|p| wire::decode::<Hello>("hello", &p.to_bytes()));
             match hello {
                 Some(Ok(h)) if h.proto == BRIDGE_PROTO => {
+                    // the first hello claims the run; every later one is refused
+                    if j.compare_exchange(false, true, Ordering::SeqCst, Ordering::SeqCst).is_err() {
+                        let n = rh.fetch_add(1, Ordering::SeqCst) + 1;
+                        tracing::warn!(
+                            "refused a second join from {:?}: the run's host already joined ({n} refused)",
+                            h.host
+                        );
+                        let _ = q.reply_err("already joined").wait();
+                        return;
+                    }
+                    sealed.get_or_init(|| Seal::from_key(key_bytes));
                     if let Err(e) = q.reply(reply_key.as_str(), welcome.clone()).wait() {
                         tracing::warn!("welcome to {}: {e}", h.host);
-                    } else if !j.swap(true, Ordering::SeqCst) {
+                        // not delivered: the next hello may claim the run again
+                        j.store(false, Ordering::SeqCst);
+                    } else {
                         report(serde_json::json!({
                             "event": "joined", "host": h.host, "agents": remote_ids,
                         }));
@@ -127,17 +154,30 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
 
     let want = Arc::new(AtomicU64::new(0));
     let stop = Arc::new(AtomicBool::new(false));
+    let (exits_tx, exits_rx) = std::sync::mpsc::channel::<Vec<String>>();
     let up = {
         let (session, ns, want, stop) = (session.clone(), ns.clone(), want.clone(), stop.clone());
-        let (ids, n) = (o.remote.clone(), o.n_agents);
+        let (ids, n, seal, exits) = (o.remote.clone(), o.n_agents, seal.clone(), exits_tx);
         std::thread::Builder::new()
             .name("uplink".into())
-            .spawn(move || uplink(&session, &ns, n, &ids, &want, &stop))
+            .spawn(move || uplink(&session, &ns, n, &ids, &want, &stop, &seal, &exits))
             .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
     };
     let mut counts = RelayCounts::default();
-    let r = down.relay(&publisher, &want, &mut counts);
-    std::thread::sleep(LINGER);
+    let r = down.relay(&publisher, &want, &seal, &mut counts);
+    // the remote agents' exit reports: they come once the stop tick reached them
+    let exits = match &r {
+        Ok(()) => exits_rx.recv_timeout(EXITS_WAIT).ok(),
+        Err(_) => {
+            std::thread::sleep(LINGER);
+            None
+        }
+    };
+    let exits: Option<Vec<serde_json::Value>> = exits.map(|ls| {
+        ls.iter()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect()
+    });
     stop.store(true, Ordering::SeqCst);
     let u = up
         .join()
@@ -148,8 +188,11 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
         "sectors_sent": counts.sectors_sent,
         "sectors_offered": counts.sectors_offered,
         "bytes_down": counts.bytes_down,
+        "refused_up": u.as_ref().ok().copied().unwrap_or(0),
+        "refused_hellos": refused_hellos.load(Ordering::SeqCst),
+        "exits": exits,
     }));
-    r.and(u)
+    r.and(u.map(|_| ()))
 }
 
 /// What the down side relayed: ticks, sector snapshots sent against those the coordinator
@@ -316,6 +359,7 @@ impl Downlink {
         &mut self,
         publisher: &zenoh::pubsub::Publisher<'_>,
         want: &AtomicU64,
+        seal: &OnceLock<Seal>,
         counts: &mut RelayCounts,
     ) -> Result<(), BridgeError> {
         let tick_name = self.ns.service_name(names::TICK);
@@ -385,8 +429,14 @@ impl Downlink {
                 },
             )?;
             counts.bytes_down += msg.len() as u64;
+            // no bridge joined yet: nobody could open it (the coordinator waits for the
+            // remote agents before its first tick, so this is not expected)
+            let Some(seal) = seal.get() else {
+                tracing::warn!("tick {} before any host joined: not sent", tick.tick);
+                continue;
+            };
             publisher
-                .put(msg)
+                .put(seal.seal(Dir::Down, &msg))
                 .wait()
                 .map_err(|e| BridgeError::zenoh("sending a tick", e))?;
             if tick.stop != 0 {
@@ -447,7 +497,8 @@ impl Stand {
     }
 }
 
-/// The up thread: remote states into the local services, as the remote agents would.
+/// The up thread: remote states into the local services, as the remote agents would. Only
+/// frames sealed by the joined bridge are taken; it returns how many it refused.
 fn uplink(
     session: &zenoh::Session,
     ns: &RunNamespace,
@@ -455,7 +506,9 @@ fn uplink(
     ids: &[u32],
     want: &AtomicU64,
     stop: &AtomicBool,
-) -> Result<(), BridgeError> {
+    seal: &OnceLock<Seal>,
+    exits: &std::sync::mpsc::Sender<Vec<String>>,
+) -> Result<u64, BridgeError> {
     let mut stands = BTreeMap::new();
     for &id in ids {
         stands.insert(id, Stand::open(ns, n, id)?);
@@ -472,7 +525,20 @@ fn uplink(
             Ok(None) => continue,
             Err(e) => return Err(BridgeError::zenoh("receiving states", e)),
         };
-        match wire::decode::<Up>("up", &sample.payload().to_bytes()) {
+        let bytes = sample.payload().to_bytes();
+        let opened = match seal.get() {
+            Some(s) => s.open(Dir::Up, &bytes),
+            None => Err(crate::seal::Refused::Tag),
+        };
+        let payload = match opened {
+            Ok(p) => p,
+            Err(e) => {
+                refused += 1;
+                tracing::warn!("refused a message on {key}: {e} ({refused} refused so far)");
+                continue;
+            }
+        };
+        match wire::decode::<Up>("up", payload) {
             Ok(Up::States { states, want: w }) => {
                 // before the states: the tick they complete must carry these sectors
                 want.store(w, Ordering::SeqCst);
@@ -485,6 +551,9 @@ fn uplink(
                         }
                     }
                 }
+            }
+            Ok(Up::Exits { lines }) => {
+                let _ = exits.send(lines);
             }
             Ok(Up::Gone { ids }) => {
                 for id in ids {
@@ -499,5 +568,5 @@ fn uplink(
             }
         }
     }
-    Ok(())
+    Ok(refused)
 }

@@ -15,6 +15,8 @@ pub mod creds;
 pub mod hub;
 pub mod keys;
 pub mod replay;
+pub mod rogue;
+pub mod seal;
 pub mod want;
 pub mod wire;
 pub mod zconf;

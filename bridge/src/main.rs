@@ -3,7 +3,7 @@
 //! them (`ringswarm run --listen …`, `ringswarm host --connect …`).
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use ringswarm_bridge::{hub, replay};
+use ringswarm_bridge::{hub, replay, rogue};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -55,6 +55,20 @@ enum Side {
         #[arg(long)]
         host: Option<String>,
     },
+    /// For the security tests: a foreign Zenoh session publishing on a run's keys.
+    #[command(hide = true)]
+    Rogue {
+        #[arg(long)]
+        connect: String,
+        #[arg(long)]
+        credentials: Option<PathBuf>,
+        /// Seconds to keep publishing, in [0, 1e6].
+        #[arg(long, default_value_t = 3.0, value_parser = ringswarm_proto::clock::parse_seconds)]
+        seconds: f64,
+        /// Agent ids to forge states for (comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        ids: Vec<u32>,
+    },
 }
 
 fn host_name() -> String {
@@ -95,5 +109,21 @@ fn main() -> Result<()> {
             host: host.unwrap_or_else(host_name),
         })
         .context("remote bridge"),
+        Side::Rogue {
+            connect,
+            credentials,
+            seconds,
+            ids,
+        } => {
+            let r = rogue::run(&rogue::RogueOptions {
+                connect,
+                credentials,
+                duration: Duration::from_secs_f64(seconds),
+                ids,
+            })
+            .context("rogue client")?;
+            println!("{}", serde_json::to_string(&r).context("rogue report")?);
+            Ok(())
+        }
     }
 }

@@ -14,6 +14,7 @@
 //! thread through the local `ready` event: one thread owns the (non-`Send`) iceoryx2 world
 //! and nothing polls.
 use crate::creds::Credentials;
+use crate::seal::{Dir, Seal};
 use crate::want::Want;
 use crate::wire::{self, Down, Hello, Up, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
@@ -34,6 +35,9 @@ use zenoh::Wait;
 const WAKE: Duration = Duration::from_millis(200);
 /// After the stop tick, how long to wait for the host's agents to end.
 const STOP_GRACE: Duration = Duration::from_secs(3);
+/// Once they ended, how long to wait for their exit reports on stdin (the host's launcher
+/// writes them there, then closes it).
+const EXITS_WAIT: Duration = Duration::from_secs(1);
 
 /// What `ringswarm-bridge remote` is told.
 #[derive(Debug, Clone)]
@@ -134,6 +138,9 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
             source,
         })?;
     let ns = RunNamespace::new(&w.run)?;
+    // every message both ways is sealed with the key of this join (crate::seal)
+    let seal = Seal::from_key(w.seal_key);
+    let mut refused = 0u64;
     let (n, sectors) = (w.n_agents as usize, w.sectors as usize);
     let mut world = IoxWorld::create(&ns, n, sectors, w.grid as usize, &w.params)?;
     // our own listener on `ready` (iceoryx2 allows 1 + SLACK): woken by agents and by the
@@ -204,12 +211,20 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
                     want: want.set(),
                 },
             )?;
-            up.put(msg)
+            up.put(seal.seal(Dir::Up, &msg))
                 .wait()
                 .map_err(|e| BridgeError::zenoh("sending states", e))?;
         }
         while let Ok(bytes) = rx.try_recv() {
-            match wire::decode::<Down>("down", &bytes) {
+            let payload = match seal.open(Dir::Down, &bytes) {
+                Ok(p) => p,
+                Err(e) => {
+                    refused += 1;
+                    tracing::warn!("refused a message on the down key: {e} ({refused} refused so far)");
+                    continue;
+                }
+            };
+            match wire::decode::<Down>("down", payload) {
                 Ok(Down::Tick {
                     tick,
                     fields,
@@ -243,7 +258,7 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
                     }
                     tracing::info!("agents {gone:?} are gone on this host");
                     let msg = wire::encode("up", &Up::Gone { ids: gone })?;
-                    up.put(msg)
+                    up.put(seal.seal(Dir::Up, &msg))
                         .wait()
                         .map_err(|e| BridgeError::zenoh("sending gone", e))?;
                     world.cleanup_dead()?;
@@ -261,7 +276,38 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
         }
     }
     drop(listener);
+    tracing::info!("refused {refused} messages on the down key");
+    let msg = wire::encode("up", &Up::Exits { lines: exit_lines() })?;
+    up.put(seal.seal(Dir::Up, &msg))
+        .wait()
+        .map_err(|e| BridgeError::zenoh("sending the exit reports", e))?;
     Ok(())
+}
+
+/// The agents' exit reports the host's launcher writes to stdin, until it closes it or
+/// [`EXITS_WAIT`] passed (stdin may be a terminal that never closes).
+fn exit_lines() -> Vec<String> {
+    let (tx, rx) = mpsc::channel();
+    let _reader = std::thread::Builder::new()
+        .name("exits".into())
+        .spawn(move || {
+            for l in std::io::stdin().lines() {
+                let Ok(l) = l else { break };
+                if tx.send(l).is_err() {
+                    break;
+                }
+            }
+        });
+    let deadline = Instant::now() + EXITS_WAIT;
+    let mut lines = Vec::new();
+    while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+        match rx.recv_timeout(left) {
+            Ok(l) if l.trim_start().starts_with('{') => lines.push(l),
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    lines
 }
 
 /// The down thread: queues every message from the hub and wakes the main thread.

@@ -7,7 +7,7 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use crate::BridgeError;
 
 /// The bridge protocol's version: a remote bridge of another version is refused.
-pub const BRIDGE_PROTO: &str = "ringswarm-bridge/1";
+pub const BRIDGE_PROTO: &str = "ringswarm-bridge/2";
 
 /// A remote bridge asking to join (the payload of its `welcome` query).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -30,6 +30,8 @@ pub struct Welcome {
     pub params: Vec<u8>,
     /// Agent ids the remote host runs.
     pub agents: Vec<u32>,
+    /// The key every later `up`/`down` message is sealed with ([`crate::seal`]).
+    pub seal_key: [u8; 32],
 }
 
 /// One sector's snapshot: its index, the tick in its header, its entries.
@@ -75,6 +77,9 @@ pub enum Up {
     /// Agents whose process is gone on that host: the hub drops their iceoryx2 nodes, so the
     /// coordinator finds them dead as it would a local agent.
     Gone { ids: Vec<u32> },
+    /// After the stop: the host's agents' exit reports (one JSON line each, as the host's
+    /// launcher got them), so the run's outputs count the remote agents too.
+    Exits { lines: Vec<String> },
 }
 
 /// Encodes a message (frame limit: 4 MiB).

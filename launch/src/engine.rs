@@ -209,6 +209,7 @@ pub(crate) fn finish(
             free: None,
             resources: None,
             timing: None,
+            remote_agents: None,
             entries_rejected: 0,
             fields_behind: 0,
             sectors_missing: 0,

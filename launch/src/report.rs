@@ -75,6 +75,59 @@ pub struct FreeStats {
     pub world_late_ticks: Option<u64>,
     /// Median over agents of their own steps per second of the world's loop, Hz.
     pub agent_rate_hz: Option<f64>,
+    /// Several hosts: publish→use latency of the coordinator's host's agents (then
+    /// `latency_us` pools these only) and of the remote host's agents, whose data crossed the
+    /// bridge; both from the same run, so their ratio is the bridge's cost.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latency_us_local: Option<LatencyTail>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latency_us_remote: Option<LatencyTail>,
+}
+
+/// Percentiles of pooled latency samples, µs, by nearest rank: p_q = v_(⌈q·n⌉) of the sorted
+/// samples v_(1) ≤ … ≤ v_(n) (p99.9 needs ≥ 10³ samples to mean anything).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct LatencyTail {
+    pub samples: u64,
+    pub p50: f64,
+    pub p99: f64,
+    pub p999: f64,
+    pub max: f64,
+}
+
+impl LatencyTail {
+    /// From raw samples (non-finite ones are dropped); `None` without any.
+    pub fn of(v: &[f64]) -> Option<Self> {
+        let mut v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        let at = |q: f64| v[((q * n as f64).ceil() as usize).clamp(1, n) - 1];
+        Some(Self {
+            samples: n as u64,
+            p50: at(0.5),
+            p99: at(0.99),
+            p999: at(0.999),
+            max: v[n - 1],
+        })
+    }
+}
+
+/// Several hosts: the remote host's agents' own counters, from their exit reports carried
+/// back by the bridges (they are also in the run's totals above).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct RemoteAgents {
+    /// Remote agents whose exit report came back.
+    pub reported: u64,
+    /// Σ steps they took.
+    pub steps: u64,
+    pub fields_rejected: u64,
+    pub params_rejected: u64,
+    pub entries_rejected: u64,
+    pub sectors_missing: u64,
+    pub held_steps: u64,
 }
 
 /// Where a lock-step tick's wall time goes (processes engine), from timestamps taken inside
@@ -161,6 +214,9 @@ pub struct Summary {
     pub sectors_missing: u64,
     /// Processes, lock-step: where a tick's time goes, from timestamps taken inside the run.
     pub timing: Option<TickBreakdown>,
+    /// Several hosts: the remote agents' own counters.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub remote_agents: Option<RemoteAgents>,
     /// Every parameter of the run.
     pub params: ringswarm_proto::scenario::Scenario,
 }

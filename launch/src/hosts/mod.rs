@@ -50,6 +50,18 @@ impl Remote {
         self.ids.contains(&id)
     }
 
+    /// The remote agents' exit reports, as the hub's closing line carried them back
+    /// (`exits`; none if the remote host never sent them).
+    pub fn exit_reports(&self) -> Vec<ringswarm_agent::report::ExitReport> {
+        let relay = self.relay.lock().ok().and_then(|g| g.clone());
+        relay
+            .and_then(|v| v.get("exits").and_then(|e| e.as_array()).cloned())
+            .unwrap_or_default()
+            .into_iter()
+            .filter_map(|e| serde_json::from_value(e).ok())
+            .collect()
+    }
+
     /// The joined host's name, if the remote host joined.
     pub fn joined_host(&self) -> Option<String> {
         self.joined.lock().ok().and_then(|g| g.clone())

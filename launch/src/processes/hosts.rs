@@ -141,7 +141,8 @@ async fn host_async(
     let mut bridge: Child = cmd
         .env(PARENT_ENV, &me)
         .process_group(0)
-        .stdin(Stdio::null())
+        // the agents' exit reports go back through it (see below)
+        .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .kill_on_drop(true)
         .spawn()
@@ -169,7 +170,16 @@ async fn host_async(
     ns.claim(std::process::id())
         .context("claiming the run namespace")?;
     tracing::info!("joined run {} with agents {:?}", j.run, j.agents);
-    let r = supervise(&s, &ns, out, bins, &j.agents, &mut bridge).await;
+    let (r, exits) = supervise(&s, &ns, out, bins, &j.agents, &mut bridge).await;
+    // the agents' exit reports, one line each, to the bridge, which sends them to the hub
+    // (the run's outputs count the remote agents too); then EOF
+    if let Some(mut stdin) = bridge.stdin.take() {
+        use tokio::io::AsyncWriteExt;
+        let text: String = exits.iter().map(|l| format!("{l}\n")).collect();
+        if let Err(e) = stdin.write_all(text.as_bytes()).await {
+            tracing::warn!("handing the exit reports to the bridge: {e}");
+        }
+    }
     if tokio::time::timeout(GRACE, bridge.wait()).await.is_err() {
         let _ = bridge.start_kill();
         let _ = bridge.wait().await;
@@ -196,11 +206,16 @@ async fn supervise(
     bins: &Binaries,
     ids: &[u32],
     bridge: &mut Child,
-) -> Result<()> {
+) -> (Result<()>, Vec<String>) {
     let mut progress = |_: crate::report::Progress| {};
-    let mut sup = Supervisor::new(s, ns, out, bins, Vec::new(), &mut progress)?;
+    let mut sup = match Supervisor::new(s, ns, out, bins, Vec::new(), &mut progress) {
+        Ok(s) => s,
+        Err(e) => return (Err(e), Vec::new()),
+    };
     for &id in ids {
-        sup.spawn_agent(id, Spawn::Launch)?;
+        if let Err(e) = sup.spawn_agent(id, Spawn::Launch) {
+            return (Err(e), Vec::new());
+        }
     }
     let mut bridge_done = false;
     let mut interrupts = 0;
@@ -249,5 +264,6 @@ async fn supervise(
             .id()
             .map(|p| kill(Pid::from_raw(p as i32), Signal::SIGTERM));
     }
-    result
+    let exits = sup.agent_stats.values().flatten().cloned().collect();
+    (result, exits)
 }

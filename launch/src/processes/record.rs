@@ -23,15 +23,30 @@ impl Supervisor<'_> {
             .flatten()
             .filter_map(|l| parse_exit(l))
             .collect();
+        // several hosts: the remote agents' exit reports, carried back by the bridges, count in
+        // every total; their latencies are pooled apart (the bridge's cost)
+        let n_local = lines.len();
+        let remote_lines = self
+            .remote
+            .as_ref()
+            .map(|r| r.exit_reports())
+            .unwrap_or_default();
+        let mut lines = lines;
+        lines.extend(remote_lines);
+        let mut remote_latencies = Vec::new();
         let (mut ticks_sum, mut entries, mut neighbours) = (0u64, 0u64, 0u64);
         let (mut stale_mean_sum, mut stale_max, mut latencies) = (0.0, 0u64, Vec::new());
-        for v in &lines {
+        for (i, v) in lines.iter().enumerate() {
             ticks_sum += v.ticks;
             entries += v.entries_read;
             neighbours += v.neighbours;
             stale_mean_sum += v.stale_ticks_mean;
             stale_max = stale_max.max(v.stale_ticks_max);
-            latencies.extend_from_slice(&v.latency_us);
+            if i < n_local {
+                latencies.extend_from_slice(&v.latency_us);
+            } else {
+                remote_latencies.extend_from_slice(&v.latency_us);
+            }
         }
         let per = |v: u64| {
             if ticks_sum > 0 {
@@ -153,6 +168,26 @@ impl Supervisor<'_> {
                 agent_rate_hz: world_loop.filter(|w| w.1 > 0.0).map(|(_, loop_s, _)| {
                     crate::bench::median(lines.iter().map(|v| v.ticks as f64 / loop_s).collect())
                 }),
+                latency_us_local: self
+                    .remote
+                    .as_ref()
+                    .and_then(|_| crate::report::LatencyTail::of(&latencies)),
+                latency_us_remote: self
+                    .remote
+                    .as_ref()
+                    .and_then(|_| crate::report::LatencyTail::of(&remote_latencies)),
+            });
+        }
+        if self.remote.is_some() {
+            let r = &lines[n_local..];
+            rec.summary.remote_agents = Some(crate::report::RemoteAgents {
+                reported: r.len() as u64,
+                steps: r.iter().map(|v| v.ticks).sum(),
+                fields_rejected: r.iter().map(|v| v.fields_rejected).sum(),
+                params_rejected: r.iter().map(|v| v.params_rejected).sum(),
+                entries_rejected: r.iter().map(|v| v.entries_rejected).sum(),
+                sectors_missing: r.iter().map(|v| v.sectors_missing).sum(),
+                held_steps: r.iter().map(|v| v.held).sum(),
             });
         }
         rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);

@@ -1,0 +1,273 @@
+//! What the several-hosts tests share: two namespaced "hosts" on this machine
+//! (`launch/scripts/two-hosts.sh`), the two launchers, and the in-process oracle to compare with.
+//! Each test skips (with the reason) where it cannot make the namespaces.
+#![allow(dead_code)]
+use ringswarm_launch::engine::run_inprocess;
+use ringswarm_proto::scenario::Scenario;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+pub const HUB: &str = "tcp/10.77.0.1:7447";
+
+/// Effective uid 0, from /proc.
+fn is_root() -> bool {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("Uid:"))
+                .and_then(|l| l.split_whitespace().nth(2).map(|e| e == "0"))
+        })
+        .unwrap_or(false)
+}
+
+/// A pair of namespaced hosts, removed on drop (also when a test fails).
+pub struct TwoHosts {
+    pub tag: String,
+    pub script: PathBuf,
+}
+
+impl TwoHosts {
+    /// The pair, or `None` (with the reason on stderr) where it cannot be made.
+    pub fn up(test: &str) -> Option<Self> {
+        if !is_root() {
+            eprintln!("SKIP {test}: needs root to make network namespaces");
+            return None;
+        }
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/scripts/two-hosts.sh");
+        match Command::new("bash").arg(&script).arg("up").output() {
+            Ok(o) if o.status.success() => Some(Self {
+                tag: String::from_utf8_lossy(&o.stdout).trim().to_string(),
+                script,
+            }),
+            Ok(o) => {
+                eprintln!(
+                    "SKIP {test}: network namespaces unavailable: {}",
+                    String::from_utf8_lossy(&o.stderr).trim()
+                );
+                None
+            }
+            Err(e) => {
+                eprintln!("SKIP {test}: cannot run {}: {e}", script.display());
+                None
+            }
+        }
+    }
+
+    /// `args` on host `host` ("a" or "b"), stdout and stderr to `log`.
+    pub fn spawn(&self, host: &str, args: &[&str], log: &Path) -> Child {
+        let f = std::fs::File::create(log).expect("log file");
+        Command::new("bash")
+            .arg(&self.script)
+            .args(["exec", &self.tag, host])
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(f.try_clone().expect("log"))
+            .stderr(f)
+            .spawn()
+            .expect("spawn on a host")
+    }
+
+    /// `args` on host `host`, run to the end; its stdout.
+    pub fn output(&self, host: &str, args: &[&str]) -> String {
+        let o = Command::new("bash")
+            .arg(&self.script)
+            .args(["exec", &self.tag, host])
+            .args(args)
+            .stdin(Stdio::null())
+            .output()
+            .expect("run on a host");
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    }
+}
+
+impl Drop for TwoHosts {
+    fn drop(&mut self) {
+        let _ = Command::new("bash")
+            .arg(&self.script)
+            .args(["down", &self.tag])
+            .status();
+    }
+}
+
+pub fn bin(name: &str) -> String {
+    ringswarm_launch::processes::binary(name)
+        .expect("built binaries")
+        .display()
+        .to_string()
+}
+
+pub fn out_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ringswarm-hostsec-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("out dir");
+    d
+}
+
+pub fn wait_for(mut cond: impl FnMut() -> bool, secs: f64) -> bool {
+    let t0 = Instant::now();
+    while t0.elapsed().as_secs_f64() < secs {
+        if cond() {
+            return true;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    false
+}
+
+/// Waits for `c` to exit within `secs`; kills it (and fails) otherwise.
+pub fn finish(c: &mut Child, secs: f64, what: &str, log: &Path) -> std::process::ExitStatus {
+    let mut st = None;
+    wait_for(
+        || {
+            st = c.try_wait().ok().flatten();
+            st.is_some()
+        },
+        secs,
+    );
+    match st {
+        Some(s) => s,
+        None => {
+            let _ = c.kill();
+            let _ = c.wait();
+            panic!("{what} did not end within {secs} s; its log:\n{}", log_of(log));
+        }
+    }
+}
+
+pub fn log_of(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_default()
+}
+
+pub fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).expect("written")).expect("json")
+}
+
+/// `ringswarm run` on host a with agents `remote` on the other host (`extra`: more flags).
+pub fn coordinator_host(
+    h: &TwoHosts,
+    out: &Path,
+    n: usize,
+    remote: &str,
+    sets: &[&str],
+    extra: &[&str],
+) -> (Child, PathBuf) {
+    let log = out.join("a.log");
+    let ringswarm = bin("ringswarm");
+    let n = n.to_string();
+    let o = out.join("a").display().to_string();
+    let mut args = vec![
+        ringswarm.as_str(),
+        "run",
+        "--quiet",
+        "--agents",
+        &n,
+        "--listen",
+        HUB,
+        "--remote-agents",
+        remote,
+        "--out",
+        &o,
+    ];
+    args.extend_from_slice(extra);
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    let c = h.spawn("a", &args, &log);
+    let creds = out.join("a/credentials");
+    assert!(
+        wait_for(|| creds.is_file(), 20.0),
+        "no credentials: {}",
+        log_of(&log)
+    );
+    (c, log)
+}
+
+/// `ringswarm host` on host b with the run's credentials.
+pub fn remote_host(h: &TwoHosts, out: &Path) -> (Child, PathBuf) {
+    let log = out.join("b.log");
+    let creds = out.join("a/credentials").display().to_string();
+    let o = out.join("b").display().to_string();
+    let ringswarm = bin("ringswarm");
+    let c = h.spawn(
+        "b",
+        &[
+            &ringswarm,
+            "host",
+            "--connect",
+            HUB,
+            "--credentials",
+            &creds,
+            "--out",
+            &o,
+        ],
+        &log,
+    );
+    (c, log)
+}
+
+/// Children of process `pid` (they carry RINGSWARM_PARENT_PID=pid).
+pub fn children_of(pid: u32) -> Vec<u32> {
+    let needle = format!("{}={pid}", ringswarm_proto::guard::PARENT_ENV);
+    let mut v = Vec::new();
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if let Ok(env) = std::fs::read(format!("/proc/{p}/environ")) {
+            if env.split(|&b| b == 0).any(|kv| kv == needle.as_bytes()) {
+                v.push(p);
+            }
+        }
+    }
+    v
+}
+
+pub fn cmdline(pid: u32) -> Vec<String> {
+    std::fs::read(format!("/proc/{pid}/cmdline"))
+        .map(|c| {
+            c.split(|&b| b == 0)
+                .map(|s| String::from_utf8_lossy(s).into_owned())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Waits until `ringswarm host` (pid `host_pid`) runs at least one agent: its bridge has joined.
+pub fn wait_joined(host_pid: u32, secs: f64) -> bool {
+    wait_for(
+        || {
+            children_of(host_pid)
+                .into_iter()
+                .any(|p| cmdline(p).iter().any(|a| a.ends_with("ringswarm-agent")))
+        },
+        secs,
+    )
+}
+
+/// The in-process run of the same scenario (`sets`, N agents): the oracle.
+pub fn oracle(n: usize, sets: &[&str]) -> ringswarm_launch::report::RunRecord {
+    let mut all = vec![
+        "runtime.engine=inprocess".to_string(),
+        format!("swarm.agents={n}"),
+    ];
+    all.extend(sets.iter().map(|s| s.to_string()));
+    let s = Scenario::from_sources(None, &all).expect("scenario");
+    run_inprocess(&s, &mut |_| {}).expect("inprocess")
+}
+
+/// max |x_hosts − x_inprocess| over the agents of `summary` (same ids, same order).
+pub fn worst_gap(summary: &serde_json::Value, n: usize, sets: &[&str]) -> f64 {
+    let o = oracle(n, sets);
+    assert_eq!(summary["complete"], true, "{summary}");
+    assert_eq!(summary["ticks"].as_u64(), Some(o.summary.ticks));
+    let got = summary["final_positions"].as_array().expect("positions");
+    assert_eq!(got.len(), o.summary.final_positions.len());
+    let mut worst: f64 = 0.0;
+    for (p, q) in got.iter().zip(&o.summary.final_positions) {
+        assert_eq!(p[0].as_u64(), Some(q.0 as u64));
+        worst = worst.max((p[1].as_f64().expect("x") - q.1).abs());
+    }
+    worst
+}
