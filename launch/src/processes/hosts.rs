@@ -6,8 +6,6 @@
 use super::{binary, Binaries, Event, Spawn, Supervisor, GRACE};
 use crate::hosts::parse_joined;
 use anyhow::{bail, Context, Result};
-use nix::sys::signal::{kill, Signal};
-use nix::unistd::Pid;
 use ringswarm_proto::guard::PARENT_ENV;
 use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::scenario::Scenario;
@@ -259,11 +257,8 @@ async fn supervise(
     };
     sup.kill_all();
     sup.reap(Duration::from_secs(2)).await;
-    if !bridge_done {
-        let _ = bridge
-            .id()
-            .map(|p| kill(Pid::from_raw(p as i32), Signal::SIGTERM));
-    }
+    // the bridge is not stopped here: it ends by itself once it sent the agents' exit
+    // reports (the caller hands them over, then gives it GRACE)
     let exits = sup.agent_stats.values().flatten().cloned().collect();
     (result, exits)
 }
