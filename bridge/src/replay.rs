@@ -277,7 +277,9 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
     }
     drop(listener);
     tracing::info!("refused {refused} messages on the down key");
-    let msg = wire::encode("up", &Up::Exits { lines: exit_lines() })?;
+    let lines = exit_lines();
+    tracing::info!("sending {} exit reports to the hub", lines.len());
+    let msg = wire::encode("up", &Up::Exits { lines })?;
     up.put(seal.seal(Dir::Up, &msg))
         .wait()
         .map_err(|e| BridgeError::zenoh("sending the exit reports", e))?;
@@ -304,7 +306,10 @@ fn exit_lines() -> Vec<String> {
         match rx.recv_timeout(left) {
             Ok(l) if l.trim_start().starts_with('{') => lines.push(l),
             Ok(_) => {}
-            Err(_) => break,
+            Err(e) => {
+                tracing::debug!("exit reports: {e}");
+                break;
+            }
         }
     }
     lines

@@ -146,6 +146,8 @@ async fn host_async(
         .spawn()
         .with_context(|| format!("spawning {}", bin.display()))?;
     let stdout = bridge.stdout.take().context("bridge stdout")?;
+    // held here: tokio's `Child::wait` closes a stdin it still holds
+    let exits_to_bridge = bridge.stdin.take();
     let mut lines = BufReader::new(stdout).lines();
     let first = tokio::select! {
         l = lines.next_line() => l.context("reading the bridge")?,
@@ -171,9 +173,10 @@ async fn host_async(
     let (r, exits) = supervise(&s, &ns, out, bins, &j.agents, &mut bridge).await;
     // the agents' exit reports, one line each, to the bridge, which sends them to the hub
     // (the run's outputs count the remote agents too); then EOF
-    if let Some(mut stdin) = bridge.stdin.take() {
+    if let Some(mut stdin) = exits_to_bridge {
         use tokio::io::AsyncWriteExt;
         let text: String = exits.iter().map(|l| format!("{l}\n")).collect();
+        tracing::info!("handing {} exit reports to the bridge", exits.len());
         if let Err(e) = stdin.write_all(text.as_bytes()).await {
             tracing::warn!("handing the exit reports to the bridge: {e}");
         }
