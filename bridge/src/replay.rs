@@ -220,7 +220,9 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
                 Ok(p) => p,
                 Err(e) => {
                     refused += 1;
-                    tracing::warn!("refused a message on the down key: {e} ({refused} refused so far)");
+                    tracing::warn!(
+                        "refused a message on the down key: {e} ({refused} refused so far)"
+                    );
                     continue;
                 }
             };

@@ -78,9 +78,8 @@ impl Sniffed {
         match kind {
             "down" => {
                 // the seal is not secret-shaped: the payload behind it is plain
-                if let Some(Ok(Down::Tick { tick, .. })) = bytes
-                    .get(HEADER..)
-                    .map(|p| wire::decode::<Down>("down", p))
+                if let Some(Ok(Down::Tick { tick, .. })) =
+                    bytes.get(HEADER..).map(|p| wire::decode::<Down>("down", p))
                 {
                     self.tick = tick;
                 }
@@ -141,7 +140,12 @@ pub fn run(o: &RogueOptions) -> Result<RogueReport, BridgeError> {
         .wait()
     {
         while let Ok(r) = replies.recv() {
-            rep.join = if r.result().is_ok() { "welcome" } else { "refused" }.into();
+            rep.join = if r.result().is_ok() {
+                "welcome"
+            } else {
+                "refused"
+            }
+            .into();
         }
     }
     let (up, down) = (crate::keys::up(&run), crate::keys::down(&run));

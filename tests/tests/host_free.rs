@@ -10,10 +10,10 @@ use host_support::*;
 use std::path::Path;
 use std::process::Command;
 
-/// Final KL a free run of 20 agents (Δ = 0.1π, 2 s at 200 Hz) must get below. Measured:
-/// in-process lock-step reaches FINAL_KL_LOCKSTEP of the same scenario; the split free runs
-/// measured here ended within 0.01 of it (BENCHMARKS.md, two hosts). The bound leaves room
-/// for free mode's staleness on a loaded machine while staying far below the initial KL.
+/// Final KL a free run of 20 agents (Δ = 0.1π, 2 s at 200 Hz, 10 agents remote) must get
+/// below. Measured here: KL 2.44 → 0.035, the same in both runs taken on a loaded machine
+/// (load average ≈ 10 on 2 cores). The bound leaves about 40 % for free mode's staleness
+/// under other load while staying two orders of magnitude below the initial KL.
 const KL_BOUND: f64 = 0.05;
 
 /// ARCHITECTURE.md, several hosts: free mode across hosts converges; summary.json has the

@@ -88,17 +88,27 @@ fn a_rogue_client_cannot_move_any_agent() {
     // socket exists (Zenoh's scouting is off)
     let (listen, udp) = sockets(&h, "a");
     // 10.77.0.1:7447 as /proc/net/tcp spells it (address little-endian, port big-endian)
-    assert_eq!(listen, vec!["01004D0A:1D17".to_string()], "listeners on host a");
+    assert_eq!(
+        listen,
+        vec!["01004D0A:1D17".to_string()],
+        "listeners on host a"
+    );
     assert!(udp.is_empty(), "UDP sockets on host a: {udp:?}");
 
     let refused = rogue(&h, &out, "rogue-without", None);
-    assert_eq!(refused["session"], false, "no credentials, no session: {refused}");
+    assert_eq!(
+        refused["session"], false,
+        "no credentials, no session: {refused}"
+    );
     assert_eq!(refused["sent"].as_u64(), Some(0));
     let stolen = out.join("a/credentials");
     let r = rogue(&h, &out, "rogue-stolen", Some(&stolen));
     assert_eq!(r["session"], true, "the stolen file opens a session: {r}");
     assert!(r["run"].is_string(), "it found the run by sniffing: {r}");
-    assert_eq!(r["join"], "refused", "the run's one host already joined: {r}");
+    assert_eq!(
+        r["join"], "refused",
+        "the run's one host already joined: {r}"
+    );
     assert!(
         r["sniffed"].as_u64() > Some(0) && r["sent"].as_u64() > Some(100),
         "{r}"

@@ -131,7 +131,10 @@ pub fn finish(c: &mut Child, secs: f64, what: &str, log: &Path) -> std::process:
         None => {
             let _ = c.kill();
             let _ = c.wait();
-            panic!("{what} did not end within {secs} s; its log:\n{}", log_of(log));
+            panic!(
+                "{what} did not end within {secs} s; its log:\n{}",
+                log_of(log)
+            );
         }
     }
 }
