@@ -104,7 +104,6 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     let remote_ids = o.remote.clone();
     let reply_key = key.clone();
     let (sealed, key_bytes) = (seal.clone(), fresh.key());
-    drop(fresh);
     let refused_hellos = Arc::new(AtomicU64::new(0));
     let rh = refused_hellos.clone();
     let _queryable = session
@@ -160,7 +159,17 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
         let (ids, n, seal, exits) = (o.remote.clone(), o.n_agents, seal.clone(), exits_tx);
         std::thread::Builder::new()
             .name("uplink".into())
-            .spawn(move || uplink(&session, &ns, n, &ids, &want, &stop, &seal, &exits))
+            .spawn(move || {
+                uplink(
+                    &session,
+                    &ns,
+                    n,
+                    &ids,
+                    &want,
+                    &stop,
+                    &UpEnds { seal, exits },
+                )
+            })
             .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
     };
     let mut counts = RelayCounts::default();
@@ -497,6 +506,13 @@ impl Stand {
     }
 }
 
+/// What the up thread shares with the rest of the hub beyond the run: the join's seal, and
+/// where the remote agents' exit reports go.
+struct UpEnds {
+    seal: Arc<OnceLock<Seal>>,
+    exits: std::sync::mpsc::Sender<Vec<String>>,
+}
+
 /// The up thread: remote states into the local services, as the remote agents would. Only
 /// frames sealed by the joined bridge are taken; it returns how many it refused.
 fn uplink(
@@ -506,9 +522,9 @@ fn uplink(
     ids: &[u32],
     want: &AtomicU64,
     stop: &AtomicBool,
-    seal: &OnceLock<Seal>,
-    exits: &std::sync::mpsc::Sender<Vec<String>>,
+    ends: &UpEnds,
 ) -> Result<u64, BridgeError> {
+    let (seal, exits) = (&ends.seal, &ends.exits);
     let mut stands = BTreeMap::new();
     for &id in ids {
         stands.insert(id, Stand::open(ns, n, id)?);
