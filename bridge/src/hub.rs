@@ -10,11 +10,18 @@
 //!   is published and signalled as the agent would, and the host's wanted sectors are stored
 //!   before, so the next tick carries them. [`Up::Gone`] drops that agent's node: the
 //!   coordinator then finds it dead as it would a local agent.
+//! - **a lost host** ([`crate::watch`]: its bridge's liveliness token withdrawn, or nothing
+//!   heard for the host timeout): every node it stood in for is dropped at once, the hub says
+//!   `host_lost` on stdout and relays nothing more to that host. The coordinator finds its
+//!   agents dead and the run goes on with the others.
+//! - **the coordinator's death** does not end the hub: its ports stay open on the services
+//!   the agents hold, and a resumed coordinator (`--resume`) publishes on them again.
 //!
 //! The coordinator publishes the next tick only after every state is in, so the wanted set a
 //! tick is sent with is the one its states came with.
 use crate::creds::Credentials;
 use crate::seal::{Dir, Seal};
+use crate::watch::{HostWatch, Lost};
 use crate::wire::{self, Down, FieldsSnap, Hello, SectorSnap, Up, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
 use iceoryx2::node::Node;
@@ -40,9 +47,11 @@ type PubSub<T, H = ()> = publish_subscribe::PortFactory<ipc::Service, T, H>;
 const WAKE: Duration = Duration::from_millis(250);
 /// How long the hub stays after relaying the stop tick, so it reaches the remote host.
 const LINGER: Duration = Duration::from_millis(500);
-/// After the stop tick, how long it waits for the remote agents' exit reports (within the
-/// launcher's 2 s grace for the bridge).
-const EXITS_WAIT: Duration = Duration::from_millis(1500);
+/// After the stop tick, how long it waits for the remote agents' exit reports: the remote
+/// host first waits for its agents to end, its launcher reaps them and hands the reports over
+/// (1.5 s proved too short on a loaded 2-core machine in free mode). The coordinator's host
+/// launcher gives the hub this plus its grace (`launch` `HUB_END`).
+const EXITS_WAIT: Duration = Duration::from_secs(3);
 
 /// What `ringswarm-bridge hub` is told.
 #[derive(Debug, Clone)]
@@ -56,9 +65,11 @@ pub struct HubOptions {
     pub credentials: PathBuf,
     /// How long to wait for the run's services and parameters.
     pub open_timeout: Duration,
+    /// Nothing heard from the remote host this long ⇒ it is lost ([`crate::watch`]).
+    pub host_timeout: Duration,
 }
 
-/// One JSON line on stdout for the launcher (`listening`, `joined`, `stopped`).
+/// One JSON line on stdout for the launcher (`listening`, `joined`, `host_lost`, `stopped`).
 fn report(v: serde_json::Value) {
     println!("{v}");
 }
@@ -152,10 +163,11 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     report(serde_json::json!({"event": "listening", "endpoint": o.listen, "run": o.run}));
 
     let want = Arc::new(AtomicU64::new(0));
-    let stop = Arc::new(AtomicBool::new(false));
+    let flags = Arc::new(Flags::default());
+    let watch = HostWatch::declare(&session, &o.run, o.host_timeout)?;
     let (exits_tx, exits_rx) = std::sync::mpsc::channel::<Vec<String>>();
     let up = {
-        let (session, ns, want, stop) = (session.clone(), ns.clone(), want.clone(), stop.clone());
+        let (session, ns, want, flags) = (session.clone(), ns.clone(), want.clone(), flags.clone());
         let (ids, n, seal, exits) = (o.remote.clone(), o.n_agents, seal.clone(), exits_tx);
         std::thread::Builder::new()
             .name("uplink".into())
@@ -166,18 +178,21 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
                     n,
                     &ids,
                     &want,
-                    &stop,
-                    &UpEnds { seal, exits },
+                    &flags,
+                    UpEnds { seal, exits, watch },
                 )
             })
             .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
     };
     let mut counts = RelayCounts::default();
-    let r = down.relay(&publisher, &want, &seal, &mut counts);
-    // the remote agents' exit reports: they come once the stop tick reached them
+    let r = down.relay(&publisher, &want, &seal, &flags.lost, &mut counts);
+    // from here on the remote host may leave (its run is over): that is no loss
+    flags.ended.store(true, Ordering::SeqCst);
+    // the remote agents' exit reports: they come once the stop tick reached them (a lost
+    // host sends none)
     let exits = match &r {
-        Ok(()) => exits_rx.recv_timeout(EXITS_WAIT).ok(),
-        Err(_) => {
+        Ok(()) if !flags.lost.load(Ordering::SeqCst) => exits_rx.recv_timeout(EXITS_WAIT).ok(),
+        _ => {
             std::thread::sleep(LINGER);
             None
         }
@@ -187,7 +202,7 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
             .filter_map(|l| serde_json::from_str(l).ok())
             .collect()
     });
-    stop.store(true, Ordering::SeqCst);
+    flags.stop.store(true, Ordering::SeqCst);
     let u = up
         .join()
         .map_err(|_| BridgeError::Protocol("the uplink thread panicked".into()))?;
@@ -204,8 +219,17 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     r.and(u.map(|_| ()))
 }
 
+/// What the two sides tell each other: the run ended (stop tick relayed), the host is lost,
+/// the uplink is to stop.
+#[derive(Debug, Default)]
+struct Flags {
+    ended: AtomicBool,
+    lost: AtomicBool,
+    stop: AtomicBool,
+}
+
 /// What the down side relayed: ticks, sector snapshots sent against those the coordinator
-/// published (S per tick), bytes.
+/// published (S per tick), bytes; ticks after the host was lost are not relayed, not counted.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct RelayCounts {
     pub ticks: u64,
@@ -369,12 +393,14 @@ impl Downlink {
         publisher: &zenoh::pubsub::Publisher<'_>,
         want: &AtomicU64,
         seal: &OnceLock<Seal>,
+        lost: &AtomicBool,
         counts: &mut RelayCounts,
     ) -> Result<(), BridgeError> {
         let tick_name = self.ns.service_name(names::TICK);
         let mut copies: Vec<(Option<u64>, Vec<SectorEntry>)> =
             vec![(None, Vec::new()); self.shape.sectors];
         let mut last: Option<u64> = None;
+        let mut send_errors = 0u64;
         loop {
             match self.tick_listener.timed_wait(|_| {}, WAKE) {
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
@@ -426,9 +452,7 @@ impl Downlink {
                     entries: c.1.clone(),
                 })
                 .collect();
-            counts.ticks += 1;
-            counts.sectors_sent += sectors.len() as u64;
-            counts.sectors_offered += self.shape.sectors as u64;
+            let n_sent = sectors.len() as u64;
             let msg = wire::encode(
                 "down",
                 &Down::Tick {
@@ -437,17 +461,25 @@ impl Downlink {
                     sectors,
                 },
             )?;
-            counts.bytes_down += msg.len() as u64;
-            // no bridge joined yet: nobody could open it (the coordinator waits for the
-            // remote agents before its first tick, so this is not expected)
-            let Some(seal) = seal.get() else {
-                tracing::warn!("tick {} before any host joined: not sent", tick.tick);
-                continue;
-            };
-            publisher
-                .put(seal.seal(Dir::Down, &msg))
-                .wait()
-                .map_err(|e| BridgeError::zenoh("sending a tick", e))?;
+            // a lost host gets nothing more; a failed send is the watch's business, not fatal
+            if !lost.load(Ordering::SeqCst) {
+                // no bridge joined yet: nobody could open it (the coordinator waits for the
+                // remote agents before its first tick, so this is not expected)
+                let Some(seal) = seal.get() else {
+                    tracing::warn!("tick {} before any host joined: not sent", tick.tick);
+                    continue;
+                };
+                counts.ticks += 1;
+                counts.sectors_sent += n_sent;
+                counts.sectors_offered += self.shape.sectors as u64;
+                counts.bytes_down += msg.len() as u64;
+                if let Err(e) = publisher.put(seal.seal(Dir::Down, &msg)).wait() {
+                    send_errors += 1;
+                    if send_errors == 1 {
+                        tracing::warn!("sending tick {} to the remote host: {e}", tick.tick);
+                    }
+                }
+            }
             if tick.stop != 0 {
                 return Ok(());
             }
@@ -495,6 +527,8 @@ impl Stand {
         })
     }
 
+    /// Publishes and signals `st`. An error (e.g. while the coordinator is down) is the
+    /// caller's to count: the agent would simply try again with its next state.
     fn publish(&self, st: &AgentState) -> Result<(), IoxError> {
         self.states
             .send_copy(*st)
@@ -506,25 +540,32 @@ impl Stand {
     }
 }
 
-/// What the up thread shares with the rest of the hub beyond the run: the join's seal, and
-/// where the remote agents' exit reports go.
+/// What the up thread holds beyond the run: the join's seal, where the remote agents' exit
+/// reports go, and the watch over the remote host.
 struct UpEnds {
     seal: Arc<OnceLock<Seal>>,
     exits: std::sync::mpsc::Sender<Vec<String>>,
+    watch: HostWatch,
 }
 
-/// The up thread: remote states into the local services, as the remote agents would. Only
-/// frames sealed by the joined bridge are taken; it returns how many it refused.
+/// The up thread: remote states into the local services, as the remote agents would; the
+/// host's liveliness and silence watched between messages. Only frames sealed by the joined
+/// bridge are taken, and only they count as hearing from the host (a rogue's frames can
+/// neither keep a lost host alive nor feed the coordinator); it returns how many it refused.
 fn uplink(
     session: &zenoh::Session,
     ns: &RunNamespace,
     n: usize,
     ids: &[u32],
     want: &AtomicU64,
-    stop: &AtomicBool,
-    ends: &UpEnds,
+    flags: &Flags,
+    ends: UpEnds,
 ) -> Result<u64, BridgeError> {
-    let (seal, exits) = (&ends.seal, &ends.exits);
+    let UpEnds {
+        seal,
+        exits,
+        mut watch,
+    } = ends;
     let mut stands = BTreeMap::new();
     for &id in ids {
         stands.insert(id, Stand::open(ns, n, id)?);
@@ -534,13 +575,27 @@ fn uplink(
         .declare_subscriber(&key)
         .wait()
         .map_err(|e| BridgeError::zenoh(format!("subscribing to {key}"), e))?;
-    let mut refused = 0u64;
-    while !stop.load(Ordering::SeqCst) {
-        let sample = match sub.recv_timeout(WAKE) {
+    let (mut refused, mut publish_errors) = (0u64, 0u64);
+    let mut last_check = Instant::now();
+    while !flags.stop.load(Ordering::SeqCst) {
+        let now = Instant::now();
+        if now.duration_since(last_check) >= CHECK && !flags.lost.load(Ordering::SeqCst) {
+            last_check = now;
+            if let Some(why) = watch.check(now) {
+                if !flags.ended.load(Ordering::SeqCst) {
+                    lose_host(&mut stands, why, flags);
+                }
+            }
+        }
+        let sample = match sub.recv_timeout(CHECK) {
             Ok(Some(s)) => s,
             Ok(None) => continue,
             Err(e) => return Err(BridgeError::zenoh("receiving states", e)),
         };
+        if flags.lost.load(Ordering::SeqCst) {
+            // a lost host is final: what it still sends is dropped
+            continue;
+        }
         let bytes = sample.payload().to_bytes();
         let opened = match seal.get() {
             Some(s) => s.open(Dir::Up, &bytes),
@@ -554,13 +609,23 @@ fn uplink(
                 continue;
             }
         };
+        // only a sealed frame (the heartbeat among them) is word from the host
+        watch.heard(Instant::now());
         match wire::decode::<Up>("up", payload) {
             Ok(Up::States { states, want: w }) => {
                 // before the states: the tick they complete must carry these sectors
                 want.store(w, Ordering::SeqCst);
                 for st in &states {
                     match stands.get(&st.id) {
-                        Some(stand) => stand.publish(st)?,
+                        Some(stand) => {
+                            if let Err(e) = stand.publish(st) {
+                                publish_errors += 1;
+                                tracing::debug!(
+                                    "state of agent {}: {e} ({publish_errors} so far)",
+                                    st.id
+                                );
+                            }
+                        }
                         None => {
                             refused += 1;
                             tracing::warn!("state for agent {} not hosted remotely: dropped ({refused} so far)", st.id);
@@ -585,4 +650,26 @@ fn uplink(
         }
     }
     Ok(refused)
+}
+
+/// How often the uplink looks at the host's liveliness and silence.
+const CHECK: Duration = Duration::from_millis(100);
+
+/// Gives the remote host up: its agents' nodes are dropped (the coordinator finds them dead),
+/// the launcher is told, and the down side stops relaying to it.
+fn lose_host(stands: &mut BTreeMap<u32, Stand>, why: Lost, flags: &Flags) {
+    flags.lost.store(true, Ordering::SeqCst);
+    let ids: Vec<u32> = stands.keys().copied().collect();
+    stands.clear();
+    tracing::warn!("remote host lost: {}; agents {ids:?} dropped", why.reason());
+    let unix_ms = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as u64);
+    report(serde_json::json!({
+        "event": "host_lost",
+        "reason": why.reason(),
+        "silent_s": match why { Lost::Silent(d) => Some(d.as_secs_f64()), Lost::Withdrawn => None },
+        "agents": ids,
+        "unix_ms": unix_ms,
+    }));
 }

@@ -18,6 +18,7 @@ pub mod replay;
 pub mod rogue;
 pub mod seal;
 pub mod want;
+pub mod watch;
 pub mod wire;
 pub mod zconf;
 

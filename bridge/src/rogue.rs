@@ -6,7 +6,9 @@
 //! - on `up`: forged [`Up::States`] for the remote agents at the current tick, unsealed and
 //!   with a forged seal, sniffed `up` frames replayed, garbage;
 //! - on `down`: forged next and stop [`Down::Tick`]s, unsealed and with a forged seal, sniffed
-//!   `down` frames replayed, garbage.
+//!   `down` frames replayed, garbage;
+//! - on `alive`: a liveliness token of its own, declared and withdrawn over and over, so the
+//!   hub sees withdrawals on the key the real bridge's token lives on ([`crate::watch`]).
 //!
 //! It prints one JSON line saying what it managed ([`RogueReport`]). None of it may move an
 //! agent: the hub and the remote bridge open only frames sealed with the key of the one join
@@ -47,6 +49,8 @@ pub struct RogueReport {
     pub sniffed: u64,
     /// Messages it published on the run's keys.
     pub sent: u64,
+    /// Liveliness tokens it declared on the run's `alive` key and withdrew.
+    pub tokens_dropped: u64,
 }
 
 fn forged_seal(payload: &[u8]) -> Vec<u8> {
@@ -150,7 +154,18 @@ pub fn run(o: &RogueOptions) -> Result<RogueReport, BridgeError> {
     }
     let (up, down) = (crate::keys::up(&run), crate::keys::down(&run));
     let t0 = Instant::now();
+    let alive = crate::keys::alive(&run);
+    let mut token = None;
+    let mut round = 0u64;
     while t0.elapsed() < o.duration {
+        // a token of its own on the run's alive key, withdrawn every 10 rounds (≈ 200 ms)
+        round += 1;
+        if round % 10 == 0 {
+            if token.take().is_some() {
+                rep.tokens_dropped += 1;
+            }
+            token = session.liveliness().declare_token(&alive).wait().ok();
+        }
         while let Ok(Some(s)) = sniff.try_recv() {
             seen.note(&s, &mut rep);
         }
@@ -208,6 +223,9 @@ pub fn run(o: &RogueOptions) -> Result<RogueReport, BridgeError> {
             rep.sent += 1;
         }
         std::thread::sleep(Duration::from_millis(20));
+    }
+    if token.take().is_some() {
+        rep.tokens_dropped += 1;
     }
     Ok(rep)
 }

@@ -113,6 +113,10 @@ fn a_rogue_client_cannot_move_any_agent() {
         r["sniffed"].as_u64() > Some(0) && r["sent"].as_u64() > Some(100),
         "{r}"
     );
+    assert!(
+        r["tokens_dropped"].as_u64() > Some(3),
+        "it withdrew tokens on the alive key: {r}"
+    );
 
     let sa = finish(&mut a, 180.0, "the coordinator host", &alog);
     let sb = finish(&mut b, 30.0, "the remote host", &blog);
@@ -133,6 +137,11 @@ fn a_rogue_client_cannot_move_any_agent() {
         "the hub refused the forged states: {relay}"
     );
     assert_eq!(relay["refused_hellos"].as_u64(), Some(1), "{relay}");
+    // the rogue's withdrawn tokens did not make the hub give the live host up
+    assert!(
+        hosts["hosts"][1]["lost"].is_null(),
+        "the hub lost a live host to a rogue token: {hosts}"
+    );
     let alog_text = log_of(&alog);
     assert!(
         alog_text.contains("refused a message on ringswarm/"),

@@ -6,6 +6,8 @@
 use super::{binary, Binaries, Event, Spawn, Supervisor, GRACE};
 use crate::hosts::parse_joined;
 use anyhow::{bail, Context, Result};
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
 use ringswarm_proto::guard::PARENT_ENV;
 use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::scenario::Scenario;
@@ -14,6 +16,11 @@ use std::process::Stdio;
 use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
+
+/// How long the hub bridge gets to end by itself: after the stop tick it waits up to 3 s for
+/// the remote agents' exit reports (the bridge's `EXITS_WAIT`), then prints its counts;
+/// killed before, the run would lose both.
+const HUB_END: Duration = Duration::from_secs(5);
 
 /// The hub bridge process and the task reading its lines.
 pub(super) struct BridgeProc {
@@ -51,6 +58,8 @@ impl Supervisor<'_> {
             .arg(&r.listen)
             .arg("--credentials")
             .arg(&r.credentials)
+            .arg("--host-timeout")
+            .arg(r.host_timeout.to_string())
             .env(PARENT_ENV, &self.me)
             .process_group(0)
             .stdin(Stdio::null())
@@ -59,7 +68,7 @@ impl Supervisor<'_> {
             .spawn()
             .with_context(|| format!("spawning {}", bin.display()))?;
         let stdout = child.stdout.take().context("bridge stdout")?;
-        let (joined, relay) = (r.joined.clone(), r.relay.clone());
+        let (joined, relay, lost) = (r.joined.clone(), r.relay.clone(), r.lost.clone());
         let (listen, creds) = (r.listen.clone(), r.credentials.clone());
         let lines = tokio::spawn(async move {
             let mut lines = BufReader::new(stdout).lines();
@@ -81,6 +90,16 @@ impl Supervisor<'_> {
                             *g = Some(host);
                         }
                     }
+                    Some("host_lost") => {
+                        tracing::warn!(
+                            "the remote host is lost ({}): agents {} are dead to this run",
+                            v["reason"].as_str().unwrap_or("?"),
+                            v["agents"]
+                        );
+                        if let Ok(mut g) = lost.lock() {
+                            *g = Some(v);
+                        }
+                    }
                     Some("stopped") => {
                         if let Ok(mut g) = relay.lock() {
                             *g = Some(v);
@@ -97,7 +116,7 @@ impl Supervisor<'_> {
     /// Ends the bridge (it ends by itself after the stop tick; this is for every other path).
     pub(super) async fn stop_bridge(&mut self) {
         if let Some(BridgeProc { mut child, lines }) = self.bridge.take() {
-            if tokio::time::timeout(GRACE, child.wait()).await.is_err() {
+            if tokio::time::timeout(HUB_END, child.wait()).await.is_err() {
                 let _ = child.start_kill();
                 let _ = child.wait().await;
             }
@@ -170,21 +189,27 @@ async fn host_async(
     ns.claim(std::process::id())
         .context("claiming the run namespace")?;
     tracing::info!("joined run {} with agents {:?}", j.run, j.agents);
-    let (r, exits) = supervise(&s, &ns, out, bins, &j.agents, &mut bridge).await;
-    // the agents' exit reports, one line each, to the bridge, which sends them to the hub
-    // (the run's outputs count the remote agents too); then EOF
-    if let Some(mut stdin) = exits_to_bridge {
-        use tokio::io::AsyncWriteExt;
-        let text: String = exits.iter().map(|l| format!("{l}\n")).collect();
-        tracing::info!("handing {} exit reports to the bridge", exits.len());
-        if let Err(e) = stdin.write_all(text.as_bytes()).await {
-            tracing::warn!("handing the exit reports to the bridge: {e}");
+    let sv = supervise(&s, &ns, out, bins, &j.agents, &mut bridge).await;
+    let end = match sv.bridge_end {
+        // it ended during supervision (the run lost, or it failed): nobody to hand them to
+        Some(end) => {
+            drop(exits_to_bridge);
+            end
         }
-    }
-    if tokio::time::timeout(GRACE, bridge.wait()).await.is_err() {
-        let _ = bridge.start_kill();
-        let _ = bridge.wait().await;
-    }
+        None => {
+            // the agents' exit reports, one line each, to the bridge, which sends them to the
+            // hub (the run's outputs count the remote agents too); then EOF
+            if let Some(mut stdin) = exits_to_bridge {
+                use tokio::io::AsyncWriteExt;
+                let text: String = sv.exits.iter().map(|l| format!("{l}\n")).collect();
+                tracing::info!("handing {} exit reports to the bridge", sv.exits.len());
+                if let Err(e) = stdin.write_all(text.as_bytes()).await {
+                    tracing::warn!("handing the exit reports to the bridge: {e}");
+                }
+            }
+            await_bridge(&mut bridge).await
+        }
+    };
     if let Err(e) = ns.remove_all() {
         tracing::warn!("removing run {}: {e}", ns.run());
     }
@@ -196,7 +221,16 @@ async fn host_async(
     });
     std::fs::write(out.join("host.json"), host.to_string())
         .with_context(|| format!("writing {}", out.join("host.json").display()))?;
-    r
+    if !end.clean || sv.held > 0 {
+        bail!(
+            "the bridge {} and no stop tick came: this host lost the run ({} of its {} \
+             agents held and stopped by themselves after runtime.coordinator_grace)",
+            end.what,
+            sv.held,
+            j.agents.len()
+        )
+    }
+    sv.result
 }
 
 /// The agents of this host under the local launcher's supervision, until all have ended.
@@ -207,18 +241,26 @@ async fn supervise(
     bins: &Binaries,
     ids: &[u32],
     bridge: &mut Child,
-) -> (Result<()>, Vec<String>) {
+) -> Supervised {
+    let failed = |e| Supervised {
+        result: Err(e),
+        exits: Vec::new(),
+        held: 0,
+        bridge_end: None,
+    };
     let mut progress = |_: crate::report::Progress| {};
     let mut sup = match Supervisor::new(s, ns, out, bins, Vec::new(), &mut progress) {
         Ok(s) => s,
-        Err(e) => return (Err(e), Vec::new()),
+        Err(e) => return failed(e),
     };
     for &id in ids {
         if let Err(e) = sup.spawn_agent(id, Spawn::Launch) {
-            return (Err(e), Vec::new());
+            return failed(e);
         }
     }
-    let mut bridge_done = false;
+    // set once the bridge ended: this host's agents get until then to stop by themselves
+    let mut give_up_at: Option<tokio::time::Instant> = None;
+    let mut bridge_end: Option<BridgeEnd> = None;
     let mut interrupts = 0;
     let result = loop {
         if sup.running == 0 {
@@ -236,15 +278,31 @@ async fn supervise(
                 Some(_) => {}
                 None => break Ok(()),
             },
-            st = bridge.wait(), if !bridge_done => {
-                bridge_done = true;
-                let code = st.ok().and_then(|s| s.code());
-                if code != Some(0) {
-                    tracing::warn!("the bridge exited ({code:?}): stopping this host's agents");
+            st = bridge.wait(), if bridge_end.is_none() => {
+                let end = BridgeEnd::of(st);
+                // after the stop tick the agents are ending already; otherwise they have lost
+                // their world and hold until runtime.coordinator_grace, then stop (exit 4)
+                let wait = if end.clean {
+                    GRACE
+                } else {
+                    tracing::warn!(
+                        "the bridge {}: this host lost the run; its agents hold and stop by \
+                         themselves within runtime.coordinator_grace = {} s",
+                        end.what, s.runtime.coordinator_grace
+                    );
+                    Duration::from_secs_f64(s.runtime.coordinator_grace) + GRACE
+                };
+                give_up_at = Some(tokio::time::Instant::now() + wait);
+                bridge_end = Some(end);
+            }
+            _ = async {
+                match give_up_at {
+                    Some(at) => tokio::time::sleep_until(at).await,
+                    None => std::future::pending::<()>().await,
                 }
-                // the agents have lost the run either way: they get their grace, then the
-                // staged stop
-                tokio::time::sleep(GRACE).await;
+            } => {
+                give_up_at = None;
+                tracing::warn!("agents still running after the bridge ended: stopping them");
                 sup.staged_stop().await;
             }
             _ = tokio::signal::ctrl_c() => {
@@ -261,7 +319,78 @@ async fn supervise(
     sup.kill_all();
     sup.reap(Duration::from_secs(2)).await;
     // the bridge is not stopped here: it ends by itself once it sent the agents' exit
-    // reports (the caller hands them over, then gives it GRACE)
-    let exits = sup.agent_stats.values().flatten().cloned().collect();
-    (result, exits)
+    // reports (the caller hands them over, then gives it GRACE and applies the faults rule)
+    // exit 4: an agent stopped by itself, no tick having come within runtime.coordinator_grace
+    let held = sup
+        .agent_failures
+        .iter()
+        .filter(|(_, st)| *st == Some(4))
+        .count();
+    Supervised {
+        result,
+        exits: sup.agent_stats.values().flatten().cloned().collect(),
+        held,
+        bridge_end,
+    }
+}
+
+/// What [`supervise`] hands back: its own result, the agents' exit reports (for the bridge
+/// to carry to the hub), how many agents held and stopped by themselves (exit 4), and how the
+/// bridge ended if it ended during supervision.
+struct Supervised {
+    result: Result<()>,
+    exits: Vec<String>,
+    held: usize,
+    bridge_end: Option<BridgeEnd>,
+}
+
+/// The bridge's end after the exit reports were handed over: GRACE for it to send them and
+/// exit, then SIGTERM (and GRACE more, then SIGKILL). Stopped by us counts as clean: the
+/// agents' statuses then say whether the run was lost.
+async fn await_bridge(bridge: &mut Child) -> BridgeEnd {
+    if let Ok(st) = tokio::time::timeout(GRACE, bridge.wait()).await {
+        return BridgeEnd::of(st);
+    }
+    tracing::warn!("the bridge did not end within {GRACE:?} of the exit reports: stopping it");
+    if let Some(p) = bridge.id() {
+        let _ = kill(Pid::from_raw(p as i32), Signal::SIGTERM);
+    }
+    if tokio::time::timeout(GRACE, bridge.wait()).await.is_err() {
+        let _ = bridge.start_kill();
+        let _ = bridge.wait().await;
+    }
+    BridgeEnd {
+        clean: true,
+        what: "was stopped".into(),
+    }
+}
+
+/// How the remote bridge ended: cleanly (exit 0, after the stop tick) or not, and in words.
+struct BridgeEnd {
+    clean: bool,
+    what: String,
+}
+
+impl BridgeEnd {
+    fn of(st: std::io::Result<std::process::ExitStatus>) -> Self {
+        use std::os::unix::process::ExitStatusExt;
+        match st {
+            Ok(s) if s.success() => Self {
+                clean: true,
+                what: "exited 0".into(),
+            },
+            Ok(s) => Self {
+                clean: false,
+                what: match (s.code(), s.signal()) {
+                    (Some(c), _) => format!("exited with status {c} (see its error above)"),
+                    (None, Some(sig)) => format!("was killed by signal {sig}"),
+                    _ => format!("ended ({s})"),
+                },
+            },
+            Err(e) => Self {
+                clean: false,
+                what: format!("could not be waited for ({e})"),
+            },
+        }
+    }
 }
