@@ -20,6 +20,7 @@
 //! The coordinator publishes the next tick only after every state is in, so the wanted set a
 //! tick is sent with is the one its states came with.
 use crate::creds::Credentials;
+use crate::seal::{Dir, Seal};
 use crate::watch::{HostWatch, Lost};
 use crate::wire::{self, Down, FieldsSnap, Hello, SectorSnap, Up, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
@@ -36,7 +37,7 @@ use ringswarm_proto::msg::{AgentState, BlobHeader, FieldsHeader, SectorEntry, Ti
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -46,6 +47,11 @@ type PubSub<T, H = ()> = publish_subscribe::PortFactory<ipc::Service, T, H>;
 const WAKE: Duration = Duration::from_millis(250);
 /// How long the hub stays after relaying the stop tick, so it reaches the remote host.
 const LINGER: Duration = Duration::from_millis(500);
+/// After the stop tick, how long it waits for the remote agents' exit reports: the remote
+/// host first waits for its agents to end, its launcher reaps them and hands the reports over
+/// (1.5 s proved too short on a loaded 2-core machine in free mode). The coordinator's host
+/// launcher gives the hub this plus its grace (`launch` `HUB_END`).
+const EXITS_WAIT: Duration = Duration::from_secs(3);
 
 /// What `ringswarm-bridge hub` is told.
 #[derive(Debug, Clone)]
@@ -85,9 +91,15 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
         .wait()
         .map_err(|e| BridgeError::zenoh(format!("listening on {}", o.listen), e))?;
 
+    // security: one bridge joins; its Welcome carries a fresh key that seals every later
+    // message both ways (crate::seal), so a second session with the same credentials can
+    // neither join nor publish anything the hub or the remote host would accept
+    let seal = Arc::new(OnceLock::<Seal>::new());
+    let fresh = Seal::fresh().map_err(|e| BridgeError::Protocol(format!("/dev/urandom: {e}")))?;
     let welcome = wire::encode(
         "welcome",
         &Welcome {
+            seal_key: fresh.key(),
             proto: BRIDGE_PROTO.into(),
             run: o.run.clone(),
             n_agents: shape.n_agents as u32,
@@ -102,6 +114,9 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     let j = joined.clone();
     let remote_ids = o.remote.clone();
     let reply_key = key.clone();
+    let (sealed, key_bytes) = (seal.clone(), fresh.key());
+    let refused_hellos = Arc::new(AtomicU64::new(0));
+    let rh = refused_hellos.clone();
     let _queryable = session
         .declare_queryable(&key)
         .callback(move |q| {
@@ -110,9 +125,22 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
                 .map(|p| wire::decode::<Hello>("hello", &p.to_bytes()));
             match hello {
                 Some(Ok(h)) if h.proto == BRIDGE_PROTO => {
+                    // the first hello claims the run; every later one is refused
+                    if j.compare_exchange(false, true, Ordering::SeqCst, Ordering::SeqCst).is_err() {
+                        let n = rh.fetch_add(1, Ordering::SeqCst) + 1;
+                        tracing::warn!(
+                            "refused a second join from {:?}: the run's host already joined ({n} refused)",
+                            h.host
+                        );
+                        let _ = q.reply_err("already joined").wait();
+                        return;
+                    }
+                    sealed.get_or_init(|| Seal::from_key(key_bytes));
                     if let Err(e) = q.reply(reply_key.as_str(), welcome.clone()).wait() {
                         tracing::warn!("welcome to {}: {e}", h.host);
-                    } else if !j.swap(true, Ordering::SeqCst) {
+                        // not delivered: the next hello may claim the run again
+                        j.store(false, Ordering::SeqCst);
+                    } else {
                         report(serde_json::json!({
                             "event": "joined", "host": h.host, "agents": remote_ids,
                         }));
@@ -137,19 +165,43 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     let want = Arc::new(AtomicU64::new(0));
     let flags = Arc::new(Flags::default());
     let watch = HostWatch::declare(&session, &o.run, o.host_timeout)?;
+    let (exits_tx, exits_rx) = std::sync::mpsc::channel::<Vec<String>>();
     let up = {
         let (session, ns, want, flags) = (session.clone(), ns.clone(), want.clone(), flags.clone());
-        let (ids, n) = (o.remote.clone(), o.n_agents);
+        let (ids, n, seal, exits) = (o.remote.clone(), o.n_agents, seal.clone(), exits_tx);
         std::thread::Builder::new()
             .name("uplink".into())
-            .spawn(move || uplink(&session, &ns, n, &ids, &want, &flags, watch))
+            .spawn(move || {
+                uplink(
+                    &session,
+                    &ns,
+                    n,
+                    &ids,
+                    &want,
+                    &flags,
+                    UpEnds { seal, exits, watch },
+                )
+            })
             .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
     };
     let mut counts = RelayCounts::default();
-    let r = down.relay(&publisher, &want, &flags.lost, &mut counts);
+    let r = down.relay(&publisher, &want, &seal, &flags.lost, &mut counts);
     // from here on the remote host may leave (its run is over): that is no loss
     flags.ended.store(true, Ordering::SeqCst);
-    std::thread::sleep(LINGER);
+    // the remote agents' exit reports: they come once the stop tick reached them (a lost
+    // host sends none)
+    let exits = match &r {
+        Ok(()) if !flags.lost.load(Ordering::SeqCst) => exits_rx.recv_timeout(EXITS_WAIT).ok(),
+        _ => {
+            std::thread::sleep(LINGER);
+            None
+        }
+    };
+    let exits: Option<Vec<serde_json::Value>> = exits.map(|ls| {
+        ls.iter()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect()
+    });
     flags.stop.store(true, Ordering::SeqCst);
     let u = up
         .join()
@@ -160,8 +212,11 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
         "sectors_sent": counts.sectors_sent,
         "sectors_offered": counts.sectors_offered,
         "bytes_down": counts.bytes_down,
+        "refused_up": u.as_ref().ok().copied().unwrap_or(0),
+        "refused_hellos": refused_hellos.load(Ordering::SeqCst),
+        "exits": exits,
     }));
-    r.and(u)
+    r.and(u.map(|_| ()))
 }
 
 /// What the two sides tell each other: the run ended (stop tick relayed), the host is lost,
@@ -337,6 +392,7 @@ impl Downlink {
         &mut self,
         publisher: &zenoh::pubsub::Publisher<'_>,
         want: &AtomicU64,
+        seal: &OnceLock<Seal>,
         lost: &AtomicBool,
         counts: &mut RelayCounts,
     ) -> Result<(), BridgeError> {
@@ -407,11 +463,17 @@ impl Downlink {
             )?;
             // a lost host gets nothing more; a failed send is the watch's business, not fatal
             if !lost.load(Ordering::SeqCst) {
+                // no bridge joined yet: nobody could open it (the coordinator waits for the
+                // remote agents before its first tick, so this is not expected)
+                let Some(seal) = seal.get() else {
+                    tracing::warn!("tick {} before any host joined: not sent", tick.tick);
+                    continue;
+                };
                 counts.ticks += 1;
                 counts.sectors_sent += n_sent;
                 counts.sectors_offered += self.shape.sectors as u64;
                 counts.bytes_down += msg.len() as u64;
-                if let Err(e) = publisher.put(msg).wait() {
+                if let Err(e) = publisher.put(seal.seal(Dir::Down, &msg)).wait() {
                     send_errors += 1;
                     if send_errors == 1 {
                         tracing::warn!("sending tick {} to the remote host: {e}", tick.tick);
@@ -478,8 +540,18 @@ impl Stand {
     }
 }
 
+/// What the up thread holds beyond the run: the join's seal, where the remote agents' exit
+/// reports go, and the watch over the remote host.
+struct UpEnds {
+    seal: Arc<OnceLock<Seal>>,
+    exits: std::sync::mpsc::Sender<Vec<String>>,
+    watch: HostWatch,
+}
+
 /// The up thread: remote states into the local services, as the remote agents would; the
-/// host's liveliness and silence watched between messages.
+/// host's liveliness and silence watched between messages. Only frames sealed by the joined
+/// bridge are taken, and only they count as hearing from the host (a rogue's frames can
+/// neither keep a lost host alive nor feed the coordinator); it returns how many it refused.
 fn uplink(
     session: &zenoh::Session,
     ns: &RunNamespace,
@@ -487,8 +559,13 @@ fn uplink(
     ids: &[u32],
     want: &AtomicU64,
     flags: &Flags,
-    mut watch: HostWatch,
-) -> Result<(), BridgeError> {
+    ends: UpEnds,
+) -> Result<u64, BridgeError> {
+    let UpEnds {
+        seal,
+        exits,
+        mut watch,
+    } = ends;
     let mut stands = BTreeMap::new();
     for &id in ids {
         stands.insert(id, Stand::open(ns, n, id)?);
@@ -519,8 +596,22 @@ fn uplink(
             // a lost host is final: what it still sends is dropped
             continue;
         }
+        let bytes = sample.payload().to_bytes();
+        let opened = match seal.get() {
+            Some(s) => s.open(Dir::Up, &bytes),
+            None => Err(crate::seal::Refused::Tag),
+        };
+        let payload = match opened {
+            Ok(p) => p,
+            Err(e) => {
+                refused += 1;
+                tracing::warn!("refused a message on {key}: {e} ({refused} refused so far)");
+                continue;
+            }
+        };
+        // only a sealed frame (the heartbeat among them) is word from the host
         watch.heard(Instant::now());
-        match wire::decode::<Up>("up", &sample.payload().to_bytes()) {
+        match wire::decode::<Up>("up", payload) {
             Ok(Up::States { states, want: w }) => {
                 // before the states: the tick they complete must carry these sectors
                 want.store(w, Ordering::SeqCst);
@@ -542,6 +633,9 @@ fn uplink(
                     }
                 }
             }
+            Ok(Up::Exits { lines }) => {
+                let _ = exits.send(lines);
+            }
             Ok(Up::Gone { ids }) => {
                 for id in ids {
                     if stands.remove(&id).is_some() {
@@ -555,7 +649,7 @@ fn uplink(
             }
         }
     }
-    Ok(())
+    Ok(refused)
 }
 
 /// How often the uplink looks at the host's liveliness and silence.

@@ -9,6 +9,13 @@
 //!   means the link is cut: a partition shorter than `T` only makes the host's agents
 //!   stragglers, a longer one loses the host.
 //!
+//! Both signs hold against a rogue session that has the run's credentials: only frames sealed
+//! with the join's key count as heard ([`crate::seal`]), so a rogue cannot keep a lost host
+//! alive; and a withdrawn token is believed only if no token is left on the key when the hub
+//! asks (a liveliness query), so a rogue declaring and dropping a token of its own cannot make
+//! the hub give up a live host. (A rogue token still held only hides a real withdrawal: the
+//! silence timer then loses the host within `T`.)
+//!
 //! A lost host is final for the run: the hub drops its agents' nodes, the coordinator finds
 //! them dead (N_live shrinks, ρ^d is rescaled) and nothing is relayed to that host any more.
 use crate::{keys, BridgeError};
@@ -21,6 +28,9 @@ use zenoh::Wait;
 /// The longest a healthy remote bridge stays silent: it sends an empty batch when it has sent
 /// nothing for this long.
 pub const BEAT: Duration = Duration::from_millis(250);
+
+/// How long the hub waits for the answer to its liveliness query after a withdrawal.
+const TOKEN_QUERY: Duration = Duration::from_millis(500);
 
 /// Allowed host timeouts, seconds: at least 4 beats, and below Zenoh's 10 s lease, so the
 /// hub's own timer (not a closed session) decides what a partition is.
@@ -69,6 +79,8 @@ impl Lost {
 
 /// The hub's watch over one remote host.
 pub struct HostWatch {
+    session: zenoh::Session,
+    key: String,
     tokens: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
     timeout: Duration,
     last_heard: Option<Instant>,
@@ -89,10 +101,35 @@ impl HostWatch {
             .wait()
             .map_err(|e| BridgeError::zenoh(format!("watching {key}"), e))?;
         Ok(Self {
+            session: session.clone(),
+            key,
             tokens,
             timeout,
             last_heard: None,
         })
+    }
+
+    /// Whether any liveliness token is still declared on the key (asked, not remembered: a
+    /// withdrawal seen may be a rogue's own token). A failed query believes the withdrawal.
+    fn token_left(&self) -> bool {
+        let replies = match self
+            .session
+            .liveliness()
+            .get(&self.key)
+            .timeout(TOKEN_QUERY)
+            .wait()
+        {
+            Ok(r) => r,
+            Err(e) => {
+                tracing::warn!("asking for tokens on {}: {e}", self.key);
+                return false;
+            }
+        };
+        let mut left = false;
+        while let Ok(r) = replies.recv() {
+            left |= r.result().is_ok_and(|s| s.kind() == SampleKind::Put);
+        }
+        left
     }
 
     /// Something arrived from the host.
@@ -102,11 +139,22 @@ impl HostWatch {
 
     /// Whether the host is lost by now.
     pub fn check(&mut self, now: Instant) -> Option<Lost> {
+        let mut withdrawn = false;
         while let Ok(Some(s)) = self.tokens.try_recv() {
             match s.kind() {
                 SampleKind::Put => tracing::info!("remote host alive ({})", s.key_expr()),
-                SampleKind::Delete => return Some(Lost::Withdrawn),
+                SampleKind::Delete => withdrawn = true,
             }
+        }
+        // one query however many withdrawals queued up (a rogue may flicker a token)
+        if withdrawn {
+            if !self.token_left() {
+                return Some(Lost::Withdrawn);
+            }
+            tracing::warn!(
+                "a token on {} was withdrawn, another is still held",
+                self.key
+            );
         }
         let quiet = now.duration_since(self.last_heard?);
         (quiet >= self.timeout).then_some(Lost::Silent(quiet))

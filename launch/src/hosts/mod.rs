@@ -68,6 +68,18 @@ impl Remote {
         self.ids.contains(&id)
     }
 
+    /// The remote agents' exit reports, as the hub's closing line carried them back
+    /// (`exits`; none if the remote host never sent them).
+    pub fn exit_reports(&self) -> Vec<ringswarm_agent::report::ExitReport> {
+        let relay = self.relay.lock().ok().and_then(|g| g.clone());
+        relay
+            .and_then(|v| v.get("exits").and_then(|e| e.as_array()).cloned())
+            .unwrap_or_default()
+            .into_iter()
+            .filter_map(|e| serde_json::from_value(e).ok())
+            .collect()
+    }
+
     /// The hub's `host_lost` report, if it gave the remote host up.
     pub fn lost_report(&self) -> Option<serde_json::Value> {
         self.lost.lock().ok().and_then(|g| g.clone())

@@ -17,6 +17,11 @@ use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 
+/// How long the hub bridge gets to end by itself: after the stop tick it waits up to 3 s for
+/// the remote agents' exit reports (the bridge's `EXITS_WAIT`), then prints its counts;
+/// killed before, the run would lose both.
+const HUB_END: Duration = Duration::from_secs(5);
+
 /// The hub bridge process and the task reading its lines.
 pub(super) struct BridgeProc {
     child: Child,
@@ -111,7 +116,7 @@ impl Supervisor<'_> {
     /// Ends the bridge (it ends by itself after the stop tick; this is for every other path).
     pub(super) async fn stop_bridge(&mut self) {
         if let Some(BridgeProc { mut child, lines }) = self.bridge.take() {
-            if tokio::time::timeout(GRACE, child.wait()).await.is_err() {
+            if tokio::time::timeout(HUB_END, child.wait()).await.is_err() {
                 let _ = child.start_kill();
                 let _ = child.wait().await;
             }
@@ -153,12 +158,15 @@ async fn host_async(
     let mut bridge: Child = cmd
         .env(PARENT_ENV, &me)
         .process_group(0)
-        .stdin(Stdio::null())
+        // the agents' exit reports go back through it (see below)
+        .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .kill_on_drop(true)
         .spawn()
         .with_context(|| format!("spawning {}", bin.display()))?;
     let stdout = bridge.stdout.take().context("bridge stdout")?;
+    // held here: tokio's `Child::wait` closes a stdin it still holds
+    let exits_to_bridge = bridge.stdin.take();
     let mut lines = BufReader::new(stdout).lines();
     let first = tokio::select! {
         l = lines.next_line() => l.context("reading the bridge")?,
@@ -181,11 +189,27 @@ async fn host_async(
     ns.claim(std::process::id())
         .context("claiming the run namespace")?;
     tracing::info!("joined run {} with agents {:?}", j.run, j.agents);
-    let r = supervise(&s, &ns, out, bins, &j.agents, &mut bridge).await;
-    if tokio::time::timeout(GRACE, bridge.wait()).await.is_err() {
-        let _ = bridge.start_kill();
-        let _ = bridge.wait().await;
-    }
+    let sv = supervise(&s, &ns, out, bins, &j.agents, &mut bridge).await;
+    let end = match sv.bridge_end {
+        // it ended during supervision (the run lost, or it failed): nobody to hand them to
+        Some(end) => {
+            drop(exits_to_bridge);
+            end
+        }
+        None => {
+            // the agents' exit reports, one line each, to the bridge, which sends them to the
+            // hub (the run's outputs count the remote agents too); then EOF
+            if let Some(mut stdin) = exits_to_bridge {
+                use tokio::io::AsyncWriteExt;
+                let text: String = sv.exits.iter().map(|l| format!("{l}\n")).collect();
+                tracing::info!("handing {} exit reports to the bridge", sv.exits.len());
+                if let Err(e) = stdin.write_all(text.as_bytes()).await {
+                    tracing::warn!("handing the exit reports to the bridge: {e}");
+                }
+            }
+            await_bridge(&mut bridge).await
+        }
+    };
     if let Err(e) = ns.remove_all() {
         tracing::warn!("removing run {}: {e}", ns.run());
     }
@@ -197,7 +221,16 @@ async fn host_async(
     });
     std::fs::write(out.join("host.json"), host.to_string())
         .with_context(|| format!("writing {}", out.join("host.json").display()))?;
-    r
+    if !end.clean || sv.held > 0 {
+        bail!(
+            "the bridge {} and no stop tick came: this host lost the run ({} of its {} \
+             agents held and stopped by themselves after runtime.coordinator_grace)",
+            end.what,
+            sv.held,
+            j.agents.len()
+        )
+    }
+    sv.result
 }
 
 /// The agents of this host under the local launcher's supervision, until all have ended.
@@ -208,11 +241,22 @@ async fn supervise(
     bins: &Binaries,
     ids: &[u32],
     bridge: &mut Child,
-) -> Result<()> {
+) -> Supervised {
+    let failed = |e| Supervised {
+        result: Err(e),
+        exits: Vec::new(),
+        held: 0,
+        bridge_end: None,
+    };
     let mut progress = |_: crate::report::Progress| {};
-    let mut sup = Supervisor::new(s, ns, out, bins, Vec::new(), &mut progress)?;
+    let mut sup = match Supervisor::new(s, ns, out, bins, Vec::new(), &mut progress) {
+        Ok(s) => s,
+        Err(e) => return failed(e),
+    };
     for &id in ids {
-        sup.spawn_agent(id, Spawn::Launch)?;
+        if let Err(e) = sup.spawn_agent(id, Spawn::Launch) {
+            return failed(e);
+        }
     }
     // set once the bridge ended: this host's agents get until then to stop by themselves
     let mut give_up_at: Option<tokio::time::Instant> = None;
@@ -274,38 +318,51 @@ async fn supervise(
     };
     sup.kill_all();
     sup.reap(Duration::from_secs(2)).await;
-    // the bridge ends by itself once this host's agents are gone (after the stop tick, or
-    // with an error when they stopped without one)
-    let end = match bridge_end {
-        Some(end) => end,
-        None => match tokio::time::timeout(GRACE, bridge.wait()).await {
-            Ok(st) => BridgeEnd::of(st),
-            Err(_) => {
-                let _ = bridge
-                    .id()
-                    .map(|p| kill(Pid::from_raw(p as i32), Signal::SIGTERM));
-                BridgeEnd {
-                    clean: true,
-                    what: "was stopped".into(),
-                }
-            }
-        },
-    };
+    // the bridge is not stopped here: it ends by itself once it sent the agents' exit
+    // reports (the caller hands them over, then gives it GRACE and applies the faults rule)
     // exit 4: an agent stopped by itself, no tick having come within runtime.coordinator_grace
     let held = sup
         .agent_failures
         .iter()
         .filter(|(_, st)| *st == Some(4))
         .count();
-    if !end.clean || held > 0 {
-        bail!(
-            "the bridge {} and no stop tick came: this host lost the run ({held} of its {} \
-             agents held and stopped by themselves after runtime.coordinator_grace)",
-            end.what,
-            ids.len()
-        )
+    Supervised {
+        result,
+        exits: sup.agent_stats.values().flatten().cloned().collect(),
+        held,
+        bridge_end,
     }
-    result
+}
+
+/// What [`supervise`] hands back: its own result, the agents' exit reports (for the bridge
+/// to carry to the hub), how many agents held and stopped by themselves (exit 4), and how the
+/// bridge ended if it ended during supervision.
+struct Supervised {
+    result: Result<()>,
+    exits: Vec<String>,
+    held: usize,
+    bridge_end: Option<BridgeEnd>,
+}
+
+/// The bridge's end after the exit reports were handed over: GRACE for it to send them and
+/// exit, then SIGTERM (and GRACE more, then SIGKILL). Stopped by us counts as clean: the
+/// agents' statuses then say whether the run was lost.
+async fn await_bridge(bridge: &mut Child) -> BridgeEnd {
+    if let Ok(st) = tokio::time::timeout(GRACE, bridge.wait()).await {
+        return BridgeEnd::of(st);
+    }
+    tracing::warn!("the bridge did not end within {GRACE:?} of the exit reports: stopping it");
+    if let Some(p) = bridge.id() {
+        let _ = kill(Pid::from_raw(p as i32), Signal::SIGTERM);
+    }
+    if tokio::time::timeout(GRACE, bridge.wait()).await.is_err() {
+        let _ = bridge.start_kill();
+        let _ = bridge.wait().await;
+    }
+    BridgeEnd {
+        clean: true,
+        what: "was stopped".into(),
+    }
 }
 
 /// How the remote bridge ended: cleanly (exit 0, after the stop tick) or not, and in words.
