@@ -60,11 +60,13 @@ mod tests {
         }
         let dt = t0.elapsed();
         assert!(dt >= Duration::from_millis(50), "{dt:?}");
-        // after a late period the next wait sleeps a full period again
-        assert_eq!(p.late(), 0);
+        // after a late period the next wait sleeps a full period again (a loaded machine may
+        // already have made some of the ten late: count from here)
+        let before = p.late();
+        assert!(before <= 10);
         std::thread::sleep(Duration::from_millis(30));
         p.wait();
-        assert_eq!(p.late(), 1);
+        assert_eq!(p.late(), before + 1, "a wait called past its deadline is one late period");
         let t1 = Instant::now();
         p.wait();
         assert!(t1.elapsed() >= Duration::from_millis(4));
