@@ -66,7 +66,11 @@ mod tests {
         assert!(before <= 10);
         std::thread::sleep(Duration::from_millis(30));
         p.wait();
-        assert_eq!(p.late(), before + 1, "a wait called past its deadline is one late period");
+        assert_eq!(
+            p.late(),
+            before + 1,
+            "a wait called past its deadline is one late period"
+        );
         let t1 = Instant::now();
         p.wait();
         assert!(t1.elapsed() >= Duration::from_millis(4));
