@@ -160,7 +160,7 @@ pub fn run(o: &RogueOptions) -> Result<RogueReport, BridgeError> {
     while t0.elapsed() < o.duration {
         // a token of its own on the run's alive key, withdrawn every 10 rounds (≈ 200 ms)
         round += 1;
-        if round % 10 == 0 {
+        if round.is_multiple_of(10) {
             if token.take().is_some() {
                 rep.tokens_dropped += 1;
             }
