@@ -48,11 +48,11 @@ const WAKE: Duration = Duration::from_millis(250);
 /// How long the hub stays after relaying the stop tick, so it reaches the remote host.
 const LINGER: Duration = Duration::from_millis(500);
 /// After the stop tick, how long it waits for the remote agents' exit reports: the remote
-/// bridge waits up to 3 s for its agents to end (`replay::STOP_GRACE`), then up to 1 s for
-/// the reports on stdin, so 5 s covers the slowest clean end (1.5 s proved too short on a
-/// loaded 2-core machine in free mode). The coordinator's host launcher gives the hub this
-/// plus its grace (`launch` `HUB_END`).
-const EXITS_WAIT: Duration = Duration::from_secs(5);
+/// bridge waits up to 3 s for its agents to end (`replay::STOP_GRACE`), then up to 4 s for
+/// the reports on stdin, so 9 s covers the slowest clean end (1.5 s and 5 s proved too short
+/// on a loaded 2-core machine in free mode). The wait ends as soon as they arrive. The
+/// coordinator's host launcher gives the hub this plus its grace (`launch` `HUB_END`).
+const EXITS_WAIT: Duration = Duration::from_secs(9);
 
 /// What `ringswarm-bridge hub` is told.
 #[derive(Debug, Clone)]

@@ -44,8 +44,9 @@ const WAKE: Duration = Duration::from_millis(200);
 /// After the stop tick, how long to wait for the host's agents to end.
 const STOP_GRACE: Duration = Duration::from_secs(3);
 /// Once they ended, how long to wait for their exit reports on stdin (the host's launcher
-/// writes them there, then closes it).
-const EXITS_WAIT: Duration = Duration::from_secs(1);
+/// writes them there, then closes it, which ends the wait at once). The launcher first reaps
+/// its agents (up to 2 s): 1 s lost the reports under CI's parallel load.
+const EXITS_WAIT: Duration = Duration::from_secs(4);
 
 /// What `ringswarm-bridge remote` is told.
 #[derive(Debug, Clone)]

@@ -17,10 +17,10 @@ use std::time::Duration;
 use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 
-/// How long the hub bridge gets to end by itself: after the stop tick it waits up to 5 s for
+/// How long the hub bridge gets to end by itself: after the stop tick it waits up to 9 s for
 /// the remote agents' exit reports (the bridge's `EXITS_WAIT`), then prints its counts;
 /// killed before, the run would lose both.
-const HUB_END: Duration = Duration::from_secs(7);
+const HUB_END: Duration = Duration::from_secs(11);
 
 /// The hub bridge process and the task reading its lines.
 pub(super) struct BridgeProc {
