@@ -394,7 +394,9 @@ fn a_sigkilled_remote_agent_is_detected_dead() {
         &out,
         10,
         "5..10",
-        &["plant.t_final=3", "runtime.deadline_ms=500"],
+        // long enough that the run is still going when the victim is killed (a quiet machine
+        // ran t_f = 3 in under 1.5 s, and the kill then found agent 7 already gone)
+        &["plant.t_final=20", "runtime.deadline_ms=500"],
     );
     let (mut b, blog) = remote_host(&h, &out);
     let host_pid = b.id();
