@@ -5,201 +5,12 @@
 //!
 //! Needs root and network namespaces: each test says why and passes without running where
 //! they cannot be made.
+mod host_support;
+
+use host_support::*;
 use ringswarm_launch::engine::run_inprocess;
 use ringswarm_proto::scenario::Scenario;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
-
-const HUB: &str = "tcp/10.77.0.1:7447";
-
-/// Effective uid 0, from /proc (no extra nix feature for one test).
-fn is_root() -> bool {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("Uid:"))
-                .and_then(|l| l.split_whitespace().nth(2).map(|e| e == "0"))
-        })
-        .unwrap_or(false)
-}
-
-/// A pair of namespaced hosts, removed on drop (also when a test fails).
-struct TwoHosts {
-    tag: String,
-    script: PathBuf,
-}
-
-impl TwoHosts {
-    /// The pair, or `None` (with the reason on stderr) where it cannot be made.
-    fn up(test: &str) -> Option<Self> {
-        if !is_root() {
-            eprintln!("SKIP {test}: needs root to make network namespaces");
-            return None;
-        }
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/scripts/two-hosts.sh");
-        let out = Command::new("bash").arg(&script).arg("up").output();
-        match out {
-            Ok(o) if o.status.success() => Some(Self {
-                tag: String::from_utf8_lossy(&o.stdout).trim().to_string(),
-                script,
-            }),
-            Ok(o) => {
-                eprintln!(
-                    "SKIP {test}: network namespaces unavailable: {}",
-                    String::from_utf8_lossy(&o.stderr).trim()
-                );
-                None
-            }
-            Err(e) => {
-                eprintln!("SKIP {test}: cannot run {}: {e}", script.display());
-                None
-            }
-        }
-    }
-
-    /// `args` on host `host` ("a" or "b"), stdout and stderr to `log`.
-    fn spawn(&self, host: &str, args: &[&str], log: &Path) -> Child {
-        let f = std::fs::File::create(log).expect("log file");
-        Command::new("bash")
-            .arg(&self.script)
-            .args(["exec", &self.tag, host])
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(f.try_clone().expect("log"))
-            .stderr(f)
-            .spawn()
-            .expect("spawn on a host")
-    }
-}
-
-impl Drop for TwoHosts {
-    fn drop(&mut self) {
-        let _ = Command::new("bash")
-            .arg(&self.script)
-            .args(["down", &self.tag])
-            .status();
-    }
-}
-
-fn bin(name: &str) -> String {
-    ringswarm_launch::processes::binary(name)
-        .expect("built binaries")
-        .display()
-        .to_string()
-}
-
-fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ringswarm-hosts-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("out dir");
-    d
-}
-
-fn wait_for(mut cond: impl FnMut() -> bool, secs: f64) -> bool {
-    let t0 = Instant::now();
-    while t0.elapsed().as_secs_f64() < secs {
-        if cond() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    false
-}
-
-/// Waits for `c` to exit within `secs`; kills it (and fails) otherwise.
-fn finish(c: &mut Child, secs: f64, what: &str, log: &Path) -> std::process::ExitStatus {
-    let mut st = None;
-    wait_for(
-        || {
-            st = c.try_wait().ok().flatten();
-            st.is_some()
-        },
-        secs,
-    );
-    match st {
-        Some(s) => s,
-        None => {
-            let _ = c.kill();
-            let _ = c.wait();
-            panic!(
-                "{what} did not end within {secs} s; its log:\n{}",
-                std::fs::read_to_string(log).unwrap_or_default()
-            );
-        }
-    }
-}
-
-fn log_of(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_default()
-}
-
-fn json(p: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(p).expect("written")).expect("json")
-}
-
-/// `ringswarm run` on host a with agents `remote` on the other host; returns the launcher and
-/// its log.
-fn coordinator_host(
-    h: &TwoHosts,
-    out: &Path,
-    n: usize,
-    remote: &str,
-    sets: &[&str],
-) -> (Child, PathBuf) {
-    let log = out.join("a.log");
-    let ringswarm = bin("ringswarm");
-    let n = n.to_string();
-    let mut args = vec![
-        ringswarm.as_str(),
-        "run",
-        "--quiet",
-        "--agents",
-        &n,
-        "--listen",
-        HUB,
-        "--remote-agents",
-        remote,
-        "--out",
-    ];
-    let o = out.join("a").display().to_string();
-    args.push(&o);
-    for s in sets {
-        args.extend(["--set", s]);
-    }
-    let c = h.spawn("a", &args, &log);
-    let creds = out.join("a/credentials");
-    assert!(
-        wait_for(|| creds.is_file(), 20.0),
-        "no credentials: {}",
-        log_of(&log)
-    );
-    (c, log)
-}
-
-/// `ringswarm host` on host b with the run's credentials.
-fn remote_host(h: &TwoHosts, out: &Path) -> (Child, PathBuf) {
-    let log = out.join("b.log");
-    let creds = out.join("a/credentials").display().to_string();
-    let o = out.join("b").display().to_string();
-    let ringswarm = bin("ringswarm");
-    let c = h.spawn(
-        "b",
-        &[
-            &ringswarm,
-            "host",
-            "--connect",
-            HUB,
-            "--credentials",
-            &creds,
-            "--out",
-            &o,
-        ],
-        &log,
-    );
-    (c, log)
-}
+use std::time::Duration;
 
 /// ARCHITECTURE.md: timing across hosts: lock-step with 10 of 20 agents on the other host equals the
 /// in-process run to 1e-9 rad; the outputs say which host ran which agent, and neither host
@@ -216,7 +27,7 @@ fn lockstep_split_over_two_hosts_equals_inprocess() {
         "runtime.deadline_ms=4000",
         "control.delta=0.1pi",
     ];
-    let (mut a, alog) = coordinator_host(&h, &out, 20, "10..20", &sets);
+    let (mut a, alog) = coordinator_host(&h, &out, 20, "10..20", &sets, &[]);
     let (mut b, blog) = remote_host(&h, &out);
     let sa = finish(&mut a, 120.0, "the coordinator host", &alog);
     let sb = finish(&mut b, 30.0, "the remote host", &blog);
@@ -296,6 +107,7 @@ fn a_bridge_without_credentials_is_refused() {
         6,
         "3..6",
         &["plant.t_final=0.05", "runtime.deadline_ms=4000"],
+        &[],
     );
     let rlog = out.join("rogue.log");
     let bridge = bin("ringswarm-bridge");
@@ -354,33 +166,6 @@ fn a_bridge_without_credentials_is_refused() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// Children of process `pid` (they carry RINGSWARM_PARENT_PID=pid).
-fn children_of(pid: u32) -> Vec<u32> {
-    let needle = format!("{}={pid}", ringswarm_proto::guard::PARENT_ENV);
-    let mut v = Vec::new();
-    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
-        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        if let Ok(env) = std::fs::read(format!("/proc/{p}/environ")) {
-            if env.split(|&b| b == 0).any(|kv| kv == needle.as_bytes()) {
-                v.push(p);
-            }
-        }
-    }
-    v
-}
-
-fn cmdline(pid: u32) -> Vec<String> {
-    std::fs::read(format!("/proc/{pid}/cmdline"))
-        .map(|c| {
-            c.split(|&b| b == 0)
-                .map(|s| String::from_utf8_lossy(s).into_owned())
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
 /// SIGKILL of an agent on the remote host: its bridge reports it gone, the hub drops its node
 /// and the coordinator finds it dead as it would a local agent; the rest run to the end.
 #[test]
@@ -397,6 +182,7 @@ fn a_sigkilled_remote_agent_is_detected_dead() {
         // long enough that the run is still going when the victim is killed (a quiet machine
         // ran t_f = 3 in under 1.5 s, and the kill then found agent 7 already gone)
         &["plant.t_final=20", "runtime.deadline_ms=500"],
+        &[],
     );
     let (mut b, blog) = remote_host(&h, &out);
     let host_pid = b.id();
