@@ -981,22 +981,8 @@ impl Render for LogLog<'_> {
         DB::ErrorType: 'static,
     {
         root.fill(&WHITE)?;
-        let pts = || {
-            self.series
-                .iter()
-                .flat_map(|s| s.points.iter())
-                .filter(|(x, y)| x.is_finite() && y.is_finite() && *x > 0.0 && *y > 0.0)
-        };
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for &(x, y) in pts() {
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-        if x0 > x1 {
-            (x0, x1, y0, y1) = (1.0, 10.0, 1.0, 10.0);
-        }
+        let pts = self.series.iter().flat_map(|s| s.points.iter().copied());
+        let (x0, x1, y0, y1) = positive_bounds(pts);
         let (x0, x1) = (x0 / 1.3, x1 * 1.3);
         let (y0, y1) = (y0 / 1.5, y1 * 1.5);
         let mut chart = ChartBuilder::on(root)
@@ -1012,41 +998,81 @@ impl Render for LogLog<'_> {
             .label_style((FONT, 15))
             .axis_desc_style((FONT, 17))
             .draw()?;
-        for (i, s) in self.series.iter().enumerate() {
-            let c = colour(i);
-            let line = c.stroke_width(2);
-            let points: Vec<(f64, f64)> = s
-                .points
-                .iter()
-                .copied()
-                .filter(|(x, y)| x.is_finite() && y.is_finite() && *x > 0.0 && *y > 0.0)
-                .collect();
-            let anno = if s.dashed {
-                chart.draw_series(DashedLineSeries::new(points.clone(), 8, 6, line))?
-            } else {
-                chart.draw_series(LineSeries::new(points.clone(), line))?
-            };
-            let dashed = s.dashed;
-            anno.label(s.label.clone()).legend(move |(lx, ly)| {
-                let seg = if dashed {
-                    vec![(lx, ly), (lx + 8, ly)]
-                } else {
-                    vec![(lx, ly), (lx + 20, ly)]
-                };
-                PathElement::new(seg, line)
-            });
-            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .margin(12)
-            .label_font((FONT, 15))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.35))
-            .draw()?;
+        draw_styled(&mut chart, self.series)?;
+        draw_legend(&mut chart, 15)?;
         Ok(())
     }
+}
+
+/// A chart with both axes logarithmic.
+type LogChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<LogCoord<f64>, LogCoord<f64>>>;
+
+/// Whether a point can be drawn on log–log axes: finite and positive.
+fn positive(x: f64, y: f64) -> bool {
+    x.is_finite() && y.is_finite() && x > 0.0 && y > 0.0
+}
+
+/// (x_min, x_max, y_min, y_max) of the drawable points, or a decade each way if none.
+fn positive_bounds(points: impl Iterator<Item = (f64, f64)>) -> (f64, f64, f64, f64) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y) in points.filter(|&(x, y)| positive(x, y)) {
+        x0 = x0.min(x);
+        x1 = x1.max(x);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    if x0 > x1 {
+        (1.0, 10.0, 1.0, 10.0)
+    } else {
+        (x0, x1, y0, y1)
+    }
+}
+
+/// Every series as a line (dashed where asked) with round markers, each in the legend.
+fn draw_styled<'a, DB>(chart: &mut LogChart<'a, DB>, series: &[StyledSeries]) -> Result<()>
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+{
+    for (i, s) in series.iter().enumerate() {
+        let c = colour(i);
+        let line = c.stroke_width(2);
+        let points: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .copied()
+            .filter(|&(x, y)| positive(x, y))
+            .collect();
+        let anno = if s.dashed {
+            chart.draw_series(DashedLineSeries::new(points.clone(), 8, 6, line))?
+        } else {
+            chart.draw_series(LineSeries::new(points.clone(), line))?
+        };
+        let dashed = s.dashed;
+        anno.label(s.label.clone()).legend(move |(lx, ly)| {
+            let end = if dashed { lx + 8 } else { lx + 20 };
+            PathElement::new(vec![(lx, ly), (end, ly)], line)
+        });
+        chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
+    }
+    Ok(())
+}
+
+/// The legend box in the upper left, labels at `font_px`.
+fn draw_legend<'a, DB>(chart: &mut LogChart<'a, DB>, font_px: u32) -> Result<()>
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+{
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .margin(12)
+        .label_font((FONT, font_px))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.35))
+        .draw()?;
+    Ok(())
 }
 
 /// A log-log plot with markers (e.g. tick time against N); writes `<stem>.png` and `.svg`.

@@ -1,7 +1,10 @@
 //! The delay plot of `experiment delay`: the lock-step sweep's curves (KL against K_p·τ,
 //! log–log, as [`super::loglog_plot`] draws them) with the free-mode runs over them as large
 //! triangles at (K_p·τ at the p50 latency, final KL), a horizontal whisker reaching the p99.
-use super::{colour, write_both, Render, StyledSeries, FONT};
+use super::{
+    colour, draw_legend, draw_styled, positive, positive_bounds, write_both, Render, StyledSeries,
+    FONT,
+};
 use anyhow::Result;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -38,10 +41,6 @@ fn decimal(v: f64) -> String {
     format!("{v:.d$}")
 }
 
-fn usable(x: f64, y: f64) -> bool {
-    x.is_finite() && y.is_finite() && x > 0.0 && y > 0.0
-}
-
 impl Render for Delay<'_> {
     fn render<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
     where
@@ -51,16 +50,7 @@ impl Render for Delay<'_> {
         root.fill(&WHITE)?;
         let sweep = self.series.iter().flat_map(|s| s.points.iter().copied());
         let free = self.free.iter().flat_map(|p| [(p.x, p.y), (p.x_p99, p.y)]);
-        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for (x, y) in sweep.chain(free).filter(|&(x, y)| usable(x, y)) {
-            x0 = x0.min(x);
-            x1 = x1.max(x);
-            y0 = y0.min(y);
-            y1 = y1.max(y);
-        }
-        if x0 > x1 {
-            (x0, x1, y0, y1) = (1.0, 10.0, 1.0, 10.0);
-        }
+        let (x0, x1, y0, y1) = positive_bounds(sweep.chain(free));
         // room above the data for the legend (one row per curve and per free point)
         let rows = (self.series.len() + self.free.len()) as f64;
         let plot_px = f64::from(SIZE.1) - 130.0;
@@ -85,33 +75,13 @@ impl Render for Delay<'_> {
             .label_style((FONT, 15))
             .axis_desc_style((FONT, 17))
             .draw()?;
-        for (i, s) in self.series.iter().enumerate() {
-            let c = colour(i);
-            let line = c.stroke_width(2);
-            let points: Vec<(f64, f64)> = s
-                .points
-                .iter()
-                .copied()
-                .filter(|&(x, y)| usable(x, y))
-                .collect();
-            let anno = if s.dashed {
-                chart.draw_series(DashedLineSeries::new(points.clone(), 8, 6, line))?
-            } else {
-                chart.draw_series(LineSeries::new(points.clone(), line))?
-            };
-            let dashed = s.dashed;
-            anno.label(s.label.clone()).legend(move |(lx, ly)| {
-                let end = if dashed { lx + 8 } else { lx + 20 };
-                PathElement::new(vec![(lx, ly), (end, ly)], line)
-            });
-            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, c.filled())))?;
-        }
+        draw_styled(&mut chart, self.series)?;
         for (j, p) in self.free.iter().enumerate() {
-            if !usable(p.x, p.y) {
+            if !positive(p.x, p.y) {
                 continue;
             }
             let c = colour(self.series.len() + j);
-            if usable(p.x_p99, p.y) {
+            if positive(p.x_p99, p.y) {
                 chart.draw_series(std::iter::once(PathElement::new(
                     vec![(p.x, p.y), (p.x_p99, p.y)],
                     c.stroke_width(2),
@@ -130,14 +100,7 @@ impl Render for Delay<'_> {
                 .label(p.label.clone())
                 .legend(move |(lx, ly)| TriangleMarker::new((lx + 10, ly), 6, c.filled()));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .margin(12)
-            .label_font((FONT, 14))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.35))
-            .draw()?;
+        draw_legend(&mut chart, 14)?;
         Ok(())
     }
 }
