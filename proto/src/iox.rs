@@ -313,6 +313,14 @@ impl RunNamespace {
         config.global.node.cleanup_dead_nodes_on_creation = false;
         config.global.node.cleanup_dead_nodes_on_destruction = false;
         config.global.service.cleanup_dead_nodes_on_open = false;
+        // Every subscriber preallocates (and touches) this many slots for the connections of
+        // departed publishers that still hold unread samples: iceoryx2's default of 128 made
+        // it the largest part of an agent's start-up CPU (BENCHMARKS.md: N = 1000 start-up).
+        // A run's publishers are the coordinator's, one per epoch; SLACK restarts are plenty.
+        config
+            .defaults
+            .publish_subscribe
+            .subscriber_expired_connection_buffer = SLACK;
         Ok(Self {
             run: run.to_string(),
             base: base.to_path_buf(),
