@@ -599,6 +599,7 @@ fn agents_run_below_the_world() {
         &out,
     );
     let own = nice_of(std::process::id()).expect("own niceness");
+    let want = (own + 7).min(19);
     let mut seen = (Vec::new(), None);
     let started = wait_for(
         || {
@@ -621,12 +622,15 @@ fn agents_run_below_the_world() {
                 })
                 .and_then(|&p| nice_of(p));
             seen = (agents, coord);
-            seen.0.len() == 6 && seen.1.is_some()
+            // an agent takes its niceness first thing after exec: one seen in between is at 0
+            seen.0.len() == 6 && seen.0.iter().all(|&n| n == want) && seen.1.is_some()
         },
         30.0,
     );
-    assert!(started, "6 agents and a coordinator: saw {seen:?}");
-    assert!(seen.0.iter().all(|&n| n == (own + 7).min(19)), "{seen:?}");
+    assert!(
+        started,
+        "6 agents at niceness {want} and a coordinator: saw {seen:?}"
+    );
     assert_eq!(
         seen.1,
         Some(own),
