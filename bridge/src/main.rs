@@ -3,7 +3,7 @@
 //! them (`ringswarm run --listen …`, `ringswarm host --connect …`).
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use ringswarm_bridge::{hub, replay, rogue, watch};
+use ringswarm_bridge::{hub, probe, replay, rogue, watch};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -73,6 +73,9 @@ enum Side {
         #[arg(long, value_delimiter = ',')]
         ids: Vec<u32>,
     },
+    /// The one-hop latency probe (launch/scripts/bench-bridge-hop.sh).
+    #[command(hide = true, subcommand)]
+    Probe(probe::Role),
 }
 
 fn host_name() -> String {
@@ -131,5 +134,6 @@ fn main() -> Result<()> {
             println!("{}", serde_json::to_string(&r).context("rogue report")?);
             Ok(())
         }
+        Side::Probe(role) => probe::main(&role).context("probe"),
     }
 }

@@ -66,6 +66,14 @@ impl DurationHist {
         self.len() == 0
     }
 
+    /// The value at quantile `q` (in [0, 1]; 0.999 for p99.9) in µs; 0 when empty.
+    pub fn quantile_us(&self, q: f64) -> f64 {
+        self.0
+            .as_ref()
+            .filter(|h| !h.is_empty())
+            .map_or(0.0, |h| h.value_at_quantile(q.clamp(0.0, 1.0)) as f64 / 1e3)
+    }
+
     /// p50, p99 and max in µs.
     pub fn summary(&self) -> Summary {
         let Some(h) = self.0.as_ref().filter(|h| !h.is_empty()) else {
@@ -120,9 +128,12 @@ mod tests {
         assert!((s.p50_us - 50.0).abs() <= 0.5, "{s:?}");
         assert!((s.p99_us - 99.0).abs() <= 1.0, "{s:?}");
         assert!((s.max_us - 100.0).abs() <= 1.0, "{s:?}");
+        assert!((h.quantile_us(0.999) - 100.0).abs() <= 1.0, "{s:?}");
+        assert!(h.quantile_us(0.5) <= h.quantile_us(0.999));
         h.record_ns(u64::MAX);
         assert!(h.summary().max_us >= 99e6);
         assert_eq!(DurationHist::new().summary(), Summary::default());
+        assert_eq!(DurationHist::new().quantile_us(0.999), 0.0);
     }
 
     #[test]

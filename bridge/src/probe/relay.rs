@@ -1,0 +1,409 @@
+//! The two relays of the probe's `bridge` row, each the probe-sized twin of a run's bridge:
+//!
+//! - [`hub`] (host a), as [`crate::hub`]: a Zenoh router on the one `--endpoint` with the
+//!   run's user/password ([`crate::zconf::hub`]); it answers one `hello` on the run's
+//!   `welcome` key with a [`Welcome`] carrying a fresh seal key, refuses every later one; its
+//!   main thread sleeps on the `probe/ping` event, encodes each message as a [`SectorSnap`],
+//!   seals it ([`Dir::Down`]) and publishes it on `down` (express, blocking congestion
+//!   control); a thread of its own receives `up`, opens ([`Dir::Up`]) and decodes each frame
+//!   and publishes it on `probe/pong`.
+//! - [`remote`] (host b), as [`crate::replay`]: a Zenoh client ([`crate::zconf::remote`]) that
+//!   joins, then a Zenoh thread queues every `down` frame and wakes the main thread through the
+//!   local `probe/pong` event, the one the peer's echoes also ring; the main thread sends the
+//!   echoes up (sealed, [`Dir::Up`]) and replays the opened `down` frames on `probe/ping`.
+//!
+//! A frame that does not open (unsealed, forged, replayed, garbage) is refused and counted,
+//! never relayed: each relay's last stdout line (`event: relay`) says how many.
+use super::legs::{Leg, Rx, Tx, Waker, STOP};
+use super::ping::WAKE;
+use super::RelayArgs;
+use crate::creds::Credentials;
+use crate::seal::{Dir, Seal};
+use crate::wire::{self, Hello, SectorSnap, Welcome, BRIDGE_PROTO};
+use crate::{keys, zconf, BridgeError};
+use ringswarm_proto::iox::RunNamespace;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{mpsc, Arc, OnceLock};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// How long a relay stays after its last frame, so Zenoh flushes it.
+const LINGER: Duration = Duration::from_millis(200);
+
+fn snap(seq: u64, entries: &[ringswarm_proto::msg::SectorEntry]) -> SectorSnap {
+    SectorSnap {
+        s: 0,
+        tick: seq,
+        entries: entries.to_vec(),
+    }
+}
+
+fn idle(what: &str, timeout: Duration) -> BridgeError {
+    BridgeError::Protocol(format!("{what}: nothing for {timeout:?}"))
+}
+
+fn report(v: serde_json::Value) {
+    println!("{v}");
+}
+
+/// Counts of the hub relay's uplink thread.
+#[derive(Default)]
+struct UpCounts {
+    up: u64,
+    refused_up: u64,
+}
+
+/// `probe relay-hub`.
+pub fn hub(a: &RelayArgs) -> Result<(), BridgeError> {
+    let timeout = a.common.timeout();
+    let ns = RunNamespace::new(&a.common.run_id())?;
+    let run = ns.run().to_string();
+    let creds = Credentials::load(&a.credentials)?;
+    let node = ns.node("probe-hub")?;
+    let rx = Rx::open(&node, &ns, Leg::Ping, timeout)?;
+    let session = zenoh::open(zconf::hub(&a.endpoint, &creds, &a.credentials)?)
+        .wait()
+        .map_err(|e| BridgeError::zenoh(format!("listening on {}", a.endpoint), e))?;
+    // the join, as the hub: one hello claims the run and gets the key
+    let fresh = Seal::fresh().map_err(|e| BridgeError::Protocol(format!("/dev/urandom: {e}")))?;
+    let key_bytes = fresh.key();
+    let welcome = wire::encode(
+        "welcome",
+        &Welcome {
+            proto: BRIDGE_PROTO.into(),
+            run: run.clone(),
+            n_agents: 0,
+            sectors: 1,
+            grid: 0,
+            params: Vec::new(),
+            agents: Vec::new(),
+            seal_key: key_bytes,
+        },
+    )?;
+    let seal = Arc::new(OnceLock::<Seal>::new());
+    let joined = Arc::new(AtomicBool::new(false));
+    let refused_hellos = Arc::new(AtomicU64::new(0));
+    let wkey = keys::welcome(&run);
+    let _queryable = {
+        let (seal, joined, refused, reply_key) = (
+            seal.clone(),
+            joined.clone(),
+            refused_hellos.clone(),
+            wkey.clone(),
+        );
+        session
+            .declare_queryable(&wkey)
+            .callback(move |q| {
+                let hello = q
+                    .payload()
+                    .map(|p| wire::decode::<Hello>("hello", &p.to_bytes()));
+                let ok = matches!(&hello, Some(Ok(h)) if h.proto == BRIDGE_PROTO);
+                if !ok
+                    || joined
+                        .compare_exchange(false, true, Ordering::SeqCst, Ordering::SeqCst)
+                        .is_err()
+                {
+                    refused.fetch_add(1, Ordering::SeqCst);
+                    let _ = q.reply_err("refused").wait();
+                    return;
+                }
+                seal.get_or_init(|| Seal::from_key(key_bytes));
+                if let Err(e) = q.reply(reply_key.as_str(), welcome.clone()).wait() {
+                    tracing::warn!("welcome: {e}");
+                    joined.store(false, Ordering::SeqCst);
+                }
+            })
+            .wait()
+            .map_err(|e| BridgeError::zenoh(format!("declaring {wkey}"), e))?
+    };
+    let publisher = session
+        .declare_publisher(keys::down(&run))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(|e| BridgeError::zenoh("declaring the down publisher", e))?;
+    report(serde_json::json!({"event": "listening", "endpoint": a.endpoint, "run": run}));
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let up = {
+        let (session, ns, seal, stop) = (session.clone(), ns.clone(), seal.clone(), stop.clone());
+        let n = a.common.payload.entries();
+        std::thread::Builder::new()
+            .name("uplink".into())
+            .spawn(move || hub_uplink(&session, &ns, n, &seal, &stop, timeout))
+            .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
+    };
+    let (mut down, mut before_join, mut bytes_down) = (0u64, 0u64, 0u64);
+    let mut heard = Instant::now();
+    let r = loop {
+        let mut stopped = false;
+        let mut failed = None;
+        while let Some(msg) = rx.take(|_, seq, e| (seq, wire::encode("down", &snap(seq, e))))? {
+            heard = Instant::now();
+            let (seq, frame) = msg;
+            let frame = match frame {
+                Ok(f) => f,
+                Err(e) => {
+                    failed = Some(e);
+                    break;
+                }
+            };
+            // no bridge joined yet: nobody could open it, the originator resends
+            let Some(seal) = seal.get() else {
+                before_join += 1;
+                continue;
+            };
+            let sealed = seal.seal(Dir::Down, &frame);
+            bytes_down += sealed.len() as u64;
+            if let Err(e) = publisher.put(sealed).wait() {
+                failed = Some(BridgeError::zenoh("sending down", e));
+                break;
+            }
+            down += 1;
+            stopped |= seq == STOP;
+        }
+        if let Some(e) = failed {
+            break Err(e);
+        }
+        if stopped {
+            break Ok(());
+        }
+        if heard.elapsed() >= timeout {
+            break Err(idle("hub relay, probe/ping", timeout));
+        }
+        rx.wait(WAKE)?;
+    };
+    if r.is_err() {
+        stop.store(true, Ordering::SeqCst);
+    }
+    let u = up
+        .join()
+        .map_err(|_| BridgeError::Protocol("the uplink thread panicked".into()))?;
+    r?;
+    let u = u?;
+    report(serde_json::json!({
+        "event": "relay", "side": "hub", "down": down, "up": u.up,
+        "refused_up": u.refused_up, "refused_hellos": refused_hellos.load(Ordering::SeqCst),
+        "before_join": before_join, "bytes_down": bytes_down,
+    }));
+    std::thread::sleep(LINGER);
+    Ok(())
+}
+
+/// The hub relay's up thread: `up` frames, opened and decoded, onto `probe/pong`.
+fn hub_uplink(
+    session: &zenoh::Session,
+    ns: &RunNamespace,
+    n: usize,
+    seal: &OnceLock<Seal>,
+    stop: &AtomicBool,
+    timeout: Duration,
+) -> Result<UpCounts, BridgeError> {
+    let node = ns.node("probe-hub-up")?;
+    let tx = Tx::open(&node, ns, Leg::Pong, n, timeout)?;
+    let key = keys::up(ns.run());
+    let sub = session
+        .declare_subscriber(&key)
+        .wait()
+        .map_err(|e| BridgeError::zenoh(format!("subscribing to {key}"), e))?;
+    let mut c = UpCounts::default();
+    let mut heard = Instant::now();
+    while !stop.load(Ordering::SeqCst) {
+        let sample = match sub.recv_timeout(WAKE) {
+            Ok(Some(s)) => s,
+            Ok(None) if heard.elapsed() >= timeout => return Err(idle("hub relay, up", timeout)),
+            Ok(None) => continue,
+            Err(e) => return Err(BridgeError::zenoh("receiving up", e)),
+        };
+        let bytes = sample.payload().to_bytes();
+        let opened = match seal.get() {
+            Some(s) => s.open(Dir::Up, &bytes).map_err(|e| e.to_string()),
+            None => Err("before any join".into()),
+        };
+        let snap = match opened
+            .and_then(|p| wire::decode::<SectorSnap>("up", p).map_err(|e| e.to_string()))
+        {
+            Ok(s) => s,
+            Err(e) => {
+                c.refused_up += 1;
+                tracing::warn!("refused a frame on {key}: {e} ({} so far)", c.refused_up);
+                continue;
+            }
+        };
+        heard = Instant::now();
+        tx.send(snap.tick, &snap.entries)?;
+        c.up += 1;
+        if snap.tick == STOP {
+            break;
+        }
+    }
+    Ok(c)
+}
+
+/// Opens the client session, retrying until `timeout` (the hub may start later).
+fn connect(a: &RelayArgs, creds: &Credentials) -> Result<zenoh::Session, BridgeError> {
+    let deadline = Instant::now() + a.common.timeout();
+    loop {
+        match zenoh::open(zconf::remote(&a.endpoint, Some(creds))?).wait() {
+            Ok(s) => return Ok(s),
+            Err(e) if Instant::now() < deadline => {
+                tracing::debug!("connecting to {}: {e}", a.endpoint);
+                std::thread::sleep(Duration::from_millis(200));
+            }
+            Err(e) => return Err(BridgeError::zenoh(format!("joining {}", a.endpoint), e)),
+        }
+    }
+}
+
+/// Asks the hub for the run (and the seal key), as a run's remote bridge does.
+fn join(session: &zenoh::Session, timeout: Duration) -> Result<Welcome, BridgeError> {
+    let hello = wire::encode(
+        "hello",
+        &Hello {
+            proto: BRIDGE_PROTO.into(),
+            host: "probe".into(),
+        },
+    )?;
+    let deadline = Instant::now() + timeout;
+    loop {
+        let replies = session
+            .get("ringswarm/*/welcome")
+            .payload(hello.clone())
+            .timeout(Duration::from_secs(1))
+            .wait()
+            .map_err(|e| BridgeError::zenoh("asking for the run", e))?;
+        while let Ok(reply) = replies.recv() {
+            match reply.result() {
+                Ok(s) => {
+                    let w: Welcome = wire::decode("welcome", &s.payload().to_bytes())?;
+                    if w.proto != BRIDGE_PROTO {
+                        return Err(BridgeError::Protocol(format!(
+                            "hub speaks {}, this probe {BRIDGE_PROTO}",
+                            w.proto
+                        )));
+                    }
+                    return Ok(w);
+                }
+                Err(e) => tracing::warn!("the hub refused: {:?}", e.payload().to_bytes()),
+            }
+        }
+        if Instant::now() >= deadline {
+            return Err(BridgeError::Protocol(format!(
+                "no probe run answered within {timeout:?}"
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
+/// `probe relay-remote`.
+pub fn remote(a: &RelayArgs) -> Result<(), BridgeError> {
+    let timeout = a.common.timeout();
+    let creds = Credentials::load(&a.credentials)?;
+    let session = connect(a, &creds)?;
+    let w = join(&session, timeout)?;
+    let seal = Seal::from_key(w.seal_key);
+    let ns = RunNamespace::new(&a.common.run_id())?;
+    let n = a.common.payload.entries();
+    let node = ns.node("probe-remote")?;
+    let tx = Tx::open(&node, &ns, Leg::Ping, n, timeout)?;
+    let rx = Rx::open(&node, &ns, Leg::Pong, timeout)?;
+    let up = session
+        .declare_publisher(keys::up(&w.run))
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(|e| BridgeError::zenoh("declaring the up publisher", e))?;
+    let (frames_tx, frames) = mpsc::channel::<Vec<u8>>();
+    let stop = Arc::new(AtomicBool::new(false));
+    let down = {
+        let (session, ns, run, stop) = (session.clone(), ns.clone(), w.run.clone(), stop.clone());
+        std::thread::Builder::new()
+            .name("downlink".into())
+            .spawn(move || remote_downlink(&session, &ns, &run, &frames_tx, &stop, timeout))
+            .map_err(|e| BridgeError::Protocol(format!("spawning the downlink thread: {e}")))?
+    };
+    let (mut n_up, mut n_down, mut refused_down) = (0u64, 0u64, 0u64);
+    let mut heard = Instant::now();
+    let r = (|| loop {
+        rx.wait(WAKE)?;
+        let mut stopped = false;
+        while let Some(frame) = rx.take(|_, seq, e| (seq, wire::encode("up", &snap(seq, e))))? {
+            let (seq, frame) = (frame.0, frame.1?);
+            up.put(seal.seal(Dir::Up, &frame))
+                .wait()
+                .map_err(|e| BridgeError::zenoh("sending up", e))?;
+            n_up += 1;
+            heard = Instant::now();
+            stopped |= seq == STOP;
+        }
+        while let Ok(bytes) = frames.try_recv() {
+            let opened = seal.open(Dir::Down, &bytes).map_err(|e| e.to_string());
+            match opened
+                .and_then(|p| wire::decode::<SectorSnap>("down", p).map_err(|e| e.to_string()))
+            {
+                Ok(s) => {
+                    tx.send(s.tick, &s.entries)?;
+                    n_down += 1;
+                    heard = Instant::now();
+                }
+                Err(e) => {
+                    refused_down += 1;
+                    tracing::warn!("refused a frame on the down key: {e} ({refused_down} so far)");
+                }
+            }
+        }
+        if stopped {
+            return Ok(());
+        }
+        if heard.elapsed() >= timeout {
+            return Err(idle("remote relay", timeout));
+        }
+    })();
+    stop.store(true, Ordering::SeqCst);
+    let d = down
+        .join()
+        .map_err(|_| BridgeError::Protocol("the downlink thread panicked".into()))?;
+    r?;
+    d?;
+    report(serde_json::json!({
+        "event": "relay", "side": "remote", "down": n_down, "up": n_up,
+        "refused_down": refused_down,
+    }));
+    std::thread::sleep(LINGER);
+    if let Err(e) = session.close().wait() {
+        tracing::debug!("closing the session: {e}");
+    }
+    Ok(())
+}
+
+/// The remote relay's Zenoh thread: queues every `down` frame and rings `probe/pong`'s event.
+fn remote_downlink(
+    session: &zenoh::Session,
+    ns: &RunNamespace,
+    run: &str,
+    frames: &mpsc::Sender<Vec<u8>>,
+    stop: &AtomicBool,
+    timeout: Duration,
+) -> Result<(), BridgeError> {
+    let node = ns.node("probe-remote-wake")?;
+    let waker = Waker::open(&node, ns, Leg::Pong, timeout)?;
+    let key = keys::down(run);
+    let sub = session
+        .declare_subscriber(&key)
+        .wait()
+        .map_err(|e| BridgeError::zenoh(format!("subscribing to {key}"), e))?;
+    while !stop.load(Ordering::SeqCst) {
+        match sub.recv_timeout(WAKE) {
+            Ok(Some(s)) => {
+                if frames.send(s.payload().to_bytes().into_owned()).is_err() {
+                    break;
+                }
+                waker.wake()?;
+            }
+            Ok(None) => {}
+            Err(e) => return Err(BridgeError::zenoh("receiving down", e)),
+        }
+    }
+    Ok(())
+}
