@@ -42,9 +42,9 @@ fn spawn_listing(h: &TwoHosts, host: &str, args: &[&str], log: &Path, shm: &Path
 fn event(log: &Path, event: &str) -> Option<Value> {
     log_of(log)
         .lines()
+        .rev()
         .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-        .filter(|v| v["event"] == event)
-        .last()
+        .find(|v| v["event"] == event)
 }
 
 fn count(v: &Value, key: &str) -> u64 {
