@@ -267,7 +267,7 @@ mod tests {
             let e = T::try_parse_from(&bad).expect_err("refused");
             assert_eq!(e.exit_code(), 2, "{bad:?}: {e}");
         }
-        let e = T::try_parse_from(["t", "ping", "--mode", "iox", "--period-ms", "-1"])
+        let e = T::try_parse_from(["t", "ping", "--mode", "iox", "--period-ms=-1"])
             .expect_err("refused");
         assert!(e.to_string().contains("[0, 1000]"), "{e}");
     }
