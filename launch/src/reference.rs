@@ -15,8 +15,8 @@ use anyhow::{Context, Result};
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::world::World;
 use ringswarm_coordinator::Coordinator;
-use ringswarm_proto::grid::{ConvWork, Convolver, Grid};
-use ringswarm_proto::kde::{BinnedKde, VonMises};
+use ringswarm_proto::grid::Grid;
+use ringswarm_proto::kde::{DensityWindow, VonMises};
 use ringswarm_proto::kernel::Morse;
 use ringswarm_proto::msg::AgentState;
 use ringswarm_proto::ring::{wrap, TAU};
@@ -27,12 +27,10 @@ use std::time::Instant;
 #[derive(Debug)]
 pub struct PaperGrid {
     grid: Grid,
-    /// ρ by linear binning + FFT (O(N + M log M) per tick).
-    kde: BinnedKde,
-    window: Convolver,
-    work: ConvWork,
+    /// ρ by linear binning and V^e = f̂ ∗ (ρ^d − ρ), from one real forward FFT and two inverse
+    /// ones per tick (O(N + M log M)).
+    fields: DensityWindow,
     buf: Buffers,
-    w: f64,
     kp: f64,
     ki: f64,
     rho_min: f64,
@@ -61,26 +59,36 @@ pub enum Gauge {
     Cut,
 }
 
+/// (v_{i+1} − v_{i−1})/(2h) on the periodic grid, `inv2h` = 1/(2h).
+#[inline]
+fn centred(v: &[f64], i: usize, inv2h: f64) -> f64 {
+    let m = v.len();
+    let next = if i + 1 == m { 0 } else { i + 1 };
+    let prev = if i == 0 { m - 1 } else { i - 1 };
+    (v[next] - v[prev]) * inv2h
+}
+
 impl PaperGrid {
-    pub fn new(s: &Scenario) -> Self {
+    pub fn new(s: &Scenario) -> Result<Self> {
         let grid = Grid::new(s.runtime.grid);
         let mk = &s.control.model_kernel;
         let f = Morse::new(mk.g, mk.l);
         let delta = s.control.delta;
         let w = s.w();
-        Self {
+        let fields = DensityWindow::new(grid, &VonMises::new(s.kappa()), w, |z| {
+            f.windowed_cell(z, delta, grid.h())
+        })
+        .context("planning the reference's FFTs")?;
+        Ok(Self {
             grid,
-            kde: BinnedKde::new(&VonMises::new(s.kappa()), grid.len()),
-            window: Convolver::new(grid, |z| f.windowed_cell(z, delta, grid.h())),
-            work: ConvWork::default(),
+            fields,
             buf: Buffers::default(),
-            w,
             kp: s.control.kp,
             ki: s.control.ki,
             rho_min: 1e-6 * w * s.swarm.agents as f64 / TAU,
             integral: vec![0.0; grid.len()],
             gauge: Gauge::ZeroMeanVelocity,
-        }
+        })
     }
 
     /// The same law with another integration constant.
@@ -99,10 +107,10 @@ impl PaperGrid {
         jd: &[f64],
         dt: f64,
         x_c: Option<f64>,
-    ) -> Vec<f64> {
+    ) -> Result<Vec<f64>> {
         let mut u = Vec::with_capacity(xs.len());
-        self.controls_into(xs, rho_d, vd, jd, dt, x_c, &mut u);
-        u
+        self.controls_into(xs, rho_d, vd, jd, dt, x_c, &mut u)?;
+        Ok(u)
     }
 
     /// [`PaperGrid::controls`] into `out`, every grid buffer reused.
@@ -116,54 +124,52 @@ impl PaperGrid {
         dt: f64,
         x_c: Option<f64>,
         out: &mut Vec<f64>,
-    ) {
+    ) -> Result<()> {
         let g = self.grid;
         let m = g.len();
         let b = &mut self.buf;
-        self.kde.kde_grid_into(self.w, xs, &mut b.rho);
-        let rho = &b.rho;
+        self.fields
+            .apply(xs, rho_d, &mut b.rho, &mut b.ve)
+            .context("the reference's FFTs")?;
+        let (rho, ve) = (&b.rho, &b.ve);
         b.e.clear();
         b.e.extend(rho_d.iter().zip(rho).map(|(d, r)| d - r));
-        self.window.apply_into(&b.e, &mut b.ve, &mut self.work);
-        let (e, ve) = (&b.e, &b.ve);
         b.flux.clear();
-        b.flux.extend((0..m).map(|i| rho[i] * (vd[i] - ve[i])));
-        // centred derivatives, (v_{m+1} − v_{m−1})/(2h), of the flux and of J^d
+        b.flux
+            .extend(rho.iter().zip(vd).zip(ve).map(|((r, v), e)| r * (v - e)));
+        // q = K_p e + K_i ∫e − (J^d)_x + (ρ(V^d − V^e))_x, centred derivatives
         let inv2h = 1.0 / (2.0 * g.h());
-        let centred = |v: &[f64], i: usize| (v[(i + 1) % m] - v[(i + m - 1) % m]) * inv2h;
         b.q.clear();
-        b.q.extend(
-            e.iter()
-                .zip(&self.integral)
-                .enumerate()
-                .map(|(i, (ei, ii))| {
-                    self.kp * ei + self.ki * ii - centred(jd, i) + centred(&b.flux, i)
-                }),
-        );
-        for (i, ei) in self.integral.iter_mut().zip(e) {
+        for (i, (ei, ii)) in b.e.iter().zip(&self.integral).enumerate() {
+            b.q.push(
+                self.kp * ei + self.ki * ii - centred(jd, i, inv2h) + centred(&b.flux, i, inv2h),
+            );
+        }
+        for (i, ei) in self.integral.iter_mut().zip(&b.e) {
             *i += dt * ei;
         }
         let q = &b.q;
-        // Q = cumulative trapezoid of q from −π, into `u` until U replaces it
+        // Q = cumulative trapezoid of q from −π, into `u` until U replaces it, with the sums
+        // Σ Q/ρ and Σ 1/ρ of the zero-mean-velocity constant
         let big_q = &mut b.u;
         big_q.clear();
         let h = g.h();
-        let mut acc = 0.0;
+        let rc = |r: f64| r.max(self.rho_min);
+        let (mut acc, mut num, mut den) = (0.0, 0.0, 0.0);
         for i in 0..m {
             big_q.push(acc);
+            let r = rc(rho[i]);
+            num += acc / r;
+            den += 1.0 / r;
             let j = if i + 1 == m { 0 } else { i + 1 };
             acc += 0.5 * (q[i] + q[j]) * h;
         }
-        let rc = |r: f64| r.max(self.rho_min);
-        let num: f64 = big_q.iter().zip(rho).map(|(a, &r)| a / rc(r)).sum();
-        let den: f64 = rho.iter().map(|&r| 1.0 / rc(r)).sum();
         let c = match (self.gauge, x_c) {
             (Gauge::ZeroMeanVelocity, _) | (_, None) => -num / den,
             (Gauge::Cut, Some(x_c)) => {
                 // ρU(x_c) = ρ(x_c)(−V^d + V^e)(x_c) + J^d(x_c): the local law's gauge
                 let at = |v: &[f64]| g.interp(v, x_c);
-                let vdx: Vec<f64> = (0..m).map(|i| ve[i] - vd[i]).collect();
-                -g.integral_from_minus_pi(big_q, q, x_c) - at(rho) * at(&vdx) - at(jd)
+                -g.integral_from_minus_pi(big_q, q, x_c) - at(rho) * (at(ve) - at(vd)) - at(jd)
             }
         };
         for (a, &r) in big_q.iter_mut().zip(rho) {
@@ -172,6 +178,7 @@ impl PaperGrid {
         let u = &b.u;
         out.clear();
         out.extend(xs.iter().map(|&x| g.interp(u, x)));
+        Ok(())
     }
 }
 
@@ -190,7 +197,7 @@ pub fn run_paper_grid_with(
     let (mut xs, _) = initial_layout(s);
     let mut mission = Mission::new(s);
     let world = World::new(s);
-    let mut law = PaperGrid::new(s).with_gauge(gauge);
+    let mut law = PaperGrid::new(s)?.with_gauge(gauge);
     // the coordinator only monitors here (KL, gaps); mass coordinates are not used
     let mut coord = Coordinator::new(s);
     let n_live = xs.len() as u32;
@@ -231,7 +238,7 @@ pub fn run_paper_grid_with(
             state = mission.compute(t, k, n_live);
         }
         let f = &state.fields;
-        law.controls_into(&xs, &state.rho_d, &f.vd, &f.jd, dt, Some(f.x_c), &mut u);
+        law.controls_into(&xs, &state.rho_d, &f.vd, &f.jd, dt, Some(f.x_c), &mut u)?;
         world.velocities(&xs, t, &mut v);
         for ((x, vi), ui) in xs.iter_mut().zip(&v).zip(&u) {
             *x = wrap(*x + dt * (vi + ui));

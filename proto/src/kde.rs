@@ -3,8 +3,12 @@
 //! K(z) = e^{κ cos z} / (2π I₀(κ)), κ = 1/σ². With σ = 0.1, κ = 100 and e^{κ} ≈ 2.7e43:
 //! we never form it, and write K(z) = e^{κ(cos z − 1)} / (2π I₀ₑ(κ)) with the exponentially
 //! scaled Bessel function I₀ₑ(κ) = e^{−κ} I₀(κ).
+mod spectral;
+
+pub use spectral::{bin_linear, DensityWindow};
+
 use crate::grid::{ConvWork, Convolver, Grid};
-use crate::ring::{wrap, TAU};
+use crate::ring::TAU;
 
 /// Exponentially scaled modified Bessel function of the first kind, I₀ₑ(x) = e^{−|x|} I₀(x).
 ///
@@ -266,18 +270,8 @@ impl BinnedKde {
 
     /// ρ(x_m) = w Σ_j K(x_m − x_j) (binned) into `out`, for positions on [−π, π).
     pub fn kde_grid_into(&mut self, w: f64, positions: &[f64], out: &mut Vec<f64>) {
-        let m = self.grid.len();
         let inv_h = 1.0 / self.grid.h();
-        self.counts.clear();
-        self.counts.resize(m, 0.0);
-        for &x in positions {
-            let s = (wrap(x) + std::f64::consts::PI) * inv_h;
-            let i = (s.floor() as usize).min(m - 1);
-            let fr = s - i as f64;
-            let j = if i + 1 == m { 0 } else { i + 1 };
-            self.counts[i] += 1.0 - fr;
-            self.counts[j] += fr;
-        }
+        bin_linear(self.grid, positions, &mut self.counts);
         // the convolver computes h Σ_n g(x_m − x_n) v_n: v = c·w/h gives w Σ_n K c_n
         let scale = w * inv_h;
         for c in &mut self.counts {

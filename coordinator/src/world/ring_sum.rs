@@ -20,6 +20,11 @@
 //! (so each is ≤ e^{−π/ℓ}: no catastrophic cancellation); B is the mirror image, ascending.
 //! A gap ≥ π empties the window (the sum restarts at 0). Cost: O(n) exponentials per scale
 //! after the sort; the sort reuses the previous permutation (adaptive on nearly sorted input).
+//!
+//! The step factor e^{−(z_{k+1} − z_k)/ℓ} of both recurrences depends only on k mod n: the
+//! unrolled gaps repeat bit for bit (z_{k+n+1} − z_{k+n} is computed from the same two sorted
+//! positions as z_{k+1} − z_k), so the n of them are evaluated once per scale and shared by
+//! both sides (n exponentials instead of 4n − 2; the same bits as evaluating each in place).
 use std::f64::consts::PI;
 
 const TAU: f64 = 2.0 * PI;
@@ -32,6 +37,9 @@ pub struct RingSum {
     y: Vec<f64>,
     ahead: Vec<f64>,
     behind: Vec<f64>,
+    /// z_{p+1} − z_p and e^{−(z_{p+1} − z_p)/ℓ} (the latter only where 0 < gap < π), p < n.
+    gaps: Vec<f64>,
+    steps: Vec<f64>,
 }
 
 impl RingSum {
@@ -78,13 +86,27 @@ impl RingSum {
         ahead.resize(n, 0.0);
         behind.clear();
         behind.resize(n, 0.0);
+        let mut gaps = std::mem::take(&mut self.gaps);
+        let mut steps = std::mem::take(&mut self.steps);
+        gaps.clear();
+        steps.clear();
+        for p in 0..n {
+            let g = self.gap(p, p + 1);
+            gaps.push(g);
+            steps.push(if g > 0.0 && g < PI {
+                (-g * inv).exp()
+            } else {
+                0.0
+            });
+        }
 
         // ahead: A_k over z_m ∈ (z_k, z_k + π), descending k over the unrolled ring
         let mut a = 0.0;
         let mut run = 1.0; // agents at exactly z_{k+1}
         let mut hi = 2 * n; // first index with z_m ≥ z_k + π
         for k in (0..2 * n - 1).rev() {
-            let g = self.gap(k, k + 1);
+            let p = if k >= n { k - n } else { k };
+            let g = gaps[p];
             if g == 0.0 {
                 run += 1.0;
             } else if g >= PI {
@@ -92,7 +114,7 @@ impl RingSum {
                 run = 1.0;
                 hi = k + 1;
             } else {
-                a = (-g * inv).exp() * (run + a);
+                a = steps[p] * (run + a);
                 run = 1.0;
                 while hi > k + 1 {
                     let d = self.gap(k, hi - 1);
@@ -113,7 +135,8 @@ impl RingSum {
         let mut run = 1.0; // agents at exactly z_{k−1}
         let mut lo = 0; // first index with z_m > z_k − π
         for k in 1..2 * n {
-            let g = self.gap(k - 1, k);
+            let p = if k > n { k - 1 - n } else { k - 1 };
+            let g = gaps[p];
             if g == 0.0 {
                 run += 1.0;
             } else if g >= PI {
@@ -121,7 +144,7 @@ impl RingSum {
                 run = 1.0;
                 lo = k;
             } else {
-                b = (-g * inv).exp() * (run + b);
+                b = steps[p] * (run + b);
                 run = 1.0;
                 while lo < k {
                     let d = self.gap(lo, k);
@@ -142,5 +165,7 @@ impl RingSum {
         }
         self.ahead = ahead;
         self.behind = behind;
+        self.gaps = gaps;
+        self.steps = steps;
     }
 }
