@@ -64,8 +64,7 @@ impl World {
         // rebuilt from scratch by `sort` anyway
         let mut sum = self.scratch.lock().unwrap_or_else(|e| e.into_inner());
         sum.sort(positions);
-        sum.add_scale(1.0, 1.0, out);
-        sum.add_scale(self.f.l, -self.f.g, out);
+        sum.add_scales([(1.0, 1.0), (self.f.l, -self.f.g)], out);
         for (v, &x) in out.iter_mut().zip(positions) {
             *v = self.w * *v + self.disturbance(x, t);
         }

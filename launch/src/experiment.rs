@@ -2,6 +2,7 @@
 //! with the local law and, beside it, the paper-grid reference; and the network experiments
 //! (`delay`, `loss`: [`network`]), local law only.
 pub mod network;
+pub mod schedule;
 
 use crate::engine::run_inprocess;
 use crate::plot::{line_plot, points_plot, Series, YScale};
@@ -260,7 +261,8 @@ fn case_result(c: &Case, rec: &RunRecord) -> CaseResult {
     }
 }
 
-/// Runs `cases` on all cores (each case is sequential and deterministic), in order.
+/// Runs `cases` on all cores (each case is sequential and deterministic), the longest first
+/// ([`schedule::longest_first`]); the results come back in the order of `cases`.
 pub fn run_cases(
     cases: &[Case],
     on_done: &(dyn Fn(&CaseResult) + Sync),
@@ -268,14 +270,16 @@ pub fn run_cases(
     let workers = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(cases.len().max(1));
+    let order = schedule::longest_first(cases.iter().map(|c| &c.scenario));
     let next = std::sync::atomic::AtomicUsize::new(0);
     let slots: Vec<std::sync::Mutex<Option<Result<CaseResult>>>> =
         cases.iter().map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|scope| {
         for _ in 0..workers {
             scope.spawn(|| loop {
-                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                let Some(c) = cases.get(i) else { break };
+                let k = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(&i) = order.get(k) else { break };
+                let c = &cases[i];
                 let r = run_inprocess(&c.scenario, &mut |_| {})
                     .with_context(|| format!("case {}", c.name))
                     .map(|rec| case_result(c, &rec));

@@ -47,6 +47,8 @@ struct Buffers {
     flux: Vec<f64>,
     q: Vec<f64>,
     u: Vec<f64>,
+    /// 1/max(ρ, ρ_min): one division per cell, used by Σ Q/ρ, Σ 1/ρ and U.
+    inv_rho: Vec<f64>,
 }
 
 /// The integration constant of (ρU)_x = −q.
@@ -57,15 +59,6 @@ pub enum Gauge {
     /// ρU at the cut x_c as in the local law (flux at the cut = the target's): a diagnostic
     /// that isolates the gauge from every other difference between the two laws.
     Cut,
-}
-
-/// (v_{i+1} − v_{i−1})/(2h) on the periodic grid, `inv2h` = 1/(2h).
-#[inline]
-fn centred(v: &[f64], i: usize, inv2h: f64) -> f64 {
-    let m = v.len();
-    let next = if i + 1 == m { 0 } else { i + 1 };
-    let prev = if i == 0 { m - 1 } else { i - 1 };
-    (v[next] - v[prev]) * inv2h
 }
 
 impl PaperGrid {
@@ -132,37 +125,54 @@ impl PaperGrid {
             .apply(xs, rho_d, &mut b.rho, &mut b.ve)
             .context("the reference's FFTs")?;
         let (rho, ve) = (&b.rho, &b.ve);
+        // e = ρ^d − ρ, the flux ρ(V^d − V^e), 1/max(ρ, ρ_min) and its sum Σ 1/ρ (separate
+        // zipped passes: each vectorises)
+        let rho_min = self.rho_min;
         b.e.clear();
         b.e.extend(rho_d.iter().zip(rho).map(|(d, r)| d - r));
         b.flux.clear();
         b.flux
             .extend(rho.iter().zip(vd).zip(ve).map(|((r, v), e)| r * (v - e)));
-        // q = K_p e + K_i ∫e − (J^d)_x + (ρ(V^d − V^e))_x, centred derivatives
+        b.inv_rho.clear();
+        b.inv_rho.extend(rho.iter().map(|r| 1.0 / r.max(rho_min)));
+        let den: f64 = b.inv_rho.iter().sum();
+        // q = K_p e + K_i ∫e − (J^d)_x + (ρ(V^d − V^e))_x, centred derivatives (the interior
+        // from shifted slices, so it vectorises; the two wrapped ends apart); then ∫e += dt·e
         let inv2h = 1.0 / (2.0 * g.h());
+        let (e, fl, ig) = (&b.e, &b.flux, &self.integral);
+        let q_at = |i: usize, prev: usize, next: usize| {
+            self.kp * e[i] + self.ki * ig[i] - (jd[next] - jd[prev]) * inv2h
+                + (fl[next] - fl[prev]) * inv2h
+        };
         b.q.clear();
-        for (i, (ei, ii)) in b.e.iter().zip(&self.integral).enumerate() {
-            b.q.push(
-                self.kp * ei + self.ki * ii - centred(jd, i, inv2h) + centred(&b.flux, i, inv2h),
-            );
-        }
-        for (i, ei) in self.integral.iter_mut().zip(&b.e) {
-            *i += dt * ei;
+        b.q.push(q_at(0, m - 1, 1));
+        b.q.extend(
+            e[1..m - 1]
+                .iter()
+                .zip(&ig[1..m - 1])
+                .zip(jd[2..].iter().zip(&jd[..m - 2]))
+                .zip(fl[2..].iter().zip(&fl[..m - 2]))
+                .map(|(((ei, ii), (jn, jp)), (fn_, fp))| {
+                    self.kp * ei + self.ki * ii - (jn - jp) * inv2h + (fn_ - fp) * inv2h
+                }),
+        );
+        b.q.push(q_at(m - 1, m - 2, 0));
+        for (ii, ei) in self.integral.iter_mut().zip(&b.e) {
+            *ii += dt * ei;
         }
         let q = &b.q;
-        // Q = cumulative trapezoid of q from −π, into `u` until U replaces it, with the sums
-        // Σ Q/ρ and Σ 1/ρ of the zero-mean-velocity constant
+        // Q = cumulative trapezoid of q from −π, into `u` until U replaces it, with the sum
+        // Σ Q/ρ of the zero-mean-velocity constant
         let big_q = &mut b.u;
         big_q.clear();
+        big_q.resize(m, 0.0);
         let h = g.h();
-        let rc = |r: f64| r.max(self.rho_min);
-        let (mut acc, mut num, mut den) = (0.0, 0.0, 0.0);
-        for i in 0..m {
-            big_q.push(acc);
-            let r = rc(rho[i]);
-            num += acc / r;
-            den += 1.0 / r;
-            let j = if i + 1 == m { 0 } else { i + 1 };
-            acc += 0.5 * (q[i] + q[j]) * h;
+        let (mut acc, mut num) = (0.0, 0.0);
+        let q_next = q[1..].iter().chain(&q[..1]);
+        for (((bq, inv), qi), qn) in big_q.iter_mut().zip(&b.inv_rho).zip(q).zip(q_next) {
+            *bq = acc;
+            num += acc * inv;
+            acc += 0.5 * (qi + qn) * h;
         }
         let c = match (self.gauge, x_c) {
             (Gauge::ZeroMeanVelocity, _) | (_, None) => -num / den,
@@ -172,8 +182,8 @@ impl PaperGrid {
                 -g.integral_from_minus_pi(big_q, q, x_c) - at(rho) * (at(ve) - at(vd)) - at(jd)
             }
         };
-        for (a, &r) in big_q.iter_mut().zip(rho) {
-            *a = -(*a + c) / rc(r);
+        for (a, &inv) in big_q.iter_mut().zip(&b.inv_rho) {
+            *a = -(*a + c) * inv;
         }
         let u = &b.u;
         out.clear();

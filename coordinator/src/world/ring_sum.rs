@@ -25,6 +25,7 @@
 //! unrolled gaps repeat bit for bit (z_{k+n+1} − z_{k+n} is computed from the same two sorted
 //! positions as z_{k+1} − z_k), so the n of them are evaluated once per scale and shared by
 //! both sides (n exponentials instead of 4n − 2; the same bits as evaluating each in place).
+//! Both scales of the kernel run in the same pass (their control flow is the gaps').
 use std::f64::consts::PI;
 
 const TAU: f64 = 2.0 * PI;
@@ -37,7 +38,8 @@ pub struct RingSum {
     y: Vec<f64>,
     ahead: Vec<f64>,
     behind: Vec<f64>,
-    /// z_{p+1} − z_p and e^{−(z_{p+1} − z_p)/ℓ} (the latter only where 0 < gap < π), p < n.
+    /// z_{p+1} − z_p (p < n) and e^{−(z_{p+1} − z_p)/ℓ_s} at p·K + s (only where 0 < gap < π);
+    /// `ahead` and `behind` likewise hold K sums per agent.
     gaps: Vec<f64>,
     steps: Vec<f64>,
 }
@@ -57,14 +59,13 @@ impl RingSum {
         self.y.extend(self.order.iter().map(|&i| xs[i as usize]));
     }
 
-    /// z_m − z_k for m ≥ k, computed from the differences of the sorted positions (the 2π of
-    /// the wrap added last, so close agents keep their exact gap).
+    /// z_m − z_k for k ≤ m < 2n, computed from the differences of the sorted positions (the
+    /// 2π of the wrap added last, so close agents keep their exact gap).
     #[inline]
     fn gap(&self, k: usize, m: usize) -> f64 {
         let n = self.y.len();
-        let (yk, wk) = (self.y[k % n], k >= n);
-        let (ym, wm) = (self.y[m % n], m >= n);
-        let d = ym - yk;
+        let (wk, wm) = (k >= n, m >= n);
+        let d = self.y[if wm { m - n } else { m }] - self.y[if wk { k - n } else { k }];
         if wm && !wk {
             d + TAU
         } else {
@@ -72,36 +73,42 @@ impl RingSum {
         }
     }
 
-    /// Adds `coef`·S_i(ℓ) to `out[i]` for every agent (in the order of the `xs` given to the
-    /// last [`RingSum::sort`]).
-    pub fn add_scale(&mut self, ell: f64, coef: f64, out: &mut [f64]) {
+    /// Adds Σ_s `coef_s`·S_i(ℓ_s) to `out[i]` for every agent (in the order of the `xs` given
+    /// to the last [`RingSum::sort`]), for the K `(ℓ_s, coef_s)` of `scales`.
+    ///
+    /// The recurrences' control flow (runs, resets, the window pointers) depends only on the
+    /// gaps, so the K scales share one pass; each scale's arithmetic is the one it has alone,
+    /// and `out[i]` receives the scales in their given order (the same bits as K passes).
+    pub fn add_scales<const K: usize>(&mut self, scales: [(f64, f64); K], out: &mut [f64]) {
         let n = self.y.len();
         if n < 2 {
             return;
         }
-        let inv = 1.0 / ell;
+        let inv = scales.map(|(ell, _)| 1.0 / ell);
         let mut ahead = std::mem::take(&mut self.ahead);
         let mut behind = std::mem::take(&mut self.behind);
-        ahead.clear();
-        ahead.resize(n, 0.0);
-        behind.clear();
-        behind.resize(n, 0.0);
         let mut gaps = std::mem::take(&mut self.gaps);
         let mut steps = std::mem::take(&mut self.steps);
+        ahead.clear();
+        ahead.resize(n * K, 0.0);
+        behind.clear();
+        behind.resize(n * K, 0.0);
         gaps.clear();
         steps.clear();
         for p in 0..n {
             let g = self.gap(p, p + 1);
             gaps.push(g);
-            steps.push(if g > 0.0 && g < PI {
-                (-g * inv).exp()
-            } else {
-                0.0
-            });
+            for iv in inv {
+                steps.push(if g > 0.0 && g < PI {
+                    (-g * iv).exp()
+                } else {
+                    0.0
+                });
+            }
         }
 
         // ahead: A_k over z_m ∈ (z_k, z_k + π), descending k over the unrolled ring
-        let mut a = 0.0;
+        let mut a = [0.0; K];
         let mut run = 1.0; // agents at exactly z_{k+1}
         let mut hi = 2 * n; // first index with z_m ≥ z_k + π
         for k in (0..2 * n - 1).rev() {
@@ -110,11 +117,13 @@ impl RingSum {
             if g == 0.0 {
                 run += 1.0;
             } else if g >= PI {
-                a = 0.0;
+                a = [0.0; K];
                 run = 1.0;
                 hi = k + 1;
             } else {
-                a = steps[p] * (run + a);
+                for (s, a) in a.iter_mut().enumerate() {
+                    *a = steps[p * K + s] * (run + *a);
+                }
                 run = 1.0;
                 while hi > k + 1 {
                     let d = self.gap(k, hi - 1);
@@ -122,16 +131,18 @@ impl RingSum {
                         break;
                     }
                     hi -= 1;
-                    a -= (-d * inv).exp();
+                    for (a, iv) in a.iter_mut().zip(inv) {
+                        *a -= (-d * iv).exp();
+                    }
                 }
             }
             if k < n {
-                ahead[k] = a;
+                ahead[k * K..(k + 1) * K].copy_from_slice(&a);
             }
         }
 
         // behind: B_k over z_m ∈ (z_k − π, z_k), ascending k over the unrolled ring
-        let mut b = 0.0;
+        let mut b = [0.0; K];
         let mut run = 1.0; // agents at exactly z_{k−1}
         let mut lo = 0; // first index with z_m > z_k − π
         for k in 1..2 * n {
@@ -140,28 +151,35 @@ impl RingSum {
             if g == 0.0 {
                 run += 1.0;
             } else if g >= PI {
-                b = 0.0;
+                b = [0.0; K];
                 run = 1.0;
                 lo = k;
             } else {
-                b = steps[p] * (run + b);
+                for (s, b) in b.iter_mut().enumerate() {
+                    *b = steps[p * K + s] * (run + *b);
+                }
                 run = 1.0;
                 while lo < k {
                     let d = self.gap(lo, k);
                     if d < PI {
                         break;
                     }
-                    b -= (-d * inv).exp();
+                    for (b, iv) in b.iter_mut().zip(inv) {
+                        *b -= (-d * iv).exp();
+                    }
                     lo += 1;
                 }
             }
             if k >= n {
-                behind[k - n] = b;
+                behind[(k - n) * K..(k - n + 1) * K].copy_from_slice(&b);
             }
         }
 
         for p in 0..n {
-            out[self.order[p] as usize] += coef * (behind[p] - ahead[p]);
+            let o = &mut out[self.order[p] as usize];
+            for (s, &(_, coef)) in scales.iter().enumerate() {
+                *o += coef * (behind[p * K + s] - ahead[p * K + s]);
+            }
         }
         self.ahead = ahead;
         self.behind = behind;

@@ -133,10 +133,17 @@ impl DensityWindow {
         self.fwd
             .process_with_scratch(&mut self.counts, &mut self.c_hat, &mut self.scratch)?;
         let inv_m = 1.0 / m as f64;
-        for k in 0..self.c_hat.len() {
-            let p = self.wk[k] * self.c_hat[k];
-            self.rho_in[k] = p * inv_m;
-            self.ve_in[k] = self.fh[k] * (self.d_hat[k] - p);
+        let spectra = self
+            .wk
+            .iter()
+            .zip(&self.c_hat)
+            .zip(&self.fh)
+            .zip(&self.d_hat);
+        for ((r, v), (((wk, c), fh), d)) in self.rho_in.iter_mut().zip(&mut self.ve_in).zip(spectra)
+        {
+            let p = wk * c;
+            *r = p * inv_m;
+            *v = fh * (d - p);
         }
         // the spectra of real fields: the DC (and, M even, Nyquist) terms are real
         let last = self.c_hat.len() - 1;
