@@ -149,7 +149,7 @@ impl DensityWindow {
         let last = self.c_hat.len() - 1;
         for v in [&mut self.rho_in, &mut self.ve_in] {
             v[0].im = 0.0;
-            if m % 2 == 0 {
+            if m.is_multiple_of(2) {
                 v[last].im = 0.0;
             }
         }
