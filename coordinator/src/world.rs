@@ -161,6 +161,29 @@ mod tests {
     }
 
     #[test]
+    fn one_pass_over_both_scales_gives_the_bits_of_one_pass_each() {
+        // the world's two scales fused must equal them summed one after the other, bit for bit
+        for (what, xs) in layouts() {
+            for (g, l) in [(0.5, 0.5), (2.0, 3.0), (0.5, 0.005)] {
+                let mut sum = RingSum::default();
+                sum.sort(&xs);
+                let mut fused = vec![0.0; xs.len()];
+                sum.add_scales([(1.0, 1.0), (l, -g)], &mut fused);
+                let mut apart = vec![0.0; xs.len()];
+                sum.add_scales([(1.0, 1.0)], &mut apart);
+                sum.add_scales([(l, -g)], &mut apart);
+                for (i, (a, b)) in fused.iter().zip(&apart).enumerate() {
+                    assert_eq!(
+                        a.to_bits(),
+                        b.to_bits(),
+                        "{what}, G = {g}, L = {l}, agent {i}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
     fn sharp_attraction_stays_finite_and_exact() {
         // L = 0.005: e^{π/L} = e^{628} would overflow any prefix-sum form; the recurrences
         // only multiply factors ≤ 1
