@@ -64,8 +64,7 @@ impl World {
         // rebuilt from scratch by `sort` anyway
         let mut sum = self.scratch.lock().unwrap_or_else(|e| e.into_inner());
         sum.sort(positions);
-        sum.add_scale(1.0, 1.0, out);
-        sum.add_scale(self.f.l, -self.f.g, out);
+        sum.add_scales([(1.0, 1.0), (self.f.l, -self.f.g)], out);
         for (v, &x) in out.iter_mut().zip(positions) {
             *v = self.w * *v + self.disturbance(x, t);
         }
@@ -157,6 +156,29 @@ mod tests {
         for (what, xs) in layouts() {
             for (g, l) in [(0.5, 0.5), (0.1, 0.1), (0.9, 0.9), (2.0, 3.0), (0.5, 10.0)] {
                 check(&xs, g, l, what);
+            }
+        }
+    }
+
+    #[test]
+    fn one_pass_over_both_scales_gives_the_bits_of_one_pass_each() {
+        // the world's two scales fused must equal them summed one after the other, bit for bit
+        for (what, xs) in layouts() {
+            for (g, l) in [(0.5, 0.5), (2.0, 3.0), (0.5, 0.005)] {
+                let mut sum = RingSum::default();
+                sum.sort(&xs);
+                let mut fused = vec![0.0; xs.len()];
+                sum.add_scales([(1.0, 1.0), (l, -g)], &mut fused);
+                let mut apart = vec![0.0; xs.len()];
+                sum.add_scales([(1.0, 1.0)], &mut apart);
+                sum.add_scales([(l, -g)], &mut apart);
+                for (i, (a, b)) in fused.iter().zip(&apart).enumerate() {
+                    assert_eq!(
+                        a.to_bits(),
+                        b.to_bits(),
+                        "{what}, G = {g}, L = {l}, agent {i}"
+                    );
+                }
             }
         }
     }
