@@ -14,6 +14,11 @@
 //!   heard for the host timeout): every node it stood in for is dropped at once, the hub says
 //!   `host_lost` on stdout and relays nothing more to that host. The coordinator finds its
 //!   agents dead and the run goes on with the others.
+//! - **several remote hosts**: one hub per host, each with its own endpoint, credentials file,
+//!   join, seal and watch; they share only the run's iceoryx2 services, where each holds the
+//!   agent-like readers of one agent plus the stands of its own ids (and leaves `ready` once
+//!   the parameters came, [`Downlink::leave_ready`]), so the coordinator's service sizes hold
+//!   for any number of hubs, and one lost host drops only its own agents.
 //! - **the coordinator's death** does not end the hub: its ports stay open on the services
 //!   the agents hold, and a resumed coordinator (`--resume`) publishes on them again.
 //!
@@ -87,6 +92,8 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     }
     let mut down = Downlink::open(&ns, o.n_agents, o.remote[0], o.open_timeout)?;
     let params = down.params(o.open_timeout)?;
+    // several hubs in one run: none keeps a node on `ready` beyond its stands (see below)
+    down.leave_ready();
     let shape = down.shape;
     let session = zenoh::open(zconf::hub(&o.listen, &creds, &o.credentials)?)
         .wait()
@@ -246,13 +253,14 @@ struct Downlink {
     fields_sub: Subscriber<ipc::Service, [f64], FieldsHeader>,
     params_sub: Subscriber<ipc::Service, [u8], BlobHeader>,
     sector_subs: Vec<Subscriber<ipc::Service, [SectorEntry], u64>>,
-    hello: Notifier<ipc::Service>,
+    /// Only until the parameters came ([`Downlink::leave_ready`]).
+    hello: Option<Notifier<ipc::Service>>,
     _tick: PubSub<Tick>,
     _tick_ev: event::PortFactory<ipc::Service>,
     _fields: PubSub<[f64], FieldsHeader>,
     _params: PubSub<[u8], BlobHeader>,
     _sectors: Vec<PubSub<[SectorEntry], u64>>,
-    _ready: event::PortFactory<ipc::Service>,
+    ready: Option<event::PortFactory<ipc::Service>>,
     _node: Node<ipc::Service>,
     ns: RunNamespace,
     shape: RunShape,
@@ -339,17 +347,19 @@ impl Downlink {
                 .create()
                 .map_err(|e| port_err(svc.params().name(ns), "subscriber")(&e))?,
             sector_subs,
-            hello: ready
-                .notifier_builder()
-                .default_event_id(EventId::new(hello_id as usize))
-                .create()
-                .map_err(|e| port_err(svc.ready().name(ns), "notifier")(&e))?,
+            hello: Some(
+                ready
+                    .notifier_builder()
+                    .default_event_id(EventId::new(hello_id as usize))
+                    .create()
+                    .map_err(|e| port_err(svc.ready().name(ns), "notifier")(&e))?,
+            ),
             _tick: tick,
             _tick_ev: tick_ev,
             _fields: fields,
             _params: params,
             _sectors: sectors,
-            _ready: ready,
+            ready: Some(ready),
             _node: node,
             ns: ns.clone(),
             shape,
@@ -381,11 +391,24 @@ impl Downlink {
                     IoxError::receive(&name, format!("no parameters within {timeout:?}")).into(),
                 );
             }
+            let ready = self.ns.service_name(names::READY);
             self.hello
+                .as_ref()
+                .ok_or_else(|| IoxError::publish(&ready, "the hub left `ready` already"))?
                 .notify()
-                .map_err(|e| IoxError::publish(&self.ns.service_name(names::READY), e))?;
+                .map_err(|e| IoxError::publish(&ready, e))?;
             std::thread::sleep(Duration::from_millis(100));
         }
+    }
+
+    /// Drops the `hello` notifier and this node's handle on `ready` (port first, then the
+    /// service), once the parameters came. The coordinator sizes `ready` for N agents + 1
+    /// world + `SLACK` nodes and notifiers; with K hubs the stands alone already hold what the
+    /// remote agents would (one node each), so a hub that kept its own would take K of the
+    /// `SLACK` meant for restarted agents: nodes on `ready` = (N − R) + R + 1 = N + 1 for any K.
+    fn leave_ready(&mut self) {
+        self.hello = None;
+        self.ready = None;
     }
 
     /// Relays every tick until the stop tick. Never spins: it blocks on the `tick` listener.

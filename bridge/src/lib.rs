@@ -4,7 +4,7 @@
 //! services over Zenoh (TCP, user/password authentication), so agents and the coordinator
 //! never learn that a peer is remote:
 //!
-//! - on the coordinator's host the [`hub`] opens the run's services as an agent would and
+//! - on the coordinator's host one [`hub`] per remote host opens the run's services as an agent would and
 //!   relays tick, fields, parameters and the sector snapshots the remote host asks for;
 //!   it publishes the remote agents' states and ready signals as those agents would;
 //! - on a remote host the [`replay`] bridge creates the services as the coordinator would

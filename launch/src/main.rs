@@ -42,7 +42,8 @@ struct HostArgs {
     /// The coordinator host's endpoint, tcp/ADDR:PORT (its `run --listen`).
     #[arg(long)]
     connect: String,
-    /// The run's `user:password` file (written by `run --listen` as OUT/credentials).
+    /// The run's `user:password` file for this host (written by `run --listen` as
+    /// OUT/credentials, or OUT/credentials-A-B for each of several remote hosts).
     #[arg(long)]
     credentials: Option<PathBuf>,
     /// Output directory for this host's record (default runs/<timestamp>-host).
@@ -125,13 +126,16 @@ struct RunArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-    /// Listen for a remote host on this endpoint, tcp/ADDR:PORT (needs --remote-agents).
-    #[arg(long, requires = "remote_agents")]
-    listen: Option<String>,
-    /// Agent ids A..B (B exclusive) run by the host that joins with `ringswarm host`.
-    #[arg(long, requires = "listen", value_parser = ringswarm_launch::hosts::parse_range)]
-    remote_agents: Option<std::ops::Range<u32>>,
-    /// Seconds without a word from the remote host before it is given up, its agents dead to
+    /// Listen for a remote host on this endpoint, tcp/ADDR:PORT: one per --remote-agents range,
+    /// in the same order (repeatable or comma-separated).
+    #[arg(long, value_name = "tcp/ADDR:PORT", value_delimiter = ',', requires = "remote_agents")]
+    listen: Vec<String>,
+    /// Agent ids A..B (B exclusive) run by one remote host that joins with `ringswarm host`;
+    /// repeat (or comma-separate) for several hosts, each paired with its own --listen.
+    #[arg(long, value_name = "A..B", value_delimiter = ',', requires = "listen",
+          value_parser = ringswarm_launch::hosts::parse_range)]
+    remote_agents: Vec<std::ops::Range<u32>>,
+    /// Seconds without a word from a remote host before it is given up, its agents dead to
     /// the run, in [1, 9] (default 3); a shorter partition only makes them stragglers.
     #[arg(long, requires = "listen", value_parser = ringswarm_launch::hosts::parse_host_timeout)]
     host_timeout: Option<f64>,
@@ -286,7 +290,7 @@ fn run(args: RunArgs) -> Result<()> {
         ringswarm_launch::preflight::check(&s)?;
     }
     let out = args.out.clone().unwrap_or_else(|| default_out_dir(&s.name));
-    let remote = remote_of(&args, &s, &faults, &out)?;
+    let remotes = remotes_of(&args, &s, &faults, &out)?;
     let pb = bar(s.plant.t_final, args.quiet);
     let mut on_progress = |p: Progress| {
         pb.set_position((p.t * 1000.0).round() as u64);
@@ -299,21 +303,26 @@ fn run(args: RunArgs) -> Result<()> {
         Engine::Inprocess => run_inprocess(&s, &mut on_progress)?,
         Engine::Processes => {
             let bins = Binaries::locate()?;
-            let rec = run_processes_on(&s, &out, &bins, &faults, remote.as_ref(), &mut on_progress);
-            match (&remote, rec) {
-                (Some(r), Err(e)) if r.joined_host().is_none() => {
+            let rec = run_processes_on(&s, &out, &bins, &faults, &remotes, &mut on_progress);
+            let missing: Vec<String> = remotes
+                .iter()
+                .filter(|r| r.joined_host().is_none())
+                .map(|r| format!("agents {}..{} (--connect {})", r.ids.start, r.ids.end, r.listen))
+                .collect();
+            match rec {
+                Err(e) if !missing.is_empty() => {
                     return Err(e.context(format!(
-                        "agents {}..{} never joined: no `ringswarm host --connect {}` came",
-                        r.ids.start, r.ids.end, r.listen
+                        "never joined: {}; no `ringswarm host` came for them",
+                        missing.join(", ")
                     )))
                 }
-                (_, rec) => rec?,
+                rec => rec?,
             }
         }
     };
     pb.finish_and_clear();
-    if let Some(r) = &remote {
-        ringswarm_launch::hosts::write_hosts(&out, s.swarm.agents, r)?;
+    if !remotes.is_empty() {
+        ringswarm_launch::hosts::write_hosts(&out, s.swarm.agents, &remotes)?;
     }
     write_run(&out, &rec, s.runtime.grid).with_context(|| format!("writing {}", out.display()))?;
     if let Some(e) = &rec.error {
@@ -353,16 +362,17 @@ fn run(args: RunArgs) -> Result<()> {
     Ok(())
 }
 
-/// `--listen`/`--remote-agents`, checked (exit 2 on bad input) and prepared (credentials).
-fn remote_of(
+/// `--listen`/`--remote-agents` (one pair per remote host), checked (exit 2 on bad input) and
+/// prepared (credentials per host).
+fn remotes_of(
     args: &RunArgs,
     s: &Scenario,
     faults: &[FaultSpec],
     out: &std::path::Path,
-) -> Result<Option<ringswarm_launch::hosts::Remote>> {
-    let (Some(listen), Some(ids)) = (&args.listen, &args.remote_agents) else {
-        return Ok(None);
-    };
+) -> Result<Vec<ringswarm_launch::hosts::Remote>> {
+    if args.remote_agents.is_empty() {
+        return Ok(Vec::new());
+    }
     let usage = |reason: &str| ringswarm_proto::scenario::ScenarioError::Invalid {
         key: "--remote-agents".into(),
         reason: reason.into(),
@@ -374,16 +384,14 @@ fn remote_of(
         return Err(usage("swarm.late_join is not supported across hosts yet").into());
     }
     ringswarm_launch::hosts::check_faults(faults)?;
-    ringswarm_launch::hosts::check_endpoint(listen)?;
-    ringswarm_launch::hosts::check_remote_ids(ids, s.swarm.agents)?;
-    Ok(Some(ringswarm_launch::hosts::Remote::prepare_with(
-        ids.clone(),
-        listen,
+    ringswarm_launch::hosts::prepare_hosts(
+        &args.remote_agents,
+        &args.listen,
         s.swarm.agents,
         out,
         args.host_timeout
             .unwrap_or(ringswarm_launch::hosts::DEFAULT_HOST_TIMEOUT_S),
-    )?))
+    )
 }
 
 fn run_host(a: HostArgs) -> Result<()> {

@@ -115,9 +115,9 @@ impl LatencyTail {
     }
 }
 
-/// Several hosts: the remote host's agents' own counters, from their exit reports carried
-/// back by the bridges (they are also in the run's totals above).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+/// Several hosts: the remote hosts' agents' own counters, from their exit reports carried
+/// back by the bridges (they are also in the run's totals above), and each remote host.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct RemoteAgents {
     /// Remote agents whose exit report came back.
     pub reported: u64,
@@ -128,6 +128,22 @@ pub struct RemoteAgents {
     pub entries_rejected: u64,
     pub sectors_missing: u64,
     pub held_steps: u64,
+    /// Each remote host, in the order of `--remote-agents`.
+    pub hosts: Vec<RemoteHost>,
+}
+
+/// One remote host of a run: which agents it ran and whether it was lost.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct RemoteHost {
+    /// The name its bridge gave when it joined (none: it never joined).
+    pub host: Option<String>,
+    /// Its hub's `--listen` endpoint.
+    pub endpoint: String,
+    pub agents: Vec<u32>,
+    /// `ran`, `lost` (given up mid-run: its agents are dead to the run) or `never joined`.
+    pub status: &'static str,
+    /// Its agents whose exit report came back (none from a lost host).
+    pub reported: u64,
 }
 
 /// Where a lock-step tick's wall time goes (processes engine), from timestamps taken inside

@@ -1,12 +1,16 @@
-//! Several hosts: the coordinator's host runs the coordinator, its local agents and a hub
-//! bridge (`ringswarm run --listen tcp/ADDR:PORT --remote-agents A..B`); each other host runs a
-//! remote bridge and the agents the hub hands it (`ringswarm host --connect tcp/ADDR:PORT
-//! --credentials FILE`). iceoryx2 stays inside each host; only `ringswarm-bridge` links Zenoh,
-//! so this module only starts it and reads its JSON lines.
+//! Several hosts: the coordinator's host runs the coordinator, its local agents and one hub
+//! bridge per remote host (`ringswarm run --listen tcp/ADDR:PORT --remote-agents A..B`, the
+//! pair once per remote host: [`plan`]); each other host runs a remote bridge and the agents
+//! its hub hands it (`ringswarm host --connect tcp/ADDR:PORT --credentials FILE`). iceoryx2
+//! stays inside each host; only `ringswarm-bridge` links Zenoh, so this module only starts it
+//! and reads its JSON lines.
 //!
-//! Credentials are made per run: a random user and password written to
-//! `<out>/credentials` (mode 0600) as one `user:password` line, which is also the hub's list of
-//! accepted users. The remote host gets the file by whatever means the operator trusts.
+//! Credentials are made per run and per remote host: a random user and password written to
+//! `<out>/credentials` (one remote host) or `<out>/credentials-A-B` (several; mode 0600) as
+//! one `user:password` line, which is also that host's hub's list of accepted users. Each
+//! remote host gets its file by whatever means the operator trusts.
+pub mod plan;
+
 use anyhow::{anyhow, bail, Context, Result};
 use std::io::{Read, Write};
 use std::ops::Range;
@@ -35,23 +39,14 @@ pub struct Remote {
 }
 
 impl Remote {
-    /// Makes the run's credentials in `out` and checks the ids against N.
-    pub fn prepare(ids: Range<u32>, listen: &str, n_agents: usize, out: &Path) -> Result<Self> {
-        Self::prepare_with(ids, listen, n_agents, out, DEFAULT_HOST_TIMEOUT_S)
-    }
-
-    /// [`Remote::prepare`] with a host timeout (seconds, checked by [`parse_host_timeout`]).
-    pub fn prepare_with(
+    /// One remote host: agents `ids`, its hub on `listen`, a fresh `user:password` written to
+    /// `credentials` (checked by [`plan::check_hosts`] before).
+    fn prepare(
         ids: Range<u32>,
         listen: &str,
-        n_agents: usize,
-        out: &Path,
+        credentials: PathBuf,
         host_timeout: f64,
     ) -> Result<Self> {
-        check_remote_ids(&ids, n_agents)?;
-        check_endpoint(listen)?;
-        std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-        let credentials = out.join("credentials");
         write_credentials(&credentials)?;
         Ok(Self {
             ids,
@@ -85,10 +80,46 @@ impl Remote {
         self.lost.lock().ok().and_then(|g| g.clone())
     }
 
+    /// `ran`, `lost` or `never joined`, as `hosts.json` and `summary.json` say it.
+    pub fn status(&self) -> &'static str {
+        match (self.joined_host(), self.lost_report()) {
+            (_, Some(_)) => "lost",
+            (Some(_), None) => "ran",
+            (None, None) => "never joined",
+        }
+    }
+
     /// The joined host's name, if the remote host joined.
     pub fn joined_host(&self) -> Option<String> {
         self.joined.lock().ok().and_then(|g| g.clone())
     }
+}
+
+/// Every remote host of a run (`ranges[i]` behind a hub on `listens[i]`), checked
+/// ([`plan::check_hosts`]: exit 2 on a bad plan) and each given credentials of its own in
+/// `out`: `credentials` when there is one remote host, `credentials-A-B` for each of several.
+/// A hub's Zenoh dictionary is its own file, so one host's file cannot join another's hub.
+pub fn prepare_hosts(
+    ranges: &[Range<u32>],
+    listens: &[String],
+    n_agents: usize,
+    out: &Path,
+    host_timeout: f64,
+) -> Result<Vec<Remote>> {
+    plan::check_hosts(ranges, listens, n_agents)?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    ranges
+        .iter()
+        .zip(listens)
+        .map(|(ids, listen)| {
+            let file = if ranges.len() == 1 {
+                "credentials".to_string()
+            } else {
+                format!("credentials-{}-{}", ids.start, ids.end)
+            };
+            Remote::prepare(ids.clone(), listen, out.join(file), host_timeout)
+        })
+        .collect()
 }
 
 /// The hub's default host timeout, seconds (the bridge's `--host-timeout` default).
@@ -210,25 +241,30 @@ pub fn write_credentials(path: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Which host ran which agent: `hosts.json` in the run's output directory.
-pub fn write_hosts(out: &Path, n_agents: usize, remote: &Remote) -> Result<()> {
+/// Which host ran which agent: `hosts.json` in the run's output directory. The coordinator's
+/// host first, then one entry per remote host in the order of `--remote-agents`, each with its
+/// `status`: `ran`, `lost` (its `lost` report says why and when) or `never joined`.
+pub fn write_hosts(out: &Path, n_agents: usize, remotes: &[Remote]) -> Result<()> {
     let local: Vec<u32> = (0..n_agents as u32)
-        .filter(|&i| !remote.contains(i))
+        .filter(|&i| !remotes.iter().any(|r| r.contains(i)))
         .collect();
-    let v = serde_json::json!({
-        "hosts": [
-            {"host": local_host_name(), "role": "coordinator", "agents": local},
-            {
-                "host": remote.joined_host(),
-                "role": "remote",
-                "endpoint": remote.listen,
-                "agents": remote.ids.clone().collect::<Vec<u32>>(),
-                "relay": remote.relay.lock().ok().and_then(|g| g.clone()),
-                "host_timeout_s": remote.host_timeout,
-                "lost": remote.lost_report(),
-            },
-        ]
-    });
+    let mut hosts = vec![serde_json::json!(
+        {"host": local_host_name(), "role": "coordinator", "agents": local}
+    )];
+    hosts.extend(remotes.iter().map(|r| {
+        serde_json::json!({
+            "host": r.joined_host(),
+            "role": "remote",
+            "status": r.status(),
+            "endpoint": r.listen,
+            "credentials": r.credentials.file_name().map(|f| f.to_string_lossy()),
+            "agents": r.ids.clone().collect::<Vec<u32>>(),
+            "relay": r.relay.lock().ok().and_then(|g| g.clone()),
+            "host_timeout_s": r.host_timeout,
+            "lost": r.lost_report(),
+        })
+    }));
+    let v = serde_json::json!({ "hosts": hosts });
     let path = out.join("hosts.json");
     let text = serde_json::to_string_pretty(&v).map_err(|e| anyhow!("hosts.json: {e}"))?;
     std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))

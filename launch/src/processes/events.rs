@@ -38,7 +38,7 @@ impl Supervisor<'_> {
                                 Ok(Report::Ready { sched, .. }) if !agents_started => {
                                     agents_started = true;
                                     self.world_sched = Some(sched);
-                                    self.spawn_bridge()?;
+                                    self.spawn_bridges()?;
                                     let n = self.s.swarm.agents - self.s.swarm.late_join;
                                     for id in 0..n as u32 {
                                         if !self.is_remote(id) {

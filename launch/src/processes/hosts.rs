@@ -1,5 +1,6 @@
 //! The supervisor's side of several hosts (see [`crate::hosts`]): on the coordinator's host it
-//! starts the hub bridge next to the coordinator and leaves the remote ids to the other host;
+//! starts one hub bridge per remote host next to the coordinator and leaves each host's ids to
+//! it;
 //! on a remote host ([`run_host`]) it starts the remote bridge and then the agents the hub
 //! handed out, with the same supervision as a local run (process groups, orphan guard, staged
 //! stop).
@@ -36,17 +37,24 @@ pub fn bridge_binary() -> Result<PathBuf> {
 impl Supervisor<'_> {
     /// Whether agent `id` runs on another host (then this launcher does not start it).
     pub(super) fn is_remote(&self, id: u32) -> bool {
-        self.remote.as_ref().is_some_and(|r| r.contains(id))
+        self.remotes.iter().any(|r| r.contains(id))
     }
 
-    /// Starts the hub bridge (a no-op for a single-host run). Its `joined` line is recorded.
-    pub(super) fn spawn_bridge(&mut self) -> Result<()> {
-        let Some(r) = self.remote.clone() else {
-            return Ok(());
-        };
+    /// Starts one hub bridge per remote host (none for a single-host run).
+    pub(super) fn spawn_bridges(&mut self) -> Result<()> {
         let bin = bridge_binary()?;
+        for r in self.remotes.clone() {
+            let b = self.spawn_bridge(&bin, r)?;
+            self.bridges.push(b);
+        }
+        Ok(())
+    }
+
+    /// Starts the hub bridge of remote host `r`; its `joined`, `host_lost` and `stopped`
+    /// lines are recorded in `r`.
+    fn spawn_bridge(&self, bin: &Path, r: crate::hosts::Remote) -> Result<BridgeProc> {
         let ids: Vec<String> = r.ids.clone().map(|i| i.to_string()).collect();
-        let mut child = Command::new(&bin)
+        let mut child = Command::new(bin)
             .arg("hub")
             .arg("--run")
             .arg(self.ns.run())
@@ -85,14 +93,15 @@ impl Supervisor<'_> {
                     ),
                     Some("joined") => {
                         let host = v["host"].as_str().unwrap_or("?").to_string();
-                        tracing::info!("host {host} joined with agents {}", v["agents"]);
+                        tracing::info!("host {host} joined on {listen} with agents {}", v["agents"]);
                         if let Ok(mut g) = joined.lock() {
                             *g = Some(host);
                         }
                     }
                     Some("host_lost") => {
                         tracing::warn!(
-                            "the remote host is lost ({}): agents {} are dead to this run",
+                            "the remote host on {listen} is lost ({}): agents {} are dead to \
+                             this run",
                             v["reason"].as_str().unwrap_or("?"),
                             v["agents"]
                         );
@@ -109,14 +118,15 @@ impl Supervisor<'_> {
                 }
             }
         });
-        self.bridge = Some(BridgeProc { child, lines });
-        Ok(())
+        Ok(BridgeProc { child, lines })
     }
 
-    /// Ends the bridge (it ends by itself after the stop tick; this is for every other path).
-    pub(super) async fn stop_bridge(&mut self) {
-        if let Some(BridgeProc { mut child, lines }) = self.bridge.take() {
-            if tokio::time::timeout(HUB_END, child.wait()).await.is_err() {
+    /// Ends the bridges (each ends by itself after the stop tick; this is for every other
+    /// path). They all get the same [`HUB_END`] from now: they end concurrently.
+    pub(super) async fn stop_bridges(&mut self) {
+        let until = tokio::time::Instant::now() + HUB_END;
+        for BridgeProc { mut child, lines } in std::mem::take(&mut self.bridges) {
+            if tokio::time::timeout_at(until, child.wait()).await.is_err() {
                 let _ = child.start_kill();
                 let _ = child.wait().await;
             }

@@ -103,17 +103,17 @@ pub fn run_processes_with(
     faults: &[FaultSpec],
     progress: &mut dyn FnMut(Progress),
 ) -> Result<RunRecord> {
-    run_processes_on(s, out, bins, faults, None, progress)
+    run_processes_on(s, out, bins, faults, &[], progress)
 }
 
-/// [`run_processes_with`], with agents `remote.ids` run by another host behind a hub bridge
-/// ([`crate::hosts`]).
+/// [`run_processes_with`], with each remote host's agents (`remotes[i].ids`) run by that host
+/// behind a hub bridge of its own ([`crate::hosts`]).
 pub fn run_processes_on(
     s: &Scenario,
     out: &Path,
     bins: &Binaries,
     faults: &[FaultSpec],
-    remote: Option<&crate::hosts::Remote>,
+    remotes: &[crate::hosts::Remote],
     progress: &mut dyn FnMut(Progress),
 ) -> Result<RunRecord> {
     let plan = crate::fault::plan(faults, s.swarm.agents, s.plant.t_final, s.runtime.seed)?;
@@ -134,13 +134,13 @@ pub fn run_processes_on(
         .context("claiming the run namespace")?;
     let result = rt.block_on(async {
         let mut sup = Supervisor::new(s, &ns, out, bins, plan, progress)?;
-        sup.remote = remote.cloned();
+        sup.remotes = remotes.to_vec();
         let r = sup.run().await;
         // whatever happened, no child outlives the run, and none is still running when the
         // run's files are removed (it could create more)
         sup.kill_all();
         sup.reap(Duration::from_secs(2)).await;
-        sup.stop_bridge().await;
+        sup.stop_bridges().await;
         let rec = r?;
         Ok::<_, anyhow::Error>(sup.record(rec, faults))
     });
@@ -229,9 +229,9 @@ struct Supervisor<'a> {
     final_at: Option<Instant>,
     resources: Option<crate::report::Resources>,
     last_tick: u64,
-    /// Agents run by another host, and the hub bridge standing in for them.
-    remote: Option<crate::hosts::Remote>,
-    bridge: Option<hosts::BridgeProc>,
+    /// Agents run by other hosts, and the hub bridges standing in for them (one per host).
+    remotes: Vec<crate::hosts::Remote>,
+    bridges: Vec<hosts::BridgeProc>,
 }
 
 impl<'a> Supervisor<'a> {
@@ -281,8 +281,8 @@ impl<'a> Supervisor<'a> {
             final_at: None,
             resources: None,
             last_tick: 0,
-            remote: None,
-            bridge: None,
+            remotes: Vec::new(),
+            bridges: Vec::new(),
         })
     }
 }

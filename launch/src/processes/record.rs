@@ -26,11 +26,8 @@ impl Supervisor<'_> {
         // several hosts: the remote agents' exit reports, carried back by the bridges, count in
         // every total; their latencies are pooled apart (the bridge's cost)
         let n_local = lines.len();
-        let remote_lines = self
-            .remote
-            .as_ref()
-            .map(|r| r.exit_reports())
-            .unwrap_or_default();
+        let remote_lines: Vec<ExitReport> =
+            self.remotes.iter().flat_map(|r| r.exit_reports()).collect();
         let mut lines = lines;
         lines.extend(remote_lines);
         let mut remote_latencies = Vec::new();
@@ -170,17 +167,15 @@ impl Supervisor<'_> {
                 agent_rate_hz: world_loop.filter(|w| w.1 > 0.0).map(|(_, loop_s, _)| {
                     crate::bench::median(lines.iter().map(|v| v.ticks as f64 / loop_s).collect())
                 }),
-                latency_us_local: self
-                    .remote
-                    .as_ref()
-                    .and_then(|_| crate::report::LatencyTail::of(&latencies)),
-                latency_us_remote: self
-                    .remote
-                    .as_ref()
-                    .and_then(|_| crate::report::LatencyTail::of(&remote_latencies)),
+                latency_us_local: (!self.remotes.is_empty())
+                    .then(|| crate::report::LatencyTail::of(&latencies))
+                    .flatten(),
+                latency_us_remote: (!self.remotes.is_empty())
+                    .then(|| crate::report::LatencyTail::of(&remote_latencies))
+                    .flatten(),
             });
         }
-        if self.remote.is_some() {
+        if !self.remotes.is_empty() {
             let r = &lines[n_local..];
             rec.summary.remote_agents = Some(crate::report::RemoteAgents {
                 reported: r.len() as u64,
@@ -190,6 +185,7 @@ impl Supervisor<'_> {
                 entries_rejected: r.iter().map(|v| v.entries_rejected).sum(),
                 sectors_missing: r.iter().map(|v| v.sectors_missing).sum(),
                 held_steps: r.iter().map(|v| v.held).sum(),
+                hosts: self.remotes.iter().map(remote_host).collect(),
             });
         }
         rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);
@@ -211,6 +207,17 @@ impl Supervisor<'_> {
         }
         tracing::info!("start-up {:.2} s", self.startup_s);
         rec
+    }
+}
+
+/// One remote host as `summary.json`'s `remote_agents.hosts` lists it.
+fn remote_host(r: &crate::hosts::Remote) -> crate::report::RemoteHost {
+    crate::report::RemoteHost {
+        host: r.joined_host(),
+        endpoint: r.listen.clone(),
+        agents: r.ids.clone().collect(),
+        status: r.status(),
+        reported: r.exit_reports().len() as u64,
     }
 }
 

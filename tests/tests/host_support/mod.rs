@@ -274,3 +274,183 @@ pub fn worst_gap(summary: &serde_json::Value, n: usize, sets: &[&str]) -> f64 {
     }
     worst
 }
+
+/// K namespaced hosts (`launch/scripts/hosts.sh`): host a joined to each other host b, c, …
+/// by a veth pair of its own, each with its own /dev/shm; removed on drop.
+pub struct Hosts {
+    pub tag: String,
+    pub script: PathBuf,
+}
+
+impl Hosts {
+    /// `k` hosts, or `None` (with the reason on stderr) where they cannot be made.
+    pub fn up(k: usize, test: &str) -> Option<Self> {
+        if !is_root() {
+            eprintln!("SKIP {test}: needs root to make network namespaces");
+            return None;
+        }
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/scripts/hosts.sh");
+        match Command::new("bash")
+            .arg(&script)
+            .args(["up", &k.to_string()])
+            .output()
+        {
+            Ok(o) if o.status.success() => Some(Self {
+                tag: String::from_utf8_lossy(&o.stdout).trim().to_string(),
+                script,
+            }),
+            Ok(o) => {
+                eprintln!(
+                    "SKIP {test}: network namespaces unavailable: {}",
+                    String::from_utf8_lossy(&o.stderr).trim()
+                );
+                None
+            }
+            Err(e) => {
+                eprintln!("SKIP {test}: cannot run {}: {e}", script.display());
+                None
+            }
+        }
+    }
+
+    /// The endpoint host a's hub for `host` listens on: `tcp/10.77.I.1:7447`.
+    pub fn hub(&self, host: &str) -> String {
+        let o = Command::new("bash")
+            .arg(&self.script)
+            .args(["addr", host])
+            .output()
+            .expect("hosts.sh addr");
+        assert!(o.status.success(), "hosts.sh addr {host}");
+        format!("tcp/{}:7447", String::from_utf8_lossy(&o.stdout).trim())
+    }
+
+    /// `args` on `host`, output to `log`; once they ended the script lists what is left in
+    /// that host's /dev/shm into `shm`.
+    pub fn spawn(&self, host: &str, args: &[&str], log: &Path, shm: &Path) -> HostRun {
+        let f = std::fs::File::create(log).expect("log file");
+        let child = Command::new("bash")
+            .arg(&self.script)
+            .args(["exec", &self.tag, host])
+            .args(args)
+            .env("HOSTS_SHM_LOG", shm)
+            .env("RINGSWARM_LOG", "warn,ringswarm_launch=info")
+            .stdin(Stdio::null())
+            .stdout(f.try_clone().expect("log"))
+            .stderr(f)
+            .spawn()
+            .expect("spawn on a host");
+        let launcher = launcher_of(child.id());
+        HostRun {
+            child,
+            launcher,
+            log: log.to_path_buf(),
+            shm: shm.to_path_buf(),
+        }
+    }
+
+    /// `args` on `host`, run to the end (no /dev/shm listing); its exit status and output.
+    pub fn run(&self, host: &str, args: &[&str]) -> std::process::Output {
+        Command::new("bash")
+            .arg(&self.script)
+            .args(["exec", &self.tag, host])
+            .args(args)
+            .stdin(Stdio::null())
+            .output()
+            .expect("run on a host")
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        let _ = Command::new("bash")
+            .arg(&self.script)
+            .args(["down", &self.tag])
+            .status();
+    }
+}
+
+/// The launcher a host's `sh` wrapper runs (its child once `mount` is done).
+pub fn launcher_of(sh: u32) -> u32 {
+    let mut pid = None;
+    assert!(
+        wait_for(
+            || {
+                pid = std::fs::read_to_string(format!("/proc/{sh}/task/{sh}/children"))
+                    .ok()
+                    .and_then(|t| {
+                        t.split_whitespace()
+                            .filter_map(|p| p.parse::<u32>().ok())
+                            .find(|&p| {
+                                cmdline(p)
+                                    .first()
+                                    .is_some_and(|c| c.ends_with("/ringswarm"))
+                            })
+                    });
+                pid.is_some()
+            },
+            20.0
+        ),
+        "no launcher under {sh}"
+    );
+    pid.expect("launcher")
+}
+
+/// One host's processes: the wrapper, the launcher, the log and the /dev/shm listing.
+pub struct HostRun {
+    pub child: Child,
+    pub launcher: u32,
+    pub log: PathBuf,
+    pub shm: PathBuf,
+}
+
+impl HostRun {
+    pub fn finish(&mut self, secs: f64, what: &str) -> std::process::ExitStatus {
+        finish(&mut self.child, secs, what, &self.log)
+    }
+
+    pub fn log(&self) -> String {
+        log_of(&self.log)
+    }
+
+    /// No child of this host's launcher is left, and its /dev/shm is empty.
+    pub fn left_nothing(&self, what: &str) {
+        let kids = children_of(self.launcher);
+        assert!(kids.is_empty(), "{what}: children left: {kids:?}");
+        let shm = std::fs::read_to_string(&self.shm)
+            .unwrap_or_else(|e| panic!("{what}: no /dev/shm listing: {e}"));
+        assert!(shm.trim().is_empty(), "{what}: /dev/shm keeps\n{shm}");
+    }
+
+    /// The agents this host's launcher runs now.
+    pub fn agents(&self) -> Vec<u32> {
+        children_of(self.launcher)
+            .into_iter()
+            .filter(|&p| cmdline(p).iter().any(|a| a.ends_with("ringswarm-agent")))
+            .collect()
+    }
+
+    /// The remote bridge under this host's launcher, if it runs.
+    pub fn remote_bridge(&self) -> Option<u32> {
+        children_of(self.launcher).into_iter().find(|&p| {
+            let c = cmdline(p);
+            c.iter().any(|a| a.ends_with("ringswarm-bridge")) && c.iter().any(|a| a == "remote")
+        })
+    }
+}
+
+/// Removes a passed test's outputs (kept with RINGSWARM_KEEP_OUT=1, to look at them).
+pub fn clean(out: &Path) {
+    if std::env::var_os("RINGSWARM_KEEP_OUT").is_none() {
+        let _ = std::fs::remove_dir_all(out);
+    }
+}
+
+/// The agent ids of `summary.json`'s final positions.
+pub fn ids_of(summary: &serde_json::Value) -> Vec<u64> {
+    summary["final_positions"]
+        .as_array()
+        .expect("positions")
+        .iter()
+        .filter_map(|p| p[0].as_u64())
+        .collect()
+}
