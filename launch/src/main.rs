@@ -128,7 +128,12 @@ struct RunArgs {
     quiet: bool,
     /// Listen for a remote host on this endpoint, tcp/ADDR:PORT: one per --remote-agents range,
     /// in the same order (repeatable or comma-separated).
-    #[arg(long, value_name = "tcp/ADDR:PORT", value_delimiter = ',', requires = "remote_agents")]
+    #[arg(
+        long,
+        value_name = "tcp/ADDR:PORT",
+        value_delimiter = ',',
+        requires = "remote_agents"
+    )]
     listen: Vec<String>,
     /// Agent ids A..B (B exclusive) run by one remote host that joins with `ringswarm host`;
     /// repeat (or comma-separate) for several hosts, each paired with its own --listen.
@@ -307,7 +312,12 @@ fn run(args: RunArgs) -> Result<()> {
             let missing: Vec<String> = remotes
                 .iter()
                 .filter(|r| r.joined_host().is_none())
-                .map(|r| format!("agents {}..{} (--connect {})", r.ids.start, r.ids.end, r.listen))
+                .map(|r| {
+                    format!(
+                        "agents {}..{} (--connect {})",
+                        r.ids.start, r.ids.end, r.listen
+                    )
+                })
                 .collect();
             match rec {
                 Err(e) if !missing.is_empty() => {

@@ -71,7 +71,10 @@ fn check_disjoint(ranges: &[Range<u32>]) -> Result<(), ScenarioError> {
 /// `tcp/ADDR:PORT` split into address and port (already checked by [`check_endpoint`]).
 fn addr_port(e: &str) -> Option<(&str, u16)> {
     let (h, p) = e.strip_prefix("tcp/")?.rsplit_once(':')?;
-    Some((h.trim_start_matches('[').trim_end_matches(']'), p.parse().ok()?))
+    Some((
+        h.trim_start_matches('[').trim_end_matches(']'),
+        p.parse().ok()?,
+    ))
 }
 
 /// Two hubs cannot listen on one socket. The same port is refused unless both addresses are
@@ -127,20 +130,50 @@ mod tests {
         assert!(check_hosts(&[10..20], &ep(&["tcp/10.77.0.1:7447"]), 20).is_ok());
         let three = [40..70, 70..100];
         let l = ep(&["tcp/10.77.1.1:7447", "tcp/10.77.2.1:7447"]);
-        assert!(check_hosts(&three, &l, 100).is_ok(), "distinct IPs, one port");
+        assert!(
+            check_hosts(&three, &l, 100).is_ok(),
+            "distinct IPs, one port"
+        );
         let l = ep(&["tcp/10.77.1.1:7447", "tcp/10.77.1.1:7448"]);
-        assert!(check_hosts(&three, &l, 100).is_ok(), "one IP, distinct ports");
+        assert!(
+            check_hosts(&three, &l, 100).is_ok(),
+            "one IP, distinct ports"
+        );
     }
 
     #[test]
     fn bad_plans_name_their_flag() {
         let two = ep(&["tcp/10.77.1.1:7447", "tcp/10.77.2.1:7447"]);
         for (ranges, listens, n, key, needle) in [
-            (vec![10..20, 20..30], ep(&["tcp/10.77.1.1:7447"]), 30, "--listen", "1 --listen"),
+            (
+                vec![10..20, 20..30],
+                ep(&["tcp/10.77.1.1:7447"]),
+                30,
+                "--listen",
+                "1 --listen",
+            ),
             (vec![10..20], two.clone(), 30, "--listen", "2 --listen"),
-            (vec![10..20, 15..30], two.clone(), 30, "--remote-agents", "overlap"),
-            (vec![10..20, 0..11], two.clone(), 30, "--remote-agents", "overlap"),
-            (vec![10..20, 20..31], two.clone(), 30, "--remote-agents", "beyond"),
+            (
+                vec![10..20, 15..30],
+                two.clone(),
+                30,
+                "--remote-agents",
+                "overlap",
+            ),
+            (
+                vec![10..20, 0..11],
+                two.clone(),
+                30,
+                "--remote-agents",
+                "overlap",
+            ),
+            (
+                vec![10..20, 20..31],
+                two.clone(),
+                30,
+                "--remote-agents",
+                "beyond",
+            ),
             (
                 vec![10..20, 20..30],
                 ep(&["tcp/10.77.1.1:7447", "tcp/10.77.1.1:7447"]),

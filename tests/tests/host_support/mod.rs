@@ -333,7 +333,8 @@ impl Hosts {
             .args(["exec", &self.tag, host])
             .args(args)
             .env("HOSTS_SHM_LOG", shm)
-            .env("RINGSWARM_LOG", "warn,ringswarm_launch=info")
+            // the launcher's and the bridges' info lines say who joined, was lost, reported
+            .env("RINGSWARM_LOG", "warn,ringswarm_launch=info,ringswarm_bridge=info")
             .stdin(Stdio::null())
             .stdout(f.try_clone().expect("log"))
             .stderr(f)
