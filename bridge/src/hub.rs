@@ -15,10 +15,11 @@
 //!   `host_lost` on stdout and relays nothing more to that host. The coordinator finds its
 //!   agents dead and the run goes on with the others.
 //! - **several remote hosts**: one hub per host, each with its own endpoint, credentials file,
-//!   join, seal and watch; they share only the run's iceoryx2 services, where each holds the
-//!   agent-like readers of one agent plus the stands of its own ids (and leaves `ready` once
-//!   the parameters came, [`Downlink::leave_ready`]), so the coordinator's service sizes hold
-//!   for any number of hubs, and one lost host drops only its own agents.
+//!   join, seal and watch; they share only the run's iceoryx2 services, where each reads as
+//!   one agent would (K hubs stand for at least K remote agents, so the readers stay within
+//!   N) and holds the stands of its own ids, leaving `ready` once the parameters came
+//!   ([`Downlink::leave_ready`]): the coordinator's service sizes hold for any number of hubs,
+//!   and one lost host drops only its own agents.
 //! - **the coordinator's death** does not end the hub: its ports stay open on the services
 //!   the agents hold, and a resumed coordinator (`--resume`) publishes on them again.
 //!
@@ -205,6 +206,13 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
             None
         }
     };
+    if let (Some(_), Some(seal)) = (&exits, seal.get()) {
+        // the remote bridge sends them until told (crate::replay::send_exits)
+        let taken = wire::encode("down", &Down::ExitsTaken)?;
+        if let Err(e) = publisher.put(seal.seal(Dir::Down, &taken)).wait() {
+            tracing::warn!("confirming the exit reports: {e}");
+        }
+    }
     let exits: Option<Vec<serde_json::Value>> = exits.map(|ls| {
         ls.iter()
             .filter_map(|l| serde_json::from_str(l).ok())

@@ -47,6 +47,11 @@ const STOP_GRACE: Duration = Duration::from_secs(3);
 /// writes them there, then closes it, which ends the wait at once). The launcher first reaps
 /// its agents (up to 2 s): 1 s lost the reports under CI's parallel load.
 const EXITS_WAIT: Duration = Duration::from_secs(4);
+/// How long to wait for the hub to confirm the exit reports ([`send_exits`]), and how often to
+/// send them again meanwhile; within the 2 s the host's launcher gives the bridge once it
+/// handed the reports over.
+const EXITS_TAKEN_WAIT: Duration = Duration::from_millis(1500);
+const EXITS_RESEND: Duration = Duration::from_millis(250);
 
 /// What `ringswarm-bridge remote` is told.
 #[derive(Debug, Clone)]
@@ -265,6 +270,7 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
                         stopped_at = Some(Instant::now());
                     }
                 }
+                Ok(Down::ExitsTaken) => {}
                 Err(e) => tracing::warn!("undecodable tick: {e}"),
             }
         }
@@ -309,10 +315,49 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
     let lines = exit_lines();
     tracing::info!("sending {} exit reports to the hub", lines.len());
     let msg = wire::encode("up", &Up::Exits { lines })?;
-    up.put(seal.seal(Dir::Up, &msg))
+    send_exits(&up, &seal, &rx, &msg)
+}
+
+/// Sends the exit reports (`msg`, an encoded [`Up::Exits`]) until the hub says it has them
+/// ([`Down::ExitsTaken`]): again every [`EXITS_RESEND`], for at most [`EXITS_TAKEN_WAIT`].
+/// Ending the session right after one send lost them under load (the reports of one host of
+/// two never reached its hub); the hub takes the first copy only.
+fn send_exits(
+    up: &zenoh::pubsub::Publisher<'_>,
+    seal: &Seal,
+    rx: &mpsc::Receiver<Vec<u8>>,
+    msg: &[u8],
+) -> Result<(), BridgeError> {
+    let deadline = Instant::now() + EXITS_TAKEN_WAIT;
+    up.put(seal.seal(Dir::Up, msg))
         .wait()
         .map_err(|e| BridgeError::zenoh("sending the exit reports", e))?;
-    Ok(())
+    loop {
+        let resend = Instant::now() + EXITS_RESEND;
+        while let Some(left) = resend.checked_duration_since(Instant::now()) {
+            let bytes = match rx.recv_timeout(left) {
+                Ok(b) => b,
+                Err(mpsc::RecvTimeoutError::Timeout) => break,
+                Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(()),
+            };
+            let taken = seal
+                .open(Dir::Down, &bytes)
+                .ok()
+                .and_then(|p| wire::decode::<Down>("down", p).ok());
+            if taken == Some(Down::ExitsTaken) {
+                return Ok(());
+            }
+        }
+        if Instant::now() >= deadline {
+            tracing::warn!("the hub did not confirm the exit reports within {EXITS_TAKEN_WAIT:?}");
+            return Ok(());
+        }
+        // the hub may have ended meanwhile (then its confirmation was what got lost)
+        if let Err(e) = up.put(seal.seal(Dir::Up, msg)).wait() {
+            tracing::debug!("sending the exit reports again: {e}");
+            return Ok(());
+        }
+    }
 }
 
 /// The agents' exit reports the host's launcher writes to stdin, until it closes it or

@@ -19,7 +19,6 @@
 //! A lost host is final for the run: the hub drops its agents' nodes, the coordinator finds
 //! them dead (N_live shrinks, ρ^d is rescaled) and nothing is relayed to that host any more.
 use crate::{keys, BridgeError};
-use std::ops::RangeInclusive;
 use std::time::{Duration, Instant};
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::sample::{Sample, SampleKind};
@@ -27,35 +26,13 @@ use zenoh::Wait;
 
 /// The longest a healthy remote bridge stays silent: it sends an empty batch when it has sent
 /// nothing for this long.
-pub const BEAT: Duration = Duration::from_millis(250);
+pub const BEAT: Duration = ringswarm_proto::clock::HOST_BEAT;
 
 /// How long the hub waits for the answer to its liveliness query after a withdrawal.
 const TOKEN_QUERY: Duration = Duration::from_millis(500);
 
-/// Allowed host timeouts, seconds: at least 4 beats, and below Zenoh's 10 s lease, so the
-/// hub's own timer (not a closed session) decides what a partition is.
-pub const HOST_TIMEOUT_S: RangeInclusive<f64> = 1.0..=9.0;
-
-/// The default host timeout, seconds.
-pub const DEFAULT_HOST_TIMEOUT_S: f64 = 3.0;
-
-/// `--host-timeout SECONDS`, checked against [`HOST_TIMEOUT_S`].
-pub fn parse_host_timeout(text: &str) -> Result<f64, String> {
-    let v: f64 = text
-        .trim()
-        .parse()
-        .map_err(|_| format!("--host-timeout {text:?}: expected seconds, e.g. 3"))?;
-    if !HOST_TIMEOUT_S.contains(&v) {
-        return Err(format!(
-            "--host-timeout {v}: must be in [{}, {}] s (at least 4 heartbeats of {} ms, below \
-             Zenoh's 10 s lease)",
-            HOST_TIMEOUT_S.start(),
-            HOST_TIMEOUT_S.end(),
-            BEAT.as_millis()
-        ));
-    }
-    Ok(v)
-}
+// `--host-timeout`: one definition for the bridge and the launcher
+pub use ringswarm_proto::clock::{parse_host_timeout, DEFAULT_HOST_TIMEOUT_S, HOST_TIMEOUT_S};
 
 /// Why the hub gave a host up.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -158,20 +135,5 @@ impl HostWatch {
         }
         let quiet = now.duration_since(self.last_heard?);
         (quiet >= self.timeout).then_some(Lost::Silent(quiet))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn the_host_timeout_is_range_checked() {
-        assert_eq!(parse_host_timeout("3"), Ok(3.0));
-        assert_eq!(parse_host_timeout("9"), Ok(9.0));
-        for bad in ["0.5", "10", "nan", "-1", "x", "inf"] {
-            let e = parse_host_timeout(bad).expect_err(bad);
-            assert!(e.contains("--host-timeout"), "{e}");
-        }
     }
 }

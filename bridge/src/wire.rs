@@ -7,7 +7,7 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use crate::BridgeError;
 
 /// The bridge protocol's version: a remote bridge of another version is refused.
-pub const BRIDGE_PROTO: &str = "ringswarm-bridge/2";
+pub const BRIDGE_PROTO: &str = "ringswarm-bridge/3";
 
 /// A remote bridge asking to join (the payload of its `welcome` query).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -66,6 +66,9 @@ pub enum Down {
         fields: Option<FieldsSnap>,
         sectors: Vec<SectorSnap>,
     },
+    /// After the stop: the hub has the host's exit reports, so the remote bridge may end (a
+    /// session that ends right after its last message can take that message with it).
+    ExitsTaken,
 }
 
 /// Remote host → hub.

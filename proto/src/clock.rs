@@ -117,6 +117,37 @@ pub fn parse_deadline_ms(s: &str) -> Result<f64, String> {
     }
 }
 
+/// The longest a healthy remote bridge stays silent (several hosts): it sends an empty batch
+/// up when it has sent nothing for this long.
+pub const HOST_BEAT: Duration = Duration::from_millis(250);
+
+/// Allowed `--host-timeout`s, seconds: at least 4 [`HOST_BEAT`]s, and below Zenoh's 10 s
+/// lease, so the hub's own silence timer (not a closed session) decides what a partition is.
+pub const HOST_TIMEOUT_S: std::ops::RangeInclusive<f64> = 1.0..=9.0;
+
+/// The default `--host-timeout`, seconds.
+pub const DEFAULT_HOST_TIMEOUT_S: f64 = 3.0;
+
+/// `--host-timeout SECONDS` (the launcher's `run` and the hub bridge alike): how long a hub
+/// hears nothing from its remote host before it gives the host up, checked against
+/// [`HOST_TIMEOUT_S`]. A partition shorter than this only makes the host's agents stragglers.
+pub fn parse_host_timeout(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("--host-timeout {text:?}: expected seconds, e.g. 3"))?;
+    if !HOST_TIMEOUT_S.contains(&v) {
+        return Err(format!(
+            "--host-timeout {v}: must be in [{}, {}] s (at least 4 heartbeats of {} ms, below \
+             Zenoh's 10 s lease)",
+            HOST_TIMEOUT_S.start(),
+            HOST_TIMEOUT_S.end(),
+            HOST_BEAT.as_millis()
+        ));
+    }
+    Ok(v)
+}
+
 #[cfg(test)]
 mod parse_tests {
     use super::*;
@@ -132,5 +163,15 @@ mod parse_tests {
         );
         assert_eq!(parse_rate("200"), Ok(200.0));
         assert!(parse_deadline_ms("0.5").is_err() && parse_deadline_ms("inf").is_err());
+    }
+
+    #[test]
+    fn the_host_timeout_is_range_checked() {
+        assert_eq!(parse_host_timeout("3"), Ok(3.0));
+        assert_eq!(parse_host_timeout("9"), Ok(9.0));
+        for bad in ["0.5", "0.9", "9.5", "10", "nan", "-1", "x", "inf"] {
+            let e = parse_host_timeout(bad).expect_err(bad);
+            assert!(e.starts_with("--host-timeout"), "{e}");
+        }
     }
 }

@@ -10,249 +10,20 @@
 //!
 //! Needs root and network namespaces: each test says why and passes without running where
 //! they cannot be made.
-use ringswarm_launch::engine::run_inprocess;
-use ringswarm_proto::scenario::Scenario;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+mod host_support;
 
-const HUB: &str = "tcp/10.77.0.1:7447";
+use host_support::*;
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
 const N: usize = 20;
 const REMOTE: &str = "16..20";
-
-/// Effective uid 0, from /proc.
-fn is_root() -> bool {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|t| {
-            t.lines()
-                .find(|l| l.starts_with("Uid:"))
-                .and_then(|l| l.split_whitespace().nth(2).map(|e| e == "0"))
-        })
-        .unwrap_or(false)
-}
-
-/// A pair of namespaced hosts, removed on drop (also when a test fails).
-struct TwoHosts {
-    tag: String,
-    script: PathBuf,
-}
-
-impl TwoHosts {
-    /// The pair, or `None` (with the reason on stderr) where it cannot be made.
-    fn up(test: &str) -> Option<Self> {
-        if !is_root() {
-            eprintln!("SKIP {test}: needs root to make network namespaces");
-            return None;
-        }
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/scripts/two-hosts.sh");
-        match Command::new("bash").arg(&script).arg("up").output() {
-            Ok(o) if o.status.success() => Some(Self {
-                tag: String::from_utf8_lossy(&o.stdout).trim().to_string(),
-                script,
-            }),
-            Ok(o) => {
-                eprintln!(
-                    "SKIP {test}: network namespaces unavailable: {}",
-                    String::from_utf8_lossy(&o.stderr).trim()
-                );
-                None
-            }
-            Err(e) => {
-                eprintln!("SKIP {test}: cannot run {}: {e}", script.display());
-                None
-            }
-        }
-    }
-
-    /// `args` on host `host`, output to `log`; once they ended the script lists what is left
-    /// in that host's /dev/shm into `shm`.
-    fn spawn(&self, host: &str, args: &[&str], log: &Path, shm: &Path) -> Child {
-        let f = std::fs::File::create(log).expect("log file");
-        Command::new("bash")
-            .arg(&self.script)
-            .args(["exec", &self.tag, host])
-            .args(args)
-            .env("TWO_HOSTS_SHM_LOG", shm)
-            // the launcher's info lines say when agents rejoin
-            .env("RINGSWARM_LOG", "warn,ringswarm_launch=info")
-            .stdin(Stdio::null())
-            .stdout(f.try_clone().expect("log"))
-            .stderr(f)
-            .spawn()
-            .expect("spawn on a host")
-    }
-
-    /// The wire between the hosts, down or up.
-    fn link(&self, state: &str) {
-        let st = Command::new("bash")
-            .arg(&self.script)
-            .args(["link", &self.tag, state])
-            .status()
-            .expect("two-hosts.sh link");
-        assert!(st.success(), "link {state} failed");
-    }
-}
-
-impl Drop for TwoHosts {
-    fn drop(&mut self) {
-        let _ = Command::new("bash")
-            .arg(&self.script)
-            .args(["down", &self.tag])
-            .status();
-    }
-}
-
-fn bin(name: &str) -> String {
-    ringswarm_launch::processes::binary(name)
-        .expect("built binaries")
-        .display()
-        .to_string()
-}
-
-fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!(
-        "ringswarm-hostfaults-{}-{name}",
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).expect("out dir");
-    d
-}
-
-/// Removes a passed test's outputs (kept with RINGSWARM_KEEP_OUT=1, to look at them).
-fn clean(out: &Path) {
-    if std::env::var_os("RINGSWARM_KEEP_OUT").is_none() {
-        let _ = std::fs::remove_dir_all(out);
-    }
-}
-
-fn wait_for(mut cond: impl FnMut() -> bool, secs: f64) -> bool {
-    let t0 = Instant::now();
-    while t0.elapsed().as_secs_f64() < secs {
-        if cond() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    false
-}
-
-/// Waits for `c` to exit within `secs`; kills it (and fails) otherwise.
-fn finish(c: &mut Child, secs: f64, what: &str, log: &Path) -> std::process::ExitStatus {
-    let mut st = None;
-    wait_for(
-        || {
-            st = c.try_wait().ok().flatten();
-            st.is_some()
-        },
-        secs,
-    );
-    match st {
-        Some(s) => s,
-        None => {
-            let _ = c.kill();
-            let _ = c.wait();
-            panic!(
-                "{what} did not end within {secs} s; its log:\n{}",
-                log_of(log)
-            );
-        }
-    }
-}
-
-fn log_of(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_default()
-}
-
-fn json(p: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(p).expect("written")).expect("json")
-}
 
 fn unix_ms() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0, |d| d.as_millis() as u64)
-}
-
-/// Children of process `pid` (they carry RINGSWARM_PARENT_PID=pid).
-fn children_of(pid: u32) -> Vec<u32> {
-    let needle = format!("{}={pid}", ringswarm_proto::guard::PARENT_ENV);
-    let mut v = Vec::new();
-    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
-        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        if let Ok(env) = std::fs::read(format!("/proc/{p}/environ")) {
-            if env.split(|&b| b == 0).any(|kv| kv == needle.as_bytes()) {
-                v.push(p);
-            }
-        }
-    }
-    v
-}
-
-fn cmdline(pid: u32) -> Vec<String> {
-    std::fs::read(format!("/proc/{pid}/cmdline"))
-        .map(|c| {
-            c.split(|&b| b == 0)
-                .map(|s| String::from_utf8_lossy(s).into_owned())
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
-/// The launcher a host's `sh` wrapper runs (its child once `mount` is done).
-fn launcher_of(sh: u32) -> u32 {
-    let mut pid = None;
-    assert!(
-        wait_for(
-            || {
-                pid = std::fs::read_to_string(format!("/proc/{sh}/task/{sh}/children"))
-                    .ok()
-                    .and_then(|t| {
-                        t.split_whitespace()
-                            .filter_map(|p| p.parse::<u32>().ok())
-                            .find(|&p| {
-                                cmdline(p)
-                                    .first()
-                                    .is_some_and(|c| c.ends_with("/ringswarm"))
-                            })
-                    });
-                pid.is_some()
-            },
-            20.0
-        ),
-        "no launcher under {sh}"
-    );
-    pid.expect("launcher")
-}
-
-/// One host's processes: the wrapper, the launcher, the log and the /dev/shm listing.
-struct HostRun {
-    child: Child,
-    launcher: u32,
-    log: PathBuf,
-    shm: PathBuf,
-}
-
-impl HostRun {
-    fn finish(&mut self, secs: f64, what: &str) -> std::process::ExitStatus {
-        finish(&mut self.child, secs, what, &self.log)
-    }
-
-    fn log(&self) -> String {
-        log_of(&self.log)
-    }
-
-    /// No child of this host's launcher is left, and its /dev/shm is empty.
-    fn left_nothing(&self, what: &str) {
-        let kids = children_of(self.launcher);
-        assert!(kids.is_empty(), "{what}: children left: {kids:?}");
-        let shm = std::fs::read_to_string(&self.shm)
-            .unwrap_or_else(|e| panic!("{what}: no /dev/shm listing: {e}"));
-        assert!(shm.trim().is_empty(), "{what}: /dev/shm keeps\n{shm}");
-    }
 }
 
 /// `ringswarm run` on host a with agents 16..20 on the other host.
@@ -279,20 +50,14 @@ fn coordinator_host(h: &TwoHosts, out: &Path, extra: &[&str], sets: &[&str]) -> 
     for s in sets {
         args.extend(["--set", s]);
     }
-    let child = h.spawn("a", &args, &log, &shm);
-    let launcher = launcher_of(child.id());
+    let a = h.spawn_watched("a", &args, &log, &shm);
     let creds = out.join("a/credentials");
     assert!(
         wait_for(|| creds.is_file(), 20.0),
         "no credentials: {}",
-        log_of(&log)
+        a.log()
     );
-    HostRun {
-        child,
-        launcher,
-        log,
-        shm,
-    }
+    a
 }
 
 /// `ringswarm host` on host b with the run's credentials.
@@ -312,30 +77,14 @@ fn remote_host(h: &TwoHosts, out: &Path) -> HostRun {
         "--out",
         &o,
     ];
-    let child = h.spawn("b", &args, &log, &shm);
-    let launcher = launcher_of(child.id());
-    HostRun {
-        child,
-        launcher,
-        log,
-        shm,
-    }
+    h.spawn_watched("b", &args, &log, &shm)
 }
 
 /// Waits until every remote agent runs under host b's launcher, then a little longer (the run
 /// has started: the coordinator waits for all 20 initial states).
 fn wait_for_remote_agents(b: &HostRun) {
     assert!(
-        wait_for(
-            || {
-                children_of(b.launcher)
-                    .into_iter()
-                    .filter(|&p| cmdline(p).iter().any(|a| a.ends_with("ringswarm-agent")))
-                    .count()
-                    == 4
-            },
-            60.0
-        ),
+        wait_for(|| { b.agents().len() == 4 }, 60.0),
         "the remote agents never started:\n{}",
         b.log()
     );
@@ -344,22 +93,7 @@ fn wait_for_remote_agents(b: &HostRun) {
 
 /// The remote bridge under host b's launcher.
 fn remote_bridge(b: &HostRun) -> u32 {
-    children_of(b.launcher)
-        .into_iter()
-        .find(|&p| {
-            let c = cmdline(p);
-            c.iter().any(|a| a.ends_with("ringswarm-bridge")) && c.iter().any(|a| a == "remote")
-        })
-        .expect("the remote bridge runs")
-}
-
-fn ids_of(summary: &serde_json::Value) -> Vec<u64> {
-    summary["final_positions"]
-        .as_array()
-        .expect("positions")
-        .iter()
-        .filter_map(|p| p[0].as_u64())
-        .collect()
+    b.remote_bridge().expect("the remote bridge runs")
 }
 
 /// The run on host a lost the remote host: it completed with the 16 local agents, converging,
@@ -545,20 +279,8 @@ fn a_coordinator_restart_resumes_the_remote_agents_exactly() {
     assert_eq!(summary["complete"], true, "{summary}");
     assert_eq!(summary["faults"][0]["effect"]["detected_as"], "resumed");
     assert_eq!(summary["agents_live"].as_u64(), Some(N as u64));
-    let mut all = vec![
-        "runtime.engine=inprocess".to_string(),
-        format!("swarm.agents={N}"),
-    ];
-    all.extend(sets.iter().map(|s| s.to_string()));
-    let s = Scenario::from_sources(None, &all).expect("scenario");
-    let oracle = run_inprocess(&s, &mut |_| {}).expect("inprocess");
-    let got = summary["final_positions"].as_array().expect("positions");
-    assert_eq!(got.len(), N);
-    let mut worst: f64 = 0.0;
-    for (p, q) in got.iter().zip(&oracle.summary.final_positions) {
-        assert_eq!(p[0].as_u64(), Some(q.0 as u64));
-        worst = worst.max((p[1].as_f64().expect("x") - q.1).abs());
-    }
+    let oracle = oracle(N, &sets);
+    let worst = worst_gap(&summary, N, &sets);
     eprintln!("coordinator restart across hosts vs in-process: max |dx| = {worst:e} rad");
     assert!(worst <= 1e-9, "max |dx| = {worst:e}");
     let kl = summary["final_kl"].as_f64().expect("final KL");

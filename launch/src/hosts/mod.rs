@@ -122,26 +122,8 @@ pub fn prepare_hosts(
         .collect()
 }
 
-/// The hub's default host timeout, seconds (the bridge's `--host-timeout` default).
-pub const DEFAULT_HOST_TIMEOUT_S: f64 = 3.0;
-
-/// `--host-timeout SECONDS`: how long the hub waits, hearing nothing from the remote host,
-/// before it gives the host up (its agents are then dead to the run). In [1, 9] s: at least
-/// four of the remote bridge's 250 ms heartbeats, and below Zenoh's 10 s lease (the same range
-/// the bridge checks). A partition shorter than this only makes the host's agents stragglers.
-pub fn parse_host_timeout(text: &str) -> Result<f64, String> {
-    let v: f64 = text
-        .trim()
-        .parse()
-        .map_err(|_| format!("--host-timeout {text:?}: expected seconds, e.g. 3"))?;
-    if !(1.0..=9.0).contains(&v) {
-        return Err(format!(
-            "--host-timeout {v}: must be in [1, 9] s (at least 4 heartbeats of 250 ms, below \
-             Zenoh's 10 s lease)"
-        ));
-    }
-    Ok(v)
-}
+// `--host-timeout`: one definition for the launcher and the bridge
+pub use ringswarm_proto::clock::{parse_host_timeout, DEFAULT_HOST_TIMEOUT_S};
 
 /// The faults a run with remote agents can take: only the coordinator's (kill or stop of the
 /// coordinator on this host); the remote agents' processes are another launcher's.

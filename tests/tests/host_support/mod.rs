@@ -69,6 +69,23 @@ impl TwoHosts {
             .expect("spawn on a host")
     }
 
+    /// `args` on host `host`, output to `log`; once they ended the script lists what is left
+    /// in that host's /dev/shm into `shm`.
+    pub fn spawn_watched(&self, host: &str, args: &[&str], log: &Path, shm: &Path) -> HostRun {
+        let exec = (&self.script, self.tag.as_str(), "TWO_HOSTS_SHM_LOG");
+        spawn_watched(exec, host, args, log, shm)
+    }
+
+    /// The wire between the hosts, down or up.
+    pub fn link(&self, state: &str) {
+        let st = Command::new("bash")
+            .arg(&self.script)
+            .args(["link", &self.tag, state])
+            .status()
+            .expect("two-hosts.sh link");
+        assert!(st.success(), "link {state} failed");
+    }
+
     /// `args` on host `host`, run to the end; its stdout.
     pub fn output(&self, host: &str, args: &[&str]) -> String {
         let o = Command::new("bash")
@@ -327,26 +344,8 @@ impl Hosts {
     /// `args` on `host`, output to `log`; once they ended the script lists what is left in
     /// that host's /dev/shm into `shm`.
     pub fn spawn(&self, host: &str, args: &[&str], log: &Path, shm: &Path) -> HostRun {
-        let f = std::fs::File::create(log).expect("log file");
-        let child = Command::new("bash")
-            .arg(&self.script)
-            .args(["exec", &self.tag, host])
-            .args(args)
-            .env("HOSTS_SHM_LOG", shm)
-            // the launcher's and the bridges' info lines say who joined, was lost, reported
-            .env("RINGSWARM_LOG", "warn,ringswarm_launch=info,ringswarm_bridge=info")
-            .stdin(Stdio::null())
-            .stdout(f.try_clone().expect("log"))
-            .stderr(f)
-            .spawn()
-            .expect("spawn on a host");
-        let launcher = launcher_of(child.id());
-        HostRun {
-            child,
-            launcher,
-            log: log.to_path_buf(),
-            shm: shm.to_path_buf(),
-        }
+        let exec = (&self.script, self.tag.as_str(), "HOSTS_SHM_LOG");
+        spawn_watched(exec, host, args, log, shm)
     }
 
     /// `args` on `host`, run to the end (no /dev/shm listing); its exit status and output.
@@ -367,6 +366,41 @@ impl Drop for Hosts {
             .arg(&self.script)
             .args(["down", &self.tag])
             .status();
+    }
+}
+
+/// `args` on `host` through `exec` = (script, tag, the script's /dev/shm listing variable),
+/// output to `log`, the listing to `shm`; the launcher's and the bridges' info lines (who
+/// joined, rejoined, was lost, reported) are in the log.
+fn spawn_watched(
+    exec: (&PathBuf, &str, &str),
+    host: &str,
+    args: &[&str],
+    log: &Path,
+    shm: &Path,
+) -> HostRun {
+    let (script, tag, shm_var) = exec;
+    let f = std::fs::File::create(log).expect("log file");
+    let child = Command::new("bash")
+        .arg(script)
+        .args(["exec", tag, host])
+        .args(args)
+        .env(shm_var, shm)
+        .env(
+            "RINGSWARM_LOG",
+            "warn,ringswarm_launch=info,ringswarm_bridge=info",
+        )
+        .stdin(Stdio::null())
+        .stdout(f.try_clone().expect("log"))
+        .stderr(f)
+        .spawn()
+        .expect("spawn on a host");
+    let launcher = launcher_of(child.id());
+    HostRun {
+        child,
+        launcher,
+        log: log.to_path_buf(),
+        shm: shm.to_path_buf(),
     }
 }
 
