@@ -167,7 +167,7 @@ pub fn parse_range(text: &str) -> Result<Range<u32>, String> {
     Ok(a..b)
 }
 
-/// The ids must leave at least one agent local and stay inside 0..N.
+/// The ids must stay inside 0..N (checked for each remote host's range).
 pub fn check_remote_ids(
     ids: &Range<u32>,
     n_agents: usize,

@@ -118,6 +118,11 @@ mod tests {
         v.iter().map(|s| s.to_string()).collect()
     }
 
+    /// One remote host's range (a one-range list literal reads as a typo to clippy).
+    fn one(r: Range<u32>) -> Vec<Range<u32>> {
+        std::iter::once(r).collect()
+    }
+
     fn key_of(e: ScenarioError) -> String {
         match e {
             ScenarioError::Invalid { key, .. } => key,
@@ -127,7 +132,7 @@ mod tests {
 
     #[test]
     fn one_or_several_hosts_pass() {
-        assert!(check_hosts(&[10..20], &ep(&["tcp/10.77.0.1:7447"]), 20).is_ok());
+        assert!(check_hosts(&one(10..20), &ep(&["tcp/10.77.0.1:7447"]), 20).is_ok());
         let three = [40..70, 70..100];
         let l = ep(&["tcp/10.77.1.1:7447", "tcp/10.77.2.1:7447"]);
         assert!(
@@ -152,7 +157,7 @@ mod tests {
                 "--listen",
                 "1 --listen",
             ),
-            (vec![10..20], two.clone(), 30, "--listen", "2 --listen"),
+            (one(10..20), two.clone(), 30, "--listen", "2 --listen"),
             (
                 vec![10..20, 15..30],
                 two.clone(),
