@@ -49,6 +49,10 @@ struct HostArgs {
     /// Output directory for this host's record (default runs/<timestamp>-host).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// This host's name in the run's outputs (hosts.json, summary.json), 1..=64 of
+    /// A-Z a-z 0-9 . _ - (default: the system's host name).
+    #[arg(long, value_parser = ringswarm_launch::hosts::parse_host_name)]
+    name: Option<String>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -410,6 +414,7 @@ fn run_host(a: HostArgs) -> Result<()> {
     ringswarm_launch::processes::run_host(
         &a.connect,
         a.credentials.as_deref(),
+        a.name.as_deref(),
         &out,
         &Binaries::locate()?,
     )?;

@@ -63,6 +63,7 @@ fn remote_host(h: &Hosts, out: &Path, host: &str) -> HostRun {
     let creds = out.join("a").join(r.2).display().to_string();
     let o = out.join(host).display().to_string();
     let hub = h.hub(host);
+    let name = format!("rack-{host}");
     let ringswarm = bin("ringswarm");
     let args = [
         ringswarm.as_str(),
@@ -73,6 +74,8 @@ fn remote_host(h: &Hosts, out: &Path, host: &str) -> HostRun {
         &creds,
         "--out",
         &o,
+        "--name",
+        &name,
     ];
     h.spawn(
         host,
@@ -157,6 +160,7 @@ fn lockstep_split_over_three_hosts_equals_inprocess() {
         let (lo, hi) = range.split_once("..").expect("A..B");
         let want: Vec<u64> = (lo.parse().expect("A")..hi.parse().expect("B")).collect();
         assert_eq!(e["role"], "remote", "{e}");
+        assert_eq!(e["host"], format!("rack-{host}"), "`ringswarm host --name`: {e}");
         assert_eq!(e["status"], "ran", "{e}");
         assert_eq!(e["endpoint"].as_str(), Some(h.hub(host).as_str()), "{e}");
         assert_eq!(e["credentials"].as_str(), Some(file), "{e}");
@@ -333,5 +337,17 @@ fn bad_several_host_flags_are_usage_errors() {
         assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
         assert!(err.contains(needle), "{args:?}: {err}");
         assert!(!out.exists(), "{args:?}: something was started: {out:?}");
+    }
+    // `ringswarm host --name`: a name that would need quoting is refused before anything starts
+    for bad in ["a b", "", "x/y"] {
+        let o = Command::new(&ringswarm)
+            .args(["host", "--connect", l1, "--name", bad, "--out"])
+            .arg(&out)
+            .output()
+            .expect("run ringswarm host");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "--name {bad:?}: {err}");
+        assert!(err.contains("--name"), "--name {bad:?}: {err}");
+        assert!(!out.exists(), "--name {bad:?}: something was started");
     }
 }

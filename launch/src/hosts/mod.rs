@@ -253,6 +253,22 @@ pub fn write_hosts(out: &Path, n_agents: usize, remotes: &[Remote]) -> Result<()
 }
 
 /// This machine's host name.
+/// `ringswarm host --name NAME`: 1..=64 characters of A-Z a-z 0-9 . _ - (it names the host in
+/// file contents and logs, so nothing that needs quoting).
+pub fn parse_host_name(text: &str) -> Result<String, String> {
+    let ok = (1..=64).contains(&text.len())
+        && text
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'.' | b'_' | b'-'));
+    if ok {
+        Ok(text.to_string())
+    } else {
+        Err(format!(
+            "{text:?}: a host name is 1..=64 characters of A-Z a-z 0-9 . _ -"
+        ))
+    }
+}
+
 pub fn local_host_name() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|s| s.trim().to_string())
@@ -297,6 +313,14 @@ mod tests {
         assert!(check_endpoint("tcp/10.77.0.1:7447").is_ok());
         assert!(check_endpoint("tcp/10.77.0.1:0").is_err());
         assert!(check_endpoint("udp/10.77.0.1:7447").is_err());
+    }
+
+    #[test]
+    fn host_names_are_checked() {
+        assert_eq!(parse_host_name("rack-2.b_1").as_deref(), Ok("rack-2.b_1"));
+        for bad in ["", "a b", "x/y", "é", &"h".repeat(65)] {
+            assert!(parse_host_name(bad).is_err(), "{bad:?}");
+        }
     }
 
     #[test]

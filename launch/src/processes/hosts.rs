@@ -136,11 +136,12 @@ impl Supervisor<'_> {
     }
 }
 
-/// `ringswarm host --connect ENDPOINT --credentials FILE`: joins the run, runs the agents the
-/// hub hands out until they end, then removes this host's part of the run.
+/// `ringswarm host --connect ENDPOINT --credentials FILE [--name NAME]`: joins the run, runs
+/// the agents the hub hands out until they end, then removes this host's part of the run.
 pub fn run_host(
     connect: &str,
     credentials: Option<&Path>,
+    name: Option<&str>,
     out: &Path,
     bins: &Binaries,
 ) -> Result<()> {
@@ -149,12 +150,13 @@ pub fn run_host(
         .enable_all()
         .build()
         .context("starting the supervisor runtime")?;
-    rt.block_on(host_async(connect, credentials, out, bins))
+    rt.block_on(host_async(connect, credentials, name, out, bins))
 }
 
 async fn host_async(
     connect: &str,
     credentials: Option<&Path>,
+    name: Option<&str>,
     out: &Path,
     bins: &Binaries,
 ) -> Result<()> {
@@ -164,6 +166,9 @@ async fn host_async(
     cmd.arg("remote").arg("--connect").arg(connect);
     if let Some(c) = credentials {
         cmd.arg("--credentials").arg(c);
+    }
+    if let Some(n) = name {
+        cmd.arg("--host").arg(n);
     }
     let mut bridge: Child = cmd
         .env(PARENT_ENV, &me)
