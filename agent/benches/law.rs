@@ -11,7 +11,9 @@
 //! - `law/compute`: [`LocalLaw::compute`], u_i from a built neighbourhood (the sensed sums of
 //!   K, F and the mass-coordinate correction, plus four field interpolations);
 //! - `law/tables_at`: the table lookups alone ([`KernelTables::at`] at every d_ij, summed);
-//! - `law/sense`: [`Neighbourhood::sense_reusing`], filtering the touched sectors' entries by r_s;
+//! - `law/sense`: [`Sensor::neighbours`], filtering the touched sectors' entries by r_s;
+//! - `law/fused`: [`LocalLaw::sense`] then [`LocalLaw::compute_with`], the law's sums taken in
+//!   the sensing pass (what a step runs), per entry read;
 //! - `law/relay`: the mass-coordinate relay over the neighbourhood;
 //! - `agent/step`: the whole [`Agent::step`] (sense, relay, law, integrate) from the entries of
 //!   the sectors the agent reads, i.e. the per-agent work of one in-process engine tick.
@@ -135,9 +137,8 @@ impl Case {
         )
     }
 
-    fn nbhd(&self) -> Neighbourhood {
-        self.sensor()
-            .neighbours(self.xs[self.me], &self.entries, None)
+    fn nbhd(&self) -> Neighbourhood<'_> {
+        self.sensor().neighbours(self.xs[self.me], &self.entries)
     }
 
     fn tables(&self) -> Arc<KernelTables> {
@@ -209,13 +210,23 @@ fn bench_law(c: &mut Criterion<ThreadCpuTime>) {
         let mut sensor = case.sensor();
         g.throughput(Throughput::Elements(e as u64));
         g.bench_function(BenchmarkId::new(&case.label, format!("entries={e}")), |b| {
-            let mut slot = Some(case.nbhd());
+            b.iter(|| sensor.neighbours(black_box(x), &case.entries).len())
+        });
+    }
+    g.finish();
+
+    let mut g = c.benchmark_group("law/fused");
+    for case in &cases {
+        let law = LocalLaw::new(&case.scenario);
+        let e = case.entries.len();
+        let x = case.xs[case.me];
+        let n_i = case.ranks[case.me];
+        let mut sensor = case.sensor();
+        g.throughput(Throughput::Elements(e as u64));
+        g.bench_function(BenchmarkId::new(&case.label, format!("entries={e}")), |b| {
             b.iter(|| {
-                let old = slot.take();
-                let new = sensor.neighbours(black_box(x), &case.entries, old);
-                let k = new.len();
-                slot = Some(new);
-                k
+                let (nbhd, sums) = law.sense(&mut sensor, black_box(x), &case.entries);
+                law.compute_with(x, &nbhd, sums, &case.fields, n_i, 0.0)
             })
         });
     }

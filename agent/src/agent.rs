@@ -6,7 +6,7 @@ use crate::control::{ControlOutput, LocalLaw};
 use crate::mass;
 use crate::perception::Perception;
 use crate::plant;
-use crate::sensing::{Neighbourhood, Sensor};
+use crate::sensing::Sensor;
 use ringswarm_proto::msg::{flags, AgentState, FieldError, MissionFields, SectorEntry, Tick};
 use ringswarm_proto::scenario::{MassCoordinate, Scenario};
 use ringswarm_proto::sectors::Sectors;
@@ -55,7 +55,6 @@ pub struct Agent {
     fields: Option<Arc<MissionFields>>,
     wanted: Vec<usize>,
     entries: Vec<SectorEntry>,
-    nbhd: Option<Neighbourhood>,
     grid: usize,
     stats: AgentStats,
     last: Option<ControlOutput>,
@@ -85,7 +84,6 @@ impl Agent {
             fields: None,
             wanted: Vec::new(),
             entries: Vec::new(),
-            nbhd: None,
             grid: scenario.runtime.grid,
             stats: AgentStats::default(),
             last: None,
@@ -187,23 +185,10 @@ impl Agent {
         }
     }
 
-    /// One lock-step tick: `entries` are the snapshots of the wanted sectors for `tick`.
+    /// One lock-step tick: `entries` are the snapshots of the wanted sectors for `tick`
+    /// (borrowed: sensing stores nothing per entry, so the in-process engine's agents share one
+    /// snapshot and no per-agent or per-thread neighbour buffer exists).
     pub fn step(&mut self, tick: &Tick, entries: &[SectorEntry]) -> Result<AgentState, StepError> {
-        let mut nbhd = self.nbhd.take();
-        let out = self.step_with(tick, entries, &mut nbhd);
-        self.nbhd = nbhd;
-        out
-    }
-
-    /// [`Agent::step`] with the neighbour list built in caller-owned storage `nbhd` (one per
-    /// thread in the in-process engine, so memory grows with the threads, not with N·k): the
-    /// same arithmetic in the same order, so the same bits.
-    pub fn step_with(
-        &mut self,
-        tick: &Tick,
-        entries: &[SectorEntry],
-        nbhd: &mut Option<Neighbourhood>,
-    ) -> Result<AgentState, StepError> {
         let fields = self.fields.as_ref().ok_or(StepError::NoFields(self.id))?;
         if tick.fields_version != fields.version && tick.fields_version != 0 {
             // the tick says which fields it is for; ours are older (or a forgery was refused)
@@ -226,15 +211,17 @@ impl Agent {
                 self.mass = (grid.interp(&fields.pd, self.x) / self.w - 0.5).round() as i64;
             }
         }
-        let sensed = self.sensor.neighbours(self.x, entries, nbhd.take());
-        let nbhd = nbhd.insert(sensed);
+        // one pass: the neighbours, the law's sensed sums and the relay's left neighbour
+        let (nbhd, sums) = self.law.sense(&mut self.sensor, self.x, entries);
         self.mass = match self.mode {
-            MassCoordinate::Relay => mass::relay(self.mass, self.x, fields.x_c, tick.n_live, nbhd),
+            MassCoordinate::Relay => {
+                mass::relay(self.mass, self.x, fields.x_c, tick.n_live, &nbhd)
+            }
             MassCoordinate::Oracle => own.mass,
         };
         let out = self
             .law
-            .compute(self.x, nbhd, fields, self.mass, self.integral);
+            .compute_with(self.x, &nbhd, sums, fields, self.mass, self.integral);
         self.integral += self.dt * out.e;
         self.x = plant::step(self.x, v_world, out.u, self.dt);
         self.tick = tick.tick.saturating_add(1);

@@ -11,11 +11,11 @@
 //! With s_j = ccw(x_c, x_j) and C̄ the periodic extension of C(z) = ∫_{−π}^{z} K, the bracket is
 //! C̄(t_i − s_j) − C̄(−s_j) − 1{s_j < t_i} = H(d_ij) − G(s_j), H(d) = C(d) − 1{d > 0}, and the
 //! cut spill G(s_j) = C̄(−s_j) vanishes unless j is within the kernel's support of the cut.
-use crate::sensing::Neighbourhood;
+use crate::sensing::{Lanes, Neighbourhood, Sensor};
 use crate::tables::KernelTables;
 use ringswarm_proto::grid::Grid;
 use ringswarm_proto::kernel::Morse;
-use ringswarm_proto::msg::MissionFields;
+use ringswarm_proto::msg::{MissionFields, SectorEntry};
 use ringswarm_proto::ring::{ccw, wrap, TAU};
 use ringswarm_proto::scenario::Scenario;
 use std::sync::Arc;
@@ -44,6 +44,11 @@ pub struct ControlOutput {
     /// V̂^e(x_i).
     pub ve: f64,
 }
+
+/// The law's sensed sums [Σ K(d_ij) + K(0), Σ F(d_ij), Σ H(d_ij), 0] over the neighbours, in
+/// canonical order, as [`LocalLaw::sense`] takes them in the sensing pass.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensedSums(Lanes);
 
 #[derive(Debug, Clone)]
 pub struct LocalLaw {
@@ -76,8 +81,22 @@ impl LocalLaw {
         self.gains
     }
 
+    /// Senses the neighbours of an agent at `x` among `entries` and takes the law's sensed sums
+    /// in the same pass (one table cell per entry, masked off beyond r_s by the sensor).
+    pub fn sense<'a>(
+        &self,
+        sensor: &mut Sensor,
+        x: f64,
+        entries: &'a [SectorEntry],
+    ) -> (Neighbourhood<'a>, SensedSums) {
+        let t = &*self.tables;
+        let (nbhd, lanes) = sensor.sense(x, entries, t.start(), |d| t.lanes(d));
+        (nbhd, SensedSums(lanes))
+    }
+
     /// u_i for agent at `x` with sensed `nbhd`, mass-coordinate estimate `n_i` and integral
-    /// state `integral` = I_i, under the mission `fields`.
+    /// state `integral` = I_i, under the mission `fields` (the sensed sums taken over `nbhd`
+    /// again: [`LocalLaw::sense`] then [`LocalLaw::compute_with`] is the one-pass way).
     pub fn compute(
         &self,
         x: f64,
@@ -86,29 +105,37 @@ impl LocalLaw {
         n_i: i64,
         integral: f64,
     ) -> ControlOutput {
+        let t = &*self.tables;
+        let sums = SensedSums(nbhd.sum(t.start(), |d| t.lanes(d)));
+        self.compute_with(x, nbhd, sums, fields, n_i, integral)
+    }
+
+    /// u_i from the sensed sums of [`LocalLaw::sense`] over `nbhd`.
+    pub fn compute_with(
+        &self,
+        x: f64,
+        nbhd: &Neighbourhood,
+        sums: SensedSums,
+        fields: &MissionFields,
+        n_i: i64,
+        integral: f64,
+    ) -> ControlOutput {
         let g = self.gains;
         let x_c = fields.x_c;
         let reach = self.tables.support();
-        // The sensed sums: one fused cell per neighbour (K, F, H), streamed over the offsets.
-        let (mut k_sum, mut f_sum, mut h_sum) = (self.tables.k0(), 0.0, 0.0);
-        for &d in nbhd.offsets() {
-            let l = self.tables.at(d);
-            k_sum += l.k;
-            f_sum += l.f;
-            h_sum += l.h;
-        }
+        let [k_sum, f_sum, h_sum, _] = sums.0;
         // The cut spill G(s_j), only for neighbours within the kernel's support of the cut:
-        // x_j − x_c ≡ (x_i − x_c) − d_ij (mod 2π), so they are picked from the offsets (x_j is
-        // read only for those), and only an agent whose arc reaches the cut looks at all.
+        // x_j − x_c ≡ (x_i − x_c) − d_ij (mod 2π), so they are picked by their offsets, and
+        // only an agent whose arc reaches the cut looks at all.
         let a = wrap(x - x_c);
         let mut corr = h_sum;
         if a.abs() < nbhd.radius() + reach {
             let mut spill = 0.0;
-            for (&d, &xj) in nbhd.offsets().iter().zip(nbhd.positions()) {
+            for nb in nbhd.iter() {
                 // |a − d| ≤ 2π, so its distance from the cut along the ring is min(t, 2π − t)
-                let t = (a - d).abs();
+                let t = (a - nb.d).abs();
                 if t < reach || TAU - t < reach {
-                    spill += self.tables.cut_spill(ccw(x_c, xj));
+                    spill += self.tables.cut_spill(ccw(x_c, nb.x));
                 }
             }
             corr -= spill;
@@ -158,7 +185,6 @@ mod reference;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sensing::Sensor;
     use ringswarm_proto::kde::VonMises;
 
     /// An agent alone just past the cut: P(x_i) is the part of its own kernel between x_c and
@@ -182,7 +208,7 @@ mod tests {
         let k = VonMises::new(s.kappa());
         for off in [0.02, 0.05, 0.1, 0.2, -0.05] {
             let x = x_c + off;
-            let nbhd = Sensor::new(0, s.sensing_radius(), 1).neighbours(x, &[], None);
+            let nbhd = Sensor::new(0, s.sensing_radius(), 1).neighbours(x, &[]);
             // n_i = 0 after the cut, N − 1 = 0 before it too (one agent)
             let out = law.compute(x, &nbhd, &fields, 0, 0.0);
             let p = -out.e;

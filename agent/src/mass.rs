@@ -39,8 +39,8 @@ mod tests {
     use crate::sensing::Sensor;
     use ringswarm_proto::msg::SectorEntry;
 
-    /// Agents `(id, x, mass)` as the sensor of agent 0 at `x_i` sees them with radius `r`.
-    fn sensed(x_i: f64, r: f64, others: &[(u32, f64, i64)]) -> Neighbourhood {
+    /// The relay of agent 0 at `x_i` (radius `r`) sensing `others` = `(id, x, mass)`.
+    fn relayed(last: i64, x_i: f64, r: f64, x_c: f64, others: &[(u32, f64, i64)]) -> i64 {
         let entries: Vec<SectorEntry> = others
             .iter()
             .map(|&(id, x, mass)| SectorEntry {
@@ -51,43 +51,43 @@ mod tests {
                 v_world: 0.0,
             })
             .collect();
-        Sensor::new(0, r, 20).neighbours(x_i, &entries, None)
+        let nbhd = Sensor::new(0, r, 20).neighbours(x_i, &entries);
+        relay(last, x_i, x_c, 20, &nbhd)
     }
 
     #[test]
     fn the_cut_behind_counts_the_agents_between() {
         // cut at 0, agent at 0.3, sensed agents at 0.1, 0.2 (between) and 0.4 (ahead)
-        let n = sensed(0.3, 0.5, &[(1, 0.1, 7), (2, 0.2, 7), (3, 0.4, 7)]);
-        assert_eq!(relay(99, 0.3, 0.0, 20, &n), 2);
+        let others = [(1, 0.1, 7), (2, 0.2, 7), (3, 0.4, 7)];
+        assert_eq!(relayed(99, 0.3, 0.5, 0.0, &others), 2);
     }
 
     #[test]
     fn the_cut_ahead_counts_from_the_top() {
         // cut at 0, agent at −0.3 (just before the cut, going ccw): N − 1 − agents between
-        let n = sensed(-0.3, 0.5, &[(1, -0.2, 7), (2, -0.1, 7), (3, -0.5, 7)]);
-        assert_eq!(relay(0, -0.3, 0.0, 20, &n), 20 - 1 - 2);
+        let others = [(1, -0.2, 7), (2, -0.1, 7), (3, -0.5, 7)];
+        assert_eq!(relayed(0, -0.3, 0.5, 0.0, &others), 20 - 1 - 2);
     }
 
     #[test]
     fn far_from_the_cut_the_left_neighbour_relays() {
+        let far = -std::f64::consts::PI;
         // cut at π (fixed), agent at 0: nearest sensed agent behind it (d > 0) is at −0.1
-        let n = sensed(0.0, 0.5, &[(1, -0.1, 8), (2, -0.3, 6), (3, 0.2, 10)]);
-        assert_eq!(relay(0, 0.0, -std::f64::consts::PI, 20, &n), 9);
+        let others = [(1, -0.1, 8), (2, -0.3, 6), (3, 0.2, 10)];
+        assert_eq!(relayed(0, 0.0, 0.5, far, &others), 9);
         // nobody behind: the last estimate stays
-        let n = sensed(0.0, 0.5, &[(3, 0.2, 10)]);
-        assert_eq!(relay(5, 0.0, -std::f64::consts::PI, 20, &n), 5);
+        assert_eq!(relayed(5, 0.0, 0.5, far, &[(3, 0.2, 10)]), 5);
     }
 
     #[test]
     fn estimates_stay_on_the_swarm() {
         let far = -std::f64::consts::PI;
         // a neighbour claiming N (possible on the wire: 0..=N passes the sensor) → clamped
-        let n = sensed(0.0, 0.5, &[(1, -0.1, 20)]);
-        assert_eq!(relay(0, 0.0, far, 20, &n), 19);
+        assert_eq!(relayed(0, 0.0, 0.5, far, &[(1, -0.1, 20)]), 19);
         // a stale own estimate out of range is clamped too
-        let n = sensed(0.0, 0.5, &[]);
-        assert_eq!(relay(i64::MAX, 0.0, far, 20, &n), 19);
-        assert_eq!(relay(-5, 0.0, far, 20, &n), 0);
-        assert_eq!(relay(3, 0.0, far, 0, &n), 0);
+        assert_eq!(relayed(i64::MAX, 0.0, 0.5, far, &[]), 19);
+        assert_eq!(relayed(-5, 0.0, 0.5, far, &[]), 0);
+        let nbhd = Sensor::new(0, 0.5, 20).neighbours(0.0, &[]);
+        assert_eq!(relay(3, 0.0, far, 0, &nbhd), 0);
     }
 }

@@ -1,14 +1,23 @@
 //! What an agent's sensors report: its own entry (for the plant) and the neighbours within r_s
 //! (for the law), and nothing else (ARCHITECTURE.md: knowledge).
 //!
-//! A [`Sensor`] owns r_s and is the only way to build a [`Neighbourhood`]: the world's sector
-//! entries go in, the agent's own entry is split off (its world velocity is nature's, read by
-//! the plant only, and never reaches the law), every entry is checked (finite position on the
-//! ring, a mass coordinate in 0..=N, a finite world velocity), and only neighbours with
-//! |d_ij| ≤ r_s come out. The law's input is therefore local by construction.
+//! A [`Sensor`] owns r_s and is the only way to obtain a [`Neighbourhood`]: a view of the
+//! world's sector entries that lets through only sound entries (finite position on the ring, a
+//! mass coordinate in 0..=N) other than the agent's own, with |d_ij| ≤ r_s. The own entry is
+//! split off by [`Sensor::own`] (its world velocity is nature's, read by the plant only, and
+//! never reaches the law). The law's input is therefore local by construction.
+//!
+//! The law's sums are taken in the sensing pass itself ([`Sensor::sense`]): one loop over the
+//! entries computes d_ij = wrap(x_i − x_j), tests it, and adds the law's term at d_ij, which
+//! the sensor masks to zero for every entry that is not a neighbour. No offset is stored, the
+//! loop has no data-dependent branch, and the law never sees a term of an entry beyond r_s.
 use ringswarm_proto::msg::SectorEntry;
-use ringswarm_proto::ring::dist;
+use ringswarm_proto::ring::{dist, TAU};
 use std::f64::consts::PI;
+
+/// Four sums a fused pass keeps, lane by lane, over the neighbours in canonical order: each
+/// lane is one sequential sum (lane-wise additions are the bits of four scalar sums).
+pub type Lanes = [f64; 4];
 
 /// One sensed neighbour j ≠ i.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -22,97 +31,157 @@ pub struct Neighbour {
     pub mass: i64,
 }
 
-/// The neighbours within r_s of the agent, in the snapshots' order (ascending sector, then id:
-/// canonical, so every engine sums in the same order). Built only by [`Sensor::neighbours`].
-///
-/// Stored as a struct of arrays: the law's inner loop streams the offsets d_ij (and, near the
-/// cut, the positions x_j) from contiguous slices ([`Neighbourhood::offsets`],
-/// [`Neighbourhood::positions`]); the relay reads the rest through [`Neighbourhood::iter`].
-/// The arrays keep their high-water length (only the first `len` entries are live), so the
-/// sensor writes every entry unconditionally and advances by whether it is kept: one
-/// predictable loop instead of a branch and four pushes per entry.
-#[derive(Debug, Clone)]
-pub struct Neighbourhood {
+/// Which entries are neighbours of agent `me` at x_i.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Filter {
+    x_i: f64,
     radius: f64,
+    me: u32,
+    /// N (a mass coordinate is sound iff 0 ≤ n_j ≤ N, one unsigned comparison).
+    top: u64,
+    /// x_i ∈ [−π, π): then |x_i − x_j| < 2π for every sound x_j and [`wrap_near`] applies.
+    on_ring: bool,
+}
+
+impl Filter {
+    /// x_j ∈ [−π, π) (which also refuses NaN and ±∞) and n_j ∈ 0..=N; non-short-circuit, so
+    /// one test and no branch per condition.
+    #[inline(always)]
+    fn sound(&self, e: &SectorEntry) -> bool {
+        (e.x >= -PI) & (e.x < PI) & ((e.mass as u64) <= self.top)
+    }
+
+    /// d_ij = wrap(x_i − x_j), and whether j is a neighbour: sound, |d_ij| ≤ r_s and j ≠ i.
+    /// `ON_RING` is [`Filter::on_ring`], a constant of the loop (see [`wrap_near`]).
+    #[inline(always)]
+    fn offset<const ON_RING: bool>(&self, e: &SectorEntry) -> (f64, bool) {
+        let d = if ON_RING {
+            wrap_near(self.x_i - e.x)
+        } else {
+            dist(self.x_i, e.x)
+        };
+        let keep = self.sound(e) & (d.abs() <= self.radius) & (e.id != self.me);
+        (d, keep)
+    }
+
+    fn neighbour(&self, e: &SectorEntry) -> Option<Neighbour> {
+        let (d, keep) = if self.on_ring {
+            self.offset::<true>(e)
+        } else {
+            self.offset::<false>(e)
+        };
+        keep.then_some(Neighbour {
+            id: e.id,
+            x: e.x,
+            d,
+            mass: e.mass,
+        })
+    }
+}
+
+/// [`ringswarm_proto::ring::wrap`] for |z| < 2π without a branch: z − 2π if z ≥ π, z + 2π if
+/// z < −π, else z. The same bits as `wrap` there: for z ∈ [π, 2π) both compute z − 2π, which is
+/// ≥ −π (2π = 2·π exactly) and < 0, so `wrap`'s further clamps do nothing; for z ∈ (−2π, −π)
+/// both compute z + 2π, exact by Sterbenz's lemma (π ≤ |z| ≤ 2π), hence < π.
+#[inline(always)]
+fn wrap_near(z: f64) -> f64 {
+    let up = if z < -PI { z + TAU } else { z };
+    if z >= PI {
+        z - TAU
+    } else {
+        up
+    }
+}
+
+/// What one pass over the entries found.
+struct Pass {
+    sum: Lanes,
     len: usize,
-    /// Index of the nearest neighbour behind i (d_ij > 0), found while sensing.
+    /// Entry index of the nearest neighbour behind i (smallest d_ij > 0, the first of equals).
     left: Option<usize>,
-    ids: Vec<u32>,
-    xs: Vec<f64>,
-    ds: Vec<f64>,
-    masses: Vec<i64>,
+    /// Unsound entries other than the own one.
+    refused: usize,
 }
 
-impl PartialEq for Neighbourhood {
-    /// Equal when they hold the same neighbours with the same radius (storage beyond the live
-    /// entries does not count).
+/// The fused pass: per entry the offset and the neighbour test, the term at d_ij masked to
+/// zero unless j is a neighbour, lane-wise into `start` in entry (canonical) order; the count,
+/// the nearest neighbour behind and the refused entries on the way. The term is evaluated for
+/// every entry (garbage in, e.g. a NaN offset, must not panic) and discarded by the mask
+/// (a bit mask, so even a NaN term adds exactly +0).
+#[inline(always)]
+fn pass<const ON_RING: bool>(
+    f: &Filter,
+    entries: &[SectorEntry],
+    start: Lanes,
+    term: &impl Fn(f64) -> Lanes,
+) -> Pass {
+    let mut sum = start;
+    let (mut len, mut refused) = (0usize, 0usize);
+    let (mut left, mut left_d) = (usize::MAX, f64::INFINITY);
+    for (k, e) in entries.iter().enumerate() {
+        let (d, keep) = f.offset::<ON_RING>(e);
+        let t = term(d);
+        let mask = 0u64.wrapping_sub(u64::from(keep));
+        for (s, t) in sum.iter_mut().zip(t) {
+            *s += f64::from_bits(t.to_bits() & mask);
+        }
+        let nearer = keep & (d > 0.0) & (d < left_d);
+        left_d = if nearer { d } else { left_d };
+        left = if nearer { k } else { left };
+        len += usize::from(keep);
+        refused += usize::from(!f.sound(e) & (e.id != f.me));
+    }
+    Pass {
+        sum,
+        len,
+        left: (left != usize::MAX).then_some(left),
+        refused,
+    }
+}
+
+fn run_pass(
+    f: &Filter,
+    entries: &[SectorEntry],
+    start: Lanes,
+    term: &impl Fn(f64) -> Lanes,
+) -> Pass {
+    if f.on_ring {
+        pass::<true>(f, entries, start, term)
+    } else {
+        pass::<false>(f, entries, start, term)
+    }
+}
+
+/// The neighbours within r_s of the agent: a filtered view of the tick's sector entries, in
+/// their order (ascending sector, then id: canonical, so every engine sums in the same order).
+/// Obtained only from a [`Sensor`]; it stores no copy of anything, so it costs nothing per
+/// entry beyond the pass that made it.
+#[derive(Debug, Clone, Copy)]
+pub struct Neighbourhood<'a> {
+    filter: Filter,
+    entries: &'a [SectorEntry],
+    len: usize,
+    left: Option<usize>,
+}
+
+impl PartialEq for Neighbourhood<'_> {
+    /// Equal when they hold the same neighbours with the same radius.
     fn eq(&self, other: &Self) -> bool {
-        self.radius == other.radius
-            && self.left == other.left
-            && self.ids() == other.ids()
-            && self.positions() == other.positions()
-            && self.offsets() == other.offsets()
-            && self.masses() == other.masses()
+        self.filter.radius == other.filter.radius
+            && self.left() == other.left()
+            && self.iter().eq(other.iter())
     }
 }
 
-impl Neighbourhood {
-    fn empty(radius: f64) -> Self {
-        Self {
-            radius,
-            len: 0,
-            left: None,
-            ids: Vec::new(),
-            xs: Vec::new(),
-            ds: Vec::new(),
-            masses: Vec::new(),
-        }
-    }
-
-    /// Room for `n` entries written unconditionally (grows once, then no allocation per tick).
-    fn make_room(&mut self, n: usize) {
-        if self.ids.len() < n {
-            self.ids.resize(n, 0);
-            self.xs.resize(n, 0.0);
-            self.ds.resize(n, 0.0);
-            self.masses.resize(n, 0);
-        }
-    }
-
+impl<'a> Neighbourhood<'a> {
     pub fn radius(&self) -> f64 {
-        self.radius
+        self.filter.radius
     }
 
-    /// The neighbours, by value, in canonical order.
-    pub fn iter(&self) -> impl Iterator<Item = Neighbour> + '_ {
-        (0..self.len).map(|k| self.get(k))
-    }
-
-    fn get(&self, k: usize) -> Neighbour {
-        Neighbour {
-            id: self.ids[k],
-            x: self.xs[k],
-            d: self.ds[k],
-            mass: self.masses[k],
-        }
-    }
-
-    fn ids(&self) -> &[u32] {
-        &self.ids[..self.len]
-    }
-
-    fn masses(&self) -> &[i64] {
-        &self.masses[..self.len]
-    }
-
-    /// d_ij of every neighbour, in canonical order.
-    pub fn offsets(&self) -> &[f64] {
-        &self.ds[..self.len]
-    }
-
-    /// x_j of every neighbour, in canonical order (index-aligned with [`Self::offsets`]).
-    pub fn positions(&self) -> &[f64] {
-        &self.xs[..self.len]
+    /// The neighbours, by value, in canonical order (filtered as they are read).
+    pub fn iter(&self) -> impl Iterator<Item = Neighbour> + 'a {
+        let f = self.filter;
+        self.entries.iter().filter_map(move |e| f.neighbour(e))
     }
 
     pub fn len(&self) -> usize {
@@ -126,7 +195,14 @@ impl Neighbourhood {
     /// The nearest sensed neighbour behind i (clockwise side, d_ij > 0), if any (the first of
     /// equally near ones).
     pub fn left(&self) -> Option<Neighbour> {
-        self.left.map(|k| self.get(k))
+        let e = self.entries.get(self.left?)?;
+        self.filter.neighbour(e)
+    }
+
+    /// `start` + Σ_j term(d_ij) over the neighbours, lane-wise in canonical order: the pass of
+    /// [`Sensor::sense`] again (for a neighbourhood built without the law's term).
+    pub fn sum(&self, start: Lanes, term: impl Fn(f64) -> Lanes) -> Lanes {
+        run_pass(&self.filter, self.entries, start, &term).sum
     }
 }
 
@@ -213,60 +289,66 @@ impl Sensor {
         }
     }
 
+    fn filter(&self, x_i: f64) -> Filter {
+        Filter {
+            x_i,
+            radius: self.radius,
+            me: self.id,
+            top: self.n_agents.max(0) as u64,
+            on_ring: (-PI..PI).contains(&x_i),
+        }
+    }
+
     /// The neighbours within r_s of `x_i` among `entries` (the own entry excluded, corrupted
-    /// ones counted and dropped), into the storage of `reuse` (no allocation per tick).
+    /// ones counted and dropped).
+    pub fn neighbours<'a>(&mut self, x_i: f64, entries: &'a [SectorEntry]) -> Neighbourhood<'a> {
+        self.sense(x_i, entries, [0.0; 4], |_| [0.0; 4]).0
+    }
+
+    /// [`Sensor::neighbours`], and in the same pass `start` + Σ_j term(d_ij) over them,
+    /// lane-wise in canonical order.
     ///
     /// Per entry: the check (x ∈ [−π, π), which also refuses NaN and ±∞; n_j ∈ 0..=N), then
-    /// d_ij = wrap(x_i − x_j), kept iff |d_ij| ≤ r_s and j ≠ i. The nearest neighbour behind i
-    /// (smallest d_ij > 0, the first of equals) is tracked on the way, for the relay.
-    pub fn neighbours(
+    /// d_ij = wrap(x_i − x_j), a neighbour iff |d_ij| ≤ r_s and j ≠ i; term(d_ij) is added iff
+    /// j is one. The nearest neighbour behind i (smallest d_ij > 0, the first of equals) is
+    /// tracked on the way, for the relay.
+    pub fn sense<'a>(
         &mut self,
         x_i: f64,
-        entries: &[SectorEntry],
-        reuse: Option<Neighbourhood>,
-    ) -> Neighbourhood {
-        let mut n = reuse.unwrap_or_else(|| Neighbourhood::empty(self.radius));
-        n.radius = self.radius;
-        n.make_room(entries.len());
-        let (me, radius, top) = (self.id, self.radius, self.n_agents.max(0) as u64);
-        let mut len = 0;
-        let mut left = None;
-        let mut left_d = f64::INFINITY;
-        let (ids, xs) = (&mut n.ids[..entries.len()], &mut n.xs[..entries.len()]);
-        let (ds, masses) = (&mut n.ds[..entries.len()], &mut n.masses[..entries.len()]);
-        for e in entries {
-            // non-short-circuit: one test, no branch per condition
-            let sound = (e.x >= -PI) & (e.x < PI) & ((e.mass as u64) <= top);
-            if !sound {
-                if let (true, Err(why)) = (e.id != me, self.check(e)) {
-                    self.rejected += 1;
-                    tracing::debug!(agent = me, "sector entry refused ({why:?}): {e:?}");
-                }
-                continue;
-            }
-            let d = dist(x_i, e.x);
-            let keep = (d.abs() <= radius) & (e.id != me);
-            // len ≤ the entry's index < entries.len(): always in bounds
-            ids[len] = e.id;
-            xs[len] = e.x;
-            ds[len] = d;
-            masses[len] = e.mass;
-            let nearer = keep & (d > 0.0) & (d < left_d);
-            if nearer {
-                left_d = d;
-                left = Some(len);
-            }
-            len += usize::from(keep);
+        entries: &'a [SectorEntry],
+        start: Lanes,
+        term: impl Fn(f64) -> Lanes,
+    ) -> (Neighbourhood<'a>, Lanes) {
+        let filter = self.filter(x_i);
+        let p = run_pass(&filter, entries, start, &term);
+        if p.refused > 0 {
+            self.refuse(entries);
         }
-        n.len = len;
-        n.left = left;
-        n
+        let nbhd = Neighbourhood {
+            filter,
+            entries,
+            len: p.len,
+            left: p.left,
+        };
+        (nbhd, p.sum)
+    }
+
+    /// Counts (and logs) the refused entries of a pass that found some: rare, so off the loop.
+    #[cold]
+    fn refuse(&mut self, entries: &[SectorEntry]) {
+        for e in entries.iter().filter(|e| e.id != self.id) {
+            if let Err(why) = self.check(e) {
+                self.rejected += 1;
+                tracing::debug!(agent = self.id, "sector entry refused ({why:?}): {e:?}");
+            }
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ringswarm_proto::ring::wrap;
 
     fn entry(id: u32, x: f64, mass: i64) -> SectorEntry {
         SectorEntry {
@@ -288,13 +370,14 @@ mod tests {
             entry(3, 0.51, 3),
             entry(4, 3.0, 4),
         ];
-        let n = s.neighbours(0.0, &es, None);
+        let n = s.neighbours(0.0, &es);
         let ids: Vec<u32> = n.iter().map(|n| n.id).collect();
         assert_eq!(ids, vec![1, 2]);
+        assert_eq!(n.len(), 2);
         assert!(n.iter().all(|nb| nb.d.abs() <= s.radius()));
         assert_eq!(s.own(&es).map(|o| o.v_world), Some(0.5));
         // across the wrap: x = 3.0 and x = −3.0 are 0.28 apart
-        let n = s.neighbours(-3.0, &es, Some(n));
+        let n = s.neighbours(-3.0, &es);
         assert_eq!(n.iter().map(|n| n.id).collect::<Vec<_>>(), vec![4]);
         assert_eq!(s.rejected(), 0);
     }
@@ -311,9 +394,10 @@ mod tests {
             entry(6, f64::INFINITY, 6),
             entry(7, 0.2, 7),
         ];
-        let n = s.neighbours(0.0, &es, None);
+        let n = s.neighbours(0.0, &es);
         // −π is on the ring; everything else but 7 is refused
         assert_eq!(n.iter().map(|n| n.id).collect::<Vec<_>>(), vec![3, 7]);
+        assert_eq!(n.len(), 2);
         assert_eq!(s.rejected(), 5);
         let mut bad_own = entry(0, 0.0, 0);
         bad_own.v_world = f64::NAN;
@@ -321,27 +405,83 @@ mod tests {
         assert_eq!(s.rejected(), 6);
         assert_eq!(s.own(&[]), None);
         assert_eq!(s.rejected(), 6);
+        // a corrupted own entry is the plant's business (`own`), not counted again here
+        let own_bad = [entry(0, f64::NAN, 0)];
+        assert!(s.neighbours(0.0, &own_bad).is_empty());
+        assert_eq!(s.rejected(), 6);
     }
 
     #[test]
-    fn reused_storage_never_leaks_and_left_is_the_nearest_behind() {
+    fn left_is_the_first_of_the_nearest_behind() {
         let mut s = Sensor::new(0, 1.0, 10);
-        let many: Vec<SectorEntry> = (1..9).map(|i| entry(i, 0.1 * i as f64, 1)).collect();
-        let n = s.neighbours(0.0, &many, None);
-        assert_eq!(n.len(), 8);
-        // fewer entries into the same storage: only the new ones are live
         let few = [
             entry(1, -0.2, 1),
             entry(2, -0.1, 2),
             entry(3, -0.1, 3),
             entry(4, 0.3, 4),
         ];
-        let n = s.neighbours(0.0, &few, Some(n));
+        let n = s.neighbours(0.0, &few);
         assert_eq!(n.len(), 4);
-        assert_eq!(n, s.neighbours(0.0, &few, None));
         // d = x_i − x_j > 0 behind: ids 2 and 3 are equally near, the first one wins
         assert_eq!(n.left().map(|l| l.id), Some(2));
-        let ahead = s.neighbours(0.0, &few[3..], Some(n));
+        assert_eq!(n.left().map(|l| l.d), Some(0.1));
+        let ahead = s.neighbours(0.0, &few[3..]);
         assert_eq!(ahead.left(), None);
+        assert_eq!(s.neighbours(0.0, &few), n);
+    }
+
+    /// The fused sum is the plain sequential sum over the neighbours, bit for bit, and a term
+    /// that is NaN off the neighbourhood (an unsound entry, or one beyond r_s) adds nothing.
+    #[test]
+    fn the_fused_sum_is_the_sequential_sum_over_the_neighbours() {
+        let es: Vec<SectorEntry> = (0..200u32)
+            .map(|i| {
+                let x = wrap(0.7 * i as f64 + 0.013 * (i as f64).powi(2));
+                match i % 37 {
+                    5 => entry(i, f64::NAN, 1),
+                    9 => entry(i, x, -3),
+                    _ => entry(i, x, i64::from(i % 10)),
+                }
+            })
+            .collect();
+        let term = |d: f64| {
+            let v = if d.abs() <= 0.9 { d.sin() } else { f64::NAN };
+            [v, v * v, 1.0 / (1.0 + d * d), 0.25]
+        };
+        for x_i in [0.0, -3.1, 3.14, -PI, 7.0] {
+            let mut s = Sensor::new(3, 0.9, 10);
+            let (n, sum) = s.sense(x_i, &es, [1.5, 0.0, 0.0, 0.0], term);
+            let mut want = [1.5, 0.0, 0.0, 0.0];
+            for nb in n.iter() {
+                assert_eq!(nb.d.to_bits(), wrap(x_i - nb.x).to_bits());
+                for (w, t) in want.iter_mut().zip(term(nb.d)) {
+                    *w += t;
+                }
+            }
+            assert_eq!(sum.map(f64::to_bits), want.map(f64::to_bits), "x_i = {x_i}");
+            assert_eq!(n.len(), n.iter().count());
+            assert_eq!(n.len() as f64 * 0.25, sum[3]);
+            assert_eq!(n.sum([1.5, 0.0, 0.0, 0.0], term), sum);
+            assert!(n.len() > 10, "{} neighbours", n.len());
+        }
+    }
+
+    #[test]
+    fn the_branch_free_wrap_is_wrap() {
+        let mut z = -TAU;
+        let near = [PI, -PI, 0.0, -0.0, TAU - 1e-15, -TAU + 1e-15];
+        let probes = near
+            .iter()
+            .flat_map(|&c| [c, c.next_up(), c.next_down()])
+            .filter(|z| z.abs() < TAU);
+        for p in probes {
+            assert_eq!(wrap_near(p).to_bits(), wrap(p).to_bits(), "z = {p:e}");
+        }
+        while z < TAU {
+            if z.abs() < TAU {
+                assert_eq!(wrap_near(z).to_bits(), wrap(z).to_bits(), "z = {z:e}");
+            }
+            z += 1.1e-4;
+        }
     }
 }

@@ -5,10 +5,12 @@
 //!   w Σ_j F(d_ij) = (f̂ ∗ ρ)(x_i) with ρ the KDE;
 //! - C(z) = ∫_{−π}^{z} K, for the kernel correction of the mass coordinate.
 //!
-//! All three live on one fine periodic grid, fused: cell m holds the value and the slope to
-//! cell m + 1 of F, K and H(z) = C(z) − 1{z > 0} ([`Cell`]), so a neighbour term is one index
-//! computation and one 48-byte load, v(z) = v_m + (v_{m+1} − v_m)·(s − m), s = (z + π)/h.
+//! All three live on one fine periodic grid, fused: cell m holds the values of K, F and C at
+//! z_m and their slopes to z_{m+1} as two four-lane rows ([`Cell`], 64 bytes, one cache line),
+//! so a neighbour term is one index computation, two row loads and lane-wise
+//! v(z) = v_m + (v_{m+1} − v_m)·(s − m), s = (z + π)/h, then H(z) = C(z) − 1{z > 0}.
 //! Outside the kernel's support K = 0 and H = 0 exactly, stored as such (no branch).
+use crate::sensing::Lanes;
 use ringswarm_proto::grid::{Convolver, Grid};
 use ringswarm_proto::kde::VonMises;
 use ringswarm_proto::kernel::Morse;
@@ -22,22 +24,19 @@ use std::sync::{Arc, Mutex, OnceLock};
 /// law latency-bound on table loads: measured 2× slower).
 pub const TABLE_CELLS: usize = 1 << 12;
 
-/// One table cell: value at z_m = −π + m h and slope to z_{m+1} (per cell) of F, K and C.
-/// H = C − 1{z > 0} is applied at the lookup, so a cell straddling nothing needs no branch.
+/// One table cell: the lanes [K, F, C, 0] at z_m = −π + m h, and their slopes to z_{m+1} (per
+/// cell). H = C − 1{z > 0} is applied at the lookup, so a cell straddling nothing needs no branch.
+/// Aligned to a cache line: one neighbour term touches one line.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-#[repr(C)]
+#[repr(C, align(64))]
 pub struct Cell {
-    f: f64,
-    df: f64,
-    k: f64,
-    dk: f64,
-    c: f64,
-    dc: f64,
+    v: Lanes,
+    dv: Lanes,
 }
 
 #[derive(Debug, Clone)]
 pub struct KernelTables {
-    /// Cells m = 0..M, 48 B each (192 KB); neighbours come in ring order, so the reads of one
+    /// Cells m = 0..M, 64 B each (256 KB); neighbours come in ring order, so the reads of one
     /// agent walk the table forwards.
     cells: Box<[Cell; TABLE_CELLS]>,
     kernel: VonMises,
@@ -88,20 +87,15 @@ impl KernelTables {
                 if (near_lo..near_hi).contains(&m) {
                     let ((k0, c0), (k1, c1)) = (kc(m), kc(m + 1));
                     Cell {
-                        f: f0,
-                        df,
-                        k: k0,
-                        dk: k1 - k0,
-                        c: c0,
-                        dc: c1 - c0,
+                        v: [k0, f0, c0, 0.0],
+                        dv: [k1 - k0, df, c1 - c0, 0.0],
                     }
                 } else {
+                    // beyond the support on the far side, C = 1 and z > 0: H = 1 − 1 = 0
+                    let c = if m >= TABLE_CELLS / 2 { 1.0 } else { 0.0 };
                     Cell {
-                        f: f0,
-                        df,
-                        // beyond the support on the far side, C = 1 and z > 0: H = 1 − 1 = 0
-                        c: if m >= TABLE_CELLS / 2 { 1.0 } else { 0.0 },
-                        ..Cell::default()
+                        v: [0.0, f0, c, 0.0],
+                        dv: [0.0, df, 0.0, 0.0],
                     }
                 }
             })
@@ -138,20 +132,32 @@ impl KernelTables {
             .clone()
     }
 
-    /// K(z), F(z) and H(z) for z ∈ [−π, π): one cell read.
+    /// K(z), F(z) and H(z) for z ∈ [−π, π): one cell read ([`KernelTables::lanes`]).
     #[inline]
     pub fn at(&self, z: f64) -> Lookup {
+        let [k, f, h, _] = self.lanes(z);
+        Lookup { k, f, h }
+    }
+
+    /// The lanes [K(z), F(z), H(z), 0], z ∈ [−π, π): s = (z + π)/h, m = ⌊s⌋ (clamped into the
+    /// table, so any z, even NaN, reads a cell), v = v_m + dv_m·(s − m) lane-wise, then
+    /// H = C − 1{z > 0}. Subtracting 0 leaves the other lanes' bits as they are.
+    #[inline(always)]
+    pub fn lanes(&self, z: f64) -> Lanes {
         let s = (z + PI) * self.inv_h;
         // s ∈ [0, M]: the signed cast is one instruction (the unsigned one two), same index
         let i = (s as i64).clamp(0, TABLE_CELLS as i64 - 1) as usize;
         let fr = s - i as f64;
         let c = &self.cells[i];
         let step = if z > 0.0 { 1.0 } else { 0.0 };
-        Lookup {
-            k: c.k + c.dk * fr,
-            f: c.f + c.df * fr,
-            h: (c.c + c.dc * fr) - step,
-        }
+        let sub = [0.0, 0.0, step, 0.0];
+        std::array::from_fn(|l| (c.v[l] + c.dv[l] * fr) - sub[l])
+    }
+
+    /// The lanes [K(0), 0, 0, 0]: where the law's sums start (the agent's own kernel counts in
+    /// ρ(x_i)).
+    pub fn start(&self) -> Lanes {
+        [self.k0(), 0.0, 0.0, 0.0]
     }
 
     /// K(0).

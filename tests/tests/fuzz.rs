@@ -151,7 +151,7 @@ proptest! {
         if let Some(own) = s.own(&entries) {
             prop_assert!(own.v_world.is_finite() && own.x.is_finite());
         }
-        let n = s.neighbours(x_i, &entries, None);
+        let n = s.neighbours(x_i, &entries);
         for nb in n.iter() {
             prop_assert!(nb.id != 0);
             prop_assert!(nb.d.abs() <= radius);

@@ -3,11 +3,10 @@
 //! An agent's step reads only the tick's shared snapshot (the [`Bus`], borrowed) and its own
 //! state, so the agents can be stepped in any order, on any thread, with the same bits as one
 //! thread; the states come back in id order. The per-tick buffers (the wanted sectors, the copy
-//! of a wrapped sector set, the neighbour list) are one set per worker thread: memory grows
-//! with N plus the threads, never with N·k.
+//! of a wrapped sector set) are one set per worker thread, and sensing stores nothing per
+//! entry: memory grows with N plus the threads, never with N·k.
 use crate::bus::Bus;
 use anyhow::{anyhow, Context, Result};
-use ringswarm_agent::sensing::Neighbourhood;
 use ringswarm_agent::Agent;
 use ringswarm_proto::msg::{AgentState, SectorEntry, Tick};
 use std::sync::Mutex;
@@ -23,7 +22,6 @@ const CHUNKS_PER_THREAD: usize = 8;
 struct Scratch {
     wanted: Vec<usize>,
     entries: Vec<SectorEntry>,
-    nbhd: Option<Neighbourhood>,
 }
 
 /// Steps a swarm tick after tick, on `threads` threads.
@@ -125,7 +123,7 @@ fn step_chunk(
         a.wanted_sectors(&mut sc.wanted);
         let entries = bus.entries(&sc.wanted, &mut sc.entries);
         *st = a
-            .step_with(tick, entries, &mut sc.nbhd)
+            .step(tick, entries)
             .with_context(|| format!("agent {} at tick {}", a.id(), tick.tick))?;
     }
     Ok(())
