@@ -103,40 +103,93 @@ struct Pass {
     refused: usize,
 }
 
-/// The fused pass: per entry the offset and the neighbour test, the term at d_ij masked to
-/// zero unless j is a neighbour, lane-wise into `start` in entry (canonical) order; the count,
-/// the nearest neighbour behind and the refused entries on the way. The term is evaluated for
-/// every entry (garbage in, e.g. a NaN offset, must not panic) and discarded by the mask
-/// (a bit mask, so even a NaN term adds exactly +0).
+/// Entries filtered per block: their kept offsets wait in a stack buffer (L1) for the term.
+const BLOCK: usize = 64;
+
+/// The running state of a pass between blocks.
+struct Scan {
+    sum: Lanes,
+    len: usize,
+    left: usize,
+    left_d: f64,
+    refused: usize,
+}
+
+impl Scan {
+    fn new(start: Lanes) -> Self {
+        Self {
+            sum: start,
+            len: 0,
+            left: usize::MAX,
+            left_d: f64::INFINITY,
+            refused: 0,
+        }
+    }
+
+    /// The term of every kept offset, in order, into the lane sums.
+    #[inline(always)]
+    fn add_terms(&mut self, kept: &[f64], term: &impl Fn(f64) -> Lanes) {
+        for &d in kept {
+            let t = term(d);
+            for (s, t) in self.sum.iter_mut().zip(t) {
+                *s += t;
+            }
+        }
+    }
+
+    /// Filters `entries` (entry indices from `base`) one by one: the kept offsets compressed
+    /// into `buf` after its first `n` (written unconditionally, the count advancing by
+    /// whether it was kept: no branch), the nearest one behind and the refused ones on the
+    /// way. Returns the new count (`n` + how many were kept; `n + entries.len()` ≤ [`BLOCK`]).
+    #[inline(always)]
+    fn filter<const ON_RING: bool>(
+        &mut self,
+        f: &Filter,
+        entries: &[SectorEntry],
+        base: usize,
+        buf: &mut [f64; BLOCK],
+        mut n: usize,
+    ) -> usize {
+        for (k, e) in entries.iter().enumerate() {
+            let (d, keep) = f.offset::<ON_RING>(e);
+            // n < BLOCK: the modulo only spares the bounds check
+            buf[n % BLOCK] = d;
+            n += usize::from(keep);
+            let nearer = keep & (d > 0.0) & (d < self.left_d);
+            self.left_d = if nearer { d } else { self.left_d };
+            self.left = if nearer { base + k } else { self.left };
+            self.refused += usize::from(!f.sound(e) & (e.id != f.me));
+        }
+        n
+    }
+
+    fn finish(self) -> Pass {
+        Pass {
+            sum: self.sum,
+            len: self.len,
+            left: (self.left != usize::MAX).then_some(self.left),
+            refused: self.refused,
+        }
+    }
+}
+
+/// The fused pass, portable: block by block, the filter ([`Scan::filter`]) then the law's
+/// term over the block's kept offsets only, lane-wise in entry (canonical) order.
 #[inline(always)]
-fn pass<const ON_RING: bool>(
+fn pass_scalar<const ON_RING: bool>(
     f: &Filter,
     entries: &[SectorEntry],
     start: Lanes,
     term: &impl Fn(f64) -> Lanes,
 ) -> Pass {
-    let mut sum = start;
-    let (mut len, mut refused) = (0usize, 0usize);
-    let (mut left, mut left_d) = (usize::MAX, f64::INFINITY);
-    for (k, e) in entries.iter().enumerate() {
-        let (d, keep) = f.offset::<ON_RING>(e);
-        let t = term(d);
-        let mask = 0u64.wrapping_sub(u64::from(keep));
-        for (s, t) in sum.iter_mut().zip(t) {
-            *s += f64::from_bits(t.to_bits() & mask);
-        }
-        let nearer = keep & (d > 0.0) & (d < left_d);
-        left_d = if nearer { d } else { left_d };
-        left = if nearer { k } else { left };
-        len += usize::from(keep);
-        refused += usize::from(!f.sound(e) & (e.id != f.me));
+    let mut scan = Scan::new(start);
+    let mut buf = [0.0; BLOCK];
+    for (b, block) in entries.chunks(BLOCK).enumerate() {
+        let n = scan.filter::<ON_RING>(f, block, b * BLOCK, &mut buf, 0);
+        scan.len += n;
+        scan.add_terms(&buf[..n], term);
     }
-    Pass {
-        sum,
-        len,
-        left: (left != usize::MAX).then_some(left),
-        refused,
-    }
+    scan.finish()
 }
 
 fn run_pass(
@@ -145,12 +198,19 @@ fn run_pass(
     start: Lanes,
     term: &impl Fn(f64) -> Lanes,
 ) -> Pass {
+    #[cfg(target_arch = "x86_64")]
+    if f.on_ring && simd::available() {
+        return simd::pass(f, entries, start, term);
+    }
     if f.on_ring {
-        pass::<true>(f, entries, start, term)
+        pass_scalar::<true>(f, entries, start, term)
     } else {
-        pass::<false>(f, entries, start, term)
+        pass_scalar::<false>(f, entries, start, term)
     }
 }
+
+#[cfg(target_arch = "x86_64")]
+mod simd;
 
 /// The neighbours within r_s of the agent: a filtered view of the tick's sector entries, in
 /// their order (ascending sector, then id: canonical, so every engine sums in the same order).
@@ -483,5 +543,75 @@ mod tests {
             }
             z += 1.1e-4;
         }
+    }
+}
+
+#[cfg(test)]
+mod pass_tests {
+    use super::*;
+    use ringswarm_proto::ring::wrap;
+
+    /// A deterministic jumble: ring order with overtakes, duplicates, the own entry, entries
+    /// on ±π, and corrupted ones (NaN, off-ring, impossible mass coordinates).
+    fn jumble(n: usize) -> Vec<SectorEntry> {
+        (0..n)
+            .map(|i| {
+                let u = i as f64;
+                let x = wrap(-3.0 + 0.011 * u + 0.05 * (7.3 * u).sin());
+                let (x, mass) = match i % 29 {
+                    3 => (f64::NAN, 1),
+                    7 => (x, -1),
+                    11 => (x, 11),
+                    13 => (4.0, 2),
+                    17 => (-PI, 2),
+                    19 => (f64::NEG_INFINITY, 2),
+                    _ => (x, (i % 11) as i64),
+                };
+                let id = if i % 41 == 5 { 3 } else { i as u32 % 97 };
+                SectorEntry {
+                    id,
+                    flags: i as u32,
+                    x,
+                    mass,
+                    v_world: 0.0,
+                }
+            })
+            .collect()
+    }
+
+    /// The AVX2 pass (where this CPU has it) gives the portable pass's bits: the sums, the
+    /// count, the nearest neighbour behind and the refused entries, for lengths around the
+    /// block and quad boundaries.
+    #[test]
+    fn the_simd_pass_is_the_portable_pass() {
+        let es = jumble(700);
+        let term = |d: f64| [d.cos(), d * 3.0, d.exp() - 1.0, 1.0];
+        let mut checked = 0;
+        for len in [0, 1, 3, 4, 5, 63, 64, 65, 67, 130, 257, 700] {
+            for x_i in [-PI, -2.9, -1.0, 0.0, 0.37, 3.1] {
+                for radius in [0.05, 0.6, 3.5] {
+                    let s = Sensor::new(3, radius, 10);
+                    let f = s.filter(x_i);
+                    let a = pass_scalar::<true>(&f, &es[..len], [2.0, 0.0, 0.0, 0.0], &term);
+                    assert_eq!(a.len as f64, a.sum[3]);
+                    #[cfg(target_arch = "x86_64")]
+                    if simd::available() {
+                        let b = simd::pass(&f, &es[..len], [2.0, 0.0, 0.0, 0.0], &term);
+                        let what = format!("len {len}, x_i {x_i}, r {radius}");
+                        assert_eq!(a.sum.map(f64::to_bits), b.sum.map(f64::to_bits), "{what}");
+                        assert_eq!((a.len, a.left, a.refused), (b.len, b.left, b.refused), "{what}");
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        if simd::available() {
+            assert_eq!(checked, 12 * 6 * 3);
+        }
+        // and the jumble does exercise every branch of the filter
+        let mut s = Sensor::new(3, 3.5, 10);
+        let n = s.neighbours(0.0, &es);
+        assert!(s.rejected() > 100 && n.len() > 400 && n.left().is_some());
     }
 }
