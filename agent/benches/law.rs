@@ -225,8 +225,9 @@ fn bench_law(c: &mut Criterion<ThreadCpuTime>) {
         g.throughput(Throughput::Elements(e as u64));
         g.bench_function(BenchmarkId::new(&case.label, format!("entries={e}")), |b| {
             b.iter(|| {
-                let (nbhd, sums) = law.sense(&mut sensor, black_box(x), &case.entries);
-                law.compute_with(x, &nbhd, sums, &case.fields, n_i, 0.0)
+                let x_c = case.fields.x_c;
+                let (nbhd, sums) = law.sense(&mut sensor, black_box(x), x_c, &case.entries);
+                (nbhd.len(), law.compute_with(x, sums, &case.fields, n_i, 0.0))
             })
         });
     }

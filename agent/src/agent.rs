@@ -212,7 +212,7 @@ impl Agent {
             }
         }
         // one pass: the neighbours, the law's sensed sums and the relay's left neighbour
-        let (nbhd, sums) = self.law.sense(&mut self.sensor, self.x, entries);
+        let (nbhd, sums) = self.law.sense(&mut self.sensor, self.x, fields.x_c, entries);
         self.mass = match self.mode {
             MassCoordinate::Relay => {
                 mass::relay(self.mass, self.x, fields.x_c, tick.n_live, &nbhd)
@@ -221,7 +221,7 @@ impl Agent {
         };
         let out = self
             .law
-            .compute_with(self.x, &nbhd, sums, fields, self.mass, self.integral);
+            .compute_with(self.x, sums, fields, self.mass, self.integral);
         self.integral += self.dt * out.e;
         self.x = plant::step(self.x, v_world, out.u, self.dt);
         self.tick = tick.tick.saturating_add(1);

@@ -45,8 +45,8 @@ pub struct ControlOutput {
     pub ve: f64,
 }
 
-/// The law's sensed sums [Σ K(d_ij) + K(0), Σ F(d_ij), Σ H(d_ij), 0] over the neighbours, in
-/// canonical order, as [`LocalLaw::sense`] takes them in the sensing pass.
+/// The law's sensed sums [Σ K(d_ij) + K(0), Σ F(d_ij), Σ H(d_ij), Σ G(s_j)] over the
+/// neighbours, in canonical order, as [`LocalLaw::sense`] takes them in the sensing pass.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensedSums(Lanes);
 
@@ -82,16 +82,43 @@ impl LocalLaw {
     }
 
     /// Senses the neighbours of an agent at `x` among `entries` and takes the law's sensed sums
-    /// in the same pass (one table cell per entry, masked off beyond r_s by the sensor).
+    /// in the same pass (one table cell per neighbour, and the cut spill where it can be
+    /// nonzero), for the cut `x_c` of the mission.
     pub fn sense<'a>(
         &self,
         sensor: &mut Sensor,
         x: f64,
+        x_c: f64,
         entries: &'a [SectorEntry],
     ) -> (Neighbourhood<'a>, SensedSums) {
         let t = &*self.tables;
-        let (nbhd, lanes) = sensor.sense(x, entries, t.start(), |d| t.lanes(d));
+        let (nbhd, lanes) = match self.spill_reach(x, x_c, sensor.radius()) {
+            Some(a) => sensor.sense(x, entries, t.start(), |d, xj| self.term(a, x_c, d, xj)),
+            None => sensor.sense(x, entries, t.start(), |d, _| t.lanes(d)),
+        };
         (nbhd, SensedSums(lanes))
+    }
+
+    /// a = wrap(x_i − x_c) if the agent's sensing arc reaches within the kernel's support of
+    /// the cut (then some neighbour's kernel may spill across it), else `None`.
+    fn spill_reach(&self, x: f64, x_c: f64, radius: f64) -> Option<f64> {
+        let a = wrap(x - x_c);
+        (a.abs() < radius + self.tables.support()).then_some(a)
+    }
+
+    /// The lanes [K, F, H, G] of neighbour j at offset d = d_ij, position x_j: the table cell,
+    /// and the cut spill G(s_j) if j is within the kernel's support of the cut. x_j − x_c ≡
+    /// (x_i − x_c) − d_ij (mod 2π) with |a − d| ≤ 2π, so j's distance from the cut along the
+    /// ring is min(t, 2π − t), t = |a − d|; the exact CDF is read only for those.
+    #[inline(always)]
+    fn term(&self, a: f64, x_c: f64, d: f64, xj: f64) -> Lanes {
+        let reach = self.tables.support();
+        let mut l = self.tables.lanes(d);
+        let t = (a - d).abs();
+        if t < reach || TAU - t < reach {
+            l[3] = self.tables.cut_spill(ccw(x_c, xj));
+        }
+        l
     }
 
     /// u_i for agent at `x` with sensed `nbhd`, mass-coordinate estimate `n_i` and integral
@@ -105,16 +132,18 @@ impl LocalLaw {
         n_i: i64,
         integral: f64,
     ) -> ControlOutput {
-        let t = &*self.tables;
-        let sums = SensedSums(nbhd.sum(t.start(), |d| t.lanes(d)));
-        self.compute_with(x, nbhd, sums, fields, n_i, integral)
+        let (t, x_c) = (&*self.tables, fields.x_c);
+        let lanes = match self.spill_reach(x, x_c, nbhd.radius()) {
+            Some(a) => nbhd.sum(t.start(), |d, xj| self.term(a, x_c, d, xj)),
+            None => nbhd.sum(t.start(), |d, _| t.lanes(d)),
+        };
+        self.compute_with(x, SensedSums(lanes), fields, n_i, integral)
     }
 
-    /// u_i from the sensed sums of [`LocalLaw::sense`] over `nbhd`.
+    /// u_i from the sensed sums of [`LocalLaw::sense`].
     pub fn compute_with(
         &self,
         x: f64,
-        nbhd: &Neighbourhood,
         sums: SensedSums,
         fields: &MissionFields,
         n_i: i64,
@@ -123,28 +152,17 @@ impl LocalLaw {
         let g = self.gains;
         let x_c = fields.x_c;
         let reach = self.tables.support();
-        let [k_sum, f_sum, h_sum, _] = sums.0;
-        // The cut spill G(s_j), only for neighbours within the kernel's support of the cut:
-        // x_j − x_c ≡ (x_i − x_c) − d_ij (mod 2π), so they are picked by their offsets, and
-        // only an agent whose arc reaches the cut looks at all.
+        // the cut spill Σ G(s_j) is 0 (exactly: a sum of zeros) unless the arc reaches the cut
+        let [k_sum, f_sum, h_sum, spill] = sums.0;
         let a = wrap(x - x_c);
-        let mut corr = h_sum;
-        if a.abs() < nbhd.radius() + reach {
-            let mut spill = 0.0;
-            for nb in nbhd.iter() {
-                // |a − d| ≤ 2π, so its distance from the cut along the ring is min(t, 2π − t)
-                let t = (a - nb.d).abs();
-                if t < reach || TAU - t < reach {
-                    spill += self.tables.cut_spill(ccw(x_c, nb.x));
-                }
-            }
-            corr -= spill;
-        }
+        let corr = h_sum - spill;
         // the agent's own kernel spills across the cut like any neighbour's: its share of
         // the KDE mass between x_c and x_i is ½ − G(s_i), not ½
-        if a.abs() < reach {
-            corr -= self.tables.cut_spill(ccw(x_c, x));
-        }
+        let corr = if a.abs() < reach {
+            corr - self.tables.cut_spill(ccw(x_c, x))
+        } else {
+            corr
+        };
         let rho = g.w * k_sum;
         let total = g.w * fields.n_live as f64;
         let pd = interp_cyclic(self.grid, &fields.pd, x, total);

@@ -7,10 +7,12 @@
 //! split off by [`Sensor::own`] (its world velocity is nature's, read by the plant only, and
 //! never reaches the law). The law's input is therefore local by construction.
 //!
-//! The law's sums are taken in the sensing pass itself ([`Sensor::sense`]): one loop over the
-//! entries computes d_ij = wrap(x_i − x_j), tests it, and adds the law's term at d_ij, which
-//! the sensor masks to zero for every entry that is not a neighbour. No offset is stored, the
-//! loop has no data-dependent branch, and the law never sees a term of an entry beyond r_s.
+//! The law's sums are taken in the sensing pass itself ([`Sensor::sense`]): block by block
+//! (64 entries), the sensor computes d_ij = wrap(x_i − x_j) and the neighbour test of every
+//! entry (four at a time on AVX2), compresses the kept (d_ij, x_j) into a stack buffer, and
+//! hands only those to the law's term, whose values it sums lane-wise in canonical order. No
+//! per-agent or per-thread neighbour storage exists, and the law never sees an entry beyond
+//! r_s: the view and the term only ever receive neighbours.
 use ringswarm_proto::msg::SectorEntry;
 use ringswarm_proto::ring::{dist, TAU};
 use std::f64::consts::PI;
@@ -106,6 +108,28 @@ struct Pass {
 /// Entries filtered per block: their kept offsets wait in a stack buffer (L1) for the term.
 const BLOCK: usize = 64;
 
+/// A block's kept neighbours (d_ij, x_j), compressed, in entry order.
+struct Kept {
+    d: [f64; BLOCK],
+    x: [f64; BLOCK],
+}
+
+impl Kept {
+    fn new() -> Self {
+        Self {
+            d: [0.0; BLOCK],
+            x: [0.0; BLOCK],
+        }
+    }
+
+    /// Writes slot `n` (< BLOCK; the modulo only spares the bounds check).
+    #[inline(always)]
+    fn put(&mut self, n: usize, d: f64, x: f64) {
+        self.d[n % BLOCK] = d;
+        self.x[n % BLOCK] = x;
+    }
+}
+
 /// The running state of a pass between blocks.
 struct Scan {
     sum: Lanes,
@@ -126,11 +150,11 @@ impl Scan {
         }
     }
 
-    /// The term of every kept offset, in order, into the lane sums.
+    /// The term of every kept neighbour (d_ij, x_j), in order, into the lane sums.
     #[inline(always)]
-    fn add_terms(&mut self, kept: &[f64], term: &impl Fn(f64) -> Lanes) {
-        for &d in kept {
-            let t = term(d);
+    fn add_terms(&mut self, kept: &Kept, n: usize, term: &impl Fn(f64, f64) -> Lanes) {
+        for (&d, &x) in kept.d[..n].iter().zip(&kept.x[..n]) {
+            let t = term(d, x);
             for (s, t) in self.sum.iter_mut().zip(t) {
                 *s += t;
             }
@@ -147,13 +171,12 @@ impl Scan {
         f: &Filter,
         entries: &[SectorEntry],
         base: usize,
-        buf: &mut [f64; BLOCK],
+        buf: &mut Kept,
         mut n: usize,
     ) -> usize {
         for (k, e) in entries.iter().enumerate() {
             let (d, keep) = f.offset::<ON_RING>(e);
-            // n < BLOCK: the modulo only spares the bounds check
-            buf[n % BLOCK] = d;
+            buf.put(n, d, e.x);
             n += usize::from(keep);
             let nearer = keep & (d > 0.0) & (d < self.left_d);
             self.left_d = if nearer { d } else { self.left_d };
@@ -174,20 +197,20 @@ impl Scan {
 }
 
 /// The fused pass, portable: block by block, the filter ([`Scan::filter`]) then the law's
-/// term over the block's kept offsets only, lane-wise in entry (canonical) order.
+/// term over the block's kept neighbours only, lane-wise in entry (canonical) order.
 #[inline(always)]
 fn pass_scalar<const ON_RING: bool>(
     f: &Filter,
     entries: &[SectorEntry],
     start: Lanes,
-    term: &impl Fn(f64) -> Lanes,
+    term: &impl Fn(f64, f64) -> Lanes,
 ) -> Pass {
     let mut scan = Scan::new(start);
-    let mut buf = [0.0; BLOCK];
+    let mut buf = Kept::new();
     for (b, block) in entries.chunks(BLOCK).enumerate() {
         let n = scan.filter::<ON_RING>(f, block, b * BLOCK, &mut buf, 0);
         scan.len += n;
-        scan.add_terms(&buf[..n], term);
+        scan.add_terms(&buf, n, term);
     }
     scan.finish()
 }
@@ -196,7 +219,7 @@ fn run_pass(
     f: &Filter,
     entries: &[SectorEntry],
     start: Lanes,
-    term: &impl Fn(f64) -> Lanes,
+    term: &impl Fn(f64, f64) -> Lanes,
 ) -> Pass {
     #[cfg(target_arch = "x86_64")]
     if f.on_ring && simd::available() {
@@ -259,9 +282,9 @@ impl<'a> Neighbourhood<'a> {
         self.filter.neighbour(e)
     }
 
-    /// `start` + Σ_j term(d_ij) over the neighbours, lane-wise in canonical order: the pass of
-    /// [`Sensor::sense`] again (for a neighbourhood built without the law's term).
-    pub fn sum(&self, start: Lanes, term: impl Fn(f64) -> Lanes) -> Lanes {
+    /// `start` + Σ_j term(d_ij, x_j) over the neighbours, lane-wise in canonical order: the
+    /// pass of [`Sensor::sense`] again (for a neighbourhood built without the law's term).
+    pub fn sum(&self, start: Lanes, term: impl Fn(f64, f64) -> Lanes) -> Lanes {
         run_pass(&self.filter, self.entries, start, &term).sum
     }
 }
@@ -362,10 +385,10 @@ impl Sensor {
     /// The neighbours within r_s of `x_i` among `entries` (the own entry excluded, corrupted
     /// ones counted and dropped).
     pub fn neighbours<'a>(&mut self, x_i: f64, entries: &'a [SectorEntry]) -> Neighbourhood<'a> {
-        self.sense(x_i, entries, [0.0; 4], |_| [0.0; 4]).0
+        self.sense(x_i, entries, [0.0; 4], |_, _| [0.0; 4]).0
     }
 
-    /// [`Sensor::neighbours`], and in the same pass `start` + Σ_j term(d_ij) over them,
+    /// [`Sensor::neighbours`], and in the same pass `start` + Σ_j term(d_ij, x_j) over them,
     /// lane-wise in canonical order.
     ///
     /// Per entry: the check (x ∈ [−π, π), which also refuses NaN and ±∞; n_j ∈ 0..=N), then
@@ -377,7 +400,7 @@ impl Sensor {
         x_i: f64,
         entries: &'a [SectorEntry],
         start: Lanes,
-        term: impl Fn(f64) -> Lanes,
+        term: impl Fn(f64, f64) -> Lanes,
     ) -> (Neighbourhood<'a>, Lanes) {
         let filter = self.filter(x_i);
         let p = run_pass(&filter, entries, start, &term);
@@ -504,9 +527,9 @@ mod tests {
                 }
             })
             .collect();
-        let term = |d: f64| {
+        let term = |d: f64, x: f64| {
             let v = if d.abs() <= 0.9 { d.sin() } else { f64::NAN };
-            [v, v * v, 1.0 / (1.0 + d * d), 0.25]
+            [v, v * x, 1.0 / (1.0 + d * d), 0.25]
         };
         for x_i in [0.0, -3.1, 3.14, -PI, 7.0] {
             let mut s = Sensor::new(3, 0.9, 10);
@@ -514,7 +537,7 @@ mod tests {
             let mut want = [1.5, 0.0, 0.0, 0.0];
             for nb in n.iter() {
                 assert_eq!(nb.d.to_bits(), wrap(x_i - nb.x).to_bits());
-                for (w, t) in want.iter_mut().zip(term(nb.d)) {
+                for (w, t) in want.iter_mut().zip(term(nb.d, nb.x)) {
                     *w += t;
                 }
             }
@@ -585,7 +608,7 @@ mod pass_tests {
     #[test]
     fn the_simd_pass_is_the_portable_pass() {
         let es = jumble(700);
-        let term = |d: f64| [d.cos(), d * 3.0, d.exp() - 1.0, 1.0];
+        let term = |d: f64, x: f64| [d.cos(), d * x, d.exp() - 1.0, 1.0];
         let mut checked = 0;
         for len in [0, 1, 3, 4, 5, 63, 64, 65, 67, 130, 257, 700] {
             for x_i in [-PI, -2.9, -1.0, 0.0, 0.37, 3.1] {

@@ -1,9 +1,9 @@
 //! The filter of the fused pass on AVX2, four entries at a time, selected at run time (the
 //! portable pass is the fallback). The same bits as the portable pass: every entry goes
 //! through the same IEEE operations (d = wrap_near(x_i − x_j), the comparisons), only four
-//! at once; the kept offsets are compressed into the block buffer in entry order and the
+//! at once; the kept neighbours are compressed into the block buffer in entry order and the
 //! law's term then runs over them one by one, exactly as in the portable pass. No FMA.
-use super::{Filter, Lanes, Pass, Scan, BLOCK};
+use super::{Filter, Kept, Lanes, Pass, Scan, BLOCK};
 use ringswarm_proto::msg::SectorEntry;
 use ringswarm_proto::ring::TAU;
 use std::arch::x86_64::*;
@@ -20,7 +20,7 @@ pub(super) fn pass(
     f: &Filter,
     entries: &[SectorEntry],
     start: Lanes,
-    term: &impl Fn(f64) -> Lanes,
+    term: &impl Fn(f64, f64) -> Lanes,
 ) -> Pass {
     debug_assert!(f.on_ring && available());
     // SAFETY: called only when `available()` found AVX2 on this CPU, the one feature
@@ -58,7 +58,7 @@ fn pass_avx2(
     f: &Filter,
     entries: &[SectorEntry],
     start: Lanes,
-    term: &impl Fn(f64) -> Lanes,
+    term: &impl Fn(f64, f64) -> Lanes,
 ) -> Pass {
     let xi = _mm256_set1_pd(f.x_i);
     let (pi, npi, tau) = (_mm256_set1_pd(PI), _mm256_set1_pd(-PI), _mm256_set1_pd(TAU));
@@ -72,7 +72,7 @@ fn pass_avx2(
     let minus1 = _mm256_set1_epi64x(-1);
     let top1 = _mm256_set1_epi64x(f.top.min(i64::MAX as u64 - 1) as i64 + 1);
     let mut scan = Scan::new(start);
-    let mut buf = [0.0; BLOCK];
+    let mut buf = Kept::new();
     // the nearest neighbour behind, lane by lane (each lane's first minimum), merged at the end
     let (mut best, mut best_at) = (inf, minus1);
     for (b, block) in entries.chunks(BLOCK).enumerate() {
@@ -127,16 +127,16 @@ fn pass_avx2(
                 _mm256_castsi256_pd(at),
                 nearer,
             ));
-            // compress the kept offsets, in order (n < BLOCK throughout)
+            // compress the kept neighbours, in order (n < BLOCK throughout)
             let m = _mm256_movemask_pd(keep) as usize;
-            for (l, dl) in lanes(d).into_iter().enumerate() {
-                buf[n % BLOCK] = dl;
+            for (l, (dl, xl)) in lanes(d).into_iter().zip(lanes(x)).enumerate() {
+                buf.put(n, dl, xl);
                 n += (m >> l) & 1;
             }
         }
         n = scan.filter::<true>(f, tail, base + block.len() - tail.len(), &mut buf, n);
         scan.len += n;
-        scan.add_terms(&buf[..n], term);
+        scan.add_terms(&buf, n, term);
     }
     // the lanes' firsts and the tail's: the nearest, the earliest of equals
     let at = lanes(_mm256_castsi256_pd(best_at)).map(|v| v.to_bits() as i64);
