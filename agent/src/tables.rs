@@ -179,7 +179,9 @@ impl KernelTables {
     /// G(s) = C̄(−s) for an agent at s = ccw(x_c, x_j) ∈ [0, 2π) from the cut: the mass of its
     /// kernel lying before the cut (s small, > 0) or, negated, the mass past it that belongs to
     /// the far end (s near 2π, < 0). Zero unless j is within the kernel's support of the cut.
-    #[inline]
+    /// Not inlined: an exact CDF, called for the few neighbours near the cut, kept out of the
+    /// fused pass's loop body so the law's term inlines into it.
+    #[inline(never)]
     pub fn cut_spill(&self, s: f64) -> f64 {
         if s <= PI {
             self.cdf(-s)
