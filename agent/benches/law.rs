@@ -227,7 +227,10 @@ fn bench_law(c: &mut Criterion<ThreadCpuTime>) {
             b.iter(|| {
                 let x_c = case.fields.x_c;
                 let (nbhd, sums) = law.sense(&mut sensor, black_box(x), x_c, &case.entries);
-                (nbhd.len(), law.compute_with(x, sums, &case.fields, n_i, 0.0))
+                (
+                    nbhd.len(),
+                    law.compute_with(x, sums, &case.fields, n_i, 0.0),
+                )
             })
         });
     }

@@ -212,11 +212,11 @@ impl Agent {
             }
         }
         // one pass: the neighbours, the law's sensed sums and the relay's left neighbour
-        let (nbhd, sums) = self.law.sense(&mut self.sensor, self.x, fields.x_c, entries);
+        let (nbhd, sums) = self
+            .law
+            .sense(&mut self.sensor, self.x, fields.x_c, entries);
         self.mass = match self.mode {
-            MassCoordinate::Relay => {
-                mass::relay(self.mass, self.x, fields.x_c, tick.n_live, &nbhd)
-            }
+            MassCoordinate::Relay => mass::relay(self.mass, self.x, fields.x_c, tick.n_live, &nbhd),
             MassCoordinate::Oracle => own.mass,
         };
         let out = self

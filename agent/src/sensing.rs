@@ -531,7 +531,7 @@ mod tests {
             let v = if d.abs() <= 0.9 { d.sin() } else { f64::NAN };
             [v, v * x, 1.0 / (1.0 + d * d), 0.25]
         };
-        for x_i in [0.0, -3.1, 3.14, -PI, 7.0] {
+        for x_i in [0.0, -3.1, 3.13, -PI, 7.0] {
             let mut s = Sensor::new(3, 0.9, 10);
             let (n, sum) = s.sense(x_i, &es, [1.5, 0.0, 0.0, 0.0], term);
             let mut want = [1.5, 0.0, 0.0, 0.0];
@@ -622,7 +622,11 @@ mod pass_tests {
                         let b = simd::pass(&f, &es[..len], [2.0, 0.0, 0.0, 0.0], &term);
                         let what = format!("len {len}, x_i {x_i}, r {radius}");
                         assert_eq!(a.sum.map(f64::to_bits), b.sum.map(f64::to_bits), "{what}");
-                        assert_eq!((a.len, a.left, a.refused), (b.len, b.left, b.refused), "{what}");
+                        assert_eq!(
+                            (a.len, a.left, a.refused),
+                            (b.len, b.left, b.refused),
+                            "{what}"
+                        );
                         checked += 1;
                     }
                 }

@@ -187,8 +187,7 @@ mod tests {
                     })
                     .collect();
                 for (i, &x) in xs.iter().enumerate() {
-                    let nbhd =
-                        Sensor::new(i as u32, s.sensing_radius(), n).neighbours(x, &entries);
+                    let nbhd = Sensor::new(i as u32, s.sensing_radius(), n).neighbours(x, &entries);
                     let new = law.compute(x, &nbhd, &fields, ranks[i], 0.3);
                     let old = compute(&law, &two, x, &nbhd, &fields, ranks[i], 0.3);
                     for (a, b, what) in [
