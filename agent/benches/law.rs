@@ -8,8 +8,9 @@
 //! number of sensed neighbours, and the throughput is `Elements(k)` (or the entries read), so
 //! criterion's `thrpt` reads directly as neighbour terms per second: ns per term = 1e3 / Melem/s.
 //!
-//! - `law/compute`: [`LocalLaw::compute`], u_i from a built neighbourhood (the sensed sums of
-//!   K, F and the mass-coordinate correction, plus four field interpolations);
+//! - `law/compute`: [`LocalLaw::compute`], u_i from a sensed neighbourhood (a view: the sensed
+//!   sums of K, F, H and the cut spill re-run the filtering pass with the law's term, plus four
+//!   field interpolations);
 //! - `law/tables_at`: the table lookups alone ([`KernelTables::at`] at every d_ij, summed);
 //! - `law/sense`: [`Sensor::neighbours`], filtering the touched sectors' entries by r_s;
 //! - `law/fused`: [`LocalLaw::sense`] then [`LocalLaw::compute_with`], the law's sums taken in
