@@ -1,14 +1,25 @@
 //! What an agent's sensors report: its own entry (for the plant) and the neighbours within r_s
 //! (for the law), and nothing else (ARCHITECTURE.md: knowledge).
 //!
-//! A [`Sensor`] owns r_s and is the only way to build a [`Neighbourhood`]: the world's sector
-//! entries go in, the agent's own entry is split off (its world velocity is nature's, read by
-//! the plant only, and never reaches the law), every entry is checked (finite position on the
-//! ring, a mass coordinate in 0..=N, a finite world velocity), and only neighbours with
-//! |d_ij| ≤ r_s come out. The law's input is therefore local by construction.
+//! A [`Sensor`] owns r_s and is the only way to obtain a [`Neighbourhood`]: a view of the
+//! world's sector entries that lets through only sound entries (finite position on the ring, a
+//! mass coordinate in 0..=N) other than the agent's own, with |d_ij| ≤ r_s. The own entry is
+//! split off by [`Sensor::own`] (its world velocity is nature's, read by the plant only, and
+//! never reaches the law). The law's input is therefore local by construction.
+//!
+//! The law's sums are taken in the sensing pass itself ([`Sensor::sense`]): block by block
+//! (64 entries), the sensor computes d_ij = wrap(x_i − x_j) and the neighbour test of every
+//! entry (four at a time on AVX2), compresses the kept (d_ij, x_j) into a stack buffer, and
+//! hands only those to the law's term, whose values it sums lane-wise in canonical order. No
+//! per-agent or per-thread neighbour storage exists, and the law never sees an entry beyond
+//! r_s: the view and the term only ever receive neighbours.
 use ringswarm_proto::msg::SectorEntry;
-use ringswarm_proto::ring::dist;
+use ringswarm_proto::ring::{dist, TAU};
 use std::f64::consts::PI;
+
+/// Four sums a fused pass keeps, lane by lane, over the neighbours in canonical order: each
+/// lane is one sequential sum (lane-wise additions are the bits of four scalar sums).
+pub type Lanes = [f64; 4];
 
 /// One sensed neighbour j ≠ i.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -22,97 +33,238 @@ pub struct Neighbour {
     pub mass: i64,
 }
 
-/// The neighbours within r_s of the agent, in the snapshots' order (ascending sector, then id:
-/// canonical, so every engine sums in the same order). Built only by [`Sensor::neighbours`].
-///
-/// Stored as a struct of arrays: the law's inner loop streams the offsets d_ij (and, near the
-/// cut, the positions x_j) from contiguous slices ([`Neighbourhood::offsets`],
-/// [`Neighbourhood::positions`]); the relay reads the rest through [`Neighbourhood::iter`].
-/// The arrays keep their high-water length (only the first `len` entries are live), so the
-/// sensor writes every entry unconditionally and advances by whether it is kept: one
-/// predictable loop instead of a branch and four pushes per entry.
-#[derive(Debug, Clone)]
-pub struct Neighbourhood {
+/// Which entries are neighbours of agent `me` at x_i.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Filter {
+    x_i: f64,
     radius: f64,
+    me: u32,
+    /// N (a mass coordinate is sound iff 0 ≤ n_j ≤ N, one unsigned comparison).
+    top: u64,
+    /// x_i ∈ [−π, π): then |x_i − x_j| < 2π for every sound x_j and [`wrap_near`] applies.
+    on_ring: bool,
+}
+
+impl Filter {
+    /// x_j ∈ [−π, π) (which also refuses NaN and ±∞) and n_j ∈ 0..=N; non-short-circuit, so
+    /// one test and no branch per condition.
+    #[inline(always)]
+    fn sound(&self, e: &SectorEntry) -> bool {
+        (e.x >= -PI) & (e.x < PI) & ((e.mass as u64) <= self.top)
+    }
+
+    /// d_ij = wrap(x_i − x_j), and whether j is a neighbour: sound, |d_ij| ≤ r_s and j ≠ i.
+    /// `ON_RING` is [`Filter::on_ring`], a constant of the loop (see [`wrap_near`]).
+    #[inline(always)]
+    fn offset<const ON_RING: bool>(&self, e: &SectorEntry) -> (f64, bool) {
+        let d = if ON_RING {
+            wrap_near(self.x_i - e.x)
+        } else {
+            dist(self.x_i, e.x)
+        };
+        let keep = self.sound(e) & (d.abs() <= self.radius) & (e.id != self.me);
+        (d, keep)
+    }
+
+    fn neighbour(&self, e: &SectorEntry) -> Option<Neighbour> {
+        let (d, keep) = if self.on_ring {
+            self.offset::<true>(e)
+        } else {
+            self.offset::<false>(e)
+        };
+        keep.then_some(Neighbour {
+            id: e.id,
+            x: e.x,
+            d,
+            mass: e.mass,
+        })
+    }
+}
+
+/// [`ringswarm_proto::ring::wrap`] for |z| < 2π without a branch: z − 2π if z ≥ π, z + 2π if
+/// z < −π, else z. The same bits as `wrap` there: for z ∈ [π, 2π) both compute z − 2π, which is
+/// ≥ −π (2π = 2·π exactly) and < 0, so `wrap`'s further clamps do nothing; for z ∈ (−2π, −π)
+/// both compute z + 2π, exact by Sterbenz's lemma (π ≤ |z| ≤ 2π), hence < π.
+#[inline(always)]
+fn wrap_near(z: f64) -> f64 {
+    let up = if z < -PI { z + TAU } else { z };
+    if z >= PI {
+        z - TAU
+    } else {
+        up
+    }
+}
+
+/// What one pass over the entries found.
+struct Pass {
+    sum: Lanes,
     len: usize,
-    /// Index of the nearest neighbour behind i (d_ij > 0), found while sensing.
+    /// Entry index of the nearest neighbour behind i (smallest d_ij > 0, the first of equals).
     left: Option<usize>,
-    ids: Vec<u32>,
-    xs: Vec<f64>,
-    ds: Vec<f64>,
-    masses: Vec<i64>,
+    /// Unsound entries other than the own one.
+    refused: usize,
 }
 
-impl PartialEq for Neighbourhood {
-    /// Equal when they hold the same neighbours with the same radius (storage beyond the live
-    /// entries does not count).
-    fn eq(&self, other: &Self) -> bool {
-        self.radius == other.radius
-            && self.left == other.left
-            && self.ids() == other.ids()
-            && self.positions() == other.positions()
-            && self.offsets() == other.offsets()
-            && self.masses() == other.masses()
-    }
+/// Entries filtered per block: their kept offsets wait in a stack buffer (L1) for the term.
+const BLOCK: usize = 64;
+
+/// A block's kept neighbours (d_ij, x_j), compressed, in entry order.
+struct Kept {
+    d: [f64; BLOCK],
+    x: [f64; BLOCK],
 }
 
-impl Neighbourhood {
-    fn empty(radius: f64) -> Self {
+impl Kept {
+    fn new() -> Self {
         Self {
-            radius,
+            d: [0.0; BLOCK],
+            x: [0.0; BLOCK],
+        }
+    }
+
+    /// Writes slot `n` (< BLOCK; the modulo only spares the bounds check).
+    #[inline(always)]
+    fn put(&mut self, n: usize, d: f64, x: f64) {
+        self.d[n % BLOCK] = d;
+        self.x[n % BLOCK] = x;
+    }
+}
+
+/// The running state of a pass between blocks.
+struct Scan {
+    sum: Lanes,
+    len: usize,
+    left: usize,
+    left_d: f64,
+    refused: usize,
+}
+
+impl Scan {
+    fn new(start: Lanes) -> Self {
+        Self {
+            sum: start,
             len: 0,
-            left: None,
-            ids: Vec::new(),
-            xs: Vec::new(),
-            ds: Vec::new(),
-            masses: Vec::new(),
+            left: usize::MAX,
+            left_d: f64::INFINITY,
+            refused: 0,
         }
     }
 
-    /// Room for `n` entries written unconditionally (grows once, then no allocation per tick).
-    fn make_room(&mut self, n: usize) {
-        if self.ids.len() < n {
-            self.ids.resize(n, 0);
-            self.xs.resize(n, 0.0);
-            self.ds.resize(n, 0.0);
-            self.masses.resize(n, 0);
+    /// The term of every kept neighbour (d_ij, x_j), in order, into the lane sums.
+    #[inline(always)]
+    fn add_terms(&mut self, kept: &Kept, n: usize, term: &impl Fn(f64, f64) -> Lanes) {
+        for (&d, &x) in kept.d[..n].iter().zip(&kept.x[..n]) {
+            let t = term(d, x);
+            for (s, t) in self.sum.iter_mut().zip(t) {
+                *s += t;
+            }
         }
     }
 
+    /// Filters `entries` (entry indices from `base`) one by one: the kept offsets compressed
+    /// into `buf` after its first `n` (written unconditionally, the count advancing by
+    /// whether it was kept: no branch), the nearest one behind and the refused ones on the
+    /// way. Returns the new count (`n` + how many were kept; `n + entries.len()` ≤ [`BLOCK`]).
+    #[inline(always)]
+    fn filter<const ON_RING: bool>(
+        &mut self,
+        f: &Filter,
+        entries: &[SectorEntry],
+        base: usize,
+        buf: &mut Kept,
+        mut n: usize,
+    ) -> usize {
+        for (k, e) in entries.iter().enumerate() {
+            let (d, keep) = f.offset::<ON_RING>(e);
+            buf.put(n, d, e.x);
+            n += usize::from(keep);
+            let nearer = keep & (d > 0.0) & (d < self.left_d);
+            self.left_d = if nearer { d } else { self.left_d };
+            self.left = if nearer { base + k } else { self.left };
+            self.refused += usize::from(!f.sound(e) & (e.id != f.me));
+        }
+        n
+    }
+
+    fn finish(self) -> Pass {
+        Pass {
+            sum: self.sum,
+            len: self.len,
+            left: (self.left != usize::MAX).then_some(self.left),
+            refused: self.refused,
+        }
+    }
+}
+
+/// The fused pass, portable: block by block, the filter ([`Scan::filter`]) then the law's
+/// term over the block's kept neighbours only, lane-wise in entry (canonical) order.
+#[inline(always)]
+fn pass_scalar<const ON_RING: bool>(
+    f: &Filter,
+    entries: &[SectorEntry],
+    start: Lanes,
+    term: &impl Fn(f64, f64) -> Lanes,
+) -> Pass {
+    let mut scan = Scan::new(start);
+    let mut buf = Kept::new();
+    for (b, block) in entries.chunks(BLOCK).enumerate() {
+        let n = scan.filter::<ON_RING>(f, block, b * BLOCK, &mut buf, 0);
+        scan.len += n;
+        scan.add_terms(&buf, n, term);
+    }
+    scan.finish()
+}
+
+fn run_pass(
+    f: &Filter,
+    entries: &[SectorEntry],
+    start: Lanes,
+    term: &impl Fn(f64, f64) -> Lanes,
+) -> Pass {
+    #[cfg(target_arch = "x86_64")]
+    if f.on_ring && simd::available() {
+        return simd::pass(f, entries, start, term);
+    }
+    if f.on_ring {
+        pass_scalar::<true>(f, entries, start, term)
+    } else {
+        pass_scalar::<false>(f, entries, start, term)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod simd;
+
+/// The neighbours within r_s of the agent: a filtered view of the tick's sector entries, in
+/// their order (ascending sector, then id: canonical, so every engine sums in the same order).
+/// Obtained only from a [`Sensor`]; it stores no copy of anything, so it costs nothing per
+/// entry beyond the pass that made it.
+#[derive(Debug, Clone, Copy)]
+pub struct Neighbourhood<'a> {
+    filter: Filter,
+    entries: &'a [SectorEntry],
+    len: usize,
+    left: Option<usize>,
+}
+
+impl PartialEq for Neighbourhood<'_> {
+    /// Equal when they hold the same neighbours with the same radius.
+    fn eq(&self, other: &Self) -> bool {
+        self.filter.radius == other.filter.radius
+            && self.left() == other.left()
+            && self.iter().eq(other.iter())
+    }
+}
+
+impl<'a> Neighbourhood<'a> {
     pub fn radius(&self) -> f64 {
-        self.radius
+        self.filter.radius
     }
 
-    /// The neighbours, by value, in canonical order.
-    pub fn iter(&self) -> impl Iterator<Item = Neighbour> + '_ {
-        (0..self.len).map(|k| self.get(k))
-    }
-
-    fn get(&self, k: usize) -> Neighbour {
-        Neighbour {
-            id: self.ids[k],
-            x: self.xs[k],
-            d: self.ds[k],
-            mass: self.masses[k],
-        }
-    }
-
-    fn ids(&self) -> &[u32] {
-        &self.ids[..self.len]
-    }
-
-    fn masses(&self) -> &[i64] {
-        &self.masses[..self.len]
-    }
-
-    /// d_ij of every neighbour, in canonical order.
-    pub fn offsets(&self) -> &[f64] {
-        &self.ds[..self.len]
-    }
-
-    /// x_j of every neighbour, in canonical order (index-aligned with [`Self::offsets`]).
-    pub fn positions(&self) -> &[f64] {
-        &self.xs[..self.len]
+    /// The neighbours, by value, in canonical order (filtered as they are read).
+    pub fn iter(&self) -> impl Iterator<Item = Neighbour> + 'a {
+        let f = self.filter;
+        self.entries.iter().filter_map(move |e| f.neighbour(e))
     }
 
     pub fn len(&self) -> usize {
@@ -126,7 +278,14 @@ impl Neighbourhood {
     /// The nearest sensed neighbour behind i (clockwise side, d_ij > 0), if any (the first of
     /// equally near ones).
     pub fn left(&self) -> Option<Neighbour> {
-        self.left.map(|k| self.get(k))
+        let e = self.entries.get(self.left?)?;
+        self.filter.neighbour(e)
+    }
+
+    /// `start` + Σ_j term(d_ij, x_j) over the neighbours, lane-wise in canonical order: the
+    /// pass of [`Sensor::sense`] again (for a neighbourhood built without the law's term).
+    pub fn sum(&self, start: Lanes, term: impl Fn(f64, f64) -> Lanes) -> Lanes {
+        run_pass(&self.filter, self.entries, start, &term).sum
     }
 }
 
@@ -213,60 +372,66 @@ impl Sensor {
         }
     }
 
+    fn filter(&self, x_i: f64) -> Filter {
+        Filter {
+            x_i,
+            radius: self.radius,
+            me: self.id,
+            top: self.n_agents.max(0) as u64,
+            on_ring: (-PI..PI).contains(&x_i),
+        }
+    }
+
     /// The neighbours within r_s of `x_i` among `entries` (the own entry excluded, corrupted
-    /// ones counted and dropped), into the storage of `reuse` (no allocation per tick).
+    /// ones counted and dropped).
+    pub fn neighbours<'a>(&mut self, x_i: f64, entries: &'a [SectorEntry]) -> Neighbourhood<'a> {
+        self.sense(x_i, entries, [0.0; 4], |_, _| [0.0; 4]).0
+    }
+
+    /// [`Sensor::neighbours`], and in the same pass `start` + Σ_j term(d_ij, x_j) over them,
+    /// lane-wise in canonical order.
     ///
     /// Per entry: the check (x ∈ [−π, π), which also refuses NaN and ±∞; n_j ∈ 0..=N), then
-    /// d_ij = wrap(x_i − x_j), kept iff |d_ij| ≤ r_s and j ≠ i. The nearest neighbour behind i
-    /// (smallest d_ij > 0, the first of equals) is tracked on the way, for the relay.
-    pub fn neighbours(
+    /// d_ij = wrap(x_i − x_j), a neighbour iff |d_ij| ≤ r_s and j ≠ i; term(d_ij) is added iff
+    /// j is one. The nearest neighbour behind i (smallest d_ij > 0, the first of equals) is
+    /// tracked on the way, for the relay.
+    pub fn sense<'a>(
         &mut self,
         x_i: f64,
-        entries: &[SectorEntry],
-        reuse: Option<Neighbourhood>,
-    ) -> Neighbourhood {
-        let mut n = reuse.unwrap_or_else(|| Neighbourhood::empty(self.radius));
-        n.radius = self.radius;
-        n.make_room(entries.len());
-        let (me, radius, top) = (self.id, self.radius, self.n_agents.max(0) as u64);
-        let mut len = 0;
-        let mut left = None;
-        let mut left_d = f64::INFINITY;
-        let (ids, xs) = (&mut n.ids[..entries.len()], &mut n.xs[..entries.len()]);
-        let (ds, masses) = (&mut n.ds[..entries.len()], &mut n.masses[..entries.len()]);
-        for e in entries {
-            // non-short-circuit: one test, no branch per condition
-            let sound = (e.x >= -PI) & (e.x < PI) & ((e.mass as u64) <= top);
-            if !sound {
-                if let (true, Err(why)) = (e.id != me, self.check(e)) {
-                    self.rejected += 1;
-                    tracing::debug!(agent = me, "sector entry refused ({why:?}): {e:?}");
-                }
-                continue;
-            }
-            let d = dist(x_i, e.x);
-            let keep = (d.abs() <= radius) & (e.id != me);
-            // len ≤ the entry's index < entries.len(): always in bounds
-            ids[len] = e.id;
-            xs[len] = e.x;
-            ds[len] = d;
-            masses[len] = e.mass;
-            let nearer = keep & (d > 0.0) & (d < left_d);
-            if nearer {
-                left_d = d;
-                left = Some(len);
-            }
-            len += usize::from(keep);
+        entries: &'a [SectorEntry],
+        start: Lanes,
+        term: impl Fn(f64, f64) -> Lanes,
+    ) -> (Neighbourhood<'a>, Lanes) {
+        let filter = self.filter(x_i);
+        let p = run_pass(&filter, entries, start, &term);
+        if p.refused > 0 {
+            self.refuse(entries);
         }
-        n.len = len;
-        n.left = left;
-        n
+        let nbhd = Neighbourhood {
+            filter,
+            entries,
+            len: p.len,
+            left: p.left,
+        };
+        (nbhd, p.sum)
+    }
+
+    /// Counts (and logs) the refused entries of a pass that found some: rare, so off the loop.
+    #[cold]
+    fn refuse(&mut self, entries: &[SectorEntry]) {
+        for e in entries.iter().filter(|e| e.id != self.id) {
+            if let Err(why) = self.check(e) {
+                self.rejected += 1;
+                tracing::debug!(agent = self.id, "sector entry refused ({why:?}): {e:?}");
+            }
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ringswarm_proto::ring::wrap;
 
     fn entry(id: u32, x: f64, mass: i64) -> SectorEntry {
         SectorEntry {
@@ -288,13 +453,14 @@ mod tests {
             entry(3, 0.51, 3),
             entry(4, 3.0, 4),
         ];
-        let n = s.neighbours(0.0, &es, None);
+        let n = s.neighbours(0.0, &es);
         let ids: Vec<u32> = n.iter().map(|n| n.id).collect();
         assert_eq!(ids, vec![1, 2]);
+        assert_eq!(n.len(), 2);
         assert!(n.iter().all(|nb| nb.d.abs() <= s.radius()));
         assert_eq!(s.own(&es).map(|o| o.v_world), Some(0.5));
         // across the wrap: x = 3.0 and x = −3.0 are 0.28 apart
-        let n = s.neighbours(-3.0, &es, Some(n));
+        let n = s.neighbours(-3.0, &es);
         assert_eq!(n.iter().map(|n| n.id).collect::<Vec<_>>(), vec![4]);
         assert_eq!(s.rejected(), 0);
     }
@@ -311,9 +477,10 @@ mod tests {
             entry(6, f64::INFINITY, 6),
             entry(7, 0.2, 7),
         ];
-        let n = s.neighbours(0.0, &es, None);
+        let n = s.neighbours(0.0, &es);
         // −π is on the ring; everything else but 7 is refused
         assert_eq!(n.iter().map(|n| n.id).collect::<Vec<_>>(), vec![3, 7]);
+        assert_eq!(n.len(), 2);
         assert_eq!(s.rejected(), 5);
         let mut bad_own = entry(0, 0.0, 0);
         bad_own.v_world = f64::NAN;
@@ -321,27 +488,157 @@ mod tests {
         assert_eq!(s.rejected(), 6);
         assert_eq!(s.own(&[]), None);
         assert_eq!(s.rejected(), 6);
+        // a corrupted own entry is the plant's business (`own`), not counted again here
+        let own_bad = [entry(0, f64::NAN, 0)];
+        assert!(s.neighbours(0.0, &own_bad).is_empty());
+        assert_eq!(s.rejected(), 6);
     }
 
     #[test]
-    fn reused_storage_never_leaks_and_left_is_the_nearest_behind() {
+    fn left_is_the_first_of_the_nearest_behind() {
         let mut s = Sensor::new(0, 1.0, 10);
-        let many: Vec<SectorEntry> = (1..9).map(|i| entry(i, 0.1 * i as f64, 1)).collect();
-        let n = s.neighbours(0.0, &many, None);
-        assert_eq!(n.len(), 8);
-        // fewer entries into the same storage: only the new ones are live
         let few = [
             entry(1, -0.2, 1),
             entry(2, -0.1, 2),
             entry(3, -0.1, 3),
             entry(4, 0.3, 4),
         ];
-        let n = s.neighbours(0.0, &few, Some(n));
+        let n = s.neighbours(0.0, &few);
         assert_eq!(n.len(), 4);
-        assert_eq!(n, s.neighbours(0.0, &few, None));
         // d = x_i − x_j > 0 behind: ids 2 and 3 are equally near, the first one wins
         assert_eq!(n.left().map(|l| l.id), Some(2));
-        let ahead = s.neighbours(0.0, &few[3..], Some(n));
+        assert_eq!(n.left().map(|l| l.d), Some(0.1));
+        let ahead = s.neighbours(0.0, &few[3..]);
         assert_eq!(ahead.left(), None);
+        assert_eq!(s.neighbours(0.0, &few), n);
+    }
+
+    /// The fused sum is the plain sequential sum over the neighbours, bit for bit, and a term
+    /// that is NaN off the neighbourhood (an unsound entry, or one beyond r_s) adds nothing.
+    #[test]
+    fn the_fused_sum_is_the_sequential_sum_over_the_neighbours() {
+        let es: Vec<SectorEntry> = (0..200u32)
+            .map(|i| {
+                let x = wrap(0.7 * i as f64 + 0.013 * (i as f64).powi(2));
+                match i % 37 {
+                    5 => entry(i, f64::NAN, 1),
+                    9 => entry(i, x, -3),
+                    _ => entry(i, x, i64::from(i % 10)),
+                }
+            })
+            .collect();
+        let term = |d: f64, x: f64| {
+            let v = if d.abs() <= 0.9 { d.sin() } else { f64::NAN };
+            [v, v * x, 1.0 / (1.0 + d * d), 0.25]
+        };
+        for x_i in [0.0, -3.1, 3.13, -PI, 7.0] {
+            let mut s = Sensor::new(3, 0.9, 10);
+            let (n, sum) = s.sense(x_i, &es, [1.5, 0.0, 0.0, 0.0], term);
+            let mut want = [1.5, 0.0, 0.0, 0.0];
+            for nb in n.iter() {
+                assert_eq!(nb.d.to_bits(), wrap(x_i - nb.x).to_bits());
+                for (w, t) in want.iter_mut().zip(term(nb.d, nb.x)) {
+                    *w += t;
+                }
+            }
+            assert_eq!(sum.map(f64::to_bits), want.map(f64::to_bits), "x_i = {x_i}");
+            assert_eq!(n.len(), n.iter().count());
+            assert_eq!(n.len() as f64 * 0.25, sum[3]);
+            assert_eq!(n.sum([1.5, 0.0, 0.0, 0.0], term), sum);
+            assert!(n.len() > 10, "{} neighbours", n.len());
+        }
+    }
+
+    #[test]
+    fn the_branch_free_wrap_is_wrap() {
+        let mut z = -TAU;
+        let near = [PI, -PI, 0.0, -0.0, TAU - 1e-15, -TAU + 1e-15];
+        let probes = near
+            .iter()
+            .flat_map(|&c| [c, c.next_up(), c.next_down()])
+            .filter(|z| z.abs() < TAU);
+        for p in probes {
+            assert_eq!(wrap_near(p).to_bits(), wrap(p).to_bits(), "z = {p:e}");
+        }
+        while z < TAU {
+            if z.abs() < TAU {
+                assert_eq!(wrap_near(z).to_bits(), wrap(z).to_bits(), "z = {z:e}");
+            }
+            z += 1.1e-4;
+        }
+    }
+}
+
+#[cfg(test)]
+mod pass_tests {
+    use super::*;
+    use ringswarm_proto::ring::wrap;
+
+    /// A deterministic jumble: ring order with overtakes, duplicates, the own entry, entries
+    /// on ±π, and corrupted ones (NaN, off-ring, impossible mass coordinates).
+    fn jumble(n: usize) -> Vec<SectorEntry> {
+        (0..n)
+            .map(|i| {
+                let u = i as f64;
+                let x = wrap(-3.0 + 0.011 * u + 0.05 * (7.3 * u).sin());
+                let (x, mass) = match i % 29 {
+                    3 => (f64::NAN, 1),
+                    7 => (x, -1),
+                    11 => (x, 11),
+                    13 => (4.0, 2),
+                    17 => (-PI, 2),
+                    19 => (f64::NEG_INFINITY, 2),
+                    _ => (x, (i % 11) as i64),
+                };
+                let id = if i % 41 == 5 { 3 } else { i as u32 % 97 };
+                SectorEntry {
+                    id,
+                    flags: i as u32,
+                    x,
+                    mass,
+                    v_world: 0.0,
+                }
+            })
+            .collect()
+    }
+
+    /// The AVX2 pass (where this CPU has it) gives the portable pass's bits: the sums, the
+    /// count, the nearest neighbour behind and the refused entries, for lengths around the
+    /// block and quad boundaries.
+    #[test]
+    fn the_simd_pass_is_the_portable_pass() {
+        let es = jumble(700);
+        let term = |d: f64, x: f64| [d.cos(), d * x, d.exp() - 1.0, 1.0];
+        let mut checked = 0;
+        for len in [0, 1, 3, 4, 5, 63, 64, 65, 67, 130, 257, 700] {
+            for x_i in [-PI, -2.9, -1.0, 0.0, 0.37, 3.1] {
+                for radius in [0.05, 0.6, 3.5] {
+                    let s = Sensor::new(3, radius, 10);
+                    let f = s.filter(x_i);
+                    let a = pass_scalar::<true>(&f, &es[..len], [2.0, 0.0, 0.0, 0.0], &term);
+                    assert_eq!(a.len as f64, a.sum[3]);
+                    #[cfg(target_arch = "x86_64")]
+                    if simd::available() {
+                        let b = simd::pass(&f, &es[..len], [2.0, 0.0, 0.0, 0.0], &term);
+                        let what = format!("len {len}, x_i {x_i}, r {radius}");
+                        assert_eq!(a.sum.map(f64::to_bits), b.sum.map(f64::to_bits), "{what}");
+                        assert_eq!(
+                            (a.len, a.left, a.refused),
+                            (b.len, b.left, b.refused),
+                            "{what}"
+                        );
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        #[cfg(target_arch = "x86_64")]
+        if simd::available() {
+            assert_eq!(checked, 12 * 6 * 3);
+        }
+        // and the jumble does exercise every branch of the filter
+        let mut s = Sensor::new(3, 3.5, 10);
+        let n = s.neighbours(0.0, &es);
+        assert!(s.rejected() > 100 && n.len() > 400 && n.left().is_some());
     }
 }
