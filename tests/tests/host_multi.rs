@@ -160,7 +160,11 @@ fn lockstep_split_over_three_hosts_equals_inprocess() {
         let (lo, hi) = range.split_once("..").expect("A..B");
         let want: Vec<u64> = (lo.parse().expect("A")..hi.parse().expect("B")).collect();
         assert_eq!(e["role"], "remote", "{e}");
-        assert_eq!(e["host"], format!("rack-{host}"), "`ringswarm host --name`: {e}");
+        assert_eq!(
+            e["host"],
+            format!("rack-{host}"),
+            "`ringswarm host --name`: {e}"
+        );
         assert_eq!(e["status"], "ran", "{e}");
         assert_eq!(e["endpoint"].as_str(), Some(h.hub(host).as_str()), "{e}");
         assert_eq!(e["credentials"].as_str(), Some(file), "{e}");
