@@ -96,15 +96,22 @@ fn open_session(
     }
 }
 
-fn ask_welcome(session: &zenoh::Session, o: &RemoteOptions) -> Result<Welcome, BridgeError> {
+/// Asks the hub for the run as host `host` (its [`Hello`]) until a welcome in this bridge's
+/// protocol comes back or `timeout` passes; `at` names the endpoint in the error.
+pub(crate) fn ask_welcome(
+    session: &zenoh::Session,
+    host: &str,
+    at: &str,
+    timeout: Duration,
+) -> Result<Welcome, BridgeError> {
     let hello = wire::encode(
         "hello",
         &Hello {
             proto: BRIDGE_PROTO.into(),
-            host: o.host.clone(),
+            host: host.into(),
         },
     )?;
-    let deadline = Instant::now() + o.join_timeout;
+    let deadline = Instant::now() + timeout;
     loop {
         let replies = session
             .get("ringswarm/*/welcome")
@@ -129,8 +136,7 @@ fn ask_welcome(session: &zenoh::Session, o: &RemoteOptions) -> Result<Welcome, B
         }
         if Instant::now() >= deadline {
             return Err(BridgeError::Protocol(format!(
-                "no run answered at {} within {:?}",
-                o.connect, o.join_timeout
+                "no run answered at {at} within {timeout:?}"
             )));
         }
         std::thread::sleep(Duration::from_millis(200));
@@ -145,7 +151,7 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
         .map(Credentials::load)
         .transpose()?;
     let session = open_session(o, creds.as_ref())?;
-    let w = ask_welcome(&session, o)?;
+    let w = ask_welcome(&session, &o.host, &o.connect, o.join_timeout)?;
     let params: MissionParams =
         ringswarm_proto::codec::decode(&w.params).map_err(|source| BridgeError::Codec {
             what: "params",

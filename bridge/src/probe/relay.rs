@@ -255,53 +255,13 @@ fn connect(a: &RelayArgs, creds: &Credentials) -> Result<zenoh::Session, BridgeE
     }
 }
 
-/// Asks the hub for the run (and the seal key), as a run's remote bridge does.
-fn join(session: &zenoh::Session, timeout: Duration) -> Result<Welcome, BridgeError> {
-    let hello = wire::encode(
-        "hello",
-        &Hello {
-            proto: BRIDGE_PROTO.into(),
-            host: "probe".into(),
-        },
-    )?;
-    let deadline = Instant::now() + timeout;
-    loop {
-        let replies = session
-            .get("ringswarm/*/welcome")
-            .payload(hello.clone())
-            .timeout(Duration::from_secs(1))
-            .wait()
-            .map_err(|e| BridgeError::zenoh("asking for the run", e))?;
-        while let Ok(reply) = replies.recv() {
-            match reply.result() {
-                Ok(s) => {
-                    let w: Welcome = wire::decode("welcome", &s.payload().to_bytes())?;
-                    if w.proto != BRIDGE_PROTO {
-                        return Err(BridgeError::Protocol(format!(
-                            "hub speaks {}, this probe {BRIDGE_PROTO}",
-                            w.proto
-                        )));
-                    }
-                    return Ok(w);
-                }
-                Err(e) => tracing::warn!("the hub refused: {:?}", e.payload().to_bytes()),
-            }
-        }
-        if Instant::now() >= deadline {
-            return Err(BridgeError::Protocol(format!(
-                "no probe run answered within {timeout:?}"
-            )));
-        }
-        std::thread::sleep(Duration::from_millis(200));
-    }
-}
-
 /// `probe relay-remote`.
 pub fn remote(a: &RelayArgs) -> Result<(), BridgeError> {
     let timeout = a.common.timeout();
     let creds = Credentials::load(&a.credentials)?;
     let session = connect(a, &creds)?;
-    let w = join(&session, timeout)?;
+    // the join of a run's remote bridge, as host "probe"
+    let w = crate::replay::ask_welcome(&session, "probe", &a.endpoint, timeout)?;
     let seal = Seal::from_key(w.seal_key);
     let ns = RunNamespace::new(&a.common.run_id())?;
     let n = a.common.payload.entries();
