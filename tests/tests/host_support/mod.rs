@@ -22,6 +22,29 @@ fn is_root() -> bool {
         .unwrap_or(false)
 }
 
+/// Runs a namespace script's `up` and returns the tag it prints, or `None` (with the reason on
+/// stderr) where namespaces cannot be made: not root, or the script failed.
+fn script_up(test: &str, script: &Path, args: &[&str]) -> Option<String> {
+    if !is_root() {
+        eprintln!("SKIP {test}: needs root to make network namespaces");
+        return None;
+    }
+    match Command::new("bash").arg(script).args(args).output() {
+        Ok(o) if o.status.success() => Some(String::from_utf8_lossy(&o.stdout).trim().to_string()),
+        Ok(o) => {
+            eprintln!(
+                "SKIP {test}: network namespaces unavailable: {}",
+                String::from_utf8_lossy(&o.stderr).trim()
+            );
+            None
+        }
+        Err(e) => {
+            eprintln!("SKIP {test}: cannot run {}: {e}", script.display());
+            None
+        }
+    }
+}
+
 /// A pair of namespaced hosts, removed on drop (also when a test fails).
 pub struct TwoHosts {
     pub tag: String,
@@ -31,28 +54,9 @@ pub struct TwoHosts {
 impl TwoHosts {
     /// The pair, or `None` (with the reason on stderr) where it cannot be made.
     pub fn up(test: &str) -> Option<Self> {
-        if !is_root() {
-            eprintln!("SKIP {test}: needs root to make network namespaces");
-            return None;
-        }
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/scripts/two-hosts.sh");
-        match Command::new("bash").arg(&script).arg("up").output() {
-            Ok(o) if o.status.success() => Some(Self {
-                tag: String::from_utf8_lossy(&o.stdout).trim().to_string(),
-                script,
-            }),
-            Ok(o) => {
-                eprintln!(
-                    "SKIP {test}: network namespaces unavailable: {}",
-                    String::from_utf8_lossy(&o.stderr).trim()
-                );
-                None
-            }
-            Err(e) => {
-                eprintln!("SKIP {test}: cannot run {}: {e}", script.display());
-                None
-            }
-        }
+        let tag = script_up(test, &script, &["up"])?;
+        Some(Self { tag, script })
     }
 
     /// `args` on host `host` ("a" or "b"), stdout and stderr to `log`.
@@ -302,32 +306,9 @@ pub struct Hosts {
 impl Hosts {
     /// `k` hosts, or `None` (with the reason on stderr) where they cannot be made.
     pub fn up(k: usize, test: &str) -> Option<Self> {
-        if !is_root() {
-            eprintln!("SKIP {test}: needs root to make network namespaces");
-            return None;
-        }
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/scripts/hosts.sh");
-        match Command::new("bash")
-            .arg(&script)
-            .args(["up", &k.to_string()])
-            .output()
-        {
-            Ok(o) if o.status.success() => Some(Self {
-                tag: String::from_utf8_lossy(&o.stdout).trim().to_string(),
-                script,
-            }),
-            Ok(o) => {
-                eprintln!(
-                    "SKIP {test}: network namespaces unavailable: {}",
-                    String::from_utf8_lossy(&o.stderr).trim()
-                );
-                None
-            }
-            Err(e) => {
-                eprintln!("SKIP {test}: cannot run {}: {e}", script.display());
-                None
-            }
-        }
+        let tag = script_up(test, &script, &["up", &k.to_string()])?;
+        Some(Self { tag, script })
     }
 
     /// The endpoint host a's hub for `host` listens on: `tcp/10.77.I.1:7447`.
