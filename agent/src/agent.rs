@@ -196,25 +196,28 @@ impl Agent {
         }
         let read = entries.len() as u64;
         let entries = self.perception.perceive(tick.tick, entries);
-        let own = self.sensor.own(entries).ok_or(StepError::NotInSnapshot {
+        let missing = StepError::NotInSnapshot {
             id: self.id,
             tick: tick.tick,
-        })?;
-        let v_world = own.v_world;
-        if self.joining {
-            if !self.x.is_finite() {
-                // restarted: the world's record of the body and of its last estimate
-                self.x = own.x;
-                self.mass = own.mass;
-            } else {
-                let grid = ringswarm_proto::grid::Grid::new(fields.pd.len());
-                self.mass = (grid.interp(&fields.pd, self.x) / self.w - 0.5).round() as i64;
-            }
+        };
+        let restarted = self.joining && !self.x.is_finite();
+        if restarted {
+            // the world's record of the body and of its last estimate
+            let own = self.sensor.own(entries).ok_or(missing.clone())?;
+            self.x = own.x;
+            self.mass = own.mass;
         }
-        // one pass: the neighbours, the law's sensed sums and the relay's left neighbour
+        // one pass: the neighbours, the law's sensed sums, the relay's left neighbour and the
+        // own entry (nature's world velocity, for the plant)
         let (nbhd, sums) = self
             .law
             .sense(&mut self.sensor, self.x, fields.x_c, entries);
+        let own = self.sensor.own_in(&nbhd).ok_or(missing)?;
+        let v_world = own.v_world;
+        if self.joining && !restarted {
+            let grid = ringswarm_proto::grid::Grid::new(fields.pd.len());
+            self.mass = (grid.interp(&fields.pd, self.x) / self.w - 0.5).round() as i64;
+        }
         self.mass = match self.mode {
             MassCoordinate::Relay => mass::relay(self.mass, self.x, fields.x_c, tick.n_live, &nbhd),
             MassCoordinate::Oracle => own.mass,

@@ -11,8 +11,8 @@
 //! With s_j = ccw(x_c, x_j) and C̄ the periodic extension of C(z) = ∫_{−π}^{z} K, the bracket is
 //! C̄(t_i − s_j) − C̄(−s_j) − 1{s_j < t_i} = H(d_ij) − G(s_j), H(d) = C(d) − 1{d > 0}, and the
 //! cut spill G(s_j) = C̄(−s_j) vanishes unless j is within the kernel's support of the cut.
-use crate::sensing::{Lanes, Neighbourhood, Sensor};
-use crate::tables::KernelTables;
+use crate::sensing::{Lanes, Neighbourhood, Sensor, Term};
+use crate::tables::{Cut, KernelTables};
 use ringswarm_proto::grid::Grid;
 use ringswarm_proto::kernel::Morse;
 use ringswarm_proto::msg::{MissionFields, SectorEntry};
@@ -93,32 +93,18 @@ impl LocalLaw {
     ) -> (Neighbourhood<'a>, SensedSums) {
         let t = &*self.tables;
         let (nbhd, lanes) = match self.spill_reach(x, x_c, sensor.radius()) {
-            Some(a) => sensor.sense(x, entries, t.start(), |d, xj| self.term(a, x_c, d, xj)),
-            None => sensor.sense(x, entries, t.start(), |d, _| t.lanes(d)),
+            Some(cut) => sensor.sense(x, entries, t.start(), CutTerm(t, cut)),
+            None => sensor.sense(x, entries, t.start(), CellTerm(t)),
         };
         (nbhd, SensedSums(lanes))
     }
 
-    /// a = wrap(x_i − x_c) if the agent's sensing arc reaches within the kernel's support of
-    /// the cut (then some neighbour's kernel may spill across it), else `None`.
-    fn spill_reach(&self, x: f64, x_c: f64, radius: f64) -> Option<f64> {
+    /// The cut as the agent sees it (a = wrap(x_i − x_c)) if its sensing arc reaches within the
+    /// kernel's support of the cut (then some neighbour's kernel may spill across it), else
+    /// `None`.
+    fn spill_reach(&self, x: f64, x_c: f64, radius: f64) -> Option<Cut> {
         let a = wrap(x - x_c);
-        (a.abs() < radius + self.tables.support()).then_some(a)
-    }
-
-    /// The lanes [K, F, H, G] of neighbour j at offset d = d_ij, position x_j: the table cell,
-    /// and the cut spill G(s_j) if j is within the kernel's support of the cut. x_j − x_c ≡
-    /// (x_i − x_c) − d_ij (mod 2π) with |a − d| ≤ 2π, so j's distance from the cut along the
-    /// ring is min(t, 2π − t), t = |a − d|; the exact CDF is read only for those.
-    #[inline(always)]
-    fn term(&self, a: f64, x_c: f64, d: f64, xj: f64) -> Lanes {
-        let reach = self.tables.support();
-        let mut l = self.tables.lanes(d);
-        let t = (a - d).abs();
-        if t < reach || TAU - t < reach {
-            l[3] = self.tables.cut_spill(ccw(x_c, xj));
-        }
-        l
+        (a.abs() < radius + self.tables.support()).then_some(Cut { a, x_c })
     }
 
     /// u_i for agent at `x` with sensed `nbhd`, mass-coordinate estimate `n_i` and integral
@@ -134,8 +120,8 @@ impl LocalLaw {
     ) -> ControlOutput {
         let (t, x_c) = (&*self.tables, fields.x_c);
         let lanes = match self.spill_reach(x, x_c, nbhd.radius()) {
-            Some(a) => nbhd.sum(t.start(), |d, xj| self.term(a, x_c, d, xj)),
-            None => nbhd.sum(t.start(), |d, _| t.lanes(d)),
+            Some(cut) => nbhd.sum(t.start(), CutTerm(t, cut)),
+            None => nbhd.sum(t.start(), CellTerm(t)),
         };
         self.compute_with(x, SensedSums(lanes), fields, n_i, integral)
     }
@@ -173,6 +159,37 @@ impl LocalLaw {
         let jd = self.grid.interp(&fields.jd, x);
         let u = -vd + ve + (jd - g.kp * e - g.ki * integral) / rho.max(g.rho_min);
         ControlOutput { u, e, rho, vd, ve }
+    }
+}
+
+/// The law's term [K, F, H, 0] of a neighbour: one table cell ([`KernelTables::lanes`]).
+struct CellTerm<'a>(&'a KernelTables);
+
+impl Term for CellTerm<'_> {
+    #[inline(always)]
+    fn at(&self, d: f64, _x: f64) -> Lanes {
+        self.0.lanes(d)
+    }
+
+    #[inline(always)]
+    fn add_block(&self, d: &[f64], _x: &[f64], sum: &mut Lanes) {
+        self.0.add_block(d, sum);
+    }
+}
+
+/// The law's term [K, F, H, G] of a neighbour of an agent whose arc reaches the cut: the
+/// table cell and the cut spill G(s_j) ([`KernelTables::lanes_cut`]).
+struct CutTerm<'a>(&'a KernelTables, Cut);
+
+impl Term for CutTerm<'_> {
+    #[inline(always)]
+    fn at(&self, d: f64, x: f64) -> Lanes {
+        self.0.lanes_cut(self.1, d, x)
+    }
+
+    #[inline(always)]
+    fn add_block(&self, d: &[f64], x: &[f64], sum: &mut Lanes) {
+        self.0.add_block_cut(self.1, d, x, sum);
     }
 }
 

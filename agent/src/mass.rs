@@ -20,17 +20,26 @@ fn estimate(last: i64, x_i: f64, x_c: f64, n_live: u32, nbhd: &Neighbourhood) ->
     let r = nbhd.radius();
     let behind = ccw(x_c, x_i);
     if behind <= r {
-        return nbhd.iter().filter(|n| ccw(x_c, n.x) < behind).count() as i64;
+        return count(nbhd, |x_j| ccw(x_c, x_j) < behind);
     }
     let ahead = ccw(x_i, x_c);
     if ahead <= r {
-        let between = nbhd.iter().filter(|n| ccw(x_i, n.x) < ahead).count() as i64;
+        let between = count(nbhd, |x_j| ccw(x_i, x_j) < ahead);
         return n_live as i64 - 1 - between;
     }
     match nbhd.left() {
         Some(l) => l.mass.saturating_add(1),
         None => last,
     }
+}
+
+/// How many neighbours' positions pass `test`: a sum of ones over the neighbourhood's own
+/// (vectorised) pass, exact for any count below 2⁵³.
+fn count(nbhd: &Neighbourhood, test: impl Fn(f64) -> bool) -> i64 {
+    let [n, ..] = nbhd.sum([0.0; 4], |_, x_j| {
+        [f64::from(u8::from(test(x_j))), 0.0, 0.0, 0.0]
+    });
+    n as i64
 }
 
 #[cfg(test)]

@@ -21,6 +21,31 @@ use std::f64::consts::PI;
 /// lane is one sequential sum (lane-wise additions are the bits of four scalar sums).
 pub type Lanes = [f64; 4];
 
+/// What the fused pass sums per neighbour: lanes of a function of (d_ij, x_j). Any
+/// `Fn(f64, f64) -> Lanes` is one; the law's table terms also sum a whole block at once
+/// ([`Term::add_block`], vectorised), with the bits of the one-by-one sum.
+pub trait Term {
+    /// The lanes of neighbour j at offset d = d_ij and position x = x_j.
+    fn at(&self, d: f64, x: f64) -> Lanes;
+
+    /// `sum` += Σ_k at(d_k, x_k), k in order, lane by lane (one sequential sum per lane).
+    #[inline(always)]
+    fn add_block(&self, d: &[f64], x: &[f64], sum: &mut Lanes) {
+        for (&d, &x) in d.iter().zip(x) {
+            for (s, t) in sum.iter_mut().zip(self.at(d, x)) {
+                *s += t;
+            }
+        }
+    }
+}
+
+impl<F: Fn(f64, f64) -> Lanes> Term for F {
+    #[inline(always)]
+    fn at(&self, d: f64, x: f64) -> Lanes {
+        self(d, x)
+    }
+}
+
 /// One sensed neighbour j ≠ i.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Neighbour {
@@ -103,6 +128,8 @@ struct Pass {
     left: Option<usize>,
     /// Unsound entries other than the own one.
     refused: usize,
+    /// Entry index of the first entry with the agent's id (sound or not).
+    own: Option<usize>,
 }
 
 /// Entries filtered per block: their kept offsets wait in a stack buffer (L1) for the term.
@@ -137,6 +164,7 @@ struct Scan {
     left: usize,
     left_d: f64,
     refused: usize,
+    own: usize,
 }
 
 impl Scan {
@@ -147,18 +175,14 @@ impl Scan {
             left: usize::MAX,
             left_d: f64::INFINITY,
             refused: 0,
+            own: usize::MAX,
         }
     }
 
     /// The term of every kept neighbour (d_ij, x_j), in order, into the lane sums.
     #[inline(always)]
-    fn add_terms(&mut self, kept: &Kept, n: usize, term: &impl Fn(f64, f64) -> Lanes) {
-        for (&d, &x) in kept.d[..n].iter().zip(&kept.x[..n]) {
-            let t = term(d, x);
-            for (s, t) in self.sum.iter_mut().zip(t) {
-                *s += t;
-            }
-        }
+    fn add_terms(&mut self, kept: &Kept, n: usize, term: &impl Term) {
+        term.add_block(&kept.d[..n], &kept.x[..n], &mut self.sum);
     }
 
     /// Filters `entries` (entry indices from `base`) one by one: the kept offsets compressed
@@ -182,6 +206,8 @@ impl Scan {
             self.left_d = if nearer { d } else { self.left_d };
             self.left = if nearer { base + k } else { self.left };
             self.refused += usize::from(!f.sound(e) & (e.id != f.me));
+            let first_own = (e.id == f.me) & (self.own == usize::MAX);
+            self.own = if first_own { base + k } else { self.own };
         }
         n
     }
@@ -192,6 +218,7 @@ impl Scan {
             len: self.len,
             left: (self.left != usize::MAX).then_some(self.left),
             refused: self.refused,
+            own: (self.own != usize::MAX).then_some(self.own),
         }
     }
 }
@@ -203,7 +230,7 @@ fn pass_scalar<const ON_RING: bool>(
     f: &Filter,
     entries: &[SectorEntry],
     start: Lanes,
-    term: &impl Fn(f64, f64) -> Lanes,
+    term: &impl Term,
 ) -> Pass {
     let mut scan = Scan::new(start);
     let mut buf = Kept::new();
@@ -215,12 +242,7 @@ fn pass_scalar<const ON_RING: bool>(
     scan.finish()
 }
 
-fn run_pass(
-    f: &Filter,
-    entries: &[SectorEntry],
-    start: Lanes,
-    term: &impl Fn(f64, f64) -> Lanes,
-) -> Pass {
+fn run_pass(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &impl Term) -> Pass {
     #[cfg(target_arch = "x86_64")]
     if f.on_ring && simd::available() {
         return simd::pass(f, entries, start, term);
@@ -245,6 +267,8 @@ pub struct Neighbourhood<'a> {
     entries: &'a [SectorEntry],
     len: usize,
     left: Option<usize>,
+    /// Where the agent's own entry is in `entries` (for [`Sensor::own_in`]).
+    own: Option<usize>,
 }
 
 impl PartialEq for Neighbourhood<'_> {
@@ -284,7 +308,7 @@ impl<'a> Neighbourhood<'a> {
 
     /// `start` + Σ_j term(d_ij, x_j) over the neighbours, lane-wise in canonical order: the
     /// pass of [`Sensor::sense`] again (for a neighbourhood built without the law's term).
-    pub fn sum(&self, start: Lanes, term: impl Fn(f64, f64) -> Lanes) -> Lanes {
+    pub fn sum(&self, start: Lanes, term: impl Term) -> Lanes {
         run_pass(&self.filter, self.entries, start, &term).sum
     }
 }
@@ -352,6 +376,18 @@ impl Sensor {
     /// missing: the agent then holds its position).
     pub fn own(&mut self, entries: &[SectorEntry]) -> Option<OwnEntry> {
         let e = entries.iter().find(|e| e.id == self.id)?;
+        self.own_entry(e)
+    }
+
+    /// [`Sensor::own`] among the entries `nbhd` was sensed from, found by the sensing pass
+    /// itself (the first entry with the agent's id, as [`Sensor::own`] finds it), so the
+    /// entries are read once.
+    pub fn own_in(&mut self, nbhd: &Neighbourhood) -> Option<OwnEntry> {
+        let e = nbhd.entries.get(nbhd.own?)?;
+        self.own_entry(e)
+    }
+
+    fn own_entry(&mut self, e: &SectorEntry) -> Option<OwnEntry> {
         let ok = self.check(e).and_then(|()| {
             e.v_world
                 .is_finite()
@@ -400,7 +436,7 @@ impl Sensor {
         x_i: f64,
         entries: &'a [SectorEntry],
         start: Lanes,
-        term: impl Fn(f64, f64) -> Lanes,
+        term: impl Term,
     ) -> (Neighbourhood<'a>, Lanes) {
         let filter = self.filter(x_i);
         let p = run_pass(&filter, entries, start, &term);
@@ -412,6 +448,7 @@ impl Sensor {
             entries,
             len: p.len,
             left: p.left,
+            own: p.own,
         };
         (nbhd, p.sum)
     }
@@ -623,8 +660,8 @@ mod pass_tests {
                         let what = format!("len {len}, x_i {x_i}, r {radius}");
                         assert_eq!(a.sum.map(f64::to_bits), b.sum.map(f64::to_bits), "{what}");
                         assert_eq!(
-                            (a.len, a.left, a.refused),
-                            (b.len, b.left, b.refused),
+                            (a.len, a.left, a.refused, a.own),
+                            (b.len, b.left, b.refused, b.own),
                             "{what}"
                         );
                         checked += 1;
@@ -640,5 +677,13 @@ mod pass_tests {
         let mut s = Sensor::new(3, 3.5, 10);
         let n = s.neighbours(0.0, &es);
         assert!(s.rejected() > 100 && n.len() > 400 && n.left().is_some());
+        // the pass finds the own entry where `own` finds it, at every length
+        for len in [0, 3, 4, 5, 100, 101, 700] {
+            let mut s = Sensor::new(3, 0.6, 10);
+            let n = s.neighbours(0.2, &es[..len]);
+            let found = es[..len].iter().position(|e| e.id == 3);
+            assert_eq!(n.own, found, "len {len}");
+            assert_eq!(s.own_in(&n), s.own(&es[..len]), "len {len}");
+        }
     }
 }

@@ -14,7 +14,7 @@ use crate::sensing::Lanes;
 use ringswarm_proto::grid::{Convolver, Grid};
 use ringswarm_proto::kde::VonMises;
 use ringswarm_proto::kernel::Morse;
-use ringswarm_proto::ring::TAU;
+use ringswarm_proto::ring::{ccw, TAU};
 use std::collections::HashMap;
 use std::f64::consts::PI;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -42,6 +42,18 @@ pub struct KernelTables {
     kernel: VonMises,
     support: f64,
     inv_h: f64,
+}
+
+/// The cut as one agent sees it, for the spill lane: a = wrap(x_i − x_c), and x_c.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Cut {
+    pub a: f64,
+    pub x_c: f64,
+}
+
+impl Cut {
+    /// Unused by the spill-free term.
+    const NONE: Cut = Cut { a: 0.0, x_c: 0.0 };
 }
 
 /// The table values at one offset d = d_ij.
@@ -154,6 +166,53 @@ impl KernelTables {
         std::array::from_fn(|l| (c.v[l] + c.dv[l] * fr) - sub[l])
     }
 
+    /// The law's term with the cut spill ([`Cut`]): the lanes of [`KernelTables::lanes`], and
+    /// G(s_j) in the fourth if j is within the kernel's support of the cut. x_j − x_c ≡
+    /// (x_i − x_c) − d_ij (mod 2π) with |a − d| ≤ 2π, so j's distance from the cut along the
+    /// ring is min(t, 2π − t), t = |a − d|; the exact CDF is read only for those.
+    #[inline(always)]
+    pub fn lanes_cut(&self, cut: Cut, d: f64, x_j: f64) -> Lanes {
+        let reach = self.support;
+        let mut l = self.lanes(d);
+        let t = (cut.a - d).abs();
+        if t < reach || TAU - t < reach {
+            l[3] = self.cut_spill(ccw(cut.x_c, x_j));
+        }
+        l
+    }
+
+    /// `sum` += Σ_k lanes(d_k), k in order, lane by lane: one block of the fused pass. On AVX2
+    /// the index of four neighbours is computed at once and each cell's four lanes are one
+    /// vector, with the same IEEE operations per lane as [`KernelTables::lanes`] (no FMA): the
+    /// same bits.
+    #[inline]
+    pub fn add_block(&self, d: &[f64], sum: &mut Lanes) {
+        #[cfg(target_arch = "x86_64")]
+        if simd::available() {
+            return simd::add::<false>(self, d, d, Cut::NONE, sum);
+        }
+        for &d in d {
+            for (s, t) in sum.iter_mut().zip(self.lanes(d)) {
+                *s += t;
+            }
+        }
+    }
+
+    /// [`KernelTables::add_block`] with the cut spill: `sum` += Σ_k lanes_cut(cut, d_k, x_k).
+    #[inline]
+    pub fn add_block_cut(&self, cut: Cut, d: &[f64], x: &[f64], sum: &mut Lanes) {
+        debug_assert_eq!(d.len(), x.len());
+        #[cfg(target_arch = "x86_64")]
+        if simd::available() {
+            return simd::add::<true>(self, d, x, cut, sum);
+        }
+        for (&d, &x) in d.iter().zip(x) {
+            for (s, t) in sum.iter_mut().zip(self.lanes_cut(cut, d, x)) {
+                *s += t;
+            }
+        }
+    }
+
     /// The lanes [K(0), 0, 0, 0]: where the law's sums start (the agent's own kernel counts in
     /// ρ(x_i)).
     pub fn start(&self) -> Lanes {
@@ -191,9 +250,70 @@ impl KernelTables {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod simd;
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The block sums (AVX2 where this CPU has it) have the bits of the one-by-one sums of
+    /// [`KernelTables::lanes`] and [`KernelTables::lanes_cut`], for every block length around
+    /// the quad boundaries, offsets on and next to ±π, 0 and the cells' edges, and the cut on
+    /// either side.
+    #[test]
+    fn block_sums_are_the_sequential_sums() {
+        use ringswarm_proto::ring::wrap;
+        let t = KernelTables::new(Morse::new(0.5, 0.5), 0.4 * PI, 100.0);
+        let h = TAU / TABLE_CELLS as f64;
+        let mut d: Vec<f64> = [PI, -PI, 0.0, -0.0, 1e-300, -1e-300, 4.0, -4.0, 7.0, -7.0]
+            .into_iter()
+            .flat_map(|c| [c, c.next_up(), c.next_down()])
+            .collect();
+        d.extend((0..300).map(|i| wrap(-3.1 + 0.0213 * i as f64 + 0.3 * (1.7 * i as f64).sin())));
+        d.extend((0..40).map(|i| -PI + (2000 + i) as f64 * h));
+        let x: Vec<f64> = d.iter().map(|&d| wrap(0.9 - 1.3 * d)).collect();
+        let seq = |len: usize, term: &dyn Fn(f64, f64) -> Lanes| {
+            let mut sum = [1.25, -0.5, 0.0, 0.0];
+            for (&d, &x) in d[..len].iter().zip(&x[..len]) {
+                for (s, t) in sum.iter_mut().zip(term(d, x)) {
+                    *s += t;
+                }
+            }
+            sum
+        };
+        let cuts = [
+            Cut { a: 0.3, x_c: -1.0 },
+            Cut { a: -2.9, x_c: 2.5 },
+            Cut {
+                a: PI - 0.01,
+                x_c: 0.0,
+            },
+        ];
+        let mut spilled = 0;
+        for len in (0..=9).chain([31, 63, 64, 65, 66, 67, d.len()]) {
+            let mut b = [1.25, -0.5, 0.0, 0.0];
+            t.add_block(&d[..len], &mut b);
+            let want = seq(len, &|d, _| t.lanes(d));
+            assert_eq!(b.map(f64::to_bits), want.map(f64::to_bits), "len {len}");
+            for cut in cuts {
+                let mut b = [1.25, -0.5, 0.0, 0.0];
+                t.add_block_cut(cut, &d[..len], &x[..len], &mut b);
+                let want = seq(len, &|d, x| t.lanes_cut(cut, d, x));
+                assert_eq!(
+                    b.map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "len {len}, {cut:?}"
+                );
+                spilled += usize::from(want[3] != 0.0);
+            }
+        }
+        assert!(spilled > 10, "the spill lane was exercised {spilled} times");
+        // a NaN offset reads a cell like any other (the sum is NaN, nothing panics)
+        let mut b = [0.0; 4];
+        t.add_block(&[0.1, f64::NAN, 0.2], &mut b);
+        assert!(b[0].is_nan());
+    }
 
     #[test]
     fn sensed_kernel_is_odd_and_matches_quadrature() {

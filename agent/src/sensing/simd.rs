@@ -3,7 +3,7 @@
 //! through the same IEEE operations (d = wrap_near(x_i − x_j), the comparisons), only four
 //! at once; the kept neighbours are compressed into the block buffer in entry order and the
 //! law's term then runs over them one by one, exactly as in the portable pass. No FMA.
-use super::{Filter, Kept, Lanes, Pass, Scan, BLOCK};
+use super::{Filter, Kept, Lanes, Pass, Scan, Term, BLOCK};
 use ringswarm_proto::msg::SectorEntry;
 use ringswarm_proto::ring::TAU;
 use std::arch::x86_64::*;
@@ -16,12 +16,7 @@ pub(super) fn available() -> bool {
 
 /// [`super::pass_scalar`] on AVX2, for an agent on the ring (`f.on_ring`).
 #[allow(unsafe_code)]
-pub(super) fn pass(
-    f: &Filter,
-    entries: &[SectorEntry],
-    start: Lanes,
-    term: &impl Fn(f64, f64) -> Lanes,
-) -> Pass {
+pub(super) fn pass(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &impl Term) -> Pass {
     debug_assert!(f.on_ring && available());
     // SAFETY: called only when `available()` found AVX2 on this CPU, the one feature
     // `pass_avx2` is compiled for; it reads memory only through safe references.
@@ -53,13 +48,44 @@ fn row(e: &SectorEntry) -> __m256i {
     )
 }
 
+/// The 32-bit lane permutation that moves the 64-bit lanes set in `mask` to the front, in
+/// order (the rest follow, unused).
 #[target_feature(enable = "avx2")]
-fn pass_avx2(
-    f: &Filter,
-    entries: &[SectorEntry],
-    start: Lanes,
-    term: &impl Fn(f64, f64) -> Lanes,
-) -> Pass {
+fn compress(mask: usize) -> __m256i {
+    const fn table() -> [[i32; 8]; 16] {
+        let mut t = [[0; 8]; 16];
+        let mut m = 0;
+        while m < 16 {
+            let (mut at, mut lane) = (0, 0);
+            while lane < 4 {
+                if m >> lane & 1 == 1 {
+                    t[m][2 * at] = 2 * lane;
+                    t[m][2 * at + 1] = 2 * lane + 1;
+                    at += 1;
+                }
+                lane += 1;
+            }
+            m += 1;
+        }
+        t
+    }
+    const TABLE: [[i32; 8]; 16] = table();
+    let p = &TABLE[mask & 15];
+    _mm256_setr_epi32(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7])
+}
+
+/// Writes the four lanes of `v` to `slots[at..at + 4]`.
+#[allow(unsafe_code)]
+#[target_feature(enable = "avx2")]
+fn store(slots: &mut [f64; BLOCK], at: usize, v: __m256i) {
+    let dst = &mut slots[at..at + 4];
+    // SAFETY: `dst` is four f64 (32 bytes) of a live, exclusively borrowed array; the store is
+    // unaligned.
+    unsafe { _mm256_storeu_si256(dst.as_mut_ptr().cast::<__m256i>(), v) }
+}
+
+#[target_feature(enable = "avx2")]
+fn pass_avx2(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &impl Term) -> Pass {
     let xi = _mm256_set1_pd(f.x_i);
     let (pi, npi, tau) = (_mm256_set1_pd(PI), _mm256_set1_pd(-PI), _mm256_set1_pd(TAU));
     let radius = _mm256_set1_pd(f.radius);
@@ -75,11 +101,19 @@ fn pass_avx2(
     let mut buf = Kept::new();
     // the nearest neighbour behind, lane by lane (each lane's first minimum), merged at the end
     let (mut best, mut best_at) = (inf, minus1);
+    // per lane: −(entries that are sound or the own one), over the quads (the refused are the rest)
+    let mut counted = _mm256_setzero_si256();
+    let mut quad_entries = 0;
+    let four = _mm256_set1_epi64x(4);
     for (b, block) in entries.chunks(BLOCK).enumerate() {
         let base = b * BLOCK;
         let quads = block.chunks_exact(4);
         let tail = quads.remainder();
+        quad_entries += block.len() - tail.len();
         let mut n = 0;
+        // the entry indices of the quad's lanes
+        let b0 = base as i64;
+        let mut at = _mm256_setr_epi64x(b0, b0 + 1, b0 + 2, b0 + 3);
         for (q, c) in quads.enumerate() {
             let (r0, r1, r2, r3) = (row(&c[0]), row(&c[1]), row(&c[2]), row(&c[3]));
             // transpose: [id0 id1 n0 n1], [x0 x1 v0 v1], then across the halves
@@ -99,6 +133,10 @@ fn pass_avx2(
             );
             let sound = _mm256_and_pd(on, _mm256_castsi256_pd(mass_ok));
             let own = _mm256_castsi256_pd(_mm256_cmpeq_epi64(id, me));
+            let om = _mm256_movemask_pd(own) as u32;
+            if om != 0 && scan.own == usize::MAX {
+                scan.own = base + 4 * q + om.trailing_zeros() as usize;
+            }
             // d = wrap_near(x_i − x_j)
             let z = _mm256_sub_pd(xi, x);
             let up = _mm256_blendv_pd(
@@ -113,31 +151,44 @@ fn pass_avx2(
             );
             let near = _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_and_pd(d, abs), radius);
             let keep = _mm256_andnot_pd(own, _mm256_and_pd(sound, near));
-            let bad = _mm256_andnot_pd(sound, _mm256_andnot_pd(own, _mm256_castsi256_pd(minus1)));
-            scan.refused += _mm256_movemask_pd(bad).count_ones() as usize;
+            counted = _mm256_add_epi64(counted, _mm256_castpd_si256(_mm256_or_pd(sound, own)));
             // behind: kept with d > 0; strictly nearer than the lane's best so far
             let behind = _mm256_and_pd(keep, _mm256_cmp_pd::<_CMP_GT_OQ>(d, zero));
             let cand = _mm256_blendv_pd(inf, d, behind);
             let nearer = _mm256_cmp_pd::<_CMP_LT_OQ>(cand, best);
             best = _mm256_blendv_pd(best, cand, nearer);
-            let at = (base + 4 * q) as i64;
-            let at = _mm256_setr_epi64x(at, at + 1, at + 2, at + 3);
             best_at = _mm256_castpd_si256(_mm256_blendv_pd(
                 _mm256_castsi256_pd(best_at),
                 _mm256_castsi256_pd(at),
                 nearer,
             ));
-            // compress the kept neighbours, in order (n < BLOCK throughout)
+            at = _mm256_add_epi64(at, four);
+            // compress the kept neighbours, in order: n ≤ 4q, so slots n..n + 4 are in the block
             let m = _mm256_movemask_pd(keep) as usize;
-            for (l, (dl, xl)) in lanes(d).into_iter().zip(lanes(x)).enumerate() {
-                buf.put(n, dl, xl);
-                n += (m >> l) & 1;
-            }
+            let p = compress(m);
+            let at = n.min(BLOCK - 4);
+            debug_assert_eq!(at, n);
+            store(
+                &mut buf.d,
+                at,
+                _mm256_permutevar8x32_epi32(_mm256_castpd_si256(d), p),
+            );
+            store(
+                &mut buf.x,
+                at,
+                _mm256_permutevar8x32_epi32(_mm256_castpd_si256(x), p),
+            );
+            n += m.count_ones() as usize;
         }
         n = scan.filter::<true>(f, tail, base + block.len() - tail.len(), &mut buf, n);
         scan.len += n;
         scan.add_terms(&buf, n, term);
     }
+    let counted: i64 = lanes(_mm256_castsi256_pd(counted))
+        .into_iter()
+        .map(|v| v.to_bits() as i64)
+        .sum();
+    scan.refused += quad_entries - (-counted) as usize;
     // the lanes' firsts and the tail's: the nearest, the earliest of equals
     let at = lanes(_mm256_castsi256_pd(best_at)).map(|v| v.to_bits() as i64);
     for (d, at) in lanes(best).into_iter().zip(at) {
