@@ -230,6 +230,11 @@ impl KernelTables {
         self.kernel.cdf(z)
     }
 
+    /// The nodes [`KernelTables::cdf`] interpolates.
+    fn cdf_nodes(&self) -> &[f64] {
+        self.kernel.cdf_nodes()
+    }
+
     /// Half-width beyond which K is below 1e-16·K(0).
     pub fn support(&self) -> f64 {
         self.support
@@ -313,6 +318,44 @@ mod tests {
         let mut b = [0.0; 4];
         t.add_block(&[0.1, f64::NAN, 0.2], &mut b);
         assert!(b[0].is_nan());
+    }
+
+    /// The spill lane's bits at the cut's edges: neighbours on the cut, one ulp either side of
+    /// it, at the kernel's reach from it, on ±π, with the cut itself on −π and near π.
+    #[test]
+    fn the_spill_lane_at_the_cut_is_the_scalar_one() {
+        let t = KernelTables::new(Morse::new(0.5, 0.5), 0.4 * PI, 100.0);
+        let r = t.support();
+        for x_c in [-PI, -1.0, 0.0, PI.next_down(), 2.0] {
+            let mut x: Vec<f64> = [0.0, r, -r, 0.5 * r, 1e-9, PI, -PI - x_c, PI - x_c]
+                .into_iter()
+                .map(|o| ringswarm_proto::ring::wrap(x_c + o))
+                .flat_map(|v| [v, v.next_up(), v.next_down()])
+                .filter(|v| (-PI..PI).contains(v))
+                .collect();
+            x.extend([-PI, PI.next_down()]);
+            for a in [0.0, 0.2, -0.3, r, PI - 0.1] {
+                // every neighbour's offset within reach of a: all of them spill
+                let d: Vec<f64> = (0..x.len())
+                    .map(|k| a + 0.01 * (k % 7) as f64 - 0.03)
+                    .collect();
+                let cut = Cut { a, x_c };
+                let mut b = [0.0; 4];
+                t.add_block_cut(cut, &d, &x, &mut b);
+                let mut want = [0.0; 4];
+                for (&d, &x) in d.iter().zip(&x) {
+                    for (w, l) in want.iter_mut().zip(t.lanes_cut(cut, d, x)) {
+                        *w += l;
+                    }
+                }
+                assert_eq!(
+                    b.map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "x_c {x_c}, a {a}"
+                );
+                assert!(want[3] != 0.0);
+            }
+        }
     }
 
     #[test]

@@ -132,6 +132,12 @@ impl VonMises {
         self.cdf_table[i] * (1.0 - fr) + self.cdf_table[i + 1] * fr
     }
 
+    /// The nodes C(−π + m·2π/M), m = 0..=M (M = 2¹²), that [`VonMises::cdf`] interpolates
+    /// linearly: for a vectorised form of it, which must read the same table.
+    pub fn cdf_nodes(&self) -> &[f64] {
+        &self.cdf_table
+    }
+
     /// Von Mises *density* with mean μ and concentration k (a target shape; integrates to 1).
     pub fn density(x: f64, mu: f64, k: f64) -> f64 {
         (k * ((x - mu).cos() - 1.0)).exp() / (TAU * bessel_i0e(k))

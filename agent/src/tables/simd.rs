@@ -57,85 +57,144 @@ fn vector(l: &Lanes) -> __m256d {
 
 #[target_feature(enable = "avx2")]
 fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut, sum: &mut Lanes) {
+    let zero = _mm256_setzero_pd();
+    let (pi, inv_h) = (_mm256_set1_pd(PI), _mm256_set1_pd(t.inv_h));
+    let top = _mm256_set1_pd((TABLE_CELLS - 1) as f64);
+    let one = _mm256_set1_pd(1.0);
+    let h_lane = _mm256_castsi256_pd(_mm256_setr_epi64x(0, 0, -1, 0));
+    let (a, reach, tau) = (
+        _mm256_set1_pd(cut.a),
+        _mm256_set1_pd(t.support),
+        _mm256_set1_pd(TAU),
+    );
+    let abs = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
     let mut acc = vector(sum);
+    // the first `len` (≤ 4) neighbours of the quad `dq` (positions `xq`, read with SPILL);
+    // a macro, not a function: a `target_feature` function cannot be forced inline, and the
+    // call (the running sum through memory) cost a third of the pass
+    macro_rules! quad {
+        ($dq:expr, $xq:expr, $len:expr) => {{
+            let dq: [f64; 4] = $dq;
+            let dv = _mm256_setr_pd(dq[0], dq[1], dq[2], dq[3]);
+            let s = _mm256_mul_pd(_mm256_add_pd(dv, pi), inv_h);
+            let m = _mm256_cvttpd_epi32(_mm256_min_pd(_mm256_max_pd(s, zero), top));
+            let fr = lanes(_mm256_sub_pd(s, _mm256_cvtepi32_pd(m)));
+            let step = lanes(_mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(dv, zero), one));
+            let m = [
+                _mm_extract_epi32::<0>(m),
+                _mm_extract_epi32::<1>(m),
+                _mm_extract_epi32::<2>(m),
+                _mm_extract_epi32::<3>(m),
+            ];
+            // the lanes to spill: t = |a − d| within the kernel's reach of 0 or of 2π
+            let near = if SPILL {
+                let tt = _mm256_and_pd(_mm256_sub_pd(a, dv), abs);
+                let near = _mm256_or_pd(
+                    _mm256_cmp_pd::<_CMP_LT_OQ>(tt, reach),
+                    _mm256_cmp_pd::<_CMP_LT_OQ>(_mm256_sub_pd(tau, tt), reach),
+                );
+                _mm256_movemask_pd(near)
+            } else {
+                0
+            };
+            let g = if SPILL && near != 0 {
+                spill(t, cut.x_c, $xq)
+            } else {
+                [0.0; 4]
+            };
+            for k in 0..$len {
+                // m ∈ [0, M − 1]: the mask only spares the bounds check
+                let c = &t.cells[m[k] as usize & (TABLE_CELLS - 1)];
+                let v = _mm256_add_pd(
+                    vector(&c.v),
+                    _mm256_mul_pd(vector(&c.dv), _mm256_set1_pd(fr[k])),
+                );
+                let mut l = _mm256_sub_pd(v, _mm256_and_pd(h_lane, _mm256_set1_pd(step[k])));
+                if SPILL && (near >> k) & 1 == 1 {
+                    l = _mm256_blend_pd::<0b1000>(l, _mm256_set1_pd(g[k]));
+                }
+                acc = _mm256_add_pd(acc, l);
+            }
+        }};
+    }
     let quads = d.chunks_exact(4);
     let tail = quads.remainder();
-    let xs = |q: usize| -> [f64; 4] {
-        if SPILL {
-            std::array::from_fn(|k| x.get(4 * q + k).copied().unwrap_or(0.0))
-        } else {
-            [0.0; 4]
-        }
-    };
-    let mut q = 0;
-    for dq in quads {
-        acc = quad::<SPILL>(t, [dq[0], dq[1], dq[2], dq[3]], xs(q), 4, cut, acc);
-        q += 1;
+    // without SPILL `x` is not read (the caller may pass `d` again)
+    let xs = if SPILL { x } else { d };
+    for (dq, xq) in quads.zip(xs.chunks_exact(4)) {
+        quad!(
+            [dq[0], dq[1], dq[2], dq[3]],
+            [xq[0], xq[1], xq[2], xq[3]],
+            4
+        );
     }
     if !tail.is_empty() {
-        let dq = std::array::from_fn(|k| tail.get(k).copied().unwrap_or(0.0));
-        acc = quad::<SPILL>(t, dq, xs(q), tail.len(), cut, acc);
+        let at = d.len() - tail.len();
+        let pad =
+            |v: &[f64]| -> [f64; 4] { std::array::from_fn(|k| v.get(k).copied().unwrap_or(0.0)) };
+        let xt = xs.get(at..).unwrap_or(&[]);
+        quad!(pad(tail), pad(xt), tail.len());
     }
     *sum = lanes(acc);
 }
 
-/// The first `len` (≤ 4) of the neighbours `d` (positions `x`, read with `SPILL`) into `acc`.
+/// G(s_j) = [`KernelTables::cut_spill`](ccw(x_c, x_j)) for four positions: s = ccw(x_c, x_j)
+/// branch-free where x_j − x_c ∈ [−2π, 2π) (every sound x_j and x_c), the CDF's index and
+/// weights as vectors, its two nodes per lane read by index. The same operations per lane as
+/// the scalar form; a quad with a position outside that range goes the scalar way.
 #[target_feature(enable = "avx2")]
-#[inline]
-fn quad<const SPILL: bool>(
-    t: &KernelTables,
-    d: [f64; 4],
-    x: [f64; 4],
-    len: usize,
-    cut: Cut,
-    mut acc: __m256d,
-) -> __m256d {
-    let dv = _mm256_setr_pd(d[0], d[1], d[2], d[3]);
+fn spill(t: &KernelTables, x_c: f64, x: [f64; 4]) -> [f64; 4] {
+    let tau = _mm256_set1_pd(TAU);
     let zero = _mm256_setzero_pd();
-    let s = _mm256_mul_pd(
-        _mm256_add_pd(dv, _mm256_set1_pd(PI)),
-        _mm256_set1_pd(t.inv_h),
+    let one = _mm256_set1_pd(1.0);
+    let dd = _mm256_sub_pd(_mm256_setr_pd(x[0], x[1], x[2], x[3]), _mm256_set1_pd(x_c));
+    let fits = _mm256_and_pd(
+        _mm256_cmp_pd::<_CMP_GE_OQ>(dd, _mm256_set1_pd(-TAU)),
+        _mm256_cmp_pd::<_CMP_LT_OQ>(dd, tau),
     );
-    let top = _mm256_set1_pd((TABLE_CELLS - 1) as f64);
-    let m = _mm256_cvttpd_epi32(_mm256_min_pd(_mm256_max_pd(s, zero), top));
-    let fr = lanes(_mm256_sub_pd(s, _mm256_cvtepi32_pd(m)));
-    let step = lanes(_mm256_and_pd(
-        _mm256_cmp_pd::<_CMP_GT_OQ>(dv, zero),
-        _mm256_set1_pd(1.0),
-    ));
-    let m = [
-        _mm_extract_epi32::<0>(m),
-        _mm_extract_epi32::<1>(m),
-        _mm_extract_epi32::<2>(m),
-        _mm_extract_epi32::<3>(m),
-    ];
-    // the lanes to spill: t = |a − d| within the kernel's reach of 0 or of 2π
-    let near = if SPILL {
-        let reach = _mm256_set1_pd(t.support);
-        let abs = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
-        let tt = _mm256_and_pd(_mm256_sub_pd(_mm256_set1_pd(cut.a), dv), abs);
-        let near = _mm256_or_pd(
-            _mm256_cmp_pd::<_CMP_LT_OQ>(tt, reach),
-            _mm256_cmp_pd::<_CMP_LT_OQ>(_mm256_sub_pd(_mm256_set1_pd(TAU), tt), reach),
-        );
-        _mm256_movemask_pd(near)
-    } else {
-        0
-    };
-    let h_lane = _mm256_castsi256_pd(_mm256_setr_epi64x(0, 0, -1, 0));
-    for k in 0..len.min(4) {
-        // m ∈ [0, M − 1]: the mask only spares the bounds check
-        let c = &t.cells[m[k] as usize & (TABLE_CELLS - 1)];
-        let v = _mm256_add_pd(
-            vector(&c.v),
-            _mm256_mul_pd(vector(&c.dv), _mm256_set1_pd(fr[k])),
-        );
-        let mut l = _mm256_sub_pd(v, _mm256_and_pd(h_lane, _mm256_set1_pd(step[k])));
-        if SPILL && (near >> k) & 1 == 1 {
-            let g = t.cut_spill(ccw(cut.x_c, x[k]));
-            l = _mm256_blend_pd::<0b1000>(l, _mm256_set1_pd(g));
-        }
-        acc = _mm256_add_pd(acc, l);
+    if _mm256_movemask_pd(fits) != 0b1111 {
+        return x.map(|x_j| t.cut_spill(ccw(x_c, x_j)));
     }
-    acc
+    // ccw: d if d ≥ 0; else r = d + 2π, and 0 if r rounds up to 2π
+    let neg = _mm256_cmp_pd::<_CMP_LT_OQ>(dd, zero);
+    let r = _mm256_add_pd(dd, tau);
+    let r = _mm256_blendv_pd(r, zero, _mm256_cmp_pd::<_CMP_GE_OQ>(r, tau));
+    let s = _mm256_blendv_pd(dd, r, neg);
+    // cut_spill: C(−s) if s ≤ π, else C(2π − s) − 1
+    let near_side = _mm256_cmp_pd::<_CMP_LE_OQ>(s, _mm256_set1_pd(PI));
+    let z = _mm256_blendv_pd(
+        _mm256_sub_pd(tau, s),
+        _mm256_xor_pd(s, _mm256_set1_pd(-0.0)),
+        near_side,
+    );
+    let off = _mm256_andnot_pd(near_side, one);
+    // C(z): u = (z + π)/2π·M, 0 at or below 0, 1 at or above M, else linear between nodes
+    let cells = (t.cdf_nodes().len() - 1) as f64;
+    let u = _mm256_mul_pd(
+        _mm256_div_pd(_mm256_add_pd(z, _mm256_set1_pd(PI)), tau),
+        _mm256_set1_pd(cells),
+    );
+    let below = _mm256_cmp_pd::<_CMP_LE_OQ>(u, zero);
+    let above = _mm256_cmp_pd::<_CMP_GE_OQ>(u, _mm256_set1_pd(cells));
+    let i = _mm256_cvttpd_epi32(_mm256_min_pd(
+        _mm256_max_pd(u, zero),
+        _mm256_set1_pd(cells - 1.0),
+    ));
+    let fr = _mm256_sub_pd(u, _mm256_cvtepi32_pd(i));
+    let nodes = t.cdf_nodes();
+    let i = [
+        _mm_extract_epi32::<0>(i) as usize,
+        _mm_extract_epi32::<1>(i) as usize,
+        _mm_extract_epi32::<2>(i) as usize,
+        _mm_extract_epi32::<3>(i) as usize,
+    ];
+    let node = |k: usize, o: usize| nodes.get(i[k] + o).copied().unwrap_or(0.0);
+    let c0 = _mm256_setr_pd(node(0, 0), node(1, 0), node(2, 0), node(3, 0));
+    let c1 = _mm256_setr_pd(node(0, 1), node(1, 1), node(2, 1), node(3, 1));
+    let c = _mm256_add_pd(
+        _mm256_mul_pd(c0, _mm256_sub_pd(one, fr)),
+        _mm256_mul_pd(c1, fr),
+    );
+    let c = _mm256_blendv_pd(_mm256_blendv_pd(c, one, above), zero, below);
+    lanes(_mm256_sub_pd(c, off))
 }
