@@ -36,6 +36,13 @@ pub struct Args {
     /// Timed rounds of the event-only floor per N.
     #[arg(long, default_value_t = 500)]
     pub floor_ticks: usize,
+    /// Also run the event-only floor with a wake-up tree, one row per entry: fan-out K (or
+    /// `sqrt`: ⌈√N⌉), optionally `xL` for L levels, e.g. `4,10,sqrt,4x2`. Off by default.
+    #[arg(long, value_delimiter = ',', value_name = "K[xL]")]
+    pub floor_tree: Vec<floor::TreeSpec>,
+    /// Only the event-only floors (serial and `--floor-tree`): no in-process or processes runs.
+    #[arg(long)]
+    pub only_floor: bool,
     /// KEY=VALUE applied to every run.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub sets: Vec<String>,
@@ -44,7 +51,8 @@ pub struct Args {
 /// One row of `bench.json`'s `scaling`.
 #[derive(Debug, Clone, Serialize)]
 pub struct ScalingRow {
-    /// `iceoryx2`, `uds`, `inprocess` (the engine with no IPC) or `event-floor`.
+    /// `iceoryx2`, `uds`, `inprocess` (the engine with no IPC), `event-floor`, or a wake-up
+    /// tree floor (`event-tree-k4`, `event-tree-sqrt`, `event-tree-k4x2`).
     pub transport: String,
     pub agents: usize,
     /// Δ in radians (`null` for the event-only floor: no law).
@@ -69,6 +77,20 @@ pub struct ScalingRow {
     pub agent_rss_mb: Option<f64>,
     /// Where the tick went, from the run with the median tick p50.
     pub breakdown: Option<TickBreakdown>,
+    /// The event-only floors' own figures (serial and tree rows only).
+    pub floor: Option<FloorDetail>,
+}
+
+/// What an event-only floor row adds: the tree's shape and where the world's time went.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct FloorDetail {
+    /// 0 levels: the serial floor.
+    pub fanout: usize,
+    pub levels: usize,
+    pub world_cpu_us_per_tick: Option<f64>,
+    pub world_preempted_per_tick: Option<f64>,
+    pub notify_us_p50: Option<f64>,
+    pub forwarders_on_other_cpu: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -150,6 +172,7 @@ fn processes_row(s: &Scenario, transport: &str, repeats: usize) -> Result<Scalin
         }),
         agent_rss_mb: m(&|r| r.summary.resources.map(|x| x.agent_rss_kb as f64 / 1024.0)),
         breakdown: mid,
+        floor: None,
     })
 }
 
@@ -184,13 +207,16 @@ fn inprocess_row(s: &Scenario) -> Result<ScalingRow> {
         coordinator_rss_mb: None,
         agent_rss_mb: None,
         breakdown: None,
+        floor: None,
     })
 }
 
-fn floor_row(n: usize, ticks: usize) -> Result<ScalingRow> {
-    let f = floor::measure(n, ticks)?;
+/// The event-only floor at N: serial (`tree` = None) or with a wake-up tree.
+fn floor_row(n: usize, ticks: usize, tree: Option<&floor::TreeSpec>) -> Result<ScalingRow> {
+    let shape = tree.map_or(Ok(floor::Tree::SERIAL), |t| t.at(n))?;
+    let f = floor::measure(n, ticks, shape)?;
     Ok(ScalingRow {
-        transport: "event-floor".into(),
+        transport: tree.map_or("event-floor".into(), |t| t.label()),
         agents: n,
         delta: None,
         repeats: 1,
@@ -207,6 +233,14 @@ fn floor_row(n: usize, ticks: usize) -> Result<ScalingRow> {
         coordinator_rss_mb: None,
         agent_rss_mb: None,
         breakdown: None,
+        floor: Some(FloorDetail {
+            fanout: f.fanout,
+            levels: f.levels,
+            world_cpu_us_per_tick: f.world_cpu_us_per_tick,
+            world_preempted_per_tick: f.world_preempted_per_tick,
+            notify_us_p50: f.notify.map(|s| s.p50_us),
+            forwarders_on_other_cpu: f.forwarders_on_other_cpu,
+        }),
     })
 }
 
@@ -222,9 +256,16 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
     let mut rows = Vec::new();
     for &n in &a.agents {
         eprintln!("scaling: event-only floor, N = {n}");
-        rows.push(floor_row(n, a.floor_ticks)?);
+        rows.push(floor_row(n, a.floor_ticks, None)?);
+        // right after the serial floor of the same N: the ratio compares like with like on a
+        // shared machine
+        for t in &a.floor_tree {
+            eprintln!("scaling: event-only floor, N = {n}, {}", t.label());
+            rows.push(floor_row(n, a.floor_ticks, Some(t))?);
+        }
     }
-    for delta in &a.delta {
+    let cases = if a.only_floor { &[][..] } else { &a.delta[..] };
+    for delta in cases {
         for &n in &a.agents {
             let s = scenario(a, n, delta, &[])?;
             eprintln!("scaling: in-process, N = {n}, delta = {delta}");
@@ -285,7 +326,8 @@ fn plot(b: &ScalingBench, out: &Path) -> Result<()> {
         .map(|(t, d)| StyledSeries {
             label: match d {
                 Some(_) => format!("{t}, Δ = {}", delta_label(*d)),
-                None => "event-only floor".to_string(),
+                None if t == "event-floor" => "event-only floor".to_string(),
+                None => t.clone(),
             },
             points: b
                 .scaling
@@ -293,7 +335,7 @@ fn plot(b: &ScalingBench, out: &Path) -> Result<()> {
                 .filter(|r| &r.transport == t && r.delta == *d)
                 .map(|r| (r.agents as f64, r.tick_ms_p50))
                 .collect(),
-            dashed: t == "inprocess" || t == "event-floor",
+            dashed: t == "inprocess" || is_floor(t),
         })
         .collect();
     loglog_plot(
@@ -331,6 +373,31 @@ pub fn table(b: &ScalingBench) -> String {
             f(r.agent_rss_mb, 1),
         ));
     }
+    if b.scaling.iter().any(|r| r.floor.is_some()) {
+        t.push_str("\nThe event-only floors (serial: the world wakes all N; tree: it wakes the roots, each agent with children wakes them first):\n\n| transport | N | fan-out | levels | tick p50 ms | p99 | × serial | CPU µs / agent-tick | world CPU µs / tick | world preempted / tick | world notify µs p50 | forwarders on other CPU |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        for r in &b.scaling {
+            if let Some(x) = &r.floor {
+                let (k, l) = if x.levels == 0 {
+                    ("–".to_string(), "0".to_string())
+                } else {
+                    (x.fanout.to_string(), x.levels.to_string())
+                };
+                t.push_str(&format!(
+                    "| {} | {} | {k} | {l} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} |\n",
+                    r.transport,
+                    r.agents,
+                    r.tick_ms_p50,
+                    r.tick_ms_p99,
+                    f(r.vs_floor, 2),
+                    f(r.cpu_us_per_agent_tick, 1),
+                    f(x.world_cpu_us_per_tick, 0),
+                    f(x.world_preempted_per_tick, 1),
+                    f(x.notify_us_p50, 0),
+                    f(x.forwarders_on_other_cpu, 2),
+                ));
+            }
+        }
+    }
     t.push_str("\nWhere the tick went (µs, p50; agents: median over agents of their own p50):\n\n| transport | N | Δ | coord prepare | coord publish + fan-out | coord collect | agent wake | agent work | agent publish | agent answer |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in &b.scaling {
         if let Some(x) = &r.breakdown {
@@ -350,4 +417,9 @@ pub fn table(b: &ScalingBench) -> String {
         }
     }
     t
+}
+
+/// The serial event-only floor or a wake-up tree floor.
+fn is_floor(transport: &str) -> bool {
+    transport == "event-floor" || transport.starts_with("event-tree-")
 }
