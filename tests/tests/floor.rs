@@ -1,0 +1,140 @@
+//! The event-only floor probe of `bench scaling` (`ringswarm bench floor-world`) with a
+//! wake-up tree: every agent answers every round, a leader that dies fails the probe instead of
+//! hanging it or passing it, and neither leaves a process or an iceoryx2 file behind.
+use ringswarm_proto::guard::PARENT_ENV;
+use ringswarm_proto::iox::RunNamespace;
+use std::io::Read;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn run_id(tag: &str) -> String {
+    format!("flt{tag}{:x}", std::process::id() & 0xffffff)
+}
+
+/// `floor-world` with this test as its launcher (the orphan guard takes the probe down with us).
+fn world(run: &str, agents: usize, ticks: usize, tree: (usize, usize), extra: &[&str]) -> Child {
+    let bin = ringswarm_launch::processes::binary("ringswarm").expect("ringswarm binary");
+    Command::new(bin)
+        .args(["bench", "floor-world", "--run", run, "--agents"])
+        .arg(agents.to_string())
+        .arg("--ticks")
+        .arg(ticks.to_string())
+        .arg("--tree-fanout")
+        .arg(tree.0.to_string())
+        .arg("--tree-levels")
+        .arg(tree.1.to_string())
+        .args(extra)
+        .env(PARENT_ENV, std::process::id().to_string())
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn floor-world")
+}
+
+/// Command lines (NUL → space) of the floor agents of `run`.
+fn agents_of(run: &str) -> Vec<(u32, String)> {
+    let needle = format!(" floor-agent --run {run} ");
+    let mut v = Vec::new();
+    for e in std::fs::read_dir("/proc").expect("/proc").flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        if let Ok(cmd) = std::fs::read(format!("/proc/{pid}/cmdline")) {
+            let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+            if cmd.contains(&needle) {
+                v.push((pid, cmd));
+            }
+        }
+    }
+    v
+}
+
+/// Waits for `child` at most `limit`, polling; kills it if it is still running.
+fn finish(mut child: Child, limit: Duration) -> (std::process::ExitStatus, String, String) {
+    let until = Instant::now() + limit;
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("try_wait") {
+            break s;
+        }
+        if Instant::now() >= until {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("floor-world still running after {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let (mut out, mut err) = (String::new(), String::new());
+    if let Some(mut o) = child.stdout.take() {
+        let _ = o.read_to_string(&mut out);
+    }
+    if let Some(mut e) = child.stderr.take() {
+        let _ = e.read_to_string(&mut err);
+    }
+    (status, out, err)
+}
+
+fn assert_clean(run: &str) {
+    let ns = RunNamespace::new(run).expect("ns");
+    assert!(ns.leftovers().is_empty(), "leftovers: {:?}", ns.leftovers());
+    let left = agents_of(run);
+    assert!(left.is_empty(), "floor agents left: {left:?}");
+}
+
+#[test]
+fn the_tree_floor_collects_every_answer_of_every_round_and_leaves_nothing() {
+    let (n, ticks) = (30usize, 100usize);
+    for (k, levels) in [(4, 1), (3, 2)] {
+        let run = run_id(&format!("{k}x{levels}"));
+        let (status, out, err) = finish(
+            world(&run, n, ticks, (k, levels), &[]),
+            Duration::from_secs(30),
+        );
+        assert!(status.success(), "k {k} L {levels}: {status}: {err}");
+        let line = out.lines().last().expect("a JSON line");
+        let r: serde_json::Value = serde_json::from_str(line).expect("JSON");
+        assert_eq!(r["fanout"], k);
+        assert_eq!(r["levels"], levels);
+        assert_eq!(r["tick"]["count"], ticks as u64);
+        let rounds = r["rounds"].as_u64().expect("rounds");
+        assert!(rounds > ticks as u64, "{r}");
+        assert_eq!(r["answers"].as_u64(), Some(n as u64 * rounds), "{r}");
+        assert!(r["cpu_us_per_agent_tick"].as_f64().is_some(), "{r}");
+        assert_clean(&run);
+    }
+}
+
+#[test]
+fn a_killed_group_leader_fails_the_tree_floor_and_leaves_nothing() {
+    let run = run_id("kill");
+    // many rounds: the probe can only end by failing
+    let child = world(&run, 30, 1_000_000, (4, 1), &["--patience-ms", "1500"]);
+    let until = Instant::now() + Duration::from_secs(10);
+    let leader = loop {
+        let agents = agents_of(&run);
+        if agents.len() == 30 {
+            break agents
+                .into_iter()
+                .find(|(_, cmd)| cmd.contains(" --id 4 "))
+                .map(|(pid, _)| pid)
+                .expect("agent 4");
+        }
+        assert!(Instant::now() < until, "30 floor agents not up within 10 s");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // let the rounds start, then take away agent 4: it leads 5, 6 and 7
+    std::thread::sleep(Duration::from_millis(500));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(leader as i32),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("kill agent 4");
+    let (status, out, err) = finish(child, Duration::from_secs(15));
+    assert!(!status.success(), "the probe passed without agent 4: {out}");
+    assert!(out.trim().is_empty(), "a result without agent 4: {out}");
+    assert!(err.contains("answered within"), "{err}");
+    // agent 4 is among the missing (its group too, unless it died between forwarding the
+    // tick and answering, or before the first round)
+    assert!(err.contains("(missing e.g. [4"), "{err}");
+    assert_clean(&run);
+}
