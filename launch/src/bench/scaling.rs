@@ -40,6 +40,9 @@ pub struct Args {
     /// `sqrt`: ⌈√N⌉), optionally `xL` for L levels, e.g. `4,10,sqrt,4x2`. Off by default.
     #[arg(long, value_delimiter = ',', value_name = "K[xL]")]
     pub floor_tree: Vec<floor::TreeSpec>,
+    /// Runs of each event-only floor per N, taking turns (medians are reported).
+    #[arg(long, default_value_t = 1)]
+    pub floor_repeats: usize,
     /// Only the event-only floors (serial and `--floor-tree`): no in-process or processes runs.
     #[arg(long)]
     pub only_floor: bool,
@@ -87,6 +90,8 @@ pub struct FloorDetail {
     /// 0 levels: the serial floor.
     pub fanout: usize,
     pub levels: usize,
+    /// Median over repeats of (this tree's p50 / the serial floor's p50 of the same repeat).
+    pub vs_serial_paired: Option<f64>,
     pub world_cpu_us_per_tick: Option<f64>,
     pub world_preempted_per_tick: Option<f64>,
     pub notify_us_p50: Option<f64>,
@@ -211,37 +216,54 @@ fn inprocess_row(s: &Scenario) -> Result<ScalingRow> {
     })
 }
 
-/// The event-only floor at N: serial (`tree` = None) or with a wake-up tree.
-fn floor_row(n: usize, ticks: usize, tree: Option<&floor::TreeSpec>) -> Result<ScalingRow> {
-    let shape = tree.map_or(Ok(floor::Tree::SERIAL), |t| t.at(n))?;
-    let f = floor::measure(n, ticks, shape)?;
-    Ok(ScalingRow {
+/// The event-only floor at N, serial (`tree` = None) or with a wake-up tree, from its runs
+/// (medians over them); `serial` are the serial floor's runs of the same rounds, paired by
+/// index with `runs`.
+fn floor_row(
+    n: usize,
+    tree: Option<&floor::TreeSpec>,
+    runs: &[floor::FloorResult],
+    serial: &[floor::FloorResult],
+) -> ScalingRow {
+    let m = |f: &dyn Fn(&floor::FloorResult) -> Option<f64>| {
+        let v: Vec<f64> = runs.iter().filter_map(f).collect();
+        (!v.is_empty()).then(|| median(v))
+    };
+    let paired: Vec<f64> = runs
+        .iter()
+        .zip(serial)
+        .map(|(t, s)| t.tick.p50_us / s.tick.p50_us)
+        .filter(|r| r.is_finite())
+        .collect();
+    let first = runs.first();
+    ScalingRow {
         transport: tree.map_or("event-floor".into(), |t| t.label()),
         agents: n,
         delta: None,
-        repeats: 1,
-        ticks: f.tick.count,
-        tick_ms_p50: f.tick.p50_us / 1e3,
-        tick_ms_p99: f.tick.p99_us / 1e3,
+        repeats: runs.len(),
+        ticks: first.map_or(0, |f| f.tick.count),
+        tick_ms_p50: m(&|f| Some(f.tick.p50_us / 1e3)).unwrap_or(f64::NAN),
+        tick_ms_p99: m(&|f| Some(f.tick.p99_us / 1e3)).unwrap_or(f64::NAN),
         wall_per_sim_s: f64::NAN,
-        cpu_us_per_agent_tick: f.cpu_us_per_agent_tick,
+        cpu_us_per_agent_tick: m(&|f| f.cpu_us_per_agent_tick),
         vs_floor: None,
         vs_inprocess: None,
-        startup_s: Some(f.startup_s),
+        startup_s: m(&|f| Some(f.startup_s)),
         coordinator_peak_fds: None,
         agent_fds: None,
         coordinator_rss_mb: None,
         agent_rss_mb: None,
         breakdown: None,
         floor: Some(FloorDetail {
-            fanout: f.fanout,
-            levels: f.levels,
-            world_cpu_us_per_tick: f.world_cpu_us_per_tick,
-            world_preempted_per_tick: f.world_preempted_per_tick,
-            notify_us_p50: f.notify.map(|s| s.p50_us),
-            forwarders_on_other_cpu: f.forwarders_on_other_cpu,
+            fanout: first.map_or(0, |f| f.fanout),
+            levels: first.map_or(0, |f| f.levels),
+            vs_serial_paired: (tree.is_some() && !paired.is_empty()).then(|| median(paired)),
+            world_cpu_us_per_tick: m(&|f| f.world_cpu_us_per_tick),
+            world_preempted_per_tick: m(&|f| f.world_preempted_per_tick),
+            notify_us_p50: m(&|f| f.notify.map(|s| s.p50_us)),
+            forwarders_on_other_cpu: m(&|f| f.forwarders_on_other_cpu),
         }),
-    })
+    }
 }
 
 /// Runs the benchmark into `out`, prints its table.
@@ -255,13 +277,22 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
     }
     let mut rows = Vec::new();
     for &n in &a.agents {
-        eprintln!("scaling: event-only floor, N = {n}");
-        rows.push(floor_row(n, a.floor_ticks, None)?);
-        // right after the serial floor of the same N: the ratio compares like with like on a
-        // shared machine
-        for t in &a.floor_tree {
-            eprintln!("scaling: event-only floor, N = {n}, {}", t.label());
-            rows.push(floor_row(n, a.floor_ticks, Some(t))?);
+        // the serial floor and the trees of one N take turns, `floor_repeats` rounds of them:
+        // on a shared machine each ratio then compares runs seconds apart
+        let variants: Vec<Option<&floor::TreeSpec>> = std::iter::once(None)
+            .chain(a.floor_tree.iter().map(Some))
+            .collect();
+        let mut runs: Vec<Vec<floor::FloorResult>> = vec![Vec::new(); variants.len()];
+        for rep in 0..a.floor_repeats.max(1) {
+            for (v, tree) in variants.iter().enumerate() {
+                let label = tree.map_or("serial".into(), |t| t.label());
+                eprintln!("scaling: event-only floor, N = {n}, {label}, repeat {rep}");
+                let shape = tree.map_or(Ok(floor::Tree::SERIAL), |t| t.at(n))?;
+                runs[v].push(floor::measure(n, a.floor_ticks, shape)?);
+            }
+        }
+        for (v, tree) in variants.iter().enumerate() {
+            rows.push(floor_row(n, *tree, &runs[v], &runs[0]));
         }
     }
     let cases = if a.only_floor { &[][..] } else { &a.delta[..] };
@@ -374,7 +405,8 @@ pub fn table(b: &ScalingBench) -> String {
         ));
     }
     if b.scaling.iter().any(|r| r.floor.is_some()) {
-        t.push_str("\nThe event-only floors (serial: the world wakes all N; tree: it wakes the roots, each agent with children wakes them first):\n\n| transport | N | fan-out | levels | tick p50 ms | p99 | × serial | CPU µs / agent-tick | world CPU µs / tick | world preempted / tick | world notify µs p50 | forwarders on other CPU |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        let cores = b.machine.cores.max(1) as f64;
+        t.push_str("\nThe event-only floors (serial: the world wakes all N; tree: it wakes the roots, each agent with children wakes them first):\n\n| transport | N | fan-out | levels | runs | tick p50 ms | p99 | × serial | × serial (paired) | CPU µs / agent-tick | N·CPU / cores ms | world CPU µs / tick | world preempted / tick | world notify µs p50 | forwarders on other CPU |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
         for r in &b.scaling {
             if let Some(x) = &r.floor {
                 let (k, l) = if x.levels == 0 {
@@ -383,13 +415,17 @@ pub fn table(b: &ScalingBench) -> String {
                     (x.fanout.to_string(), x.levels.to_string())
                 };
                 t.push_str(&format!(
-                    "| {} | {} | {k} | {l} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} |\n",
+                    "| {} | {} | {k} | {l} | {} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
                     r.transport,
                     r.agents,
+                    r.repeats,
                     r.tick_ms_p50,
                     r.tick_ms_p99,
                     f(r.vs_floor, 2),
+                    f(x.vs_serial_paired, 2),
                     f(r.cpu_us_per_agent_tick, 1),
+                    // N agents' CPU spread over every core: no wake-up shape ticks faster
+                    f(r.cpu_us_per_agent_tick.map(|c| c * r.agents as f64 / cores / 1e3), 3),
                     f(x.world_cpu_us_per_tick, 0),
                     f(x.world_preempted_per_tick, 1),
                     f(x.notify_us_p50, 0),
