@@ -81,7 +81,7 @@ impl Tree {
     fn level(&self, i: usize) -> usize {
         (1..=self.levels)
             .rev()
-            .find(|&l| i % self.pow(l) == 0)
+            .find(|&l| i.is_multiple_of(self.pow(l)))
             .unwrap_or(0)
     }
 
@@ -467,7 +467,6 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     }
     let world_to = usage()?;
     let rounds = (WARMUP + a.ticks + 1) as u64;
-    drop(collect);
     notifier
         .notify_with_custom_event_id(EventId::new(STOP))
         .map_err(|e| anyhow::anyhow!("notify stop: {e}"))?;

@@ -434,6 +434,10 @@ pub fn table(b: &ScalingBench) -> String {
             }
         }
     }
+    // `--only-floor` runs no processes case: no breakdown to show
+    if b.scaling.iter().all(|r| r.breakdown.is_none()) {
+        return t;
+    }
     t.push_str("\nWhere the tick went (µs, p50; agents: median over agents of their own p50):\n\n| transport | N | Δ | coord prepare | coord publish + fan-out | coord collect | agent wake | agent work | agent publish | agent answer |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
     for r in &b.scaling {
         if let Some(x) = &r.breakdown {
