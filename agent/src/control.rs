@@ -166,6 +166,8 @@ impl LocalLaw {
 struct CellTerm<'a>(&'a KernelTables);
 
 impl Term for CellTerm<'_> {
+    const READS_X: bool = false;
+
     #[inline(always)]
     fn at(&self, d: f64, _x: f64) -> Lanes {
         self.0.lanes(d)

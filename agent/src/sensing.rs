@@ -25,6 +25,9 @@ pub type Lanes = [f64; 4];
 /// `Fn(f64, f64) -> Lanes` is one; the law's table terms also sum a whole block at once
 /// ([`Term::add_block`], vectorised), with the bits of the one-by-one sum.
 pub trait Term {
+    /// Whether the term reads x_j (if not, the pass need not keep the positions).
+    const READS_X: bool = true;
+
     /// The lanes of neighbour j at offset d = d_ij and position x = x_j.
     fn at(&self, d: f64, x: f64) -> Lanes;
 

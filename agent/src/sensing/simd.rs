@@ -85,7 +85,7 @@ fn store(slots: &mut [f64; BLOCK], at: usize, v: __m256i) {
 }
 
 #[target_feature(enable = "avx2")]
-fn pass_avx2(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &impl Term) -> Pass {
+fn pass_avx2<T: Term>(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &T) -> Pass {
     let xi = _mm256_set1_pd(f.x_i);
     let (pi, npi, tau) = (_mm256_set1_pd(PI), _mm256_set1_pd(-PI), _mm256_set1_pd(TAU));
     let radius = _mm256_set1_pd(f.radius);
@@ -173,11 +173,13 @@ fn pass_avx2(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &impl Term
                 at,
                 _mm256_permutevar8x32_epi32(_mm256_castpd_si256(d), p),
             );
-            store(
-                &mut buf.x,
-                at,
-                _mm256_permutevar8x32_epi32(_mm256_castpd_si256(x), p),
-            );
+            if T::READS_X {
+                store(
+                    &mut buf.x,
+                    at,
+                    _mm256_permutevar8x32_epi32(_mm256_castpd_si256(x), p),
+                );
+            }
             n += m.count_ones() as usize;
         }
         n = scan.filter::<true>(f, tail, base + block.len() - tail.len(), &mut buf, n);

@@ -8,7 +8,7 @@
 //! The index: the scalar form truncates s to an integer and clamps it into 0..M; here s is
 //! clamped into [0, M − 1] first (`max` then `min`, both returning the bound for NaN, as the
 //! scalar cast does: NaN → 0) and then truncated, which is the same index for every s.
-use super::{Cut, KernelTables, TABLE_CELLS};
+use super::{Cell, Cut, KernelTables, TABLE_CELLS};
 use crate::sensing::Lanes;
 use ringswarm_proto::ring::{ccw, TAU};
 use std::arch::x86_64::*;
@@ -55,6 +55,20 @@ fn vector(l: &Lanes) -> __m256d {
     _mm256_setr_pd(l[0], l[1], l[2], l[3])
 }
 
+/// The cell at byte offset `at` = 64·m of the table, m ∈ [0, M − 1] (the index above is
+/// clamped into the table before it is truncated, so every offset it makes is a cell's).
+/// Unchecked: the bounds check and the shift per neighbour were 3 % of a tick's instructions
+/// (N = 10⁴, counted by valgrind).
+#[allow(unsafe_code)]
+#[inline(always)]
+fn cell(t: &KernelTables, at: usize) -> &Cell {
+    debug_assert!(at.is_multiple_of(std::mem::size_of::<Cell>()) && at / 64 < TABLE_CELLS);
+    // SAFETY: `at` is 64·m with 0 ≤ m ≤ M − 1 (clamped as a float into [0, M − 1], then
+    // truncated and shifted: the truncation of a value in that range is in it), so it is the
+    // offset of cell m of the M-cell array `t.cells`, which `t` keeps alive for the borrow.
+    unsafe { &*t.cells.as_ptr().cast::<u8>().add(at).cast::<Cell>() }
+}
+
 #[target_feature(enable = "avx2")]
 fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut, sum: &mut Lanes) {
     let zero = _mm256_setzero_pd();
@@ -80,11 +94,13 @@ fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut,
             let m = _mm256_cvttpd_epi32(_mm256_min_pd(_mm256_max_pd(s, zero), top));
             let fr = lanes(_mm256_sub_pd(s, _mm256_cvtepi32_pd(m)));
             let step = lanes(_mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(dv, zero), one));
+            // byte offsets of the cells (m·64: one shift for the four)
+            let m = _mm_slli_epi32::<6>(m);
             let m = [
-                _mm_extract_epi32::<0>(m),
-                _mm_extract_epi32::<1>(m),
-                _mm_extract_epi32::<2>(m),
-                _mm_extract_epi32::<3>(m),
+                _mm_extract_epi32::<0>(m) as u32 as usize,
+                _mm_extract_epi32::<1>(m) as u32 as usize,
+                _mm_extract_epi32::<2>(m) as u32 as usize,
+                _mm_extract_epi32::<3>(m) as u32 as usize,
             ];
             // the lanes to spill: t = |a − d| within the kernel's reach of 0 or of 2π
             let near = if SPILL {
@@ -103,8 +119,7 @@ fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut,
                 [0.0; 4]
             };
             for k in 0..$len {
-                // m ∈ [0, M − 1]: the mask only spares the bounds check
-                let c = &t.cells[m[k] as usize & (TABLE_CELLS - 1)];
+                let c = cell(t, m[k]);
                 let v = _mm256_add_pd(
                     vector(&c.v),
                     _mm256_mul_pd(vector(&c.dv), _mm256_set1_pd(fr[k])),
