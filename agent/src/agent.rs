@@ -209,9 +209,15 @@ impl Agent {
         }
         // one pass: the neighbours, the law's sensed sums, the relay's left neighbour and the
         // own entry (nature's world velocity, for the plant)
-        let (nbhd, sums) = self
-            .law
-            .sense(&mut self.sensor, self.x, fields.x_c, entries);
+        // the relay's count of the neighbours between the cut and i is taken in that pass too
+        let plan = mass::plan(self.x, fields.x_c, self.sensor.radius());
+        let between = match self.mode {
+            MassCoordinate::Relay => plan.between(),
+            MassCoordinate::Oracle => None,
+        };
+        let (nbhd, sums, counted) =
+            self.law
+                .sense_counting(&mut self.sensor, self.x, fields.x_c, entries, between);
         let own = self.sensor.own_in(&nbhd).ok_or(missing)?;
         let v_world = own.v_world;
         if self.joining && !restarted {
@@ -219,7 +225,9 @@ impl Agent {
             self.mass = (grid.interp(&fields.pd, self.x) / self.w - 0.5).round() as i64;
         }
         self.mass = match self.mode {
-            MassCoordinate::Relay => mass::relay(self.mass, self.x, fields.x_c, tick.n_live, &nbhd),
+            MassCoordinate::Relay => {
+                mass::relay_counted(self.mass, tick.n_live, plan, &nbhd, counted)
+            }
             MassCoordinate::Oracle => own.mass,
         };
         let out = self

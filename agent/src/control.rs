@@ -11,6 +11,7 @@
 //! With s_j = ccw(x_c, x_j) and C̄ the periodic extension of C(z) = ∫_{−π}^{z} K, the bracket is
 //! C̄(t_i − s_j) − C̄(−s_j) − 1{s_j < t_i} = H(d_ij) − G(s_j), H(d) = C(d) − 1{d > 0}, and the
 //! cut spill G(s_j) = C̄(−s_j) vanishes unless j is within the kernel's support of the cut.
+use crate::mass::{self, Between};
 use crate::sensing::{Lanes, Neighbourhood, Sensor, Term};
 use crate::tables::{Cut, KernelTables};
 use ringswarm_proto::grid::Grid;
@@ -91,12 +92,40 @@ impl LocalLaw {
         x_c: f64,
         entries: &'a [SectorEntry],
     ) -> (Neighbourhood<'a>, SensedSums) {
+        let (nbhd, sums, _) = self.sense_counting(sensor, x, x_c, entries, None);
+        (nbhd, sums)
+    }
+
+    /// [`LocalLaw::sense`], and in the same pass the relay's count of the neighbours
+    /// `between` ([`mass::count_between`]) when the agent's arc reaches the cut (where the
+    /// relay counts); `None` if it was not taken (then the relay counts for itself).
+    pub fn sense_counting<'a>(
+        &self,
+        sensor: &mut Sensor,
+        x: f64,
+        x_c: f64,
+        entries: &'a [SectorEntry],
+        between: Option<Between>,
+    ) -> (Neighbourhood<'a>, SensedSums, Option<u64>) {
         let t = &*self.tables;
-        let (nbhd, lanes) = match self.spill_reach(x, x_c, sensor.radius()) {
-            Some(cut) => sensor.sense(x, entries, t.start(), CutTerm(t, cut)),
-            None => sensor.sense(x, entries, t.start(), CellTerm(t)),
-        };
-        (nbhd, SensedSums(lanes))
+        match self.spill_reach(x, x_c, sensor.radius()) {
+            Some(cut) => {
+                let counted = std::cell::Cell::new(0);
+                let term = CutTerm {
+                    tables: t,
+                    cut,
+                    between,
+                    counted: &counted,
+                };
+                let (nbhd, lanes) = sensor.sense(x, entries, t.start(), term);
+                let counted = between.map(|_| counted.get());
+                (nbhd, SensedSums(lanes), counted)
+            }
+            None => {
+                let (nbhd, lanes) = sensor.sense(x, entries, t.start(), CellTerm(t));
+                (nbhd, SensedSums(lanes), None)
+            }
+        }
     }
 
     /// The cut as the agent sees it (a = wrap(x_i − x_c)) if its sensing arc reaches within the
@@ -120,7 +149,15 @@ impl LocalLaw {
     ) -> ControlOutput {
         let (t, x_c) = (&*self.tables, fields.x_c);
         let lanes = match self.spill_reach(x, x_c, nbhd.radius()) {
-            Some(cut) => nbhd.sum(t.start(), CutTerm(t, cut)),
+            Some(cut) => nbhd.sum(
+                t.start(),
+                CutTerm {
+                    tables: t,
+                    cut,
+                    between: None,
+                    counted: &std::cell::Cell::new(0),
+                },
+            ),
             None => nbhd.sum(t.start(), CellTerm(t)),
         };
         self.compute_with(x, SensedSums(lanes), fields, n_i, integral)
@@ -180,18 +217,29 @@ impl Term for CellTerm<'_> {
 }
 
 /// The law's term [K, F, H, G] of a neighbour of an agent whose arc reaches the cut: the
-/// table cell and the cut spill G(s_j) ([`KernelTables::lanes_cut`]).
-struct CutTerm<'a>(&'a KernelTables, Cut);
+/// table cell and the cut spill G(s_j) ([`KernelTables::lanes_cut`]); and, block by block
+/// over the same neighbours, the relay's count of those `between` (the relay counts only for
+/// agents with the cut within r_s, whose arcs reach it).
+struct CutTerm<'a> {
+    tables: &'a KernelTables,
+    cut: Cut,
+    between: Option<Between>,
+    counted: &'a std::cell::Cell<u64>,
+}
 
 impl Term for CutTerm<'_> {
     #[inline(always)]
     fn at(&self, d: f64, x: f64) -> Lanes {
-        self.0.lanes_cut(self.1, d, x)
+        self.tables.lanes_cut(self.cut, d, x)
     }
 
     #[inline(always)]
     fn add_block(&self, d: &[f64], x: &[f64], sum: &mut Lanes) {
-        self.0.add_block_cut(self.1, d, x, sum);
+        self.tables.add_block_cut(self.cut, d, x, sum);
+        if let Some(b) = self.between {
+            self.counted
+                .set(self.counted.get() + mass::count_between(b, x));
+        }
     }
 }
 
@@ -223,6 +271,46 @@ mod reference;
 mod tests {
     use super::*;
     use ringswarm_proto::kde::VonMises;
+    use std::f64::consts::PI;
+
+    /// The relay's count taken in the sensing pass is the relay's own count, for agents with
+    /// the cut behind, ahead and far, across the block boundaries of the pass.
+    #[test]
+    fn the_count_in_the_pass_is_the_relays_count() {
+        let s = Scenario::from_sources(None, &["swarm.agents=300".to_string()]).expect("scenario");
+        let law = LocalLaw::new(&s);
+        let r = s.sensing_radius();
+        let entries: Vec<SectorEntry> = (0..300u32)
+            .map(|i| SectorEntry {
+                id: i,
+                flags: 0,
+                x: wrap(-3.0 + 0.021 * i as f64 + 0.2 * (1.3 * i as f64).sin()),
+                mass: i64::from(i),
+                v_world: 0.0,
+            })
+            .collect();
+        let mut counted_some = 0;
+        for x_c in [-PI, -1.0, 0.5, 3.0] {
+            for k in 0..40 {
+                let x = wrap(x_c - 1.2 * r + 0.06 * r * k as f64);
+                let plan = mass::plan(x, x_c, r);
+                let mut sensor = Sensor::new(7, r, 300);
+                let (nbhd, _, counted) =
+                    law.sense_counting(&mut sensor, x, x_c, &entries, plan.between());
+                assert_eq!(
+                    counted.is_some(),
+                    plan.between().is_some(),
+                    "x {x}, x_c {x_c}"
+                );
+                let own = mass::relay_counted(5, 300, plan, &nbhd, None);
+                let fused = mass::relay_counted(5, 300, plan, &nbhd, counted);
+                assert_eq!(own, fused, "x {x}, x_c {x_c}");
+                assert_eq!(own, mass::relay(5, x, x_c, 300, &nbhd));
+                counted_some += usize::from(counted.is_some_and(|c| c > 0));
+            }
+        }
+        assert!(counted_some > 20, "{counted_some} agents counted someone");
+    }
 
     /// An agent alone just past the cut: P(x_i) is the part of its own kernel between x_c and
     /// x_i (ARCHITECTURE.md: mass coordinate: the KDE mass between the cut and the agent), not ½ of it.

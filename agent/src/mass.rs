@@ -12,32 +12,96 @@ use ringswarm_proto::ring::ccw;
 /// The result is clamped to 0..N_live: the neighbours' estimates come over the wire, and a
 /// corrupted or stale one must not push n_i off the swarm (nor overflow).
 pub fn relay(last: i64, x_i: f64, x_c: f64, n_live: u32, nbhd: &Neighbourhood) -> i64 {
-    let top = (n_live as i64 - 1).max(0);
-    estimate(last, x_i, x_c, n_live, nbhd).clamp(0, top)
+    relay_counted(last, n_live, plan(x_i, x_c, nbhd.radius()), nbhd, None)
 }
 
-fn estimate(last: i64, x_i: f64, x_c: f64, n_live: u32, nbhd: &Neighbourhood) -> i64 {
-    let r = nbhd.radius();
+/// [`relay`] by its [`plan`], with the plan's count already taken (`counted`, e.g. in the
+/// sensing pass by [`count_between`] over the same neighbours), or taken here if `None`.
+pub fn relay_counted(
+    last: i64,
+    n_live: u32,
+    plan: Plan,
+    nbhd: &Neighbourhood,
+    counted: Option<u64>,
+) -> i64 {
+    let top = (n_live as i64 - 1).max(0);
+    let count = |b: Between| counted.map_or_else(|| count(nbhd, b), |c| c as i64);
+    let estimate = match plan {
+        Plan::Behind(b) => count(b),
+        Plan::Ahead(b) => n_live as i64 - 1 - count(b),
+        Plan::Left => match nbhd.left() {
+            Some(l) => l.mass.saturating_add(1),
+            None => last,
+        },
+    };
+    estimate.clamp(0, top)
+}
+
+/// The neighbours j with ccw(origin, x_j) < limit: those between the cut and the agent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Between {
+    pub origin: f64,
+    pub limit: f64,
+}
+
+/// How the relay estimates n_i, decided by where the cut lies from x_i.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Plan {
+    /// The cut is within r_s behind: n_i = #{j between the cut and i}.
+    Behind(Between),
+    /// The cut is within r_s ahead: n_i = N_live − 1 − #{j between i and the cut}.
+    Ahead(Between),
+    /// Far from the cut: the nearest sensed neighbour behind, plus one.
+    Left,
+}
+
+impl Plan {
+    /// What the plan counts, if it counts.
+    pub fn between(&self) -> Option<Between> {
+        match *self {
+            Plan::Behind(b) | Plan::Ahead(b) => Some(b),
+            Plan::Left => None,
+        }
+    }
+}
+
+/// The relay's plan for an agent at x_i with sensing radius r and cut x_c.
+pub fn plan(x_i: f64, x_c: f64, r: f64) -> Plan {
     let behind = ccw(x_c, x_i);
     if behind <= r {
-        return count(nbhd, |x_j| ccw(x_c, x_j) < behind);
+        return Plan::Behind(Between {
+            origin: x_c,
+            limit: behind,
+        });
     }
     let ahead = ccw(x_i, x_c);
     if ahead <= r {
-        let between = count(nbhd, |x_j| ccw(x_i, x_j) < ahead);
-        return n_live as i64 - 1 - between;
+        return Plan::Ahead(Between {
+            origin: x_i,
+            limit: ahead,
+        });
     }
-    match nbhd.left() {
-        Some(l) => l.mass.saturating_add(1),
-        None => last,
-    }
+    Plan::Left
 }
 
-/// How many neighbours' positions pass `test`: a sum of ones over the neighbourhood's own
-/// (vectorised) pass, exact for any count below 2⁵³.
-fn count(nbhd: &Neighbourhood, test: impl Fn(f64) -> bool) -> i64 {
+/// How many of the positions `x` are between: #{k: ccw(origin, x_k) < limit}.
+#[inline]
+pub fn count_between(b: Between, x: &[f64]) -> u64 {
+    x.iter()
+        .map(|&x| u64::from(ccw(b.origin, x) < b.limit))
+        .sum()
+}
+
+/// [`count_between`] over the neighbourhood: a sum of ones over its own (vectorised) pass,
+/// exact for any count below 2⁵³.
+fn count(nbhd: &Neighbourhood, b: Between) -> i64 {
     let [n, ..] = nbhd.sum([0.0; 4], |_, x_j| {
-        [f64::from(u8::from(test(x_j))), 0.0, 0.0, 0.0]
+        [
+            f64::from(u8::from(ccw(b.origin, x_j) < b.limit)),
+            0.0,
+            0.0,
+            0.0,
+        ]
     });
     n as i64
 }
