@@ -104,16 +104,12 @@ fn pass_avx2<T: Term>(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &
     // per lane: −(entries that are sound or the own one), over the quads (the refused are the rest)
     let mut counted = _mm256_setzero_si256();
     let mut quad_entries = 0;
-    let four = _mm256_set1_epi64x(4);
     for (b, block) in entries.chunks(BLOCK).enumerate() {
         let base = b * BLOCK;
         let quads = block.chunks_exact(4);
         let tail = quads.remainder();
         quad_entries += block.len() - tail.len();
         let mut n = 0;
-        // the entry indices of the quad's lanes
-        let b0 = base as i64;
-        let mut at = _mm256_setr_epi64x(b0, b0 + 1, b0 + 2, b0 + 3);
         for (q, c) in quads.enumerate() {
             let (r0, r1, r2, r3) = (row(&c[0]), row(&c[1]), row(&c[2]), row(&c[3]));
             // transpose: [id0 id1 n0 n1], [x0 x1 v0 v1], then across the halves
@@ -153,16 +149,19 @@ fn pass_avx2<T: Term>(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &
             let keep = _mm256_andnot_pd(own, _mm256_and_pd(sound, near));
             counted = _mm256_add_epi64(counted, _mm256_castpd_si256(_mm256_or_pd(sound, own)));
             // behind: kept with d > 0; strictly nearer than the lane's best so far
+            // (a lane's running minimum is rarely beaten: a branch, not blends on every quad)
             let behind = _mm256_and_pd(keep, _mm256_cmp_pd::<_CMP_GT_OQ>(d, zero));
-            let cand = _mm256_blendv_pd(inf, d, behind);
-            let nearer = _mm256_cmp_pd::<_CMP_LT_OQ>(cand, best);
-            best = _mm256_blendv_pd(best, cand, nearer);
-            best_at = _mm256_castpd_si256(_mm256_blendv_pd(
-                _mm256_castsi256_pd(best_at),
-                _mm256_castsi256_pd(at),
-                nearer,
-            ));
-            at = _mm256_add_epi64(at, four);
+            let nearer = _mm256_and_pd(behind, _mm256_cmp_pd::<_CMP_LT_OQ>(d, best));
+            if _mm256_movemask_pd(nearer) != 0 {
+                best = _mm256_blendv_pd(best, d, nearer);
+                let at = (base + 4 * q) as i64;
+                let at = _mm256_setr_epi64x(at, at + 1, at + 2, at + 3);
+                best_at = _mm256_castpd_si256(_mm256_blendv_pd(
+                    _mm256_castsi256_pd(best_at),
+                    _mm256_castsi256_pd(at),
+                    nearer,
+                ));
+            }
             // compress the kept neighbours, in order: n ≤ 4q, so slots n..n + 4 are in the block
             let m = _mm256_movemask_pd(keep) as usize;
             let p = compress(m);
