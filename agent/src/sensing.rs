@@ -258,7 +258,7 @@ fn run_pass(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &impl Term)
 }
 
 #[cfg(target_arch = "x86_64")]
-mod simd;
+pub(crate) mod simd;
 
 /// The neighbours within r_s of the agent: a filtered view of the tick's sector entries, in
 /// their order (ascending sector, then id: canonical, so every engine sums in the same order).

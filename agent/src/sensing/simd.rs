@@ -23,9 +23,9 @@ pub(super) fn pass(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &imp
     unsafe { pass_avx2(f, entries, start, term) }
 }
 
-/// The four lanes of a vector.
+/// The four lanes of a vector (also the law's term's, `tables::simd`).
 #[target_feature(enable = "avx2")]
-fn lanes(v: __m256d) -> [f64; 4] {
+pub(crate) fn lanes(v: __m256d) -> [f64; 4] {
     let lo = _mm256_castpd256_pd128(v);
     let hi = _mm256_extractf128_pd::<1>(v);
     [

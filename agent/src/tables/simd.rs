@@ -9,6 +9,7 @@
 //! clamped into [0, M − 1] first (`max` then `min`, both returning the bound for NaN, as the
 //! scalar cast does: NaN → 0) and then truncated, which is the same index for every s.
 use super::{Cell, Cut, KernelTables, TABLE_CELLS};
+use crate::sensing::simd::lanes;
 use crate::sensing::Lanes;
 use ringswarm_proto::ring::{ccw, TAU};
 use std::arch::x86_64::*;
@@ -35,19 +36,6 @@ pub(super) fn add<const SPILL: bool>(
     // SAFETY: called only when `available()` found AVX2 on this CPU, the one feature
     // `add_avx2` is compiled for; it reads memory only through safe references.
     unsafe { add_avx2::<SPILL>(t, d, x, cut, sum) }
-}
-
-/// The four lanes of a vector.
-#[target_feature(enable = "avx2")]
-fn lanes(v: __m256d) -> [f64; 4] {
-    let lo = _mm256_castpd256_pd128(v);
-    let hi = _mm256_extractf128_pd::<1>(v);
-    [
-        _mm_cvtsd_f64(lo),
-        _mm_cvtsd_f64(_mm_unpackhi_pd(lo, lo)),
-        _mm_cvtsd_f64(hi),
-        _mm_cvtsd_f64(_mm_unpackhi_pd(hi, hi)),
-    ]
 }
 
 #[target_feature(enable = "avx2")]
