@@ -163,12 +163,7 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
         })
         .wait()
         .map_err(|e| BridgeError::zenoh(format!("declaring {key}"), e))?;
-    let publisher = session
-        .declare_publisher(keys::down(&o.run))
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .express(true)
-        .wait()
-        .map_err(|e| BridgeError::zenoh("declaring the down publisher", e))?;
+    let publisher = zconf::frames_publisher(&session, keys::down(&o.run), "down")?;
     report(serde_json::json!({"event": "listening", "endpoint": o.listen, "run": o.run}));
 
     let want = Arc::new(AtomicU64::new(0));

@@ -176,12 +176,7 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
         .listener_builder()
         .create()
         .map_err(|e| IoxError::port(&svc.ready().name(&ns), "listener", e))?;
-    let up = session
-        .declare_publisher(keys::up(&w.run))
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .express(true)
-        .wait()
-        .map_err(|e| BridgeError::zenoh("declaring the up publisher", e))?;
+    let up = zconf::frames_publisher(&session, keys::up(&w.run), "up")?;
     let token_key = keys::alive(&w.run);
     let _alive = session
         .liveliness()

@@ -83,6 +83,23 @@ pub fn remote(connect: &str, creds: Option<&Credentials>) -> Result<Config, Brid
     Ok(c)
 }
 
+/// A publisher of the run's frames on `key` (`what` names it in errors): blocking congestion
+/// control (a frame is never dropped) and express (sent at once, not batched). One place, so
+/// the hub, the remote bridge and the one-hop probe send alike.
+pub fn frames_publisher(
+    session: &zenoh::Session,
+    key: String,
+    what: &str,
+) -> Result<zenoh::pubsub::Publisher<'static>, BridgeError> {
+    use zenoh::Wait;
+    session
+        .declare_publisher(key)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .express(true)
+        .wait()
+        .map_err(|e| BridgeError::zenoh(format!("declaring the {what} publisher"), e))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

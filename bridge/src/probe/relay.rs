@@ -116,12 +116,7 @@ pub fn hub(a: &RelayArgs) -> Result<(), BridgeError> {
             .wait()
             .map_err(|e| BridgeError::zenoh(format!("declaring {wkey}"), e))?
     };
-    let publisher = session
-        .declare_publisher(keys::down(&run))
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .express(true)
-        .wait()
-        .map_err(|e| BridgeError::zenoh("declaring the down publisher", e))?;
+    let publisher = zconf::frames_publisher(&session, keys::down(&run), "down")?;
     report(serde_json::json!({"event": "listening", "endpoint": a.endpoint, "run": run}));
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -268,12 +263,7 @@ pub fn remote(a: &RelayArgs) -> Result<(), BridgeError> {
     let node = ns.node("probe-remote")?;
     let tx = Tx::open(&node, &ns, Leg::Ping, n, timeout)?;
     let rx = Rx::open(&node, &ns, Leg::Pong, timeout)?;
-    let up = session
-        .declare_publisher(keys::up(&w.run))
-        .congestion_control(zenoh::qos::CongestionControl::Block)
-        .express(true)
-        .wait()
-        .map_err(|e| BridgeError::zenoh("declaring the up publisher", e))?;
+    let up = zconf::frames_publisher(&session, keys::up(&w.run), "up")?;
     let (frames_tx, frames) = mpsc::channel::<Vec<u8>>();
     let stop = Arc::new(AtomicBool::new(false));
     let down = {
