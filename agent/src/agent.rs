@@ -130,6 +130,10 @@ impl Agent {
     pub fn x(&self) -> f64 {
         self.x
     }
+    /// Whether its law reads the run's shared kernel tables.
+    pub fn tables_mapped(&self) -> bool {
+        self.law.tables_mapped()
+    }
     pub fn stats(&self) -> AgentStats {
         AgentStats {
             entries_rejected: self.sensor.rejected(),

@@ -15,7 +15,6 @@ use crate::mass::{self, Between};
 use crate::sensing::{Lanes, Neighbourhood, Sensor, Term};
 use crate::tables::{Cut, KernelTables};
 use ringswarm_proto::grid::Grid;
-use ringswarm_proto::kernel::Morse;
 use ringswarm_proto::msg::{MissionFields, SectorEntry};
 use ringswarm_proto::ring::{ccw, wrap, TAU};
 use ringswarm_proto::scenario::Scenario;
@@ -69,17 +68,18 @@ impl LocalLaw {
                 w,
                 rho_min: 1e-6 * w * scenario.swarm.agents as f64 / TAU,
             },
-            tables: KernelTables::shared(
-                Morse::new(c.model_kernel.g, c.model_kernel.l),
-                c.delta,
-                scenario.kappa(),
-            ),
+            tables: KernelTables::of_scenario(scenario),
             grid: Grid::new(scenario.runtime.grid),
         }
     }
 
     pub fn gains(&self) -> Gains {
         self.gains
+    }
+
+    /// Whether the law reads a run's shared tables ([`KernelTables::adopt`]).
+    pub fn tables_mapped(&self) -> bool {
+        self.tables.is_mapped()
     }
 
     /// Senses the neighbours of an agent at `x` among `entries` and takes the law's sensed sums

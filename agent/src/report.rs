@@ -57,6 +57,9 @@ pub struct ExitReport {
     pub latency_us: Vec<f64>,
     #[serde(default)]
     pub timing: Option<AgentTiming>,
+    /// The law read the run's shared kernel tables (the launcher's sealed copy), not its own.
+    #[serde(default)]
+    pub tables_shared: bool,
 }
 
 impl ExitReport {

@@ -27,21 +27,55 @@ pub const TABLE_CELLS: usize = 1 << 12;
 /// One table cell: the lanes [K, F, C, 0] at z_m = −π + m h, and their slopes to z_{m+1} (per
 /// cell). H = C − 1{z > 0} is applied at the lookup, so a cell straddling nothing needs no branch.
 /// Aligned to a cache line: one neighbour term touches one line.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
 #[repr(C, align(64))]
 pub struct Cell {
     v: Lanes,
     dv: Lanes,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct KernelTables {
     /// Cells m = 0..M, 64 B each (256 KB); neighbours come in ring order, so the reads of one
     /// agent walk the table forwards.
-    cells: Box<[Cell; TABLE_CELLS]>,
+    cells: Cells,
     kernel: VonMises,
     support: f64,
     inv_h: f64,
+    /// What the tables were built for: (g, l, Δ, κ) as bits ([`KernelTables::shared`]'s key).
+    key: Key,
+}
+
+/// (g, l, Δ, κ) as bits: which tables these are.
+pub(crate) type Key = [u64; 4];
+
+fn key(model: Morse, delta: f64, kappa: f64) -> Key {
+    [
+        model.g.to_bits(),
+        model.l.to_bits(),
+        delta.to_bits(),
+        kappa.to_bits(),
+    ]
+}
+
+/// Where the cells live: built by this process, or the run's one copy, built by the launcher
+/// and mapped read-only ([`sealed`]): one physical copy for every agent process of a run, so
+/// that a tick's table reads hit the caches that the previous agent warmed (100 private
+/// copies were 25 MB of tables competing for 2 cores' caches).
+#[derive(Debug)]
+enum Cells {
+    Built(Box<[Cell; TABLE_CELLS]>),
+    Mapped(sealed::Mapped),
+}
+
+impl Cells {
+    #[inline(always)]
+    fn get(&self) -> &[Cell; TABLE_CELLS] {
+        match self {
+            Cells::Built(b) => b,
+            Cells::Mapped(m) => m.cells(),
+        }
+    }
 }
 
 /// The cut as one agent sees it, for the spill lane: a = wrap(x_i − x_c), and x_c.
@@ -116,30 +150,42 @@ impl KernelTables {
             unreachable!("one cell per grid node")
         };
         Self {
-            cells,
+            cells: Cells::Built(cells),
             support,
             kernel,
             inv_h: TABLE_CELLS as f64 / TAU,
+            key: key(model, delta, kappa),
         }
+    }
+
+    /// The cells, wherever they live.
+    #[inline(always)]
+    pub(crate) fn cells(&self) -> &[Cell; TABLE_CELLS] {
+        self.cells.get()
+    }
+
+    /// Whether these cells are a run's shared copy (mapped), not built by this process.
+    pub fn is_mapped(&self) -> bool {
+        matches!(self.cells, Cells::Mapped(_))
     }
 
     /// The tables for these parameters, built once per process and shared (the in-process
     /// engine runs N agents with identical tables; an agent process holds one entry).
+    /// [`KernelTables::shared`] for a scenario's model kernel, Δ and κ: the law's tables.
+    pub fn of_scenario(s: &ringswarm_proto::scenario::Scenario) -> Arc<Self> {
+        let c = &s.control;
+        Self::shared(
+            Morse::new(c.model_kernel.g, c.model_kernel.l),
+            c.delta,
+            s.kappa(),
+        )
+    }
+
+    /// An agent process adopts its run's shared copy first ([`KernelTables::adopt`]), and then
+    /// finds it here under the parameters it was built for.
     pub fn shared(model: Morse, delta: f64, kappa: f64) -> Arc<Self> {
-        type Key = [u64; 4];
-        static CACHE: OnceLock<Mutex<HashMap<Key, Arc<KernelTables>>>> = OnceLock::new();
-        let key = [
-            model.g.to_bits(),
-            model.l.to_bits(),
-            delta.to_bits(),
-            kappa.to_bits(),
-        ];
-        let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
-        let mut map = match cache.lock() {
-            Ok(m) => m,
-            Err(poisoned) => poisoned.into_inner(),
-        };
-        map.entry(key)
+        cache()
+            .entry(key(model, delta, kappa))
             .or_insert_with(|| Arc::new(Self::new(model, delta, kappa)))
             .clone()
     }
@@ -160,7 +206,7 @@ impl KernelTables {
         // s ∈ [0, M]: the signed cast is one instruction (the unsigned one two), same index
         let i = (s as i64).clamp(0, TABLE_CELLS as i64 - 1) as usize;
         let fr = s - i as f64;
-        let c = &self.cells[i];
+        let c = &self.cells()[i];
         let step = if z > 0.0 { 1.0 } else { 0.0 };
         let sub = [0.0, 0.0, step, 0.0];
         std::array::from_fn(|l| (c.v[l] + c.dv[l] * fr) - sub[l])
@@ -255,6 +301,17 @@ impl KernelTables {
     }
 }
 
+/// The process's tables by parameters ([`KernelTables::shared`]).
+fn cache() -> std::sync::MutexGuard<'static, HashMap<Key, Arc<KernelTables>>> {
+    static CACHE: OnceLock<Mutex<HashMap<Key, Arc<KernelTables>>>> = OnceLock::new();
+    let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
+    match cache.lock() {
+        Ok(m) => m,
+        Err(poisoned) => poisoned.into_inner(),
+    }
+}
+
+pub mod sealed;
 #[cfg(target_arch = "x86_64")]
 mod simd;
 

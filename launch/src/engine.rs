@@ -223,6 +223,7 @@ pub(crate) fn finish(
             entries_rejected: 0,
             fields_behind: 0,
             sectors_missing: 0,
+            agents_shared_tables: 0,
             params: s.clone(),
         },
         timeseries: series,

@@ -233,6 +233,9 @@ pub struct Summary {
     pub sectors_missing: u64,
     /// Processes, lock-step: where a tick's time goes, from timestamps taken inside the run.
     pub timing: Option<TickBreakdown>,
+    /// Processes: agents whose law read the run's one shared copy of the kernel tables (the
+    /// launcher's, sealed) rather than a copy they built (Σ over agent processes' exits).
+    pub agents_shared_tables: u64,
     /// Several hosts: the remote agents' own counters.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub remote_agents: Option<RemoteAgents>,

@@ -86,6 +86,21 @@ impl VonMises {
         me
     }
 
+    /// The kernel of [`VonMises::new`]`(kappa)` from its CDF nodes ([`VonMises::cdf_nodes`]) as
+    /// another process built them, without integrating again; `None` unless there are
+    /// M + 1 of them, from 0 to 1, non-decreasing (the shape every built table has).
+    pub fn with_cdf_nodes(kappa: f64, nodes: Vec<f64>) -> Option<Self> {
+        let shaped = nodes.len() == CDF_CELLS + 1
+            && nodes.first() == Some(&0.0)
+            && nodes.last() == Some(&1.0)
+            && nodes.windows(2).all(|w| w[0] <= w[1]);
+        (shaped && kappa.is_finite() && kappa > 0.0).then(|| Self {
+            kappa,
+            norm: 1.0 / (TAU * bessel_i0e(kappa)),
+            cdf_table: nodes,
+        })
+    }
+
     /// Kernel of bandwidth σ (κ = 1/σ²).
     pub fn with_sigma(sigma: f64) -> Self {
         Self::new(1.0 / (sigma * sigma))
@@ -290,6 +305,22 @@ impl BinnedKde {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_kernel_from_its_nodes_is_the_built_one() {
+        let k = VonMises::new(100.0);
+        let n = VonMises::with_cdf_nodes(100.0, k.cdf_nodes().to_vec()).expect("nodes");
+        assert_eq!((k.peak(), k.support()), (n.peak(), n.support()));
+        for z in [-3.0, -0.1, 0.0, 0.05, 2.9] {
+            assert_eq!(k.cdf(z).to_bits(), n.cdf(z).to_bits());
+            assert_eq!(k.k(z).to_bits(), n.k(z).to_bits());
+        }
+        let mut bad = k.cdf_nodes().to_vec();
+        bad.swap(1000, 1001);
+        assert!(VonMises::with_cdf_nodes(100.0, bad).is_none(), "unordered nodes");
+        assert!(VonMises::with_cdf_nodes(100.0, vec![0.0, 1.0]).is_none(), "too few");
+        assert!(VonMises::with_cdf_nodes(0.0, k.cdf_nodes().to_vec()).is_none(), "κ = 0");
+    }
 
     #[test]
     fn i0_matches_reference_values() {

@@ -62,6 +62,8 @@ fn processes_equal_inprocess_to_1e_9() {
         assert!(a.summary.complete, "{transport}");
         assert_eq!(a.summary.ticks, b.summary.ticks, "{transport}");
         assert_eq!(a.summary.final_positions.len(), 30, "{transport}");
+        // every agent's law read the launcher's one sealed copy of the kernel tables
+        assert_eq!(a.summary.agents_shared_tables, 30, "{transport}");
         for (p, q) in a
             .summary
             .final_positions

@@ -6,6 +6,7 @@ use clap::Parser;
 use ringswarm_agent::link::IoxAgent;
 use ringswarm_agent::process::{self, Exit, Options};
 use ringswarm_agent::report::{ExitKind, ExitReport};
+use ringswarm_agent::tables::KernelTables;
 use ringswarm_agent::uds::UdsAgent;
 use ringswarm_agent::Agent;
 use ringswarm_proto::iox::RunNamespace;
@@ -48,6 +49,10 @@ struct Args {
     /// Niceness to take at start, 0..=19 (`runtime.agent_nice`: agents below the world).
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(i32).range(0..=19))]
     nice: i32,
+    /// An inherited descriptor of the run's kernel tables, sealed, built once by the launcher
+    /// (without it, or if it is refused, the agent builds its own: same values).
+    #[arg(long, value_parser = clap::value_parser!(i32).range(3..))]
+    tables_fd: Option<i32>,
 }
 
 /// The one transport-specific step of start-up: wait for the mission parameters (iceoryx2:
@@ -81,7 +86,17 @@ fn main() {
         }
     }
     ringswarm_proto::guard::arm(Duration::from_millis(200));
-    match run(args) {
+    // before anything else is opened, so the descriptor can only be the launcher's
+    let shared = args
+        .tables_fd
+        .is_some_and(|fd| match KernelTables::adopt(fd) {
+            Ok(_) => true,
+            Err(e) => {
+                tracing::warn!("--tables-fd {fd}: {e}; building this agent's own tables");
+                false
+            }
+        });
+    match run(args, shared) {
         Ok(Exit::Stopped | Exit::Signalled) => {}
         Ok(Exit::CoordinatorLost) => {
             eprintln!("agent: no tick from the coordinator within the grace period; stopped");
@@ -94,26 +109,26 @@ fn main() {
     }
 }
 
-fn run(a: Args) -> Result<Exit> {
+fn run(a: Args, shared: bool) -> Result<Exit> {
     let ns = RunNamespace::new(&a.run).context("--run")?;
     let timeout = Duration::from_secs_f64(a.open_timeout);
     match a.transport {
         Transport::Iceoryx2 => {
             let mut link = IoxAgent::open(&ns, a.id, a.agents, timeout)
                 .with_context(|| format!("agent {}: opening run {}", a.id, a.run))?;
-            serve(&a, &mut link, timeout)
+            serve(&a, &mut link, timeout, shared)
         }
         Transport::Uds => {
             let path = ringswarm_proto::uds::socket_path(&ns);
             let mut link = UdsAgent::open(&path, a.id, a.agents, a.join, timeout)
                 .with_context(|| format!("agent {}: connecting to run {}", a.id, a.run))?;
-            serve(&a, &mut link, timeout)
+            serve(&a, &mut link, timeout, shared)
         }
     }
 }
 
 /// Everything after the link is open, the same over every transport.
-fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exit> {
+fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration, shared: bool) -> Result<Exit> {
     // a blob that does not decode is counted and the agent waits for a good one
     let started = std::time::Instant::now();
     let mut rejected = 0;
@@ -197,6 +212,7 @@ fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exi
         stale_ticks_max: stale.ticks.iter().max().copied().unwrap_or(0),
         latency_us: sample(&stale.latency_us, 200),
         timing: (!timing.answer.is_empty()).then(|| timing.report()),
+        tables_shared: shared && agent.tables_mapped(),
     };
     println!("{}", report.line());
     Ok(exit)

@@ -49,12 +49,12 @@ fn vector(l: &Lanes) -> __m256d {
 /// (N = 10⁴, counted by valgrind).
 #[allow(unsafe_code)]
 #[inline(always)]
-fn cell(t: &KernelTables, at: usize) -> &Cell {
+fn cell(cells: &[Cell; TABLE_CELLS], at: usize) -> &Cell {
     debug_assert!(at.is_multiple_of(std::mem::size_of::<Cell>()) && at / 64 < TABLE_CELLS);
     // SAFETY: `at` is 64·m with 0 ≤ m ≤ M − 1 (clamped as a float into [0, M − 1], then
     // truncated and shifted: the truncation of a value in that range is in it), so it is the
-    // offset of cell m of the M-cell array `t.cells`, which `t` keeps alive for the borrow.
-    unsafe { &*t.cells.as_ptr().cast::<u8>().add(at).cast::<Cell>() }
+    // offset of cell m of the M-cell array `cells`, alive for the borrow.
+    unsafe { &*cells.as_ptr().cast::<u8>().add(at).cast::<Cell>() }
 }
 
 #[target_feature(enable = "avx2")]
@@ -70,6 +70,7 @@ fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut,
         _mm256_set1_pd(TAU),
     );
     let abs = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
+    let cells = t.cells();
     let mut acc = vector(sum);
     // the first `len` (≤ 4) neighbours of the quad `dq` (positions `xq`, read with SPILL);
     // a macro, not a function: a `target_feature` function cannot be forced inline, and the
@@ -107,7 +108,7 @@ fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut,
                 [0.0; 4]
             };
             for k in 0..$len {
-                let c = cell(t, m[k]);
+                let c = cell(cells, m[k]);
                 let v = _mm256_add_pd(
                     vector(&c.v),
                     _mm256_mul_pd(vector(&c.dv), _mm256_set1_pd(fr[k])),

@@ -92,6 +92,9 @@ impl Supervisor<'_> {
         if self.s.runtime.agent_nice > 0 {
             cmd.arg("--nice").arg(self.s.runtime.agent_nice.to_string());
         }
+        if let Some(t) = &self.tables {
+            cmd.arg("--tables-fd").arg(t.fd().to_string());
+        }
         if self.s.runtime.sync == SyncMode::Free {
             cmd.arg("--free-rate")
                 .arg(self.s.runtime.rate_hz.to_string());

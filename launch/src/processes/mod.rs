@@ -19,6 +19,7 @@ use crate::effects::FaultLog;
 use crate::fault::{FaultSpec, Planned};
 use crate::report::{Progress, RunRecord};
 use anyhow::{anyhow, Context, Result};
+use ringswarm_agent::tables::{sealed::SealedTables, KernelTables};
 use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::report::Report;
 use ringswarm_proto::iox::RunNamespace;
@@ -232,6 +233,9 @@ struct Supervisor<'a> {
     /// Agents run by other hosts, and the hub bridges standing in for them (one per host).
     remotes: Vec<crate::hosts::Remote>,
     bridges: Vec<hosts::BridgeProc>,
+    /// The run's kernel tables, built once and sealed: every agent maps this one copy
+    /// (`--tables-fd`) instead of building its own (none: they build their own).
+    tables: Option<SealedTables>,
 }
 
 impl<'a> Supervisor<'a> {
@@ -249,6 +253,10 @@ impl<'a> Supervisor<'a> {
             .with_context(|| format!("writing {}", scenario_file.display()))?;
         let (tx, rx) = mpsc::unbounded_channel::<Event>();
         let done = vec![false; plan.len()];
+        let tables = KernelTables::of_scenario(s)
+            .seal()
+            .inspect_err(|e| tracing::warn!("{e}; every agent builds its own kernel tables"))
+            .ok();
         Ok(Self {
             s,
             ns,
@@ -283,6 +291,7 @@ impl<'a> Supervisor<'a> {
             last_tick: 0,
             remotes: Vec::new(),
             bridges: Vec::new(),
+            tables,
         })
     }
 }

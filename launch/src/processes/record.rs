@@ -146,6 +146,7 @@ impl Supervisor<'_> {
         rec.summary.entries_rejected = lines.iter().map(|v| v.entries_rejected).sum();
         rec.summary.fields_behind = lines.iter().map(|v| v.fields_behind).sum();
         rec.summary.sectors_missing = lines.iter().map(|v| v.sectors_missing).sum();
+        rec.summary.agents_shared_tables = lines.iter().filter(|v| v.tables_shared).count() as u64;
         if let Some((c, loop_s)) = coord_timing {
             rec.summary.timing = Some(breakdown(&c, loop_s, &lines, rec.summary.ticks));
         }
