@@ -138,17 +138,22 @@ struct Pass {
 /// Entries filtered per block: their kept offsets wait in a stack buffer (L1) for the term.
 const BLOCK: usize = 64;
 
-/// A block's kept neighbours (d_ij, x_j), compressed, in entry order.
+/// Slots of a [`Kept`] buffer: a block and 4 spare ones, so a write of four lanes at any slot
+/// n % [`BLOCK`] stays inside (the AVX2 filter's compress: no clamp, no bounds check).
+const SLOTS: usize = BLOCK + 4;
+
+/// A block's kept neighbours (d_ij, x_j), compressed, in entry order (in the first
+/// [`BLOCK`] slots; the spare ones are never read).
 struct Kept {
-    d: [f64; BLOCK],
-    x: [f64; BLOCK],
+    d: [f64; SLOTS],
+    x: [f64; SLOTS],
 }
 
 impl Kept {
     fn new() -> Self {
         Self {
-            d: [0.0; BLOCK],
-            x: [0.0; BLOCK],
+            d: [0.0; SLOTS],
+            x: [0.0; SLOTS],
         }
     }
 

@@ -3,7 +3,7 @@
 //! through the same IEEE operations (d = wrap_near(x_i − x_j), the comparisons), only four
 //! at once; the kept neighbours are compressed into the block buffer in entry order and the
 //! law's term then runs over them one by one, exactly as in the portable pass. No FMA.
-use super::{Filter, Kept, Lanes, Pass, Scan, Term, BLOCK};
+use super::{Filter, Kept, Lanes, Pass, Scan, Term, BLOCK, SLOTS};
 use ringswarm_proto::msg::SectorEntry;
 use ringswarm_proto::ring::TAU;
 use std::arch::x86_64::*;
@@ -11,14 +11,14 @@ use std::f64::consts::PI;
 
 /// Whether this CPU runs [`pass`] (cached by `std` after the first call).
 pub(super) fn available() -> bool {
-    std::arch::is_x86_feature_detected!("avx2")
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt")
 }
 
 /// [`super::pass_scalar`] on AVX2, for an agent on the ring (`f.on_ring`).
 #[allow(unsafe_code)]
 pub(super) fn pass(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &impl Term) -> Pass {
     debug_assert!(f.on_ring && available());
-    // SAFETY: called only when `available()` found AVX2 on this CPU, the one feature
+    // SAFETY: called only when `available()` found AVX2 and POPCNT on this CPU, the features
     // `pass_avx2` is compiled for; it reads memory only through safe references.
     unsafe { pass_avx2(f, entries, start, term) }
 }
@@ -49,42 +49,46 @@ fn row(e: &SectorEntry) -> __m256i {
 }
 
 /// The 32-bit lane permutation that moves the 64-bit lanes set in `mask` to the front, in
-/// order (the rest follow, unused).
+/// order (the rest follow, unused). A row is 8 bytes, widened to the 8 indices by one
+/// `vpmovzxbd` from memory (an index scaled by 8: no shift, no 32-byte row).
 #[target_feature(enable = "avx2")]
 fn compress(mask: usize) -> __m256i {
-    const fn table() -> [[i32; 8]; 16] {
-        let mut t = [[0; 8]; 16];
+    const fn table() -> [u64; 16] {
+        let mut t = [0; 16];
         let mut m = 0;
         while m < 16 {
             let (mut at, mut lane) = (0, 0);
+            let mut row = [0u8; 8];
             while lane < 4 {
                 if m >> lane & 1 == 1 {
-                    t[m][2 * at] = 2 * lane;
-                    t[m][2 * at + 1] = 2 * lane + 1;
+                    row[2 * at] = 2 * lane as u8;
+                    row[2 * at + 1] = 2 * lane as u8 + 1;
                     at += 1;
                 }
                 lane += 1;
             }
+            t[m] = u64::from_le_bytes(row);
             m += 1;
         }
         t
     }
-    const TABLE: [[i32; 8]; 16] = table();
-    let p = &TABLE[mask & 15];
-    _mm256_setr_epi32(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7])
+    const TABLE: [u64; 16] = table();
+    _mm256_cvtepu8_epi32(_mm_cvtsi64_si128(TABLE[mask & 15] as i64))
 }
 
-/// Writes the four lanes of `v` to `slots[at..at + 4]`.
+/// Writes the four lanes of `v` to slots `at % BLOCK..` of `slots` (the caller's `at` is
+/// below [`BLOCK`]; the modulo is one `and` and leaves no bounds check).
 #[allow(unsafe_code)]
 #[target_feature(enable = "avx2")]
-fn store(slots: &mut [f64; BLOCK], at: usize, v: __m256i) {
+fn store(slots: &mut [f64; SLOTS], at: usize, v: __m256i) {
+    let at = at % BLOCK;
     let dst = &mut slots[at..at + 4];
     // SAFETY: `dst` is four f64 (32 bytes) of a live, exclusively borrowed array; the store is
     // unaligned.
     unsafe { _mm256_storeu_si256(dst.as_mut_ptr().cast::<__m256i>(), v) }
 }
 
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 fn pass_avx2<T: Term>(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &T) -> Pass {
     let xi = _mm256_set1_pd(f.x_i);
     let (pi, npi, tau) = (_mm256_set1_pd(PI), _mm256_set1_pd(-PI), _mm256_set1_pd(TAU));
@@ -165,17 +169,16 @@ fn pass_avx2<T: Term>(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &
             // compress the kept neighbours, in order: n ≤ 4q, so slots n..n + 4 are in the block
             let m = _mm256_movemask_pd(keep) as usize;
             let p = compress(m);
-            let at = n.min(BLOCK - 4);
-            debug_assert_eq!(at, n);
+            debug_assert!(n <= BLOCK - 4);
             store(
                 &mut buf.d,
-                at,
+                n,
                 _mm256_permutevar8x32_epi32(_mm256_castpd_si256(d), p),
             );
             if T::READS_X {
                 store(
                     &mut buf.x,
-                    at,
+                    n,
                     _mm256_permutevar8x32_epi32(_mm256_castpd_si256(x), p),
                 );
             }
