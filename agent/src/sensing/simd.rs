@@ -36,15 +36,22 @@ pub(crate) fn lanes(v: __m256d) -> [f64; 4] {
     ]
 }
 
-/// One entry as four 64-bit lanes [id | flags << 32, x, mass, v_world] (its memory layout:
-/// one 32-byte load).
+/// Half the 64-bit lanes of entries `a` and `b`: [id_a | flags_a << 32, x_a, id_b | .., x_b]
+/// (their first 16 bytes: one 16-byte load and one 16-byte insert).
 #[target_feature(enable = "avx2")]
-fn row(e: &SectorEntry) -> __m256i {
+fn heads(a: &SectorEntry, b: &SectorEntry) -> __m256i {
+    let id = |e: &SectorEntry| i64::from(e.id) | (i64::from(e.flags) << 32);
+    _mm256_setr_epi64x(id(a), a.x.to_bits() as i64, id(b), b.x.to_bits() as i64)
+}
+
+/// The other half: [mass_a, v_world_a, mass_b, v_world_b] (their last 16 bytes).
+#[target_feature(enable = "avx2")]
+fn tails(a: &SectorEntry, b: &SectorEntry) -> __m256i {
     _mm256_setr_epi64x(
-        i64::from(e.id) | (i64::from(e.flags) << 32),
-        e.x.to_bits() as i64,
-        e.mass,
-        e.v_world.to_bits() as i64,
+        a.mass,
+        a.v_world.to_bits() as i64,
+        b.mass,
+        b.v_world.to_bits() as i64,
     )
 }
 
@@ -90,23 +97,30 @@ fn store(slots: &mut [f64; SLOTS], at: usize, v: __m256i) {
 
 #[target_feature(enable = "avx2,popcnt")]
 fn pass_avx2<T: Term>(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &T) -> Pass {
+    // the constants as opaque values: kept in registers or spilled once and then read as
+    // memory operands, not broadcast again from the constant pool on every quad
+    let splat = |v: f64| _mm256_set1_pd(std::hint::black_box(v));
     let xi = _mm256_set1_pd(f.x_i);
-    let (pi, npi, tau) = (_mm256_set1_pd(PI), _mm256_set1_pd(-PI), _mm256_set1_pd(TAU));
+    let (pi, npi) = (splat(PI), splat(-PI));
+    let (tau, ntau) = (splat(TAU), splat(-TAU));
     let radius = _mm256_set1_pd(f.radius);
-    let abs = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
+    let abs = splat(f64::from_bits(i64::MAX as u64));
     let zero = _mm256_setzero_pd();
     let inf = _mm256_set1_pd(f64::INFINITY);
-    let me = _mm256_set1_epi64x(i64::from(f.me));
-    let id_bits = _mm256_set1_epi64x(0xffff_ffff);
-    // 0 ≤ n_j ≤ N as two signed comparisons: n_j > −1 and N + 1 > n_j
-    let minus1 = _mm256_set1_epi64x(-1);
-    let top1 = _mm256_set1_epi64x(f.top.min(i64::MAX as u64 - 1) as i64 + 1);
+    // the id in both halves of a 64-bit lane (see `ids` below)
+    let me = _mm256_set1_epi32(f.me as i32);
+    // 0 ≤ n_j ≤ N, unsigned (as the portable pass): one signed comparison with the signs flipped
+    let sign = _mm256_castpd_si256(splat(f64::from_bits(1 << 63)));
+    let top = _mm256_set1_epi64x((f.top ^ (1 << 63)) as i64);
     let mut scan = Scan::new(start);
     let mut buf = Kept::new();
-    // the nearest neighbour behind, lane by lane (each lane's first minimum), merged at the end
-    let (mut best, mut best_at) = (inf, minus1);
-    // per lane: −(entries that are sound or the own one), over the quads (the refused are the rest)
+    // the nearest neighbour behind, lane by lane (each lane's first minimum, and the first
+    // entry of its quad: the entry is that + the lane), merged at the end
+    let (mut best, mut best_at) = (inf, _mm256_set1_epi64x(-1));
+    // per lane: −(sound entries), over the quads; and the unsound own entries (the refused are
+    // the rest)
     let mut counted = _mm256_setzero_si256();
+    let mut own_unsound = 0;
     let mut quad_entries = 0;
     for (b, block) in entries.chunks(BLOCK).enumerate() {
         let base = b * BLOCK;
@@ -115,54 +129,61 @@ fn pass_avx2<T: Term>(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &
         quad_entries += block.len() - tail.len();
         let mut n = 0;
         for (q, c) in quads.enumerate() {
-            let (r0, r1, r2, r3) = (row(&c[0]), row(&c[1]), row(&c[2]), row(&c[3]));
-            // transpose: [id0 id1 n0 n1], [x0 x1 v0 v1], then across the halves
-            let (t0, t1) = (_mm256_unpacklo_epi64(r0, r1), _mm256_unpackhi_epi64(r0, r1));
-            let (t2, t3) = (_mm256_unpacklo_epi64(r2, r3), _mm256_unpackhi_epi64(r2, r3));
-            let id = _mm256_and_si256(_mm256_permute2x128_si256::<0x20>(t0, t2), id_bits);
-            let mass = _mm256_permute2x128_si256::<0x31>(t0, t2);
-            let x = _mm256_castsi256_pd(_mm256_permute2x128_si256::<0x20>(t1, t3));
+            // transpose: [id0 x0 | id2 x2] and [id1 x1 | id3 x3] interleave to the ids and
+            // the positions, [n0 v0 | n2 v2] and [n1 v1 | n3 v3] to the mass coordinates
+            let (h0, h1) = (heads(&c[0], &c[2]), heads(&c[1], &c[3]));
+            let (t0, t1) = (tails(&c[0], &c[2]), tails(&c[1], &c[3]));
+            let x = _mm256_castsi256_pd(_mm256_unpackhi_epi64(h0, h1));
+            let mass = _mm256_unpacklo_epi64(t0, t1);
+            // the 32-bit ids, each twice in its 64-bit lane: [id0 id0 id1 id1 | id2 .. id3]
+            let ids = _mm256_castps_si256(_mm256_shuffle_ps::<0>(
+                _mm256_castsi256_ps(h0),
+                _mm256_castsi256_ps(h1),
+            ));
+            let own = _mm256_castsi256_pd(_mm256_cmpeq_epi32(ids, me));
             // sound: x ∈ [−π, π) (ordered comparisons: NaN fails) and n_j ∈ 0..=N
             let on = _mm256_and_pd(
                 _mm256_cmp_pd::<_CMP_GE_OQ>(x, npi),
                 _mm256_cmp_pd::<_CMP_LT_OQ>(x, pi),
             );
-            let mass_ok = _mm256_and_si256(
-                _mm256_cmpgt_epi64(mass, minus1),
-                _mm256_cmpgt_epi64(top1, mass),
-            );
-            let sound = _mm256_and_pd(on, _mm256_castsi256_pd(mass_ok));
-            let own = _mm256_castsi256_pd(_mm256_cmpeq_epi64(id, me));
-            let om = _mm256_movemask_pd(own) as u32;
-            if om != 0 && scan.own == usize::MAX {
-                scan.own = base + 4 * q + om.trailing_zeros() as usize;
-            }
-            // d = wrap_near(x_i − x_j)
+            let over = _mm256_cmpgt_epi64(_mm256_xor_si256(mass, sign), top);
+            let sound = _mm256_andnot_pd(_mm256_castsi256_pd(over), on);
+            // d = wrap_near(x_i − x_j) = z − c, c = 2π if z ≥ π, −2π if z < −π, else +0:
+            // z − 2π, z − (−2π) = z + 2π and z − 0 = z are wrap_near's bits
             let z = _mm256_sub_pd(xi, x);
-            let up = _mm256_blendv_pd(
-                z,
-                _mm256_add_pd(z, tau),
+            let c = _mm256_blendv_pd(
+                _mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(z, pi), tau),
+                ntau,
                 _mm256_cmp_pd::<_CMP_LT_OQ>(z, npi),
             );
-            let d = _mm256_blendv_pd(
-                up,
-                _mm256_sub_pd(z, tau),
-                _mm256_cmp_pd::<_CMP_GE_OQ>(z, pi),
-            );
+            let d = _mm256_sub_pd(z, c);
             let near = _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_and_pd(d, abs), radius);
             let keep = _mm256_andnot_pd(own, _mm256_and_pd(sound, near));
-            counted = _mm256_add_epi64(counted, _mm256_castpd_si256(_mm256_or_pd(sound, own)));
-            // behind: kept with d > 0; strictly nearer than the lane's best so far
-            // (a lane's running minimum is rarely beaten: a branch, not blends on every quad)
-            let behind = _mm256_and_pd(keep, _mm256_cmp_pd::<_CMP_GT_OQ>(d, zero));
-            let nearer = _mm256_and_pd(behind, _mm256_cmp_pd::<_CMP_LT_OQ>(d, best));
-            if _mm256_movemask_pd(nearer) != 0 {
+            counted = _mm256_add_epi64(counted, _mm256_castpd_si256(sound));
+            // behind: kept with d > 0; strictly nearer than the lane's best so far. A lane's
+            // running minimum is rarely beaten and the own entry is in one quad: one branch
+            // for both, not blends on every quad
+            let nearer = _mm256_and_pd(
+                keep,
+                _mm256_and_pd(
+                    _mm256_cmp_pd::<_CMP_GT_OQ>(d, zero),
+                    _mm256_cmp_pd::<_CMP_LT_OQ>(d, best),
+                ),
+            );
+            let rare = _mm256_or_pd(nearer, own);
+            if _mm256_testz_pd(rare, rare) == 0 {
+                let at = base + 4 * q;
+                let om = _mm256_movemask_pd(own) as u32;
+                if om != 0 {
+                    if scan.own == usize::MAX {
+                        scan.own = at + om.trailing_zeros() as usize;
+                    }
+                    own_unsound += (om & !(_mm256_movemask_pd(sound) as u32)).count_ones();
+                }
                 best = _mm256_blendv_pd(best, d, nearer);
-                let at = (base + 4 * q) as i64;
-                let at = _mm256_setr_epi64x(at, at + 1, at + 2, at + 3);
                 best_at = _mm256_castpd_si256(_mm256_blendv_pd(
                     _mm256_castsi256_pd(best_at),
-                    _mm256_castsi256_pd(at),
+                    _mm256_castsi256_pd(_mm256_set1_epi64x(at as i64)),
                     nearer,
                 ));
             }
@@ -192,12 +213,12 @@ fn pass_avx2<T: Term>(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &
         .into_iter()
         .map(|v| v.to_bits() as i64)
         .sum();
-    scan.refused += quad_entries - (-counted) as usize;
+    scan.refused += quad_entries - (-counted) as usize - own_unsound as usize;
     // the lanes' firsts and the tail's: the nearest, the earliest of equals
     let at = lanes(_mm256_castsi256_pd(best_at)).map(|v| v.to_bits() as i64);
-    for (d, at) in lanes(best).into_iter().zip(at) {
+    for (lane, (d, at)) in lanes(best).into_iter().zip(at).enumerate() {
         if at >= 0 {
-            let at = at as usize;
+            let at = at as usize + lane;
             if d < scan.left_d || (d == scan.left_d && at < scan.left) {
                 scan.left_d = d;
                 scan.left = at;
