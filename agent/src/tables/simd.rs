@@ -62,8 +62,6 @@ fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut,
     let zero = _mm256_setzero_pd();
     let (pi, inv_h) = (_mm256_set1_pd(PI), _mm256_set1_pd(t.inv_h));
     let top = _mm256_set1_pd((TABLE_CELLS - 1) as f64);
-    let one = _mm256_set1_pd(1.0);
-    let h_lane = _mm256_castsi256_pd(_mm256_setr_epi64x(0, 0, -1, 0));
     let (a, reach, tau) = (
         _mm256_set1_pd(cut.a),
         _mm256_set1_pd(t.support),
@@ -71,6 +69,27 @@ fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut,
     );
     let abs = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
     let mut acc = vector(sum);
+    // the step vectors [0, 0, 1{d_k > 0}, 0] of a quad, by its mask of d_k > 0: one row per
+    // quad, each vector a memory operand of its subtraction (instead of a shuffle and a blend
+    // per neighbour); behind an opaque reference, so the compiler reads whole vectors rather
+    // than building them from the one lane it knows is not zero
+    const fn steps() -> [[Lanes; 4]; 16] {
+        let mut t = [[[0.0; 4]; 4]; 16];
+        let mut m = 0;
+        while m < 16 {
+            let mut k = 0;
+            while k < 4 {
+                if m >> k & 1 == 1 {
+                    t[m][k][2] = 1.0;
+                }
+                k += 1;
+            }
+            m += 1;
+        }
+        t
+    }
+    const STEPS: [[Lanes; 4]; 16] = steps();
+    let steps = std::hint::black_box(&STEPS);
     // the first `len` (≤ 4) neighbours of the quad `dq` (positions `xq`, read with SPILL);
     // a macro, not a function: a `target_feature` function cannot be forced inline, and the
     // call (the running sum through memory) cost a third of the pass
@@ -81,7 +100,8 @@ fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut,
             let s = _mm256_mul_pd(_mm256_add_pd(dv, pi), inv_h);
             let m = _mm256_cvttpd_epi32(_mm256_min_pd(_mm256_max_pd(s, zero), top));
             let fr = lanes(_mm256_sub_pd(s, _mm256_cvtepi32_pd(m)));
-            let step = lanes(_mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(dv, zero), one));
+            let step =
+                &steps[_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(dv, zero)) as usize & 15];
             // byte offsets of the cells (m·64: one shift for the four)
             let m = _mm_slli_epi32::<6>(m);
             let m = [
@@ -112,7 +132,7 @@ fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut,
                     vector(&c.v),
                     _mm256_mul_pd(vector(&c.dv), _mm256_set1_pd(fr[k])),
                 );
-                let mut l = _mm256_sub_pd(v, _mm256_and_pd(h_lane, _mm256_set1_pd(step[k])));
+                let mut l = _mm256_sub_pd(v, vector(&step[k]));
                 if SPILL && (near >> k) & 1 == 1 {
                     l = _mm256_blend_pd::<0b1000>(l, _mm256_set1_pd(g[k]));
                 }
