@@ -317,9 +317,18 @@ mod tests {
         }
         let mut bad = k.cdf_nodes().to_vec();
         bad.swap(1000, 1001);
-        assert!(VonMises::with_cdf_nodes(100.0, bad).is_none(), "unordered nodes");
-        assert!(VonMises::with_cdf_nodes(100.0, vec![0.0, 1.0]).is_none(), "too few");
-        assert!(VonMises::with_cdf_nodes(0.0, k.cdf_nodes().to_vec()).is_none(), "κ = 0");
+        assert!(
+            VonMises::with_cdf_nodes(100.0, bad).is_none(),
+            "unordered nodes"
+        );
+        assert!(
+            VonMises::with_cdf_nodes(100.0, vec![0.0, 1.0]).is_none(),
+            "too few"
+        );
+        assert!(
+            VonMises::with_cdf_nodes(0.0, k.cdf_nodes().to_vec()).is_none(),
+            "κ = 0"
+        );
     }
 
     #[test]
