@@ -161,8 +161,10 @@ fn pass_avx2<T: Term>(f: &Filter, entries: &[SectorEntry], start: Lanes, term: &
             let keep = _mm256_andnot_pd(own, _mm256_and_pd(sound, near));
             counted = _mm256_add_epi64(counted, _mm256_castpd_si256(sound));
             // behind: kept with d > 0; strictly nearer than the lane's best so far. A lane's
-            // running minimum is rarely beaten and the own entry is in one quad: one branch
-            // for both, not blends on every quad
+            // running minimum is beaten while the entries approach i from behind (ids mostly
+            // follow positions: about 28 % of quads at N = 2000, in runs the branch predictor
+            // follows), and the own entry is in one quad: one branch for both, not blends on
+            // every quad
             let nearer = _mm256_and_pd(
                 keep,
                 _mm256_and_pd(
