@@ -149,12 +149,17 @@ impl KernelTables {
         let Ok(cells) = cells.into_boxed_slice().try_into() else {
             unreachable!("one cell per grid node")
         };
+        Self::assemble(Cells::Built(cells), kernel, key(model, delta, kappa))
+    }
+
+    /// Tables from their cells (built or mapped) and kernel: the rest follows from those.
+    fn assemble(cells: Cells, kernel: VonMises, key: Key) -> Self {
         Self {
-            cells: Cells::Built(cells),
-            support,
+            cells,
+            support: kernel.support(),
             kernel,
             inv_h: TABLE_CELLS as f64 / TAU,
-            key: key(model, delta, kappa),
+            key,
         }
     }
 
@@ -169,8 +174,6 @@ impl KernelTables {
         matches!(self.cells, Cells::Mapped(_))
     }
 
-    /// The tables for these parameters, built once per process and shared (the in-process
-    /// engine runs N agents with identical tables; an agent process holds one entry).
     /// [`KernelTables::shared`] for a scenario's model kernel, Δ and κ: the law's tables.
     pub fn of_scenario(s: &ringswarm_proto::scenario::Scenario) -> Arc<Self> {
         let c = &s.control;
@@ -181,8 +184,10 @@ impl KernelTables {
         )
     }
 
-    /// An agent process adopts its run's shared copy first ([`KernelTables::adopt`]), and then
-    /// finds it here under the parameters it was built for.
+    /// The tables for these parameters, built once per process and shared (the in-process
+    /// engine runs N agents with identical tables; an agent process holds one entry). An agent
+    /// process adopts its run's shared copy first ([`KernelTables::adopt`]), and then finds it
+    /// here under the parameters it was built for.
     pub fn shared(model: Morse, delta: f64, kappa: f64) -> Arc<Self> {
         cache()
             .entry(key(model, delta, kappa))

@@ -87,16 +87,12 @@ fn main() {
     }
     ringswarm_proto::guard::arm(Duration::from_millis(200));
     // before anything else is opened, so the descriptor can only be the launcher's
-    let shared = args
-        .tables_fd
-        .is_some_and(|fd| match KernelTables::adopt(fd) {
-            Ok(_) => true,
-            Err(e) => {
-                tracing::warn!("--tables-fd {fd}: {e}; building this agent's own tables");
-                false
-            }
-        });
-    match run(args, shared) {
+    if let Some(fd) = args.tables_fd {
+        if let Err(e) = KernelTables::adopt(fd) {
+            tracing::warn!("--tables-fd {fd}: {e}; building this agent's own tables");
+        }
+    }
+    match run(args) {
         Ok(Exit::Stopped | Exit::Signalled) => {}
         Ok(Exit::CoordinatorLost) => {
             eprintln!("agent: no tick from the coordinator within the grace period; stopped");
@@ -109,26 +105,26 @@ fn main() {
     }
 }
 
-fn run(a: Args, shared: bool) -> Result<Exit> {
+fn run(a: Args) -> Result<Exit> {
     let ns = RunNamespace::new(&a.run).context("--run")?;
     let timeout = Duration::from_secs_f64(a.open_timeout);
     match a.transport {
         Transport::Iceoryx2 => {
             let mut link = IoxAgent::open(&ns, a.id, a.agents, timeout)
                 .with_context(|| format!("agent {}: opening run {}", a.id, a.run))?;
-            serve(&a, &mut link, timeout, shared)
+            serve(&a, &mut link, timeout)
         }
         Transport::Uds => {
             let path = ringswarm_proto::uds::socket_path(&ns);
             let mut link = UdsAgent::open(&path, a.id, a.agents, a.join, timeout)
                 .with_context(|| format!("agent {}: connecting to run {}", a.id, a.run))?;
-            serve(&a, &mut link, timeout, shared)
+            serve(&a, &mut link, timeout)
         }
     }
 }
 
 /// Everything after the link is open, the same over every transport.
-fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration, shared: bool) -> Result<Exit> {
+fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exit> {
     // a blob that does not decode is counted and the agent waits for a good one
     let started = std::time::Instant::now();
     let mut rejected = 0;
@@ -212,7 +208,7 @@ fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration, shared: bool)
         stale_ticks_max: stale.ticks.iter().max().copied().unwrap_or(0),
         latency_us: sample(&stale.latency_us, 200),
         timing: (!timing.answer.is_empty()).then(|| timing.report()),
-        tables_shared: shared && agent.tables_mapped(),
+        tables_shared: agent.tables_mapped(),
     };
     println!("{}", report.line());
     Ok(exit)

@@ -65,6 +65,11 @@ fn checksum(bytes: &[u8]) -> u64 {
         })
 }
 
+/// The header's checksum: of the cells, and of the CDF nodes.
+fn checksum_of(cells: &[u8], nodes: &[u8]) -> u64 {
+    checksum(cells) ^ checksum(nodes).rotate_left(1)
+}
+
 /// Why the launcher could not share its tables (the agents then build their own).
 #[derive(Debug, thiserror::Error)]
 pub enum SealError {
@@ -147,7 +152,7 @@ impl KernelTables {
             cell_bytes: std::mem::size_of::<Cell>() as u64,
             cdf_nodes: self.kernel.cdf_nodes().len() as u64,
             key: self.key,
-            checksum: checksum(cells) ^ checksum(nodes).rotate_left(1),
+            checksum: checksum_of(cells, nodes),
         };
         let mut page = vec![0u8; HEADER];
         page[..std::mem::size_of::<Header>()].copy_from_slice(bytemuck::bytes_of(&header));
@@ -219,7 +224,11 @@ impl KernelTables {
         ) else {
             return Err(AdoptError::Short(map.len()));
         };
-        let computed = checksum(cells) ^ checksum(nodes).rotate_left(1);
+        // the cast `Mapped::cells` makes on every call, checked once here
+        if bytemuck::try_from_bytes::<[Cell; TABLE_CELLS]>(cells).is_err() {
+            return Err(AdoptError::Layout(head.into()));
+        }
+        let computed = checksum_of(cells, nodes);
         if computed != header.checksum {
             return Err(AdoptError::Checksum {
                 stored: header.checksum,
@@ -232,24 +241,14 @@ impl KernelTables {
             .collect();
         let kappa = f64::from_bits(header.key[3]);
         let kernel = VonMises::with_cdf_nodes(kappa, nodes).ok_or(AdoptError::Nodes)?;
-        let mapped = Mapped { map };
-        // the cast `Mapped::cells` makes on every call, checked once here
-        bytemuck::try_from_bytes::<[Cell; TABLE_CELLS]>(&mapped.map[HEADER..nodes_at])
-            .map_err(|_| AdoptError::Layout(head_bytes(&mapped.map)))?;
-        let tables = Arc::new(KernelTables {
-            cells: Cells::Mapped(mapped),
-            support: kernel.support(),
+        let tables = Arc::new(KernelTables::assemble(
+            Cells::Mapped(Mapped { map }),
             kernel,
-            inv_h: TABLE_CELLS as f64 / std::f64::consts::TAU,
-            key: header.key,
-        });
+            header.key,
+        ));
         cache().insert(header.key, tables.clone());
         Ok(tables)
     }
-}
-
-fn head_bytes(map: &[u8]) -> Box<[u8]> {
-    map[..std::mem::size_of::<Header>()].into()
 }
 
 #[cfg(test)]
