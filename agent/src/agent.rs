@@ -277,11 +277,11 @@ impl Agent {
         let mut wanted = std::mem::take(&mut self.wanted);
         let mut entries = std::mem::take(&mut self.entries);
         self.wanted_sectors(&mut wanted);
-        entries.clear();
-        let read = link.read_sectors(&wanted, &mut entries);
-        let result = read
-            .map_err(ServeError::Link)
-            .and_then(|()| self.step(tick, &entries).map_err(ServeError::from));
+        // lent by the transport where it can (iceoryx2, one sector: the sample itself)
+        let result = match link.sector_view(&wanted, &mut entries) {
+            Ok(view) => self.step(tick, view).map_err(ServeError::from),
+            Err(e) => Err(ServeError::Link(e)),
+        };
         self.wanted = wanted;
         self.entries = entries;
         let state = result?;

@@ -28,6 +28,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ipc, PortFactory as _};
+use iceoryx2::sample::Sample;
 use iceoryx2::service::builder::event::EventOpenError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
@@ -80,13 +81,25 @@ struct Names {
 }
 
 struct SectorSlot {
+    /// The newest snapshot (its user header is its tick), held until a newer one replaces it,
+    /// so the law reads the entries where the world wrote them instead of a copy. It keeps one
+    /// of the publisher's chunks borrowed: the sector services allow each subscriber two (one
+    /// held, one being received; `Services::sector`). Declared before `sub`, so it is released
+    /// first.
+    held: Option<Sample<ipc::Service, [SectorEntry], u64>>,
     sub: Subscriber<ipc::Service, [SectorEntry], u64>,
-    /// Copy of the newest snapshot and its tick (a `Sample` is not kept: it would hold one of
-    /// the publisher's chunks).
-    tick: Option<u64>,
-    entries: Vec<SectorEntry>,
     /// `read_sectors` call count when the sector was last requested or prefetched.
     used: u64,
+}
+
+impl SectorSlot {
+    /// The held snapshot's entries if it is of tick `newest`.
+    fn current(&self, newest: Option<u64>) -> Option<&[SectorEntry]> {
+        self.held
+            .as_ref()
+            .filter(|h| newest == Some(*h.user_header()))
+            .map(|h| h.payload())
+    }
 }
 
 /// One agent's iceoryx2 endpoint. Fields are declared ports first, factories next and the
@@ -465,9 +478,8 @@ impl IoxAgent {
             .create()
             .map_err(|e| IoxError::port(&name, "subscriber", e))?;
         self.slots[s] = Some(SectorSlot {
+            held: None,
             sub,
-            tick: None,
-            entries: Vec::new(),
             used: self.calls,
         });
         self.stats.sector_subscribes += 1;
@@ -495,6 +507,42 @@ impl IoxAgent {
 }
 
 impl IoxAgent {
+    /// Receives the newest snapshot of each requested sector into its slot (subscribing to it
+    /// if needed), counts in [`LinkStats::missing_sectors`] each one that is not of the newest
+    /// tick seen by `wait_tick`, and drops the subscribers idle for [`SECTOR_IDLE_CALLS`]
+    /// calls. Returns that newest tick.
+    fn receive_sectors(&mut self, sectors: &[usize]) -> Result<Option<u64>, IoxError> {
+        self.calls += 1;
+        let newest = self.newest_tick.map(|t| t.tick);
+        for &s in sectors {
+            self.ensure_sector(s)?;
+            let Some(slot) = self.slots[s].as_mut() else {
+                continue;
+            };
+            while let Some(sample) = slot
+                .sub
+                .receive()
+                .map_err(|e| IoxError::receive(&self.ns.service_name(&names::sector(s)), e))?
+            {
+                // the one held so far goes back to the publisher here
+                slot.held = Some(sample);
+            }
+            if slot.current(newest).is_none() {
+                self.stats.missing_sectors += 1;
+            }
+        }
+        for slot in self.slots.iter_mut() {
+            if slot
+                .as_ref()
+                .is_some_and(|sl| self.calls - sl.used >= SECTOR_IDLE_CALLS)
+            {
+                *slot = None;
+                self.stats.sector_drops += 1;
+            }
+        }
+        Ok(newest)
+    }
+
     /// Takes every tick sample delivered so far; the newest is kept.
     fn receive_ticks(&mut self) -> Result<(), IoxError> {
         while let Some(s) = self
@@ -611,38 +659,34 @@ impl AgentLink for IoxAgent {
         sectors: &[usize],
         out: &mut Vec<SectorEntry>,
     ) -> Result<(), IoxError> {
-        self.calls += 1;
-        let newest = self.newest_tick.map(|t| t.tick);
+        let newest = self.receive_sectors(sectors)?;
         for &s in sectors {
-            self.ensure_sector(s)?;
-            let Some(slot) = self.slots[s].as_mut() else {
-                continue;
-            };
-            while let Some(sample) = slot
-                .sub
-                .receive()
-                .map_err(|e| IoxError::receive(&self.ns.service_name(&names::sector(s)), e))?
-            {
-                slot.tick = Some(*sample.user_header());
-                slot.entries.clear();
-                slot.entries.extend_from_slice(sample.payload());
-            }
-            if slot.tick.is_some() && slot.tick == newest {
-                out.extend_from_slice(&slot.entries);
-            } else {
-                self.stats.missing_sectors += 1;
-            }
-        }
-        for slot in self.slots.iter_mut() {
-            if slot
-                .as_ref()
-                .is_some_and(|sl| self.calls - sl.used >= SECTOR_IDLE_CALLS)
-            {
-                *slot = None;
-                self.stats.sector_drops += 1;
+            if let Some(e) = self.slots[s].as_ref().and_then(|sl| sl.current(newest)) {
+                out.extend_from_slice(e);
             }
         }
         Ok(())
+    }
+
+    /// [`AgentLink::read_sectors`]' entries without a copy when one sector is wanted (the
+    /// held sample's payload, in shared memory), with one copy into `scratch` otherwise.
+    fn sector_view<'a>(
+        &'a mut self,
+        sectors: &[usize],
+        scratch: &'a mut Vec<SectorEntry>,
+    ) -> Result<&'a [SectorEntry], IoxError> {
+        let newest = self.receive_sectors(sectors)?;
+        if let [s] = sectors {
+            let one = self.slots[*s].as_ref().and_then(|sl| sl.current(newest));
+            return Ok(one.unwrap_or(&[]));
+        }
+        scratch.clear();
+        for &s in sectors {
+            if let Some(e) = self.slots[s].as_ref().and_then(|sl| sl.current(newest)) {
+                scratch.extend_from_slice(e);
+            }
+        }
+        Ok(scratch)
     }
 
     /// A blob published on `params` since the last call (a truncated one comes back empty).

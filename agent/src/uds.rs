@@ -525,6 +525,43 @@ fn wait_fd(fd: &UnixStream, events: PollFlags, timeout: Duration) -> io::Result<
     }
 }
 
+impl UdsAgent {
+    /// Checks the requested sectors (an index past the last one is an error once the
+    /// Welcome named the count), asks for any not subscribed yet, and counts each one without
+    /// a snapshot of the newest tick in [`UdsLinkStats::missing_sectors`]. Returns that tick.
+    fn check_sectors(&mut self, sectors: &[usize]) -> Result<Option<u64>, UdsError> {
+        let newest = self.newest_tick.map(|t| t.tick);
+        for &s in sectors {
+            if s >= self.slots.len() {
+                if self.sectors == 0 {
+                    // no Welcome yet: nothing can be there
+                    self.stats.missing_sectors += 1;
+                    continue;
+                }
+                return Err(UdsError::setup(
+                    &self.path,
+                    format!("sector index {s} out of range 0..{}", self.sectors),
+                ));
+            }
+            if self.subscribed.is_none_or(|m| m >> s & 1 == 0) {
+                self.extra |= 1u64 << s;
+            }
+            if self.current(s, newest).is_none() {
+                self.stats.missing_sectors += 1;
+            }
+        }
+        Ok(newest)
+    }
+
+    /// Sector `s`'s snapshot if it is of tick `newest`.
+    fn current(&self, s: usize, newest: Option<u64>) -> Option<&[SectorEntry]> {
+        self.slots
+            .get(s)
+            .filter(|sl| sl.tick.is_some() && sl.tick == newest)
+            .map(|sl| &sl.entries[..])
+    }
+}
+
 impl AgentLink for UdsAgent {
     type Error = UdsError;
 
@@ -559,30 +596,33 @@ impl AgentLink for UdsAgent {
         sectors: &[usize],
         out: &mut Vec<SectorEntry>,
     ) -> Result<(), UdsError> {
-        let newest = self.newest_tick.map(|t| t.tick);
+        let newest = self.check_sectors(sectors)?;
         for &s in sectors {
-            if s >= self.slots.len() {
-                if self.sectors == 0 {
-                    // no Welcome yet: nothing can be there
-                    self.stats.missing_sectors += 1;
-                    continue;
-                }
-                return Err(UdsError::setup(
-                    &self.path,
-                    format!("sector index {s} out of range 0..{}", self.sectors),
-                ));
-            }
-            if self.subscribed.is_none_or(|m| m >> s & 1 == 0) {
-                self.extra |= 1u64 << s;
-            }
-            let slot = &self.slots[s];
-            if slot.tick.is_some() && slot.tick == newest {
-                out.extend_from_slice(&slot.entries);
-            } else {
-                self.stats.missing_sectors += 1;
+            if let Some(e) = self.current(s, newest) {
+                out.extend_from_slice(e);
             }
         }
         Ok(())
+    }
+
+    /// [`AgentLink::read_sectors`]' entries, lent from the received snapshot when one sector
+    /// is wanted (no copy), copied into `scratch` otherwise.
+    fn sector_view<'a>(
+        &'a mut self,
+        sectors: &[usize],
+        scratch: &'a mut Vec<SectorEntry>,
+    ) -> Result<&'a [SectorEntry], UdsError> {
+        let newest = self.check_sectors(sectors)?;
+        if let [s] = sectors {
+            return Ok(self.current(*s, newest).unwrap_or(&[]));
+        }
+        scratch.clear();
+        for &s in sectors {
+            if let Some(e) = self.current(s, newest) {
+                scratch.extend_from_slice(e);
+            }
+        }
+        Ok(scratch)
     }
 
     /// Sends the subscription (when it changed) and the state in one write. Without a

@@ -94,6 +94,13 @@ impl AgentLink for Bus {
         }
         Ok(())
     }
+    fn sector_view<'a>(
+        &'a mut self,
+        sectors: &[usize],
+        scratch: &'a mut Vec<SectorEntry>,
+    ) -> Result<&'a [SectorEntry], Infallible> {
+        Ok(self.entries(sectors, scratch))
+    }
     fn publish_state(&mut self, state: &AgentState) -> Result<(), Infallible> {
         self.inbox.push(*state);
         Ok(())

@@ -1,14 +1,62 @@
 //! The orphan guard: an agent or coordinator process must not outlive the launcher that
-//! started it (ARCHITECTURE.md: processes, dora-style). Two mechanisms: the kernel's parent-death signal, and a
-//! watchdog thread that notices re-parenting (it covers the race where the parent died before
-//! `prctl` ran, and parents whose spawning thread is not the main thread).
+//! started it (ARCHITECTURE.md: processes, dora-style). Two mechanisms: the kernel's parent-death
+//! signal, and a watchdog thread that notices the launcher's exit (it covers the race where the
+//! parent died before `prctl` ran, and parents whose spawning thread is not the main thread).
+//!
+//! The watchdog blocks on a pidfd of the launcher ([`ParentWatch`]): it wakes once, when the
+//! launcher exits, instead of polling `getppid` on a timer. At N = 1000 a 200 ms poll was 5000
+//! wake-ups per second, ≈ 4 % of a run's CPU (BENCHMARKS.md: "the orphan guard"); the timer
+//! remains the fallback where `pidfd_open` is refused.
+use rustix::event::{poll, PollFd, PollFlags};
+use rustix::fd::OwnedFd;
+use rustix::process::{pidfd_open, Pid, PidfdFlags};
 use std::time::Duration;
 
 /// Environment variable through which the launcher passes its pid.
 pub const PARENT_ENV: &str = "RINGSWARM_PARENT_PID";
 
+/// A process this one waits for the exit of, by pidfd (no wake-up until it exits).
+#[derive(Debug)]
+pub struct ParentWatch {
+    fd: OwnedFd,
+}
+
+impl ParentWatch {
+    /// A watch on process `pid`, or `None` where the kernel refuses a pidfd (then poll).
+    ///
+    /// The caller must check that `pid` is still its parent *after* this returns: a dead parent
+    /// re-parents its children at once, so if `getppid()` is still `pid` then, the pidfd is the
+    /// parent's and not a process that reused its pid.
+    pub fn new(pid: i32) -> Option<Self> {
+        // the pid comes from the environment: only a positive one names a process
+        if pid <= 0 {
+            return None;
+        }
+        let pid = Pid::from_raw(pid)?;
+        pidfd_open(pid, PidfdFlags::empty())
+            .ok()
+            .map(|fd| Self { fd })
+    }
+
+    /// Blocks until the watched process has exited (a pidfd is readable from then on).
+    pub fn wait_gone(&self) {
+        loop {
+            let mut fds = [PollFd::new(&self.fd, PollFlags::IN)];
+            match poll(&mut fds, None) {
+                Ok(n) if n > 0 => return,
+                // EINTR, or a wake-up with nothing ready: wait again
+                Ok(_) | Err(rustix::io::Errno::INTR) => continue,
+                // anything else (EBADF, ENOMEM): a pidfd that cannot be polled says nothing,
+                // so hand back and let the caller's check decide
+                Err(_) => return,
+            }
+        }
+    }
+}
+
 /// Arms the guard if the process was started by a launcher (`RINGSWARM_PARENT_PID` set):
-/// SIGKILL on parent death, and exit(3) within `poll` when re-parented.
+/// SIGKILL on parent death, and exit(3) as soon as the launcher is gone (by pidfd; within
+/// `poll` where no pidfd can be had).
 pub fn arm(poll: Duration) {
     let Some(parent) = std::env::var(PARENT_ENV)
         .ok()
@@ -20,17 +68,34 @@ pub fn arm(poll: Duration) {
         tracing::warn!("orphan guard: prctl(PR_SET_PDEATHSIG) failed: {e}");
     }
     let check = move || nix::unistd::getppid().as_raw() == parent;
+    // the pidfd before the check (see ParentWatch::new)
+    let watch = ParentWatch::new(parent);
     if !check() {
         eprintln!("orphan guard: launcher {parent} is gone; exiting");
         std::process::exit(3);
     }
+    let gone = move || {
+        eprintln!("orphan guard: launcher {parent} is gone; exiting");
+        std::process::exit(3);
+    };
     let spawned = std::thread::Builder::new()
         .name("orphan-guard".into())
         .spawn(move || loop {
-            std::thread::sleep(poll);
-            if !check() {
-                eprintln!("orphan guard: launcher {parent} is gone; exiting");
-                std::process::exit(3);
+            match &watch {
+                Some(w) => {
+                    w.wait_gone();
+                    if !check() {
+                        gone();
+                    }
+                    // readable but still our parent cannot happen; never spin on it
+                    std::thread::sleep(poll);
+                }
+                None => {
+                    std::thread::sleep(poll);
+                    if !check() {
+                        gone();
+                    }
+                }
             }
         });
     if let Err(e) = spawned {
@@ -80,4 +145,43 @@ pub fn init_logs() {
         )
         .with_writer(std::io::stderr)
         .init();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::time::Instant;
+
+    /// The watch sleeps while the process lives and returns once it has exited.
+    #[test]
+    fn a_watch_returns_when_the_process_exits_and_not_before() {
+        let mut child = std::process::Command::new("sleep")
+            .arg("30")
+            .spawn()
+            .expect("spawn sleep");
+        let watch = ParentWatch::new(child.id() as i32).expect("pidfd_open");
+        let (tx, rx) = std::sync::mpsc::channel();
+        let waiter = std::thread::spawn(move || {
+            watch.wait_gone();
+            tx.send(Instant::now()).expect("send");
+        });
+        assert!(
+            rx.recv_timeout(Duration::from_millis(300)).is_err(),
+            "the watch returned while the process was alive"
+        );
+        let killed = Instant::now();
+        child.kill().expect("kill");
+        let back = rx
+            .recv_timeout(Duration::from_secs(5))
+            .expect("watch never returned");
+        assert!(back >= killed);
+        waiter.join().expect("join");
+        let _ = child.wait();
+    }
+
+    #[test]
+    fn no_watch_on_an_impossible_pid() {
+        assert!(ParentWatch::new(0).is_none());
+        assert!(ParentWatch::new(-5).is_none());
+    }
 }

@@ -29,6 +29,18 @@ pub trait AgentLink {
         sectors: &[usize],
         out: &mut Vec<SectorEntry>,
     ) -> Result<(), Self::Error>;
+    /// The entries [`AgentLink::read_sectors`] would append, as one slice: a transport that
+    /// holds them contiguously lends them (no copy per tick), any other appends them to
+    /// `scratch` (cleared first) and lends that. Same entries, same order.
+    fn sector_view<'a>(
+        &'a mut self,
+        sectors: &[usize],
+        scratch: &'a mut Vec<SectorEntry>,
+    ) -> Result<&'a [SectorEntry], Self::Error> {
+        scratch.clear();
+        self.read_sectors(sectors, scratch)?;
+        Ok(scratch)
+    }
     /// Publishes the agent's state.
     fn publish_state(&mut self, state: &AgentState) -> Result<(), Self::Error>;
     /// A mission-parameter blob published since the last call (a restarted coordinator

@@ -1,6 +1,5 @@
 //! Spawning, signalling and reaping the children (each the leader of its own process group).
 use super::{CoordinatorProc, Event, Spawn, Supervisor, GRACE};
-use crate::engine::initial_layout;
 use anyhow::{Context, Result};
 use nix::sys::signal::{killpg, Signal};
 use nix::unistd::Pid;
@@ -64,7 +63,7 @@ impl Supervisor<'_> {
     /// Spawns agent `id`: at its launch slot, as a late joiner (`--join --x0`), or restarted
     /// (`--join`, position from the world).
     pub(super) fn spawn_agent(&mut self, id: u32, how: Spawn) -> Result<()> {
-        let (xs, ranks) = initial_layout(self.s);
+        let (xs, ranks) = &self.layout;
         let i = id as usize;
         let mut cmd = Command::new(&self.bins.agent);
         cmd.arg("--id")

@@ -236,6 +236,9 @@ struct Supervisor<'a> {
     /// The run's kernel tables, built once and sealed: every agent maps this one copy
     /// (`--tables-fd`) instead of building its own (none: they build their own).
     tables: Option<SealedTables>,
+    /// Every agent's launch slot x_i(0) and rank (its mass coordinate at start), computed
+    /// once: per spawn it was O(N), so O(N²) of the launcher's serial start-up.
+    layout: (Vec<f64>, Vec<i64>),
 }
 
 impl<'a> Supervisor<'a> {
@@ -292,6 +295,7 @@ impl<'a> Supervisor<'a> {
             remotes: Vec::new(),
             bridges: Vec::new(),
             tables,
+            layout: crate::engine::initial_layout(s),
         })
     }
 }

@@ -166,8 +166,13 @@ impl Services {
     }
 
     /// `sector/<s>`: the snapshot of one sector (up to N entries), the tick as user header.
+    /// Two borrowed samples per subscriber: an agent holds the newest snapshot (its law reads
+    /// it in place) while it receives the next one.
     pub fn sector(&self, s: usize) -> PubSubSpec<[SectorEntry], u64> {
-        self.broadcast(names::sector(s))
+        PubSubSpec {
+            borrowed: 2,
+            ..self.broadcast(names::sector(s))
+        }
     }
 
     /// `states/<b>`: agents → world, one publisher per agent of bucket `b`, one subscriber.
