@@ -122,6 +122,7 @@ fn run_over_iox(s: &Scenario, ns: &RunNamespace) -> IoxRun {
                 let mut agent = Agent::new(&sc, id, x0, r0);
                 link.publish_state(&agent.state()).expect("initial state");
                 let mut last = None;
+                let (mut wanted, mut copy, mut scratch) = (Vec::new(), Vec::new(), Vec::new());
                 loop {
                     let t = link
                         .wait_tick(last, WAIT)
@@ -131,6 +132,16 @@ fn run_over_iox(s: &Scenario, ns: &RunNamespace) -> IoxRun {
                     if t.stop != 0 {
                         break;
                     }
+                    // the lent view is the entries read_sectors appends, call after call (the
+                    // held sample stays current), and one sector is lent, not copied
+                    agent.wanted_sectors(&mut wanted);
+                    copy.clear();
+                    link.read_sectors(&wanted, &mut copy).expect("read sectors");
+                    assert!(!copy.is_empty(), "agent {id} tick {}: no entries", t.tick);
+                    scratch.clear();
+                    let view = link.sector_view(&wanted, &mut scratch).expect("view");
+                    assert_eq!(view, &copy[..], "agent {id} tick {} {wanted:?}", t.tick);
+                    assert_eq!(scratch.is_empty(), wanted.len() == 1, "{wanted:?}");
                     agent
                         .serve_tick(&mut link, &t)
                         .unwrap_or_else(|e| panic!("agent {id} tick {}: {e}", t.tick));

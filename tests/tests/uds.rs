@@ -153,6 +153,15 @@ fn links_in_one_process() {
     got.clear();
     a1.read_sectors(&[3, 4, 5], &mut got).expect("read");
     assert_eq!(ids(&got), [3, 4, 5]);
+    // the view: one sector lent (nothing copied), several copied, the same entries
+    let mut scratch = Vec::new();
+    assert_eq!(ids(a1.sector_view(&[4], &mut scratch).expect("view")), [4]);
+    assert!(scratch.is_empty(), "one sector was copied");
+    assert_eq!(
+        ids(a1.sector_view(&[5, 3], &mut scratch).expect("view")),
+        [5, 3]
+    );
+    assert_eq!(ids(&scratch), [5, 3]);
 
     // a tick is not newer than itself
     assert_eq!(
