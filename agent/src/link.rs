@@ -37,7 +37,7 @@ use ringswarm_proto::iox::{self, names, IoxError, RunNamespace, RunShape, Servic
 use ringswarm_proto::msg::{
     AgentState, BlobHeader, FieldsHeader, MissionFields, SectorEntry, Tick,
 };
-use ringswarm_proto::transport::AgentLink;
+use ringswarm_proto::transport::{self, AgentLink};
 use std::f64::consts::{PI, TAU};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -660,11 +660,8 @@ impl AgentLink for IoxAgent {
         out: &mut Vec<SectorEntry>,
     ) -> Result<(), IoxError> {
         let newest = self.receive_sectors(sectors)?;
-        for &s in sectors {
-            if let Some(e) = self.slots[s].as_ref().and_then(|sl| sl.current(newest)) {
-                out.extend_from_slice(e);
-            }
-        }
+        let slots = &self.slots;
+        transport::append_sectors(sectors, out, |s| slots.get(s)?.as_ref()?.current(newest));
         Ok(())
     }
 
@@ -676,17 +673,10 @@ impl AgentLink for IoxAgent {
         scratch: &'a mut Vec<SectorEntry>,
     ) -> Result<&'a [SectorEntry], IoxError> {
         let newest = self.receive_sectors(sectors)?;
-        if let [s] = sectors {
-            let one = self.slots[*s].as_ref().and_then(|sl| sl.current(newest));
-            return Ok(one.unwrap_or(&[]));
-        }
-        scratch.clear();
-        for &s in sectors {
-            if let Some(e) = self.slots[s].as_ref().and_then(|sl| sl.current(newest)) {
-                scratch.extend_from_slice(e);
-            }
-        }
-        Ok(scratch)
+        let slots = &self.slots;
+        Ok(transport::lend_sectors(sectors, scratch, |s| {
+            slots.get(s)?.as_ref()?.current(newest)
+        }))
     }
 
     /// A blob published on `params` since the last call (a truncated one comes back empty).

@@ -24,7 +24,7 @@ use nix::poll::{poll, PollFd, PollFlags, PollTimeout};
 use ringswarm_proto::frame::{self, Frame, FrameBuf, PROTO};
 use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick};
 use ringswarm_proto::sectors::MAX_SECTORS;
-use ringswarm_proto::transport::AgentLink;
+use ringswarm_proto::transport::{self, AgentLink};
 use ringswarm_proto::uds::{UdsError, RECONNECT_EVERY};
 use std::f64::consts::{PI, TAU};
 use std::io::{self, Read, Write};
@@ -597,11 +597,8 @@ impl AgentLink for UdsAgent {
         out: &mut Vec<SectorEntry>,
     ) -> Result<(), UdsError> {
         let newest = self.check_sectors(sectors)?;
-        for &s in sectors {
-            if let Some(e) = self.current(s, newest) {
-                out.extend_from_slice(e);
-            }
-        }
+        let me = &*self;
+        transport::append_sectors(sectors, out, |s| me.current(s, newest));
         Ok(())
     }
 
@@ -613,16 +610,10 @@ impl AgentLink for UdsAgent {
         scratch: &'a mut Vec<SectorEntry>,
     ) -> Result<&'a [SectorEntry], UdsError> {
         let newest = self.check_sectors(sectors)?;
-        if let [s] = sectors {
-            return Ok(self.current(*s, newest).unwrap_or(&[]));
-        }
-        scratch.clear();
-        for &s in sectors {
-            if let Some(e) = self.current(s, newest) {
-                scratch.extend_from_slice(e);
-            }
-        }
-        Ok(scratch)
+        let me = &*self;
+        Ok(transport::lend_sectors(sectors, scratch, |s| {
+            me.current(s, newest)
+        }))
     }
 
     /// Sends the subscription (when it changed) and the state in one write. Without a

@@ -34,6 +34,16 @@ pub fn nice_self(nice: i32) -> Result<(), SchedError> {
     })
 }
 
+/// Raises the calling thread's niceness by `by` (≥ 0) from what it inherited, to at most 19;
+/// returns the niceness it now has. Relative, so agents stay below a launcher that itself runs
+/// niced (an absolute value would put them above it).
+pub fn raise_nice(by: i32) -> Result<i32, SchedError> {
+    let from = own_nice().unwrap_or(0);
+    let nice = from.saturating_add(by.max(0)).min(19);
+    nice_self(nice)?;
+    Ok(nice)
+}
+
 /// The calling thread's niceness.
 pub fn own_nice() -> Option<i32> {
     rustix::process::getpriority_process(None).ok()
@@ -72,6 +82,19 @@ mod tests {
         .join()
         .expect("thread");
         assert_eq!(after, Some((before + 3).min(19)));
+    }
+
+    #[test]
+    fn the_niceness_is_raised_from_the_inherited_one() {
+        let (before, raised, after) = std::thread::spawn(|| {
+            let before = own_nice().expect("getpriority");
+            let raised = raise_nice(2).expect("raising is always allowed");
+            (before, raised, own_nice())
+        })
+        .join()
+        .expect("thread");
+        assert_eq!(raised, (before + 2).min(19));
+        assert_eq!(after, Some(raised));
     }
 
     #[test]

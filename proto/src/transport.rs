@@ -55,6 +55,37 @@ pub trait AgentLink {
     }
 }
 
+/// Appends to `out`, in the order of `sectors`, each sector's entries that `current` has (a
+/// sector it has none of, e.g. not of the newest tick, adds nothing): the body of
+/// [`AgentLink::read_sectors`] for a transport that keeps each sector's newest snapshot.
+pub fn append_sectors<'a>(
+    sectors: &[usize],
+    out: &mut Vec<SectorEntry>,
+    current: impl Fn(usize) -> Option<&'a [SectorEntry]>,
+) {
+    for &s in sectors {
+        if let Some(e) = current(s) {
+            out.extend_from_slice(e);
+        }
+    }
+}
+
+/// The same entries as [`append_sectors`] as one slice: the sector's own when one is wanted
+/// (no copy), else gathered into `scratch` (cleared first). The body of
+/// [`AgentLink::sector_view`] for such a transport.
+pub fn lend_sectors<'a>(
+    sectors: &[usize],
+    scratch: &'a mut Vec<SectorEntry>,
+    current: impl Fn(usize) -> Option<&'a [SectorEntry]>,
+) -> &'a [SectorEntry] {
+    if let [s] = sectors {
+        return current(*s).unwrap_or(&[]);
+    }
+    scratch.clear();
+    append_sectors(sectors, scratch, current);
+    scratch
+}
+
 /// The world's (coordinator's) side.
 pub trait WorldLink {
     type Error: std::error::Error + Send + Sync + 'static;

@@ -46,7 +46,8 @@ struct Args {
     /// iceoryx2 | uds: what the coordinator of this run listens on (its `runtime.transport`).
     #[arg(long, default_value = "iceoryx2")]
     transport: Transport,
-    /// Niceness to take at start, 0..=19 (`runtime.agent_nice`: agents below the world).
+    /// Niceness to add to the inherited one at start, 0..=19, capped at 19
+    /// (`runtime.agent_nice`: agents below the world).
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(i32).range(0..=19))]
     nice: i32,
     /// An inherited descriptor of the run's kernel tables, sealed, built once by the launcher
@@ -78,7 +79,7 @@ fn main() {
     let args = Args::parse();
     // first, so that every thread started afterwards (the guard's too) inherits it
     if args.nice > 0 {
-        if let Err(e) = ringswarm_proto::sched::nice_self(args.nice) {
+        if let Err(e) = ringswarm_proto::sched::raise_nice(args.nice) {
             tracing::warn!(
                 "--nice {}: {e}; running at the launcher's priority",
                 args.nice

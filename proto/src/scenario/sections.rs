@@ -194,7 +194,8 @@ pub struct Runtime {
     /// `runtime.max_staleness`: free mode, own steps an agent keeps moving on the same world
     /// tick (stale neighbours, velocity, fields) before it holds its position, in 1..=1000000.
     pub max_staleness: u64,
-    /// `runtime.agent_nice`: niceness every agent process takes at start, in 0..=19. Agents
+    /// `runtime.agent_nice`: niceness every agent process adds to the one it inherits at
+    /// start (capped at 19), in 0..=19. Agents
     /// below the world keep the world's clock (free mode) and fan-out from being starved when
     /// N agents share few cores; 0 = the launcher's own.
     pub agent_nice: u64,
