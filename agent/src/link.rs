@@ -543,6 +543,11 @@ impl IoxAgent {
         Ok(newest)
     }
 
+    /// Sector `s`'s held snapshot if it is of tick `newest`.
+    fn current(&self, s: usize, newest: Option<u64>) -> Option<&[SectorEntry]> {
+        self.slots.get(s)?.as_ref()?.current(newest)
+    }
+
     /// Takes every tick sample delivered so far; the newest is kept.
     fn receive_ticks(&mut self) -> Result<(), IoxError> {
         while let Some(s) = self
@@ -660,8 +665,8 @@ impl AgentLink for IoxAgent {
         out: &mut Vec<SectorEntry>,
     ) -> Result<(), IoxError> {
         let newest = self.receive_sectors(sectors)?;
-        let slots = &self.slots;
-        transport::append_sectors(sectors, out, |s| slots.get(s)?.as_ref()?.current(newest));
+        let me = &*self;
+        transport::append_sectors(sectors, out, |s| me.current(s, newest));
         Ok(())
     }
 
@@ -673,9 +678,9 @@ impl AgentLink for IoxAgent {
         scratch: &'a mut Vec<SectorEntry>,
     ) -> Result<&'a [SectorEntry], IoxError> {
         let newest = self.receive_sectors(sectors)?;
-        let slots = &self.slots;
+        let me = &*self;
         Ok(transport::lend_sectors(sectors, scratch, |s| {
-            slots.get(s)?.as_ref()?.current(newest)
+            me.current(s, newest)
         }))
     }
 

@@ -5,7 +5,8 @@
 //!
 //! The watchdog blocks on a pidfd of the launcher ([`ParentWatch`]): it wakes once, when the
 //! launcher exits, instead of polling `getppid` on a timer. At N = 1000 a 200 ms poll was 5000
-//! wake-ups per second, ≈ 4 % of a run's CPU (BENCHMARKS.md: "the orphan guard"); the timer
+//! wake-ups per second, ≈ 4 % of a run's CPU (BENCHMARKS.md: "Session 9: the sector read in place, and a guard
+//! that does not poll"); the timer
 //! remains the fallback where `pidfd_open` is refused.
 use rustix::event::{poll, PollFd, PollFlags};
 use rustix::fd::OwnedFd;
@@ -68,35 +69,28 @@ pub fn arm(poll: Duration) {
         tracing::warn!("orphan guard: prctl(PR_SET_PDEATHSIG) failed: {e}");
     }
     let check = move || nix::unistd::getppid().as_raw() == parent;
-    // the pidfd before the check (see ParentWatch::new)
-    let watch = ParentWatch::new(parent);
-    if !check() {
-        eprintln!("orphan guard: launcher {parent} is gone; exiting");
-        std::process::exit(3);
-    }
     let gone = move || {
         eprintln!("orphan guard: launcher {parent} is gone; exiting");
         std::process::exit(3);
     };
+    // the pidfd before the check (see ParentWatch::new)
+    let watch = ParentWatch::new(parent);
+    if !check() {
+        gone();
+    }
     let spawned = std::thread::Builder::new()
         .name("orphan-guard".into())
         .spawn(move || loop {
-            match &watch {
-                Some(w) => {
-                    w.wait_gone();
-                    if !check() {
-                        gone();
-                    }
-                    // readable but still our parent cannot happen; never spin on it
-                    std::thread::sleep(poll);
-                }
-                None => {
-                    std::thread::sleep(poll);
-                    if !check() {
-                        gone();
-                    }
-                }
+            // a pidfd wakes once, at the launcher's exit; without one, this polls every `poll`
+            // (and a pidfd readable while the parent is still ours, which cannot happen, never
+            // makes it spin)
+            if let Some(w) = &watch {
+                w.wait_gone();
             }
+            if !check() {
+                gone();
+            }
+            std::thread::sleep(poll);
         });
     if let Err(e) = spawned {
         tracing::warn!("orphan guard: cannot start the watchdog thread: {e}");
