@@ -19,9 +19,9 @@
 //! - `agent/step`: the whole [`Agent::step`] (sense, relay, law, integrate) from the entries of
 //!   the sectors the agent reads, i.e. the per-agent work of one in-process engine tick.
 //!
-//! Times are the bench thread's CPU time, not wall time (`proto/benches/common/cpu_time.rs`:
+//! Times are the bench thread's CPU time, not wall time (`model/benches/common/cpu_time.rs`:
 //! the two cores are shared with other work).
-#[path = "../../proto/benches/common/cpu_time.rs"]
+#[path = "../../model/benches/common/cpu_time.rs"]
 mod cpu_time;
 
 use cpu_time::ThreadCpuTime;
@@ -33,12 +33,12 @@ use ringswarm_agent::tables::KernelTables;
 use ringswarm_agent::Agent;
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::monitor::exact_counts;
-use ringswarm_proto::kde::VonMises;
-use ringswarm_proto::kernel::Morse;
+use ringswarm_model::kde::VonMises;
+use ringswarm_model::kernel::Morse;
+use ringswarm_model::ring::{evenly_spaced, TAU};
+use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::msg::{MissionFields, SectorEntry, Tick};
-use ringswarm_proto::ring::{evenly_spaced, TAU};
 use ringswarm_proto::scenario::Scenario;
-use ringswarm_proto::sectors::Sectors;
 use std::f64::consts::PI;
 use std::hint::black_box;
 use std::sync::Arc;

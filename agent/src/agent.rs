@@ -7,10 +7,10 @@ use crate::mass;
 use crate::perception::Perception;
 use crate::plant;
 use crate::sensing::Sensor;
+use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::msg::{flags, AgentState, FieldError, MissionFields, SectorEntry, Tick};
 use ringswarm_proto::scenario::{MassCoordinate, Scenario};
-use ringswarm_proto::sectors::Sectors;
-use ringswarm_proto::transport::AgentLink;
+use ringswarm_transport::seam::AgentLink;
 use std::sync::Arc;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -225,7 +225,7 @@ impl Agent {
         let own = self.sensor.own_in(&nbhd).ok_or(missing)?;
         let v_world = own.v_world;
         if self.joining && !restarted {
-            let grid = ringswarm_proto::grid::Grid::new(fields.pd.len());
+            let grid = ringswarm_model::grid::Grid::new(fields.pd.len());
             self.mass = (grid.interp(&fields.pd, self.x) / self.w - 0.5).round() as i64;
         }
         self.mass = match self.mode {

@@ -14,9 +14,9 @@
 use crate::mass::{self, Between};
 use crate::sensing::{Lanes, Neighbourhood, Sensor, Term};
 use crate::tables::{Cut, KernelTables};
-use ringswarm_proto::grid::Grid;
+use ringswarm_model::grid::Grid;
+use ringswarm_model::ring::{ccw, wrap, TAU};
 use ringswarm_proto::msg::{MissionFields, SectorEntry};
-use ringswarm_proto::ring::{ccw, wrap, TAU};
 use ringswarm_proto::scenario::Scenario;
 use std::sync::Arc;
 
@@ -270,7 +270,7 @@ mod reference;
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ringswarm_proto::kde::VonMises;
+    use ringswarm_model::kde::VonMises;
     use std::f64::consts::PI;
 
     /// The relay's count taken in the sensing pass is the relay's own count, for agents with
@@ -338,7 +338,7 @@ mod tests {
             let out = law.compute(x, &nbhd, &fields, 0, 0.0);
             let p = -out.e;
             // ∫_{x_c}^{x} K(y − x) dy along the ring, by the midpoint rule
-            let arc = ringswarm_proto::ring::ccw(x_c, x);
+            let arc = ringswarm_model::ring::ccw(x_c, x);
             let cells = 200_000;
             let h = arc / cells as f64;
             let exact: f64 = (0..cells)

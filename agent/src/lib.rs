@@ -6,7 +6,7 @@
 //! reads it.
 pub mod agent;
 pub mod control;
-pub mod link;
+
 pub mod mass;
 pub mod perception;
 pub mod plant;
@@ -14,6 +14,5 @@ pub mod process;
 pub mod report;
 pub mod sensing;
 pub mod tables;
-pub mod uds;
 
 pub use agent::Agent;

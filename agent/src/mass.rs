@@ -6,7 +6,7 @@
 //! - otherwise: the nearest sensed left neighbour's estimate plus one;
 //! - nobody sensed on the left: keep the last estimate.
 use crate::sensing::Neighbourhood;
-use ringswarm_proto::ring::ccw;
+use ringswarm_model::ring::ccw;
 
 ///
 /// The result is clamped to 0..N_live: the neighbours' estimates come over the wire, and a

@@ -6,8 +6,8 @@
 //! without waiting for a tick); after [`Options::coordinator_grace`] it stops by itself.
 use crate::agent::{Agent, ServeError, StepError};
 use ringswarm_proto::msg::MissionParams;
-use ringswarm_proto::stats::DurationHist;
-use ringswarm_proto::transport::AgentLink;
+use ringswarm_rt::stats::DurationHist;
+use ringswarm_transport::seam::AgentLink;
 use std::time::{Duration, Instant};
 
 /// How the loop ended.
@@ -125,7 +125,7 @@ pub fn run_free<L: AgentLink>(
     // wait for the first world tick (blocking), then run on the timer
     let mut last_seen = Instant::now();
     let mut last_publish = Instant::now();
-    let mut pacer = ringswarm_proto::clock::Pacer::new(rate_hz);
+    let mut pacer = ringswarm_rt::clock::Pacer::new(rate_hz);
     let mut steps: u64 = 0;
     let mut world_tick = None;
     let mut same_tick = 0u64;
@@ -227,7 +227,7 @@ pub fn run<L: AgentLink>(
 ) -> Result<Exit, L::Error> {
     let r = run_loop(agent, link, opts, timing);
     if let Some(c0) = timing.cpu_at_first {
-        timing.cpu = ringswarm_proto::stats::process_cpu().saturating_sub(c0);
+        timing.cpu = ringswarm_rt::stats::process_cpu().saturating_sub(c0);
     }
     r
 }
@@ -270,7 +270,7 @@ fn run_loop<L: AgentLink>(
         let t0 = Instant::now();
         timing
             .cpu_at_first
-            .get_or_insert_with(ringswarm_proto::stats::process_cpu);
+            .get_or_insert_with(ringswarm_rt::stats::process_cpu);
         check_params(agent, link, &opts)?;
         match agent.serve_tick(link, &tick) {
             Ok(_) => {

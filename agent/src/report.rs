@@ -1,6 +1,6 @@
 //! What an agent process tells its launcher when it exits: one JSON line on stdout, written
 //! and read through this one type.
-use ringswarm_proto::stats::Summary;
+use ringswarm_rt::stats::Summary;
 use serde::{Deserialize, Serialize};
 
 /// How the agent's loop ended.

@@ -13,8 +13,8 @@
 //! hands only those to the law's term, whose values it sums lane-wise in canonical order. No
 //! per-agent or per-thread neighbour storage exists, and the law never sees an entry beyond
 //! r_s: the view and the term only ever receive neighbours.
+use ringswarm_model::ring::{dist, TAU};
 use ringswarm_proto::msg::SectorEntry;
-use ringswarm_proto::ring::{dist, TAU};
 use std::f64::consts::PI;
 
 /// Four sums a fused pass keeps, lane by lane, over the neighbours in canonical order: each
@@ -109,7 +109,7 @@ impl Filter {
     }
 }
 
-/// [`ringswarm_proto::ring::wrap`] for |z| < 2π without a branch: z − 2π if z ≥ π, z + 2π if
+/// [`ringswarm_model::ring::wrap`] for |z| < 2π without a branch: z − 2π if z ≥ π, z + 2π if
 /// z < −π, else z. The same bits as `wrap` there: for z ∈ [π, 2π) both compute z − 2π, which is
 /// ≥ −π (2π = 2·π exactly) and < 0, so `wrap`'s further clamps do nothing; for z ∈ (−2π, −π)
 /// both compute z + 2π, exact by Sterbenz's lemma (π ≤ |z| ≤ 2π), hence < π.
@@ -476,7 +476,7 @@ impl Sensor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ringswarm_proto::ring::wrap;
+    use ringswarm_model::ring::wrap;
 
     fn entry(id: u32, x: f64, mass: i64) -> SectorEntry {
         SectorEntry {
@@ -617,7 +617,7 @@ mod tests {
 #[cfg(test)]
 mod pass_tests {
     use super::*;
-    use ringswarm_proto::ring::wrap;
+    use ringswarm_model::ring::wrap;
 
     /// A deterministic jumble: ring order with overtakes, duplicates, the own entry, entries
     /// on ±π, and corrupted ones (NaN, off-ring, impossible mass coordinates).

@@ -11,10 +11,10 @@
 //! v(z) = v_m + (v_{m+1} − v_m)·(s − m), s = (z + π)/h, then H(z) = C(z) − 1{z > 0}.
 //! Outside the kernel's support K = 0 and H = 0 exactly, stored as such (no branch).
 use crate::sensing::Lanes;
-use ringswarm_proto::grid::{Convolver, Grid};
-use ringswarm_proto::kde::VonMises;
-use ringswarm_proto::kernel::Morse;
-use ringswarm_proto::ring::{ccw, TAU};
+use ringswarm_model::grid::{Convolver, Grid};
+use ringswarm_model::kde::VonMises;
+use ringswarm_model::kernel::Morse;
+use ringswarm_model::ring::{ccw, TAU};
 use std::collections::HashMap;
 use std::f64::consts::PI;
 use std::sync::{Arc, Mutex, OnceLock};
@@ -330,7 +330,7 @@ mod tests {
     /// either side.
     #[test]
     fn block_sums_are_the_sequential_sums() {
-        use ringswarm_proto::ring::wrap;
+        use ringswarm_model::ring::wrap;
         let t = KernelTables::new(Morse::new(0.5, 0.5), 0.4 * PI, 100.0);
         let h = TAU / TABLE_CELLS as f64;
         let mut d: Vec<f64> = [PI, -PI, 0.0, -0.0, 1e-300, -1e-300, 4.0, -4.0, 7.0, -7.0]
@@ -391,7 +391,7 @@ mod tests {
         for x_c in [-PI, -1.0, 0.0, PI.next_down(), 2.0] {
             let mut x: Vec<f64> = [0.0, r, -r, 0.5 * r, 1e-9, PI, -PI - x_c, PI - x_c]
                 .into_iter()
-                .map(|o| ringswarm_proto::ring::wrap(x_c + o))
+                .map(|o| ringswarm_model::ring::wrap(x_c + o))
                 .flat_map(|v| [v, v.next_up(), v.next_down()])
                 .filter(|v| (-PI..PI).contains(v))
                 .collect();

@@ -31,7 +31,7 @@ fn missing_coordinator_times_out_instead_of_hanging() {
         .output()
         .expect("spawn");
     // the agent's node made the run's root; nobody owns it: remove it (and anything of it)
-    let ns = ringswarm_proto::iox::RunNamespace::new(&run).expect("namespace");
+    let ns = ringswarm_transport::iox::RunNamespace::new(&run).expect("namespace");
     let _ = ns.remove_all();
     assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
     assert!(!out.status.success());

@@ -7,11 +7,11 @@
 use ringswarm_agent::process::{self, Exit, Options, Timing};
 use ringswarm_agent::Agent;
 use ringswarm_coordinator::mission::Mission;
+use ringswarm_model::ring::evenly_spaced;
+use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick};
-use ringswarm_proto::ring::evenly_spaced;
 use ringswarm_proto::scenario::Scenario;
-use ringswarm_proto::sectors::Sectors;
-use ringswarm_proto::transport::AgentLink;
+use ringswarm_transport::seam::AgentLink;
 use std::sync::Arc;
 use std::time::Duration;
 

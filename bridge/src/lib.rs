@@ -30,7 +30,7 @@ pub mod zconf;
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
     #[error("iceoryx2: {0}")]
-    Iox(#[from] ringswarm_proto::iox::IoxError),
+    Iox(#[from] ringswarm_transport::iox::IoxError),
     #[error("zenoh: {what}: {reason}")]
     Zenoh { what: String, reason: String },
     #[error("codec: {what}: {source}")]

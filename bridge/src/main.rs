@@ -37,7 +37,7 @@ enum Side {
         #[arg(long)]
         credentials: PathBuf,
         /// Seconds to wait for the run's services and parameters, in [0, 1e6].
-        #[arg(long, default_value_t = 30.0, value_parser = ringswarm_proto::clock::parse_seconds)]
+        #[arg(long, default_value_t = 30.0, value_parser = ringswarm_rt::clock::parse_seconds)]
         open_timeout: f64,
         /// Seconds without a word from the remote host before it is lost (its agents are then
         /// dead to the run), in [1, 9]; a partition shorter than this only makes them stragglers.
@@ -53,7 +53,7 @@ enum Side {
         #[arg(long)]
         credentials: Option<PathBuf>,
         /// Seconds to keep trying to join, in [0, 1e6].
-        #[arg(long, default_value_t = 30.0, value_parser = ringswarm_proto::clock::parse_seconds)]
+        #[arg(long, default_value_t = 30.0, value_parser = ringswarm_rt::clock::parse_seconds)]
         join_timeout: f64,
         /// This host's name in the run's outputs (default: the system's host name).
         #[arg(long)]
@@ -67,7 +67,7 @@ enum Side {
         #[arg(long)]
         credentials: Option<PathBuf>,
         /// Seconds to keep publishing, in [0, 1e6].
-        #[arg(long, default_value_t = 3.0, value_parser = ringswarm_proto::clock::parse_seconds)]
+        #[arg(long, default_value_t = 3.0, value_parser = ringswarm_rt::clock::parse_seconds)]
         seconds: f64,
         /// Agent ids to forge states for (comma-separated).
         #[arg(long, value_delimiter = ',')]
@@ -85,8 +85,8 @@ fn host_name() -> String {
 }
 
 fn main() -> Result<()> {
-    ringswarm_proto::guard::init_logs();
-    ringswarm_proto::guard::arm(Duration::from_millis(200));
+    ringswarm_rt::guard::init_logs();
+    ringswarm_rt::guard::arm(Duration::from_millis(200));
     match Args::parse().side {
         Side::Hub {
             run,

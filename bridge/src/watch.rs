@@ -26,13 +26,13 @@ use zenoh::Wait;
 
 /// The longest a healthy remote bridge stays silent: it sends an empty batch when it has sent
 /// nothing for this long.
-pub const BEAT: Duration = ringswarm_proto::clock::HOST_BEAT;
+pub const BEAT: Duration = ringswarm_rt::clock::HOST_BEAT;
 
 /// How long the hub waits for the answer to its liveliness query after a withdrawal.
 const TOKEN_QUERY: Duration = Duration::from_millis(500);
 
 // `--host-timeout`: one definition for the bridge and the launcher
-pub use ringswarm_proto::clock::{parse_host_timeout, DEFAULT_HOST_TIMEOUT_S, HOST_TIMEOUT_S};
+pub use ringswarm_rt::clock::{parse_host_timeout, DEFAULT_HOST_TIMEOUT_S, HOST_TIMEOUT_S};
 
 /// Why the hub gave a host up.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -13,9 +13,9 @@
 //! - `coordinator/prepare_tick`: a whole tick of the coordinator (velocities, exact mass
 //!   counts, sector snapshots), N = 1000 and 10⁴.
 //!
-//! Times are the bench thread's CPU time, not wall time (`proto/benches/common/cpu_time.rs`:
+//! Times are the bench thread's CPU time, not wall time (`model/benches/common/cpu_time.rs`:
 //! the two cores are shared with other work).
-#[path = "../../proto/benches/common/cpu_time.rs"]
+#[path = "../../model/benches/common/cpu_time.rs"]
 mod cpu_time;
 
 use cpu_time::ThreadCpuTime;
@@ -25,11 +25,11 @@ use ringswarm_coordinator::monitor;
 use ringswarm_coordinator::target::Target;
 use ringswarm_coordinator::world::World;
 use ringswarm_coordinator::Coordinator;
-use ringswarm_proto::grid::{Convolver, Grid};
-use ringswarm_proto::kde::VonMises;
-use ringswarm_proto::kernel::Morse;
+use ringswarm_model::grid::{Convolver, Grid};
+use ringswarm_model::kde::VonMises;
+use ringswarm_model::kernel::Morse;
+use ringswarm_model::ring::evenly_spaced;
 use ringswarm_proto::msg::AgentState;
-use ringswarm_proto::ring::evenly_spaced;
 use ringswarm_proto::scenario::Scenario;
 use std::hint::black_box;
 

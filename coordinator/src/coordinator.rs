@@ -11,11 +11,11 @@ use crate::monitor;
 use crate::world::World;
 use history::History;
 use late_fields::LateFields;
-use ringswarm_proto::kde::VonMises;
+use ringswarm_model::kde::VonMises;
+use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::msg::{flags, AgentState, MissionFields, SectorEntry, Tick};
 use ringswarm_proto::network::OWNER_COPY;
 use ringswarm_proto::scenario::{MassCoordinate, Scenario};
-use ringswarm_proto::sectors::Sectors;
 
 /// Why an agent's sample was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

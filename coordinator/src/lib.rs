@@ -4,14 +4,14 @@
 //! The coordinator never computes a control input u_i and keeps no state it cannot rebuild from
 //! the agents' latest samples (ARCHITECTURE.md: knowledge).
 pub mod coordinator;
-pub mod link;
+
 pub mod liveness;
 pub mod mission;
 pub mod monitor;
 pub mod report;
 pub mod runtime;
 pub mod target;
-pub mod uds;
+
 pub mod world;
 
 pub use coordinator::{Coordinator, TickOutput};

@@ -7,7 +7,7 @@ use crate::coordinator::{Coordinator, Ingested};
 use crate::report::{AgentEvent, Report};
 use crate::runtime::RuntimeError;
 use ringswarm_proto::msg::AgentState;
-use ringswarm_proto::transport::WorldLink;
+use ringswarm_transport::seam::WorldLink;
 use std::collections::BTreeSet;
 
 /// Bookkeeping of one run: who straggles, what was counted.

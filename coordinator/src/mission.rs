@@ -3,8 +3,8 @@
 //!
 //! V^d = f̃ ∗ ρ^d,  f̂ ∗ ρ^d (f̂ = f̃·1{|z| ≤ Δ}),  P^d(x) = ∫_{x_c}^{x} ρ^d,  J^d = w·N_live·j.
 use crate::target::Target;
-use ringswarm_proto::grid::{Convolver, Grid};
-use ringswarm_proto::kernel::Morse;
+use ringswarm_model::grid::{Convolver, Grid};
+use ringswarm_model::kernel::Morse;
 use ringswarm_proto::msg::MissionFields;
 use ringswarm_proto::scenario::{CutKind, Scenario};
 use std::f64::consts::PI;

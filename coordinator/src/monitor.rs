@@ -1,9 +1,9 @@
 //! The monitor: what a run is judged by (ARCHITECTURE.md: model, mass coordinate).
 use crate::coordinator::Coordinator;
 use crate::report::Report;
-use ringswarm_proto::grid::Grid;
-use ringswarm_proto::kde::VonMises;
-use ringswarm_proto::ring::{ccw, TAU};
+use ringswarm_model::grid::Grid;
+use ringswarm_model::kde::VonMises;
+use ringswarm_model::ring::{ccw, TAU};
 
 /// D_KL(ρ̂ ‖ ρ̂^d) = Σ_m ρ̂_m ln(ρ̂_m/ρ̂^d_m), both normalised to sum to 1 on the grid.
 pub fn kl(rho: &[f64], rho_d: &[f64]) -> f64 {
@@ -70,8 +70,8 @@ pub fn positions(coord: &Coordinator, tick: u64) -> Report {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ringswarm_proto::kde::ln_bessel_i0;
-    use ringswarm_proto::ring::evenly_spaced;
+    use ringswarm_model::kde::ln_bessel_i0;
+    use ringswarm_model::ring::evenly_spaced;
 
     #[test]
     fn evenly_spaced_agents_give_ln_i0_of_k() {

@@ -1,5 +1,5 @@
 //! What the coordinator process tells its launcher: one JSON object per line on stdout.
-use ringswarm_proto::stats::Summary;
+use ringswarm_rt::stats::Summary;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

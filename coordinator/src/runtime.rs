@@ -15,8 +15,8 @@ use crate::coordinator::Coordinator;
 use crate::liveness::{check_liveness, dead_among, event, ingest, remove_dead, Faults};
 use crate::report::{AgentEvent, CoordinatorTiming, Report};
 use ringswarm_proto::msg::{AgentState, ANY_TICK};
-use ringswarm_proto::stats::DurationHist;
-use ringswarm_proto::transport::WorldLink;
+use ringswarm_rt::stats::DurationHist;
+use ringswarm_transport::seam::WorldLink;
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -85,7 +85,7 @@ pub fn run<W: WorldLink>(
     let free = s.runtime.sync == ringswarm_proto::scenario::SyncMode::Free;
     // free mode: the world ticks on its own timer at runtime.rate_hz (scenario time advances
     // dt per period: a time scale of dt·rate against the wall clock)
-    let mut pacer = ringswarm_proto::clock::Pacer::new(s.runtime.rate_hz);
+    let mut pacer = ringswarm_rt::clock::Pacer::new(s.runtime.rate_hz);
     let run_started = Instant::now();
     let mut tick_ms = DurationHist::with_digits(3);
     let mut mass_err_max = 0;
@@ -100,7 +100,7 @@ pub fn run<W: WorldLink>(
         DurationHist::new(),
         DurationHist::new(),
     );
-    let cpu0 = ringswarm_proto::stats::process_cpu();
+    let cpu0 = ringswarm_rt::stats::process_cpu();
     let mut k = k0;
     let mut complete = true;
     while k < steps {
@@ -207,7 +207,7 @@ pub fn run<W: WorldLink>(
             prepare: t_prepare.summary(),
             publish: t_publish.summary(),
             collect: t_collect.summary(),
-            cpu_s: ringswarm_proto::stats::process_cpu()
+            cpu_s: ringswarm_rt::stats::process_cpu()
                 .saturating_sub(cpu0)
                 .as_secs_f64(),
         }),

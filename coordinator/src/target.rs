@@ -1,6 +1,6 @@
 //! Desired densities ρ^d (ARCHITECTURE.md: model): shapes of unit mass, scaled to w·N_live by the mission.
-use ringswarm_proto::kde::VonMises;
-use ringswarm_proto::ring::{wrap, TAU};
+use ringswarm_model::kde::VonMises;
+use ringswarm_model::ring::{wrap, TAU};
 use ringswarm_proto::scenario::{TargetKind, TargetSpec};
 use std::f64::consts::PI;
 

@@ -3,12 +3,11 @@
 //! v_i^world = w Σ_{j≠i} f(d_ij) + d(x_i, t), with the Morse kernel
 //! f(d) = sign(d)(e^{−|d|} − G e^{−|d|/L}) a difference of two exponentials: Σ_j f(d_ij) =
 //! S_i(1) − G·S_i(L), each S_i(ℓ) = Σ_{j≠i} sign(d_ij) e^{−|d_ij|/ℓ} summed exactly in
-//! O(N log N) by [`ring_sum::RingSum`] (sort, then stable recurrences). The result depends only
+//! O(N log N) by [`RingSum`] (sort, then stable recurrences). The result depends only
 //! on the positions (sorted by value, ties by index), so every engine gets the same bits.
-mod ring_sum;
 
-use ring_sum::RingSum;
-use ringswarm_proto::kernel::Morse;
+use ringswarm_model::kernel::Morse;
+use ringswarm_model::ring_sum::RingSum;
 use ringswarm_proto::scenario::Scenario;
 use std::sync::Mutex;
 
@@ -141,7 +140,7 @@ mod tests {
         // all agents within an arc shorter than π (the windows empty out) and antipodes
         let arc: Vec<f64> = (0..100).map(|_| -0.2 + 1.5 * u()).collect();
         let antipodes = vec![-PI, 0.0, -PI / 2.0, PI / 2.0, 1.0, 1.0 - PI, 2.0, 2.0 - PI];
-        let evenly = ringswarm_proto::ring::evenly_spaced(257);
+        let evenly = ringswarm_model::ring::evenly_spaced(257);
         vec![
             ("random", random),
             ("clustered", clustered),

@@ -4,7 +4,6 @@
 //! multi-process runtime.
 mod parallel;
 
-use crate::bus::Bus;
 use crate::plot::spacetime::Frame;
 use crate::reference;
 use crate::report::{Percentiles, Progress, RunRecord, Summary};
@@ -14,9 +13,10 @@ use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::monitor::exact_counts;
 use ringswarm_coordinator::Coordinator;
-use ringswarm_proto::ring::evenly_spaced;
+use ringswarm_model::ring::evenly_spaced;
 use ringswarm_proto::scenario::{ControllerKind, MassCoordinate, Scenario};
-use ringswarm_proto::transport::WorldLink;
+use ringswarm_transport::bus::Bus;
+use ringswarm_transport::seam::WorldLink;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -80,7 +80,7 @@ fn run_local_on(
     let steps = steps(s);
     let every = record_every(s);
     let mut series = Vec::new();
-    let mut tick_ms = ringswarm_proto::stats::DurationHist::with_digits(3);
+    let mut tick_ms = ringswarm_rt::stats::DurationHist::with_digits(3);
     let mut states = Vec::with_capacity(agents.len());
     let mut mass_err_max = 0i64;
     let mut frames = Vec::new();

@@ -1,7 +1,7 @@
 //! ringswarm-launch: the `ringswarm` CLI as a library — engines, the paper-grid reference,
 //! experiments and the output contract (ARCHITECTURE.md: processes; README: experiments, CLI).
 pub mod bench;
-pub mod bus;
+
 pub mod effects;
 pub mod engine;
 pub mod experiment;

@@ -176,21 +176,21 @@ struct ExperimentArgs {
 const EXIT_USAGE: u8 = 2;
 
 fn main() -> ExitCode {
-    ringswarm_proto::guard::init_logs();
+    ringswarm_rt::guard::init_logs();
     // one stdout pipe and one pidfd per agent: the default soft limit (1024) would cap N
-    ringswarm_proto::guard::raise_fd_limit();
+    ringswarm_rt::guard::raise_fd_limit();
     let cli = Cli::parse();
     let result = match cli.command.unwrap_or(Command::Run(RunArgs::default())) {
         Command::Run(a) => {
             // a launcher started by another process (the latency bench's swarm load) must not
             // outlive it; a no-op unless RINGSWARM_PARENT_PID is set
-            ringswarm_proto::guard::arm(std::time::Duration::from_millis(200));
+            ringswarm_rt::guard::arm(std::time::Duration::from_millis(200));
             run(a)
         }
         Command::Experiment(a) => run_experiment(a),
         Command::Bench(a) => run_bench(a),
         Command::Host(a) => {
-            ringswarm_proto::guard::arm(std::time::Duration::from_millis(200));
+            ringswarm_rt::guard::arm(std::time::Duration::from_millis(200));
             run_host(a)
         }
     };

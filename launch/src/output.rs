@@ -2,7 +2,7 @@
 use crate::plot::{line_plot, ring_plot, Series, YScale};
 use crate::report::RunRecord;
 use anyhow::{Context, Result};
-use ringswarm_proto::grid::Grid;
+use ringswarm_model::grid::Grid;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 

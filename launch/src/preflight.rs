@@ -73,8 +73,8 @@
 //! 2·N + 12 = 1024 (a spawn briefly holds 2 more). With the headroom the check allows 115 and
 //! 490.
 use nix::sys::resource::{getrlimit, Resource};
+use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::scenario::{Engine, Scenario, ScenarioError, Transport};
-use ringswarm_proto::sectors::Sectors;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -302,7 +302,7 @@ fn mib(bytes: u64) -> String {
 /// Coordinator descriptors for n agents: (7 + L)·n + 3·⌈n/32⌉ + 3·S + 28 + headroom.
 fn coordinator_fds(n: u64, sectors: u64, links: u64) -> u64 {
     let buckets = n
-        .div_ceil(ringswarm_proto::iox::STATE_BUCKET_SIZE as u64)
+        .div_ceil(ringswarm_transport::iox::STATE_BUCKET_SIZE as u64)
         .max(1);
     (COORD_FDS_PER_AGENT + COORD_FDS_PER_LINK * links).saturating_mul(n)
         + COORD_FDS_PER_SERVICE * (buckets + sectors)
@@ -423,7 +423,7 @@ fn iox_bounds(m: &Machine, grid: usize, sectors: usize) -> Vec<Bound> {
 
     let coord_fixed = coordinator_fds(0, s, l); // one bucket: ⌈n/32⌉ ≤ n/32 + 1
     let coord_per = (COORD_FDS_PER_AGENT + COORD_FDS_PER_LINK * l) as f64
-        + COORD_FDS_PER_SERVICE as f64 / ringswarm_proto::iox::STATE_BUCKET_SIZE as f64;
+        + COORD_FDS_PER_SERVICE as f64 / ringswarm_transport::iox::STATE_BUCKET_SIZE as f64;
     bounds.push(Bound {
         max: largest(m.nofile_hard, |n| coordinator_fds(n, s, l)),
         why: format!(

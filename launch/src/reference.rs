@@ -15,11 +15,11 @@ use anyhow::{Context, Result};
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::world::World;
 use ringswarm_coordinator::Coordinator;
-use ringswarm_proto::grid::Grid;
-use ringswarm_proto::kde::{DensityWindow, VonMises};
-use ringswarm_proto::kernel::Morse;
+use ringswarm_model::grid::Grid;
+use ringswarm_model::kde::{DensityWindow, VonMises};
+use ringswarm_model::kernel::Morse;
+use ringswarm_model::ring::{wrap, TAU};
 use ringswarm_proto::msg::AgentState;
-use ringswarm_proto::ring::{wrap, TAU};
 use ringswarm_proto::scenario::Scenario;
 use std::time::Instant;
 
@@ -215,7 +215,7 @@ pub fn run_paper_grid_with(
     let every = record_every(s);
     let dt = s.plant.dt;
     let mut series = Vec::new();
-    let mut tick_ms = ringswarm_proto::stats::DurationHist::with_digits(3);
+    let mut tick_ms = ringswarm_rt::stats::DurationHist::with_digits(3);
     let mut v = Vec::new();
     let mut u = Vec::new();
     let mut state = mission.compute(0.0, 0, n_live);

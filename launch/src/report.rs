@@ -1,7 +1,7 @@
 //! What a run reports (README: CLI): the `summary.json` record and the series behind the CSV
 //! and the plots.
 use ringswarm_coordinator::coordinator::Observation;
-use ringswarm_proto::stats::{DurationHist, Summary as StatSummary};
+use ringswarm_rt::stats::{DurationHist, Summary as StatSummary};
 use serde::Serialize;
 
 /// Median, 99th percentile and maximum of a sample (nearest-rank).

@@ -27,7 +27,7 @@ pub const LEN_PREFIX: usize = 4;
 pub const PROTO: u32 = 1;
 
 // A subscription is a bit set of sectors.
-const _: () = assert!(crate::sectors::MAX_SECTORS <= 64);
+const _: () = assert!(ringswarm_model::sectors::MAX_SECTORS <= 64);
 
 /// One message of the Unix-socket transport.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

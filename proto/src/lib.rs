@@ -1,20 +1,12 @@
-//! ringswarm-proto: what every process of a ringswarm run agrees on.
+//! ringswarm-proto: what crosses a process boundary of a ringswarm run.
 //!
-//! Pure math (no IPC) so it can be tested alone, plus the wire types.
-pub mod clock;
+//! - [`msg`]: the messages (fixed-size, `#[repr(C)]`, zero-copy) and the mission fields;
+//! - [`codec`]: the one bincode codec every blob on the wire goes through;
+//! - [`frame`]: the frames of the Unix-socket transport;
+//! - [`scenario`]: the scenario, its keys, parsing and validation;
+//! - [`network`]: network effects (delay, jitter, loss) as reproducible draws.
 pub mod codec;
 pub mod frame;
-pub mod grid;
-pub mod guard;
-pub mod iox;
-pub mod kde;
-pub mod kernel;
 pub mod msg;
 pub mod network;
-pub mod ring;
 pub mod scenario;
-pub mod sched;
-pub mod sectors;
-pub mod stats;
-pub mod transport;
-pub mod uds;

@@ -10,7 +10,8 @@
 //! service the coordinator created: a process built from a different layout fails to open
 //! (`IncompatibleTypes`) instead of misreading shared memory. Bump the `/vN` suffix whenever a
 //! layout changes.
-use iceoryx2::prelude::ZeroCopySend;
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
 /// Bit flags carried by [`AgentState::flags`] and [`SectorEntry::flags`].
 pub mod flags {

@@ -2,18 +2,18 @@
 //! fields: rejected, counted, never applied"). The coordinator runs on the test thread; at
 //! marks a rogue publisher on the run's own `fields` and `params` services sends bad samples.
 //! The run must end exactly where a clean run ends, with every bad sample counted.
-use ringswarm_coordinator::link::IoxWorld;
 use ringswarm_coordinator::report::Report;
 use ringswarm_coordinator::runtime::{self, Options};
 use ringswarm_coordinator::Coordinator;
 use ringswarm_launch::engine::initial_layout;
 use ringswarm_launch::processes::Binaries;
+use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::codec;
-use ringswarm_proto::guard::PARENT_ENV;
-use ringswarm_proto::iox::{names, RunNamespace};
 use ringswarm_proto::msg::{BlobHeader, FieldsHeader, MissionParams};
 use ringswarm_proto::scenario::Scenario;
-use ringswarm_proto::sectors::Sectors;
+use ringswarm_rt::guard::PARENT_ENV;
+use ringswarm_transport::iox::world::IoxWorld;
+use ringswarm_transport::iox::{names, RunNamespace};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};

@@ -5,8 +5,8 @@ use ringswarm_launch::engine::run_inprocess;
 use ringswarm_launch::fault::{random_specs, FaultSpec};
 use ringswarm_launch::processes::{run_processes_with, Binaries};
 use ringswarm_launch::report::RunRecord;
-use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::scenario::Scenario;
+use ringswarm_transport::iox::RunNamespace;
 use std::path::PathBuf;
 
 fn scenario(sets: &[&str]) -> Scenario {
@@ -56,7 +56,7 @@ fn assert_clean(run_id: &str) {
 fn max_dx(a: &[(u32, f64)], b: &[(u32, f64)]) -> f64 {
     a.iter()
         .zip(b)
-        .map(|(a, b)| ringswarm_proto::ring::wrap(a.1 - b.1).abs())
+        .map(|(a, b)| ringswarm_model::ring::wrap(a.1 - b.1).abs())
         .fold(0.0, f64::max)
 }
 

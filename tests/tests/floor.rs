@@ -1,8 +1,8 @@
 //! The event-only floor probe of `bench scaling` (`ringswarm bench floor-world`) with a
 //! wake-up tree: every agent answers every round, a leader that dies fails the probe instead of
 //! hanging it or passing it, and neither leaves a process or an iceoryx2 file behind.
-use ringswarm_proto::guard::PARENT_ENV;
-use ringswarm_proto::iox::RunNamespace;
+use ringswarm_rt::guard::PARENT_ENV;
+use ringswarm_transport::iox::RunNamespace;
 use std::io::Read;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};

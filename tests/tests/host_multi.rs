@@ -197,7 +197,7 @@ fn lockstep_split_over_three_hosts_equals_inprocess() {
     b.left_nothing("host b");
     c.left_nothing("host c");
     let run = summary["run_id"].as_str().unwrap_or_default();
-    let ns = ringswarm_proto::iox::RunNamespace::new(run).expect("ns");
+    let ns = ringswarm_transport::iox::RunNamespace::new(run).expect("ns");
     assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
     clean(&out);
 }

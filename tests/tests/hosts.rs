@@ -88,7 +88,7 @@ fn lockstep_split_over_two_hosts_equals_inprocess() {
     assert_eq!(host["agents"].as_array().map(Vec::len), Some(10));
     // each host had its own /dev/shm: nothing of the run ever appeared in this one
     let run = summary["run_id"].as_str().unwrap_or_default();
-    let ns = ringswarm_proto::iox::RunNamespace::new(run).expect("ns");
+    let ns = ringswarm_transport::iox::RunNamespace::new(run).expect("ns");
     assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
     let _ = std::fs::remove_dir_all(&out);
 }

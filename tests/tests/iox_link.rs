@@ -3,14 +3,14 @@
 //! inside its thread), running the real `Coordinator` and `Agent` in lock-step. The final
 //! positions must equal the in-process engine's (ARCHITECTURE.md: timing), and the run must leave nothing in
 //! /dev/shm or under its root.
-use ringswarm_agent::link::{IoxAgent, LinkStats};
 use ringswarm_agent::Agent;
-use ringswarm_coordinator::link::{IoxWorld, WorldStats};
 use ringswarm_coordinator::Coordinator;
 use ringswarm_launch::engine;
-use ringswarm_proto::iox::{self, RunNamespace};
 use ringswarm_proto::scenario::Scenario;
-use ringswarm_proto::transport::{AgentLink, WorldLink};
+use ringswarm_transport::iox::agent::{IoxAgent, LinkStats};
+use ringswarm_transport::iox::world::{IoxWorld, WorldStats};
+use ringswarm_transport::iox::{self, RunNamespace};
+use ringswarm_transport::seam::{AgentLink, WorldLink};
 use std::path::Path;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Arc;

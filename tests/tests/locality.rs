@@ -2,8 +2,8 @@
 //! to the cancellation of ARCHITECTURE.md: law.
 use ringswarm_agent::Agent;
 use ringswarm_coordinator::Coordinator;
+use ringswarm_model::ring::wrap;
 use ringswarm_proto::msg::SectorEntry;
-use ringswarm_proto::ring::wrap;
 use ringswarm_proto::scenario::Scenario;
 use std::f64::consts::PI;
 use std::sync::Arc;
@@ -88,7 +88,7 @@ fn an_agent_beyond_the_sensing_radius_cannot_change_u() {
 #[test]
 fn full_sensing_cancels_the_fields_and_leaves_minus_kp_e_over_rho() {
     let s = scenario(&["control.delta=pi", "control.mass_coordinate=\"oracle\""]);
-    let xs = ringswarm_proto::ring::evenly_spaced(40)
+    let xs = ringswarm_model::ring::evenly_spaced(40)
         .into_iter()
         .map(|x| wrap(x + 0.3 * x.sin()))
         .collect::<Vec<_>>();
@@ -97,7 +97,7 @@ fn full_sensing_cancels_the_fields_and_leaves_minus_kp_e_over_rho() {
     assert_eq!(fields.vd, fields.fhat_rhod);
     let ranks = ringswarm_coordinator::monitor::exact_counts(&xs, c_cut(&s));
     let tables = ringswarm_agent::tables::KernelTables::new(
-        ringswarm_proto::kernel::Morse::new(0.5, 0.5),
+        ringswarm_model::kernel::Morse::new(0.5, 0.5),
         PI,
         s.kappa(),
     );

@@ -174,7 +174,7 @@ fn a_run_leaves_no_process_and_no_iceoryx2_file() {
         "children of {} still alive",
         sm.run_id
     );
-    let ns = ringswarm_proto::iox::RunNamespace::new(&sm.run_id).expect("namespace");
+    let ns = ringswarm_transport::iox::RunNamespace::new(&sm.run_id).expect("namespace");
     assert_eq!(
         ns.leftovers(),
         Vec::<PathBuf>::new(),
@@ -287,7 +287,7 @@ fn launcher(args: &[&str], out: &std::path::Path) -> std::process::Child {
 
 /// Children of launcher `pid` (they carry RINGSWARM_PARENT_PID=pid in their environment).
 fn children_of(pid: u32) -> Vec<u32> {
-    let needle = format!("{}={pid}", ringswarm_proto::guard::PARENT_ENV);
+    let needle = format!("{}={pid}", ringswarm_rt::guard::PARENT_ENV);
     let mut v = Vec::new();
     for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
         let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
@@ -326,7 +326,7 @@ fn summary_in(out: &std::path::Path) -> serde_json::Value {
 fn assert_left_nothing(pid: u32, summary: &serde_json::Value) {
     assert!(children_of(pid).is_empty());
     let run = summary["run_id"].as_str().unwrap_or_default().to_string();
-    let ns = ringswarm_proto::iox::RunNamespace::new(&run).expect("ns");
+    let ns = ringswarm_transport::iox::RunNamespace::new(&run).expect("ns");
     assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
 }
 
@@ -479,8 +479,8 @@ fn children_die_with_a_sigkilled_launcher() {
         children_of(pid)
     );
     // the next run's janitor removes the dead run's iceoryx2 files
-    let base = ringswarm_proto::iox::RunNamespace::base();
-    ringswarm_proto::iox::sweep_stale(&base).expect("sweep");
+    let base = ringswarm_transport::iox::RunNamespace::base();
+    ringswarm_transport::iox::sweep_stale(&base).expect("sweep");
     for e in std::fs::read_dir(&base).into_iter().flatten().flatten() {
         let owner = std::fs::read_to_string(e.path().join("owner.pid")).unwrap_or_default();
         assert_ne!(
@@ -557,8 +557,8 @@ fn idle_agents_do_not_spin() {
         after - before
     );
     assert!(wait_for(|| children_of(pid).is_empty(), 2.0));
-    let base = ringswarm_proto::iox::RunNamespace::base();
-    let _ = ringswarm_proto::iox::sweep_stale(&base);
+    let base = ringswarm_transport::iox::RunNamespace::base();
+    let _ = ringswarm_transport::iox::sweep_stale(&base);
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -4,18 +4,18 @@
 //! `processes::processes_equal_inprocess_to_1e_9`, which runs over every transport.
 //!
 //! Every process test checks that no process and no file of the run is left.
-use ringswarm_agent::uds::UdsAgent;
-use ringswarm_coordinator::uds::UdsWorld;
 use ringswarm_launch::engine::run_inprocess;
 use ringswarm_launch::fault::FaultSpec;
 use ringswarm_launch::processes::{run_processes_with, Binaries};
 use ringswarm_launch::report::RunRecord;
 use ringswarm_proto::frame::{self, Frame, PROTO};
-use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick, ANY_TICK};
 use ringswarm_proto::scenario::{Scenario, Transport};
-use ringswarm_proto::transport::{AgentLink, WorldLink};
-use ringswarm_proto::uds::socket_path;
+use ringswarm_transport::iox::RunNamespace;
+use ringswarm_transport::seam::{AgentLink, WorldLink};
+use ringswarm_transport::uds::agent::UdsAgent;
+use ringswarm_transport::uds::socket_path;
+use ringswarm_transport::uds::world::UdsWorld;
 use std::borrow::Cow;
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
@@ -463,7 +463,7 @@ fn max_dx(a: &[(u32, f64)], b: &[(u32, f64)]) -> f64 {
         .zip(b)
         .map(|(a, b)| {
             assert_eq!(a.0, b.0);
-            ringswarm_proto::ring::wrap(a.1 - b.1).abs()
+            ringswarm_model::ring::wrap(a.1 - b.1).abs()
         })
         .fold(0.0, f64::max)
 }

@@ -3,16 +3,16 @@
 //! `--transport uds`.
 use anyhow::{Context, Result};
 use clap::Parser;
-use ringswarm_agent::link::IoxAgent;
 use ringswarm_agent::process::{self, Exit, Options};
 use ringswarm_agent::report::{ExitKind, ExitReport};
 use ringswarm_agent::tables::KernelTables;
-use ringswarm_agent::uds::UdsAgent;
 use ringswarm_agent::Agent;
-use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::msg::MissionParams;
 use ringswarm_proto::scenario::{Scenario, Transport};
-use ringswarm_proto::transport::AgentLink;
+use ringswarm_transport::iox::agent::IoxAgent;
+use ringswarm_transport::iox::RunNamespace;
+use ringswarm_transport::seam::AgentLink;
+use ringswarm_transport::uds::agent::UdsAgent;
 use std::time::Duration;
 
 #[derive(Parser, Debug)]
@@ -34,10 +34,10 @@ struct Args {
     #[arg(long)]
     rank: Option<i64>,
     /// Free-running: step on the agent's own timer at this rate (Hz) instead of lock-step.
-    #[arg(long, value_parser = ringswarm_proto::clock::parse_rate)]
+    #[arg(long, value_parser = ringswarm_rt::clock::parse_rate)]
     free_rate: Option<f64>,
     /// Seconds to wait for the coordinator's services, in [0, 1e6].
-    #[arg(long, default_value_t = 30.0, value_parser = ringswarm_proto::clock::parse_seconds)]
+    #[arg(long, default_value_t = 30.0, value_parser = ringswarm_rt::clock::parse_seconds)]
     open_timeout: f64,
     /// (Re)join a running swarm (late join or restart): with `--x0`, a late joiner entering there;
     /// without, a restarted agent that takes its position from the world's snapshot.
@@ -75,18 +75,18 @@ impl WaitParams for UdsAgent {
 }
 
 fn main() {
-    ringswarm_proto::guard::init_logs();
+    ringswarm_rt::guard::init_logs();
     let args = Args::parse();
     // first, so that every thread started afterwards (the guard's too) inherits it
     if args.nice > 0 {
-        if let Err(e) = ringswarm_proto::sched::raise_nice(args.nice) {
+        if let Err(e) = ringswarm_rt::sched::raise_nice(args.nice) {
             tracing::warn!(
                 "--nice {}: {e}; running at the launcher's priority",
                 args.nice
             );
         }
     }
-    ringswarm_proto::guard::arm(Duration::from_millis(200));
+    ringswarm_rt::guard::arm(Duration::from_millis(200));
     // before anything else is opened, so the descriptor can only be the launcher's
     if let Some(fd) = args.tables_fd {
         if let Err(e) = KernelTables::adopt(fd) {
@@ -116,7 +116,7 @@ fn run(a: Args) -> Result<Exit> {
             serve(&a, &mut link, timeout)
         }
         Transport::Uds => {
-            let path = ringswarm_proto::uds::socket_path(&ns);
+            let path = ringswarm_transport::uds::socket_path(&ns);
             let mut link = UdsAgent::open(&path, a.id, a.agents, a.join, timeout)
                 .with_context(|| format!("agent {}: connecting to run {}", a.id, a.run))?;
             serve(&a, &mut link, timeout)
@@ -153,7 +153,7 @@ fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exi
         (true, None) => Agent::restarted(&scenario, a.id),
         (false, x0) => {
             let x0 = x0.unwrap_or_else(|| {
-                ringswarm_proto::ring::evenly_spaced(scenario.swarm.agents)[a.id as usize]
+                ringswarm_model::ring::evenly_spaced(scenario.swarm.agents)[a.id as usize]
             });
             Agent::new(&scenario, a.id, x0, a.rank.unwrap_or(a.id as i64))
         }

@@ -3,10 +3,10 @@
 //! fused kernel ([`super::LocalLaw::compute`]) can be checked against it to 1e-12.
 use crate::sensing::Neighbourhood;
 use crate::tables::TABLE_CELLS;
-use ringswarm_proto::grid::{Convolver, Grid};
-use ringswarm_proto::kde::VonMises;
-use ringswarm_proto::kernel::Morse;
-use ringswarm_proto::ring::{ccw, wrap, TAU};
+use ringswarm_model::grid::{Convolver, Grid};
+use ringswarm_model::kde::VonMises;
+use ringswarm_model::kernel::Morse;
+use ringswarm_model::ring::{ccw, wrap, TAU};
 use std::f64::consts::PI;
 
 /// The two-table layout of the kernel tables.
@@ -128,8 +128,8 @@ mod tests {
     use crate::sensing::Sensor;
     use ringswarm_coordinator::mission::Mission;
     use ringswarm_coordinator::monitor::exact_counts;
+    use ringswarm_model::ring::evenly_spaced;
     use ringswarm_proto::msg::SectorEntry;
-    use ringswarm_proto::ring::evenly_spaced;
     use ringswarm_proto::scenario::Scenario;
 
     /// Layouts of N agents: the paper's even start, a swarm bunched towards 0 (converging on a

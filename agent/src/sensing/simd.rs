@@ -4,8 +4,8 @@
 //! at once; the kept neighbours are compressed into the block buffer in entry order and the
 //! law's term then runs over them one by one, exactly as in the portable pass. No FMA.
 use super::{Filter, Kept, Lanes, Pass, Scan, Term, BLOCK, SLOTS};
+use ringswarm_model::ring::TAU;
 use ringswarm_proto::msg::SectorEntry;
-use ringswarm_proto::ring::TAU;
 use std::arch::x86_64::*;
 use std::f64::consts::PI;
 

@@ -17,7 +17,7 @@
 //! not of this layout, or whose checksum does not match, and then builds its own tables.
 use super::{cache, Cell, Cells, KernelTables, Key, TABLE_CELLS};
 use bytemuck::{Pod, Zeroable};
-use ringswarm_proto::kde::VonMises;
+use ringswarm_model::kde::VonMises;
 use rustix::fs::{MemfdFlags, SealFlags};
 use std::fs::File;
 use std::io::Write;
@@ -254,7 +254,7 @@ impl KernelTables {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ringswarm_proto::kernel::Morse;
+    use ringswarm_model::kernel::Morse;
     use std::f64::consts::PI;
     use std::io::{Seek, SeekFrom};
 

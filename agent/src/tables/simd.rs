@@ -11,7 +11,7 @@
 use super::{Cell, Cut, KernelTables, TABLE_CELLS};
 use crate::sensing::simd::lanes;
 use crate::sensing::Lanes;
-use ringswarm_proto::ring::{ccw, TAU};
+use ringswarm_model::ring::{ccw, TAU};
 use std::arch::x86_64::*;
 use std::f64::consts::PI;
 

@@ -25,7 +25,7 @@ impl Kid {
             .arg("probe")
             .args(args)
             .env(
-                ringswarm_proto::guard::PARENT_ENV,
+                ringswarm_rt::guard::PARENT_ENV,
                 std::process::id().to_string(),
             )
             .stdin(Stdio::null())

@@ -16,8 +16,8 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ipc;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
-use ringswarm_proto::iox::{IoxError, RunNamespace};
 use ringswarm_proto::msg::SectorEntry;
+use ringswarm_transport::iox::{IoxError, RunNamespace};
 use std::time::{Duration, Instant};
 
 /// The sequence number of the last message: every process relays or echoes it, then ends.

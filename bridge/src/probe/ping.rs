@@ -11,9 +11,9 @@ use super::kids::Kid;
 use super::legs::{fill, Leg, Rx, Tx, STOP};
 use super::{Mode, PingArgs, PongArgs};
 use crate::BridgeError;
-use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::msg::SectorEntry;
-use ringswarm_proto::stats::DurationHist;
+use ringswarm_rt::stats::DurationHist;
+use ringswarm_transport::iox::RunNamespace;
 use std::time::{Duration, Instant};
 
 /// How often the first message is resent until the peer answers.

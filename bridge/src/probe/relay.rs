@@ -21,7 +21,7 @@ use crate::creds::Credentials;
 use crate::seal::{Dir, Seal};
 use crate::wire::{self, Hello, SectorSnap, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
-use ringswarm_proto::iox::RunNamespace;
+use ringswarm_transport::iox::RunNamespace;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, OnceLock};
 use std::time::{Duration, Instant};

@@ -3,15 +3,15 @@
 use anyhow::{Context, Result};
 use clap::Parser;
 use ringswarm_coordinator::coordinator::Coordinator;
-use ringswarm_coordinator::link::IoxWorld;
 use ringswarm_coordinator::report::Report;
 use ringswarm_coordinator::runtime::{self, Options};
-use ringswarm_coordinator::uds::UdsWorld;
-use ringswarm_proto::iox::RunNamespace;
+use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::msg::MissionParams;
 use ringswarm_proto::scenario::{Scenario, Transport, WorldSched};
-use ringswarm_proto::sectors::Sectors;
-use ringswarm_proto::transport::WorldLink;
+use ringswarm_transport::iox::world::IoxWorld;
+use ringswarm_transport::iox::RunNamespace;
+use ringswarm_transport::seam::WorldLink;
+use ringswarm_transport::uds::world::UdsWorld;
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -32,10 +32,10 @@ struct Args {
     scenario: PathBuf,
     /// Per-tick deadline for the agents' states, ms (default: the scenario's
     /// `runtime.deadline_ms`).
-    #[arg(long, value_parser = ringswarm_proto::clock::parse_deadline_ms)]
+    #[arg(long, value_parser = ringswarm_rt::clock::parse_deadline_ms)]
     deadline_ms: Option<f64>,
     /// Seconds to wait for every agent's initial state, in [0, 1e6].
-    #[arg(long, default_value_t = 60.0, value_parser = ringswarm_proto::clock::parse_seconds)]
+    #[arg(long, default_value_t = 60.0, value_parser = ringswarm_rt::clock::parse_seconds)]
     startup_timeout: f64,
     /// Scenario times (comma-separated) at which to report a `mark` and wait for a line on
     /// stdin before going on: the launcher injects faults there.
@@ -50,7 +50,7 @@ struct Args {
     #[arg(long, default_value_t = 0)]
     epoch: u32,
     /// Seconds to wait at a mark for the launcher's go-ahead, in [0, 1e6].
-    #[arg(long, default_value_t = 10.0, value_parser = ringswarm_proto::clock::parse_seconds)]
+    #[arg(long, default_value_t = 10.0, value_parser = ringswarm_rt::clock::parse_seconds)]
     mark_timeout: f64,
 }
 
@@ -77,9 +77,9 @@ fn go_aheads() -> std::sync::mpsc::Receiver<()> {
 }
 
 fn main() {
-    ringswarm_proto::guard::init_logs();
-    ringswarm_proto::guard::arm(Duration::from_millis(200));
-    ringswarm_proto::guard::raise_fd_limit();
+    ringswarm_rt::guard::init_logs();
+    ringswarm_rt::guard::arm(Duration::from_millis(200));
+    ringswarm_rt::guard::raise_fd_limit();
     if let Err(e) = run(Args::parse()) {
         eprintln!("coordinator: {e:#}");
         std::process::exit(1);
@@ -128,7 +128,7 @@ fn run(a: Args) -> Result<()> {
             };
             let done = serve(&a, &scenario, stop, &mut link);
             // deliver the stop tick before the process ends
-            link.close(ringswarm_coordinator::uds::CLOSE_WAIT);
+            link.close(ringswarm_transport::uds::world::CLOSE_WAIT);
             done
         }
     }
@@ -145,7 +145,7 @@ fn serve<W: WorldLink>(
     let sectors = Sectors::for_radius(scenario.sensing_radius()).count();
     let sched = match scenario.runtime.world_sched {
         WorldSched::Normal => "normal".to_string(),
-        WorldSched::Fifo => match ringswarm_proto::sched::fifo_self() {
+        WorldSched::Fifo => match ringswarm_rt::sched::fifo_self() {
             Ok(()) => "fifo".to_string(),
             Err(e) => {
                 tracing::warn!(

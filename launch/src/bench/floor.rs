@@ -20,9 +20,9 @@ use anyhow::{bail, Context, Result};
 use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::prelude::{ipc, EventId};
 use iceoryx2::service::port_factory::event::PortFactory;
-use ringswarm_proto::guard::PARENT_ENV;
-use ringswarm_proto::iox::{names, EventSpec, RunNamespace, Services, SLACK};
-use ringswarm_proto::stats::{DurationHist, Summary};
+use ringswarm_rt::guard::PARENT_ENV;
+use ringswarm_rt::stats::{DurationHist, Summary};
+use ringswarm_transport::iox::{names, EventSpec, RunNamespace, Services, SLACK};
 use serde::{Deserialize, Serialize};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
@@ -342,8 +342,8 @@ fn create(
 
 /// `floor-world`: the coordinator of the probe.
 pub fn world(a: &WorldArgs) -> Result<()> {
-    ringswarm_proto::guard::arm(Duration::from_millis(200));
-    ringswarm_proto::guard::raise_fd_limit();
+    ringswarm_rt::guard::arm(Duration::from_millis(200));
+    ringswarm_rt::guard::raise_fd_limit();
     anyhow::ensure!(
         (1..=10_000).contains(&a.agents),
         "--agents {}: allowed 1..=10000",
@@ -357,7 +357,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
         .unwrap_or_else(|| format!("fl{}", crate::processes::run_id()));
     let run: String = run
         .chars()
-        .take(ringswarm_proto::iox::MAX_RUN_LEN)
+        .take(ringswarm_transport::iox::MAX_RUN_LEN)
         .collect();
     let ns = Namespace(RunNamespace::new(&run)?);
     ns.0.claim(std::process::id())
@@ -523,7 +523,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
 /// `floor-agent`: wakes on its parent's event (the world's `tick` for a root), wakes its own
 /// children if it has any, answers on `ready` with its id; nothing else.
 pub fn agent(a: &AgentArgs) -> Result<()> {
-    ringswarm_proto::guard::arm(Duration::from_millis(200));
+    ringswarm_rt::guard::arm(Duration::from_millis(200));
     let tree = Tree::new(a.tree_fanout, a.tree_levels)?;
     let n = a.agents;
     anyhow::ensure!(a.id < n, "--id {} of {n} agents", a.id);

@@ -186,11 +186,11 @@ fn processes_row(s: &Scenario, transport: &str, repeats: usize) -> Result<Scalin
 fn inprocess_row(s: &Scenario) -> Result<ScalingRow> {
     let mut s = s.clone();
     s.runtime.engine = ringswarm_proto::scenario::Engine::Inprocess;
-    let cpu0 = ringswarm_proto::stats::process_cpu();
+    let cpu0 = ringswarm_rt::stats::process_cpu();
     let t0 = Instant::now();
     let rec = run_inprocess(&s, &mut |_| {})?;
     let wall = t0.elapsed().as_secs_f64();
-    let cpu = ringswarm_proto::stats::process_cpu().saturating_sub(cpu0);
+    let cpu = ringswarm_rt::stats::process_cpu().saturating_sub(cpu0);
     let ticks = rec.summary.ticks.max(1);
     Ok(ScalingRow {
         transport: "inprocess".into(),

@@ -5,10 +5,10 @@
 //! thread; the states come back in id order. The per-tick buffers (the wanted sectors, the copy
 //! of a wrapped sector set) are one set per worker thread, and sensing stores nothing per
 //! entry: memory grows with N plus the threads, never with N·k.
-use crate::bus::Bus;
 use anyhow::{anyhow, Context, Result};
 use ringswarm_agent::Agent;
 use ringswarm_proto::msg::{AgentState, SectorEntry, Tick};
+use ringswarm_transport::bus::Bus;
 use std::sync::Mutex;
 
 /// Below this many agents per thread a tick is too short to pay for waking a thread.

@@ -123,7 +123,7 @@ pub fn prepare_hosts(
 }
 
 // `--host-timeout`: one definition for the launcher and the bridge
-pub use ringswarm_proto::clock::{parse_host_timeout, DEFAULT_HOST_TIMEOUT_S};
+pub use ringswarm_rt::clock::{parse_host_timeout, DEFAULT_HOST_TIMEOUT_S};
 
 /// The faults a run with remote agents can take: only the coordinator's (kill or stop of the
 /// coordinator on this host); the remote agents' processes are another launcher's.

@@ -5,7 +5,7 @@ use super::{write_both, Render, FONT};
 use anyhow::Result;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use ringswarm_proto::kde::VonMises;
+use ringswarm_model::kde::VonMises;
 use std::f64::consts::PI;
 use std::path::Path;
 
@@ -164,7 +164,7 @@ pub fn for_run(stem: &Path, rec: &crate::report::RunRecord) -> Result<()> {
     }
     let s = &rec.summary.params;
     let mut mission = ringswarm_coordinator::mission::Mission::new(s);
-    let grid = ringswarm_proto::grid::Grid::new(s.runtime.grid);
+    let grid = ringswarm_model::grid::Grid::new(s.runtime.grid);
     let mode: Vec<(f64, f64)> = rec
         .frames
         .iter()

@@ -3,8 +3,8 @@ use super::{CoordinatorProc, Event, Spawn, Supervisor, GRACE};
 use anyhow::{Context, Result};
 use nix::sys::signal::{killpg, Signal};
 use nix::unistd::Pid;
-use ringswarm_proto::guard::PARENT_ENV;
 use ringswarm_proto::scenario::SyncMode;
+use ringswarm_rt::guard::PARENT_ENV;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncBufReadExt, BufReader};
@@ -192,13 +192,13 @@ impl Supervisor<'_> {
         let (Some(r), Some(c)) = (self.resources.as_mut(), self.coordinator.as_ref()) else {
             return;
         };
-        let (fds, rss) = ringswarm_proto::guard::resources(c.pid);
+        let (fds, rss) = ringswarm_rt::guard::resources(c.pid);
         r.coordinator_fds = r.coordinator_fds.max(fds);
         r.coordinator_rss_kb = r.coordinator_rss_kb.max(rss);
     }
 
     pub(super) fn sample_resources(&mut self) {
-        use ringswarm_proto::guard::resources;
+        use ringswarm_rt::guard::resources;
         let c = self
             .coordinator
             .as_ref()

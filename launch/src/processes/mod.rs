@@ -22,8 +22,8 @@ use anyhow::{anyhow, Context, Result};
 use ringswarm_agent::tables::{sealed::SealedTables, KernelTables};
 use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::report::Report;
-use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::scenario::Scenario;
+use ringswarm_transport::iox::RunNamespace;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -123,7 +123,7 @@ pub fn run_processes_on(
         .build()
         .context("starting the supervisor runtime")?;
     let base = RunNamespace::base();
-    match ringswarm_proto::iox::sweep_stale(&base) {
+    match ringswarm_transport::iox::sweep_stale(&base) {
         Ok(removed) if !removed.is_empty() => {
             tracing::info!("janitor removed stale runs {removed:?}")
         }

@@ -10,7 +10,7 @@ use ringswarm_coordinator::report::CoordinatorTiming;
 use ringswarm_coordinator::report::Report;
 use ringswarm_proto::msg::AgentState;
 use ringswarm_proto::scenario::{Scenario, SyncMode};
-use ringswarm_proto::stats::{DurationHist, Summary as StatSummary};
+use ringswarm_rt::stats::{DurationHist, Summary as StatSummary};
 
 impl Supervisor<'_> {
     /// The run's record: from the coordinator's final report, or — when it never came (the

@@ -233,7 +233,7 @@ pub fn remote_host(h: &TwoHosts, out: &Path) -> (Child, PathBuf) {
 
 /// Children of process `pid` (they carry RINGSWARM_PARENT_PID=pid).
 pub fn children_of(pid: u32) -> Vec<u32> {
-    let needle = format!("{}={pid}", ringswarm_proto::guard::PARENT_ENV);
+    let needle = format!("{}={pid}", ringswarm_rt::guard::PARENT_ENV);
     let mut v = Vec::new();
     for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
         let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {

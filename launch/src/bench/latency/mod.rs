@@ -29,8 +29,8 @@ use hdrhistogram::Histogram;
 use nix::sys::signal::{killpg, Signal};
 use nix::sys::wait::{waitid, Id, WaitPidFlag};
 use nix::unistd::Pid;
-use ringswarm_proto::guard::PARENT_ENV;
-use ringswarm_proto::iox::RunNamespace;
+use ringswarm_rt::guard::PARENT_ENV;
+use ringswarm_transport::iox::RunNamespace;
 use serde::Serialize;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -182,7 +182,7 @@ pub fn latency(a: &Args, out: &Path) -> Result<Bench> {
     if specs.is_empty() {
         bail!("the flags select no row");
     }
-    match ringswarm_proto::iox::sweep_stale(&RunNamespace::base()) {
+    match ringswarm_transport::iox::sweep_stale(&RunNamespace::base()) {
         Ok(r) if !r.is_empty() => tracing::info!("janitor removed stale runs {r:?}"),
         Ok(_) => {}
         Err(e) => tracing::warn!("janitor: {e}"),

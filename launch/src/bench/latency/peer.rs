@@ -29,8 +29,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ipc, PortFactory as _};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use ringswarm_proto::codec;
-use ringswarm_proto::iox::RunNamespace;
 use ringswarm_proto::msg::{AgentState, FieldsHeader, SectorEntry};
+use ringswarm_transport::iox::RunNamespace;
 use std::io::{BufReader, IoSlice, Read, Write};
 use std::os::unix::net::{UnixDatagram, UnixListener, UnixStream};
 use std::path::{Path, PathBuf};
@@ -126,7 +126,7 @@ pub fn run_peer(a: &PeerArgs) -> Result<()> {
         tracing::warn!("prctl(PR_SET_TIMERSLACK): {e}");
     }
     // a peer must not outlive the bench that started it
-    ringswarm_proto::guard::arm(Duration::from_millis(200));
+    ringswarm_rt::guard::arm(Duration::from_millis(200));
     let timeout = Duration::from_secs_f64(a.timeout_s.max(0.1));
     let what = format!("{:?} {} {} {}", a.role, a.transport, a.wait, a.payload);
     match a.role {

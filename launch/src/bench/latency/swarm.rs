@@ -10,7 +10,7 @@
 use anyhow::{bail, Context, Result};
 use nix::sys::signal::{kill, killpg, Signal};
 use nix::unistd::Pid;
-use ringswarm_proto::guard::PARENT_ENV;
+use ringswarm_rt::guard::PARENT_ENV;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -164,7 +164,7 @@ impl Swarm {
         }
         // a killed launcher cannot remove its namespace: the janitor does (it keeps live runs)
         if let Err(e) =
-            ringswarm_proto::iox::sweep_stale(&ringswarm_proto::iox::RunNamespace::base())
+            ringswarm_transport::iox::sweep_stale(&ringswarm_transport::iox::RunNamespace::base())
         {
             tracing::warn!("janitor: {e}");
         }

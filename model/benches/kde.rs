@@ -9,17 +9,17 @@
 //! Throughput is per agent for the KDE (`Elements(N)`) and per grid point for the convolution.
 //! The KL metric lives in the coordinator's monitor; its bench is in `coordinator/benches`.
 //!
-//! Times are the bench thread's CPU time, not wall time (`proto/benches/common/cpu_time.rs`:
+//! Times are the bench thread's CPU time, not wall time (`model/benches/common/cpu_time.rs`:
 //! the two cores are shared with other work).
 #[path = "common/cpu_time.rs"]
 mod cpu_time;
 
 use cpu_time::ThreadCpuTime;
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use ringswarm_proto::grid::{Convolver, Grid};
-use ringswarm_proto::kde::{KdeTable, VonMises};
-use ringswarm_proto::kernel::Morse;
-use ringswarm_proto::ring::evenly_spaced;
+use ringswarm_model::grid::{Convolver, Grid};
+use ringswarm_model::kde::{KdeTable, VonMises};
+use ringswarm_model::kernel::Morse;
+use ringswarm_model::ring::evenly_spaced;
 use std::f64::consts::PI;
 use std::hint::black_box;
 

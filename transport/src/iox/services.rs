@@ -8,10 +8,10 @@
 //! [`SLACK`] for a restarted agent whose dead predecessor is not cleaned yet): an agent knows N
 //! from its command line and learns S and M from the tick service's attributes ([`RunShape`]).
 use super::{names, state_buckets, IoxError, RunNamespace, SLACK};
-use crate::msg::{AgentState, BlobHeader, FieldsHeader, SectorEntry, Tick};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::{ipc, IceoryxSend, ZeroCopySend};
 use iceoryx2::service::builder::{event, publish_subscribe};
+use ringswarm_proto::msg::{AgentState, BlobHeader, FieldsHeader, SectorEntry, Tick};
 use std::fmt::Debug;
 use std::marker::PhantomData;
 

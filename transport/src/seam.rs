@@ -3,7 +3,7 @@
 //! Implemented by the in-memory bus (`--engine inprocess`), by iceoryx2 shared memory, and by a
 //! Unix-socket baseline; the agent and coordinator logic is the same over all of them.
 use crate::iox::AgentLiveness;
-use crate::msg::{AgentState, MissionFields, SectorEntry, Tick};
+use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 

@@ -18,6 +18,11 @@
 //! most: iceoryx2 sends none while an earlier one is still undrained.
 //!
 //! iceoryx2 ports are not `Send`: build an [`IoxWorld`] on the thread that uses it.
+use crate::iox::{
+    self, names, AgentLiveness, IoxError, RunNamespace, RunShape, Services, COORDINATOR_NODE,
+    MAX_PARAMS,
+};
+use crate::seam::WorldLink;
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -27,14 +32,9 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::ipc;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::waitset::WaitSet;
-use ringswarm_proto::iox::{
-    self, names, AgentLiveness, IoxError, RunNamespace, RunShape, Services, COORDINATOR_NODE,
-    MAX_PARAMS,
-};
 use ringswarm_proto::msg::{
     AgentState, BlobHeader, FieldsHeader, MissionFields, SectorEntry, Tick,
 };
-use ringswarm_proto::transport::WorldLink;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -271,7 +271,7 @@ impl IoxWorld {
             .map_err(|e| port(svc.ready().name(ns), "listener")(&e))?;
 
         let waitset = iox::waitset::attach_once(&ready_listener, &svc.ready().name(ns))?;
-        // start-up breakdown (RINGSWARM_LOG=ringswarm_coordinator::link=debug)
+        // start-up breakdown (RINGSWARM_LOG=crate::iox::world=debug)
         tracing::debug!(
             agents = n_agents,
             sectors,

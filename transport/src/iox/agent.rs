@@ -1,5 +1,5 @@
 //! The agent's side of the iceoryx2 transport (ARCHITECTURE.md: iceoryx2 services): opens the services the coordinator
-//! created (see `ringswarm_coordinator::link`) and implements [`AgentLink`] on them.
+//! created (see `crate::iox::world`) and implements [`AgentLink`] on them.
 //!
 //! Sensing by sectors: the agent holds a subscriber only for the sectors it needs. iceoryx2
 //! delivers a sample to a subscriber only if the subscriber existed when the publisher sent
@@ -21,6 +21,8 @@
 //! when the coordinator has not yet drained an earlier one).
 //!
 //! iceoryx2 ports are not `Send`: open an [`IoxAgent`] on the thread that uses it.
+use crate::iox::{self, names, IoxError, RunNamespace, RunShape, Services};
+use crate::seam::{self, AgentLink};
 use iceoryx2::node::Node;
 use iceoryx2::port::event_id::EventId;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
@@ -33,11 +35,9 @@ use iceoryx2::service::builder::event::EventOpenError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::waitset::WaitSet;
-use ringswarm_proto::iox::{self, names, IoxError, RunNamespace, RunShape, Services};
 use ringswarm_proto::msg::{
     AgentState, BlobHeader, FieldsHeader, MissionFields, SectorEntry, Tick,
 };
-use ringswarm_proto::transport::{self, AgentLink};
 use std::f64::consts::{PI, TAU};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -345,7 +345,7 @@ impl IoxAgent {
         let sectors = opened.shape.sectors;
         let waitset =
             iox::waitset::attach_once(&opened.tick_listener, &ns.service_name(names::TICK))?;
-        // start-up breakdown (RINGSWARM_LOG=ringswarm_agent::link=debug)
+        // start-up breakdown (RINGSWARM_LOG=crate::iox::agent=debug)
         tracing::debug!(
             agent = id,
             node_us = t_node.as_micros() as u64,
@@ -666,7 +666,7 @@ impl AgentLink for IoxAgent {
     ) -> Result<(), IoxError> {
         let newest = self.receive_sectors(sectors)?;
         let me = &*self;
-        transport::append_sectors(sectors, out, |s| me.current(s, newest));
+        seam::append_sectors(sectors, out, |s| me.current(s, newest));
         Ok(())
     }
 
@@ -679,7 +679,7 @@ impl AgentLink for IoxAgent {
     ) -> Result<&'a [SectorEntry], IoxError> {
         let newest = self.receive_sectors(sectors)?;
         let me = &*self;
-        Ok(transport::lend_sectors(sectors, scratch, |s| {
+        Ok(seam::lend_sectors(sectors, scratch, |s| {
             me.current(s, newest)
         }))
     }

@@ -6,8 +6,8 @@
 //! N, not with N·k. Only a wanted set that wraps past the last sector (e.g. sectors 0, 1 and
 //! S − 1) is copied, into the caller's scratch buffer, in the order asked for, so every agent
 //! sees exactly the entries, in exactly the order, an agent process reads.
+use crate::seam::{AgentLink, WorldLink};
 use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick};
-use ringswarm_proto::transport::{AgentLink, WorldLink};
 use std::convert::Infallible;
 use std::sync::Arc;
 use std::time::{Duration, Instant};

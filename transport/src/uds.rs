@@ -1,8 +1,11 @@
 //! What both ends of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md: iceoryx2 services) agree
-//! on besides the frames ([`crate::frame`]): where the world's socket is, how often an agent
+//! on besides the frames ([`ringswarm_proto::frame`]): where the world's socket is, how often an agent
 //! that lost it tries again, and the errors, each naming the socket and the peer.
-use crate::frame::FrameError;
+pub mod agent;
+pub mod world;
+
 use crate::iox::RunNamespace;
+use ringswarm_proto::frame::FrameError;
 use std::io;
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -13,8 +13,10 @@
 //! - The three dead-node cleanup flags are off: cleanup happens in the coordinator on a
 //!   liveness check and in the janitor, never inside agents or the tick loop (upstream races
 //!   #1578, #1880 hit concurrent cleanups).
+pub mod agent;
 pub mod services;
 pub mod waitset;
+pub mod world;
 
 pub use services::{EventSpec, PubSubSpec, Services};
 

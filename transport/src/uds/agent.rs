@@ -1,6 +1,6 @@
 //! The agent's side of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md: iceoryx2 services), the
 //! baseline against iceoryx2: [`AgentLink`] over one blocking-style `std` [`UnixStream`] to the
-//! coordinator's `world.sock` (see `ringswarm_coordinator::uds` for the world's side and
+//! coordinator's `world.sock` (see `crate::uds::world` for the world's side and
 //! [`ringswarm_proto::frame`] for the frames). No async runtime: one socket, one thread.
 //!
 //! The socket is non-blocking and every wait is a `poll` with the caller's deadline, so a
@@ -20,12 +20,12 @@
 //! `publish_state` try to reconnect at most every [`RECONNECT_EVERY`], quietly; a resumed
 //! coordinator then gets `Hello`, the subscription and the last state again. The process loop
 //! decides when to give up (`runtime.coordinator_grace`).
+use crate::seam::{self, AgentLink};
+use crate::uds::{UdsError, RECONNECT_EVERY};
 use nix::poll::{poll, PollFd, PollFlags, PollTimeout};
+use ringswarm_model::sectors::MAX_SECTORS;
 use ringswarm_proto::frame::{self, Frame, FrameBuf, PROTO};
 use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick};
-use ringswarm_proto::sectors::MAX_SECTORS;
-use ringswarm_proto::transport::{self, AgentLink};
-use ringswarm_proto::uds::{UdsError, RECONNECT_EVERY};
 use std::f64::consts::{PI, TAU};
 use std::io::{self, Read, Write};
 use std::os::fd::AsFd;
@@ -598,7 +598,7 @@ impl AgentLink for UdsAgent {
     ) -> Result<(), UdsError> {
         let newest = self.check_sectors(sectors)?;
         let me = &*self;
-        transport::append_sectors(sectors, out, |s| me.current(s, newest));
+        seam::append_sectors(sectors, out, |s| me.current(s, newest));
         Ok(())
     }
 
@@ -611,7 +611,7 @@ impl AgentLink for UdsAgent {
     ) -> Result<&'a [SectorEntry], UdsError> {
         let newest = self.check_sectors(sectors)?;
         let me = &*self;
-        Ok(transport::lend_sectors(sectors, scratch, |s| {
+        Ok(seam::lend_sectors(sectors, scratch, |s| {
             me.current(s, newest)
         }))
     }
@@ -671,7 +671,7 @@ mod tests {
 
     #[test]
     fn the_subscription_covers_the_sensing_arc() {
-        use ringswarm_proto::sectors::Sectors;
+        use ringswarm_model::sectors::Sectors;
         let r = 0.1 * PI + 0.4;
         let sec = Sectors::for_radius(r);
         let l = link(sec.count());

@@ -1,6 +1,6 @@
 //! The world's side of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md: iceoryx2 services): the
 //! baseline the iceoryx2 transport is measured against. Same [`WorldLink`] semantics as
-//! [`crate::link::IoxWorld`]; frames are [`ringswarm_proto::frame`].
+//! [`crate::iox::world::IoxWorld`]; frames are [`ringswarm_proto::frame`].
 //!
 //! The coordinator listens on `<run root>/world.sock` ([`socket_path`]). IO runs on a tokio
 //! runtime owned by [`UdsWorld`] (one worker thread: the coordinator's own thread does the
@@ -30,12 +30,12 @@
 //! run is logged, counted and disconnected; nothing a peer sends can panic the world.
 //!
 //! [`collect_states`]: WorldLink::collect_states
+use crate::iox::{AgentLiveness, RunNamespace, RunShape, MAX_PARAMS};
+use crate::seam::WorldLink;
+use crate::uds::{socket_path, UdsError, RECONNECT_EVERY};
+use ringswarm_model::sectors::MAX_SECTORS;
 use ringswarm_proto::frame::{self, Frame, FrameBuf, PROTO};
-use ringswarm_proto::iox::{AgentLiveness, RunNamespace, RunShape, MAX_PARAMS};
 use ringswarm_proto::msg::{AgentState, FieldsHeader, MissionFields, SectorEntry, Tick, ANY_TICK};
-use ringswarm_proto::sectors::MAX_SECTORS;
-use ringswarm_proto::transport::WorldLink;
-use ringswarm_proto::uds::{socket_path, UdsError, RECONNECT_EVERY};
 use std::borrow::Cow;
 use std::collections::VecDeque;
 use std::io::IoSlice;
@@ -64,7 +64,7 @@ const ACCEPT_BACKOFF: Duration = Duration::from_millis(50);
 /// Counters of the world's side, for reports and tests.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct UdsWorldStats {
-    /// As [`crate::link::WorldStats`].
+    /// As [`crate::iox::world::WorldStats`].
     pub states_collected: u64,
     pub states_discarded: u64,
     pub states_late: u64,
@@ -475,7 +475,7 @@ impl UdsWorld {
     }
 
     /// `collect_states` for states of tick `state_tick` exactly (or [`ANY_TICK`]), as
-    /// [`crate::link::IoxWorld::collect_states_for`].
+    /// [`crate::iox::world::IoxWorld::collect_states_for`].
     pub fn collect_states_for(
         &mut self,
         state_tick: u64,
@@ -664,7 +664,7 @@ impl WorldLink for UdsWorld {
         Ok(())
     }
 
-    /// As [`crate::link::IoxWorld`]: states for `tick + 1` (`u64::MAX` wraps to the initial
+    /// As [`crate::iox::world::IoxWorld`]: states for `tick + 1` (`u64::MAX` wraps to the initial
     /// states, tick 0), or of any tick for [`ANY_TICK`].
     fn collect_states(
         &mut self,

@@ -1,0 +1,13 @@
+//! ringswarm-rt: what every process of a run does around its logic.
+//!
+//! Neither mathematics nor transport: the operating-system side of being one process of a
+//! run, shared by the agent, the coordinator, the bridge and the launcher.
+//!
+//! - [`guard`]: the orphan guard (a process never outlives its launcher), the fd limit, logs;
+//! - [`sched`]: agents below the world (niceness), the world optionally real-time;
+//! - [`clock`]: the free-running pacer and the parsers of durations and rates;
+//! - [`stats`]: duration histograms and their percentiles, process CPU time.
+pub mod clock;
+pub mod guard;
+pub mod sched;
+pub mod stats;
