@@ -1,15 +1,7 @@
-//! ringswarm-launch: the `ringswarm` CLI as a library — engines, the paper-grid reference,
-//! experiments and the output contract (ARCHITECTURE.md: processes; README: experiments, CLI).
+//! ringswarm-launch: the `ringswarm` binary's own parts — running a scenario as real
+//! processes and supervising them, several hosts, the machine's limits, and the benches.
+//! The engine, experiments and outputs it drives are the `ringswarm` library's.
 pub mod bench;
-
-pub mod effects;
-pub mod engine;
-pub mod experiment;
-pub mod fault;
 pub mod hosts;
-pub mod output;
-pub mod plot;
 pub mod preflight;
 pub mod processes;
-pub mod reference;
-pub mod report;

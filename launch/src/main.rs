@@ -2,13 +2,14 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use ringswarm::engine::run_inprocess;
+use ringswarm::experiment::{self, ExperimentName};
+use ringswarm::fault::{FaultSpec, Target};
+use ringswarm::output::{default_out_dir, write_run};
+use ringswarm::report::Progress;
 use ringswarm_launch::bench;
-use ringswarm_launch::engine::run_inprocess;
-use ringswarm_launch::experiment::{self, ExperimentName};
-use ringswarm_launch::fault::{FaultSpec, Target};
-use ringswarm_launch::output::{default_out_dir, write_run};
-use ringswarm_launch::processes::{run_processes_on, Binaries};
-use ringswarm_launch::report::Progress;
+use ringswarm_launch::preflight;
+use ringswarm_launch::processes::{self, run_processes_on, Binaries};
 use ringswarm_proto::scenario::{ControllerKind, Engine, Scale, Scenario, SyncMode, Transport};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -200,8 +201,7 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             if e.downcast_ref::<ringswarm_proto::scenario::ScenarioError>()
                 .is_some()
-                || e.downcast_ref::<ringswarm_launch::fault::FaultError>()
-                    .is_some()
+                || e.downcast_ref::<ringswarm::fault::FaultError>().is_some()
             {
                 ExitCode::from(EXIT_USAGE)
             } else {
@@ -248,7 +248,7 @@ fn run(args: RunArgs) -> Result<()> {
         .map(|f| f.parse::<FaultSpec>())
         .collect::<Result<Vec<_>, _>>()?;
     // checked before anything starts: a bad plan is bad input (exit 2)
-    ringswarm_launch::fault::plan(&faults, s.swarm.agents, s.plant.t_final, s.runtime.seed)?;
+    ringswarm::fault::plan(&faults, s.swarm.agents, s.plant.t_final, s.runtime.seed)?;
     for f in &faults {
         // a coordinator outage lasts (T2 − T)/(dt·rate_hz) wall seconds (see `processes`)
         let outage = f
@@ -438,6 +438,10 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
         &out,
         args.quiet,
         &args.free_rates.0,
+        &mut |s, dir| {
+            preflight::check(s)?;
+            processes::run_processes(s, dir, &mut |_| {})
+        },
     )
 }
 

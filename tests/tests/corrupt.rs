@@ -2,10 +2,10 @@
 //! fields: rejected, counted, never applied"). The coordinator runs on the test thread; at
 //! marks a rogue publisher on the run's own `fields` and `params` services sends bad samples.
 //! The run must end exactly where a clean run ends, with every bad sample counted.
+use ringswarm::engine::initial_layout;
 use ringswarm_coordinator::report::Report;
 use ringswarm_coordinator::runtime::{self, Options};
 use ringswarm_coordinator::Coordinator;
-use ringswarm_launch::engine::initial_layout;
 use ringswarm_launch::processes::Binaries;
 use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::codec;

@@ -1,10 +1,10 @@
 //! Faults with real processes and real signals (ARCHITECTURE.md: faults, issue 4): one test per fault kind,
 //! each asserting what the coordinator noticed, what the swarm did after, and that the run left
 //! no process and no iceoryx2 file behind; plus a soak test with 20 random faults.
-use ringswarm_launch::engine::run_inprocess;
-use ringswarm_launch::fault::{random_specs, FaultSpec};
+use ringswarm::engine::run_inprocess;
+use ringswarm::fault::{random_specs, FaultSpec};
+use ringswarm::report::RunRecord;
 use ringswarm_launch::processes::{run_processes_with, Binaries};
-use ringswarm_launch::report::RunRecord;
 use ringswarm_proto::scenario::Scenario;
 use ringswarm_transport::iox::RunNamespace;
 use std::path::PathBuf;
@@ -26,7 +26,7 @@ fn run(s: &Scenario, faults: &[&str], name: &str) -> RunRecord {
     let out = out_dir(name);
     let rec = run_processes_with(s, &out, &bins, &specs, &mut |_| {}).expect("run");
     // nothing lost: the outputs are written whatever happened
-    ringswarm_launch::output::write_run(&out, &rec, s.runtime.grid).expect("outputs");
+    ringswarm::output::write_run(&out, &rec, s.runtime.grid).expect("outputs");
     for f in ["summary.json", "timeseries.csv", "kl.png", "kl.svg"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }

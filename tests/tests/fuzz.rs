@@ -3,8 +3,8 @@
 //! within its documented range. Each property runs `CASES` random inputs per `cargo test` (new
 //! ones every run; no failure file is persisted, a failure prints its minimal input).
 use proptest::prelude::*;
+use ringswarm::fault::FaultSpec;
 use ringswarm_agent::sensing::Sensor;
-use ringswarm_launch::fault::FaultSpec;
 use ringswarm_proto::msg::{MissionFields, MissionParams, SectorEntry};
 use ringswarm_proto::scenario::Scenario;
 use std::f64::consts::PI;
@@ -60,7 +60,7 @@ proptest! {
     #[test]
     fn fault_specs_never_panic(spec in "[a-z:=@.0-9-]{0,30}", n in 1usize..200, t in 0.1f64..10.0) {
         if let Ok(f) = spec.parse::<FaultSpec>() {
-            let _ = ringswarm_launch::fault::plan(&[f], n, t, 7);
+            let _ = ringswarm::fault::plan(&[f], n, t, 7);
         }
     }
 
@@ -81,7 +81,7 @@ proptest! {
             None => format!("{action}:{target}@{at}"),
         };
         if let Ok(f) = text.parse::<FaultSpec>() {
-            if let Ok(p) = ringswarm_launch::fault::plan(&[f], 100, 6.0, 1) {
+            if let Ok(p) = ringswarm::fault::plan(&[f], 100, 6.0, 1) {
                 prop_assert!(!p.is_empty());
             }
         }

@@ -8,7 +8,7 @@
 mod host_support;
 
 use host_support::*;
-use ringswarm_launch::engine::run_inprocess;
+use ringswarm::engine::run_inprocess;
 use ringswarm_proto::scenario::Scenario;
 use std::time::Duration;
 

@@ -3,9 +3,9 @@
 //! inside its thread), running the real `Coordinator` and `Agent` in lock-step. The final
 //! positions must equal the in-process engine's (ARCHITECTURE.md: timing), and the run must leave nothing in
 //! /dev/shm or under its root.
+use ringswarm::engine;
 use ringswarm_agent::Agent;
 use ringswarm_coordinator::Coordinator;
-use ringswarm_launch::engine;
 use ringswarm_proto::scenario::Scenario;
 use ringswarm_transport::iox::agent::{IoxAgent, LinkStats};
 use ringswarm_transport::iox::world::{IoxWorld, WorldStats};

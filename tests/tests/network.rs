@@ -1,6 +1,6 @@
 //! Network effects (`network.*`): the delay and loss experiments end to end on a reduced
 //! set-up, what loss and delay do to a full run, and bad values at the command line.
-use ringswarm_launch::engine::run_inprocess;
+use ringswarm::engine::run_inprocess;
 use ringswarm_proto::scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -2,8 +2,8 @@
 //! paper-grid reference, and the paper's claims.
 //!
 //! One test function so the ~80 runs are shared (run on all cores by `run_cases`).
-use ringswarm_launch::experiment::{cases, run_cases, Case, CaseResult, ExperimentName};
-use ringswarm_launch::reference::{run_paper_grid_with, Gauge};
+use ringswarm::experiment::{cases, run_cases, Case, CaseResult, ExperimentName};
+use ringswarm::reference::{run_paper_grid_with, Gauge};
 use ringswarm_proto::scenario::{ControllerKind, MassCoordinate, Scale};
 use std::collections::HashMap;
 

@@ -1,9 +1,9 @@
 //! The multi-process runtime (ARCHITECTURE.md: processes, iceoryx2 services, timing): real coordinator and agent processes over
 //! iceoryx2 (the equivalence test over the Unix-socket transport too; the rest of uds is
 //! `uds.rs`), against the in-process oracle.
-use ringswarm_launch::engine::run_inprocess;
+use ringswarm::engine::run_inprocess;
+use ringswarm::report::RunRecord;
 use ringswarm_launch::processes::{run_processes, run_processes_with, Binaries};
-use ringswarm_launch::report::RunRecord;
 use ringswarm_proto::scenario::{Scenario, Transport};
 use std::path::PathBuf;
 

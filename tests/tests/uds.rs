@@ -4,10 +4,10 @@
 //! `processes::processes_equal_inprocess_to_1e_9`, which runs over every transport.
 //!
 //! Every process test checks that no process and no file of the run is left.
-use ringswarm_launch::engine::run_inprocess;
-use ringswarm_launch::fault::FaultSpec;
+use ringswarm::engine::run_inprocess;
+use ringswarm::fault::FaultSpec;
+use ringswarm::report::RunRecord;
 use ringswarm_launch::processes::{run_processes_with, Binaries};
-use ringswarm_launch::report::RunRecord;
 use ringswarm_proto::frame::{self, Frame, PROTO};
 use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick, ANY_TICK};
 use ringswarm_proto::scenario::{Scenario, Transport};
@@ -430,7 +430,7 @@ fn run(s: &Scenario, faults: &[&str], name: &str) -> RunRecord {
     let bins = Binaries::locate().expect("binaries built (cargo build --release)");
     let out = out_dir(name);
     let rec = run_processes_with(s, &out, &bins, &specs, &mut |_| {}).expect("run");
-    ringswarm_launch::output::write_run(&out, &rec, s.runtime.grid).expect("outputs");
+    ringswarm::output::write_run(&out, &rec, s.runtime.grid).expect("outputs");
     assert!(out.join("summary.json").is_file());
     assert_eq!(rec.summary.params.runtime.transport, Transport::Uds);
     assert_clean(&rec.summary.run_id);
@@ -686,7 +686,7 @@ fn coordinator_restart_on_uds_resumes_where_it_died() {
 #[ignore]
 fn soak_twenty_random_faults_on_uds() {
     let s = scenario(&["swarm.agents=50", "plant.t_final=3", "runtime.seed=7"]);
-    let specs = ringswarm_launch::fault::random_specs(50, 3.0, 20, 7);
+    let specs = ringswarm::fault::random_specs(50, 3.0, 20, 7);
     eprintln!("soak faults: {}", specs.join(" "));
     let refs: Vec<&str> = specs.iter().map(String::as_str).collect();
     let rec = run(&s, &refs, "soak");

@@ -13,9 +13,9 @@
 //! (t_final = ticks · dt). The default tick count shrinks with N (see [`default_ticks`]): an
 //! N = 10⁴ tick of the local law costs seconds, an N = 100 tick a fraction of a millisecond.
 use super::Machine;
-use crate::engine::{run_inprocess, steps, worker_threads};
-use crate::plot::{loglog_plot, StyledSeries};
 use anyhow::{bail, Context, Result};
+use ringswarm::engine::{run_inprocess, steps, worker_threads};
+use ringswarm::plot::{loglog_plot, StyledSeries};
 use ringswarm_proto::scenario::{parse_angle, ControllerKind, Scenario, ScenarioError};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;

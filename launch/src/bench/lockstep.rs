@@ -2,11 +2,11 @@
 //! in-process engine on the same scenario, in the same invocation (the baseline), repeated;
 //! every figure is a median over repeats of per-run medians/percentiles.
 use super::{median, Machine};
-use crate::engine::run_inprocess;
-use crate::plot::{points_plot, Series, YScale};
 use crate::processes::run_processes;
-use crate::report::RunRecord;
 use anyhow::{Context, Result};
+use ringswarm::engine::run_inprocess;
+use ringswarm::plot::{points_plot, Series, YScale};
+use ringswarm::report::RunRecord;
 use ringswarm_proto::scenario::Scenario;
 use serde::Serialize;
 use std::path::Path;
@@ -71,7 +71,7 @@ pub fn lockstep(
             .collect::<Result<_>>()?;
         let base = run_inprocess(&s, &mut |_| {})?;
         let m = |f: &dyn Fn(&RunRecord) -> f64| median(runs.iter().map(f).collect());
-        let res = |f: &dyn Fn(&crate::report::Resources) -> f64| {
+        let res = |f: &dyn Fn(&ringswarm::report::Resources) -> f64| {
             median(
                 runs.iter()
                     .filter_map(|r| r.summary.resources.as_ref())

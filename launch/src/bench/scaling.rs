@@ -5,11 +5,11 @@
 //! ([`TickBreakdown`], timestamps taken inside the run), CPU per agent-tick, and the memory and
 //! descriptors of the coordinator and of one agent.
 use super::{floor, median, Machine};
-use crate::engine::run_inprocess;
-use crate::plot::{loglog_plot, StyledSeries};
 use crate::processes::run_processes;
-use crate::report::{RunRecord, TickBreakdown};
 use anyhow::{Context, Result};
+use ringswarm::engine::run_inprocess;
+use ringswarm::plot::{loglog_plot, StyledSeries};
+use ringswarm::report::{RunRecord, TickBreakdown};
 use ringswarm_proto::scenario::Scenario;
 use serde::Serialize;
 use std::path::Path;

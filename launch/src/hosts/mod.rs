@@ -128,11 +128,11 @@ pub use ringswarm_rt::clock::{parse_host_timeout, DEFAULT_HOST_TIMEOUT_S};
 /// The faults a run with remote agents can take: only the coordinator's (kill or stop of the
 /// coordinator on this host); the remote agents' processes are another launcher's.
 pub fn check_faults(
-    faults: &[crate::fault::FaultSpec],
+    faults: &[ringswarm::fault::FaultSpec],
 ) -> Result<(), ringswarm_proto::scenario::ScenarioError> {
     match faults
         .iter()
-        .find(|f| f.target != crate::fault::Target::Coordinator)
+        .find(|f| f.target != ringswarm::fault::Target::Coordinator)
     {
         None => Ok(()),
         Some(f) => Err(ringswarm_proto::scenario::ScenarioError::Invalid {
@@ -330,7 +330,7 @@ mod tests {
             let e = parse_host_timeout(bad).expect_err(bad);
             assert!(e.starts_with("--host-timeout"), "{e}");
         }
-        let spec = |t: &str| t.parse::<crate::fault::FaultSpec>().expect("spec");
+        let spec = |t: &str| t.parse::<ringswarm::fault::FaultSpec>().expect("spec");
         assert!(check_faults(&[spec("kill:coordinator@1.0..1.2")]).is_ok());
         let e = check_faults(&[spec("kill:coordinator@1"), spec("stop:agent=3@1..2")])
             .expect_err("an agent fault across hosts");

@@ -211,7 +211,7 @@ impl Supervisor<'_> {
             .map(|&p| resources(p))
             .unwrap_or_default();
         let total = self.agents.values().map(|&p| resources(p).1).sum();
-        self.resources = Some(crate::report::Resources {
+        self.resources = Some(ringswarm::report::Resources {
             coordinator_fds: c.0,
             coordinator_rss_kb: c.1,
             agent_fds: a.0,

@@ -1,9 +1,9 @@
 //! The supervision loop: the coordinator's reports, children's exits, fault timers, Ctrl-C.
 use super::{Ended, Event, Spawn, Supervisor, GRACE};
-use crate::effects::Noticed;
-use crate::report::Progress;
 use anyhow::{bail, Result};
 use nix::sys::signal::Signal;
+use ringswarm::effects::Noticed;
+use ringswarm::report::Progress;
 use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::report::{AgentEvent, Report};
 use std::time::{Duration, Instant};

@@ -263,7 +263,7 @@ async fn supervise(
         held: 0,
         bridge_end: None,
     };
-    let mut progress = |_: crate::report::Progress| {};
+    let mut progress = |_: ringswarm::report::Progress| {};
     let mut sup = match Supervisor::new(s, ns, out, bins, Vec::new(), &mut progress) {
         Ok(s) => s,
         Err(e) => return failed(e),

@@ -1,10 +1,10 @@
 //! Fault injection: which scenario times the coordinator stops at, and the signals sent there
 //! (ARCHITECTURE.md: faults). The coordinator's own outage and stop are timed by the wall clock.
 use super::{Spawn, Supervisor};
-use crate::fault::Step;
 use anyhow::Result;
 use nix::sys::signal::{killpg, Signal};
 use nix::unistd::Pid;
+use ringswarm::fault::Step;
 use std::time::{Duration, Instant};
 use tokio::io::AsyncWriteExt;
 

@@ -15,10 +15,10 @@ mod hosts;
 mod inject;
 mod record;
 
-use crate::effects::FaultLog;
-use crate::fault::{FaultSpec, Planned};
-use crate::report::{Progress, RunRecord};
 use anyhow::{anyhow, Context, Result};
+use ringswarm::effects::FaultLog;
+use ringswarm::fault::{FaultSpec, Planned};
+use ringswarm::report::{Progress, RunRecord};
 use ringswarm_agent::tables::{sealed::SealedTables, KernelTables};
 use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::report::Report;
@@ -117,7 +117,7 @@ pub fn run_processes_on(
     remotes: &[crate::hosts::Remote],
     progress: &mut dyn FnMut(Progress),
 ) -> Result<RunRecord> {
-    let plan = crate::fault::plan(faults, s.swarm.agents, s.plant.t_final, s.runtime.seed)?;
+    let plan = ringswarm::fault::plan(faults, s.swarm.agents, s.plant.t_final, s.runtime.seed)?;
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -220,7 +220,7 @@ struct Supervisor<'a> {
     late_spawned: bool,
     series: Vec<Observation>,
     /// Every agent's position at each monitor sample (NaN: not live), for `spacetime`.
-    frames: Vec<crate::plot::spacetime::Frame>,
+    frames: Vec<ringswarm::plot::spacetime::Frame>,
     agent_stats: BTreeMap<u32, Vec<String>>,
     agent_failures: Vec<(u32, Option<i32>)>,
     run_started: bool,
@@ -228,7 +228,7 @@ struct Supervisor<'a> {
     /// How the coordinator said its loop is scheduled (`Ready.sched`).
     world_sched: Option<String>,
     final_at: Option<Instant>,
-    resources: Option<crate::report::Resources>,
+    resources: Option<ringswarm::report::Resources>,
     last_tick: u64,
     /// Agents run by other hosts, and the hub bridges standing in for them (one per host).
     remotes: Vec<crate::hosts::Remote>,
@@ -295,7 +295,7 @@ impl<'a> Supervisor<'a> {
             remotes: Vec::new(),
             bridges: Vec::new(),
             tables,
-            layout: crate::engine::initial_layout(s),
+            layout: ringswarm::engine::initial_layout(s),
         })
     }
 }

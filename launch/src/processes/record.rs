@@ -1,9 +1,9 @@
 //! The run's record: from the coordinator's final report, or from what was measured when it
 //! never came.
 use super::{Ended, Supervisor};
-use crate::engine::finish;
-use crate::fault::FaultSpec;
-use crate::report::{Percentiles, RunRecord, TickBreakdown};
+use ringswarm::engine::finish;
+use ringswarm::fault::FaultSpec;
+use ringswarm::report::{Percentiles, RunRecord, TickBreakdown};
 use ringswarm_agent::report::{AgentTiming, ExitReport};
 use ringswarm_coordinator::coordinator::Coordinator;
 use ringswarm_coordinator::report::CoordinatorTiming;
@@ -151,7 +151,7 @@ impl Supervisor<'_> {
             rec.summary.timing = Some(breakdown(&c, loop_s, &lines, rec.summary.ticks));
         }
         if s.runtime.sync == SyncMode::Free {
-            rec.summary.free = Some(crate::report::FreeStats {
+            rec.summary.free = Some(ringswarm::report::FreeStats {
                 staleness_ticks_mean: stale_mean_sum / lines.len().max(1) as f64,
                 staleness_ticks_max: stale_max,
                 latency_us: {
@@ -169,16 +169,16 @@ impl Supervisor<'_> {
                     crate::bench::median(lines.iter().map(|v| v.ticks as f64 / loop_s).collect())
                 }),
                 latency_us_local: (!self.remotes.is_empty())
-                    .then(|| crate::report::LatencyTail::of(&latencies))
+                    .then(|| ringswarm::report::LatencyTail::of(&latencies))
                     .flatten(),
                 latency_us_remote: (!self.remotes.is_empty())
-                    .then(|| crate::report::LatencyTail::of(&remote_latencies))
+                    .then(|| ringswarm::report::LatencyTail::of(&remote_latencies))
                     .flatten(),
             });
         }
         if !self.remotes.is_empty() {
             let r = &lines[n_local..];
-            rec.summary.remote_agents = Some(crate::report::RemoteAgents {
+            rec.summary.remote_agents = Some(ringswarm::report::RemoteAgents {
                 reported: r.len() as u64,
                 steps: r.iter().map(|v| v.ticks).sum(),
                 fields_rejected: r.iter().map(|v| v.fields_rejected).sum(),
@@ -194,7 +194,7 @@ impl Supervisor<'_> {
         rec.summary.faults = specs
             .iter()
             .zip(effects)
-            .map(|(f, (applied_at, effect))| crate::report::FaultRecord {
+            .map(|(f, (applied_at, effect))| ringswarm::report::FaultRecord {
                 spec: f.text.clone(),
                 applied_at,
                 effect,
@@ -212,8 +212,8 @@ impl Supervisor<'_> {
 }
 
 /// One remote host as `summary.json`'s `remote_agents.hosts` lists it.
-fn remote_host(r: &crate::hosts::Remote) -> crate::report::RemoteHost {
-    crate::report::RemoteHost {
+fn remote_host(r: &crate::hosts::Remote) -> ringswarm::report::RemoteHost {
+    ringswarm::report::RemoteHost {
         host: r.joined_host(),
         endpoint: r.listen.clone(),
         agents: r.ids.clone().collect(),
@@ -226,11 +226,12 @@ impl Supervisor<'_> {
     /// A [`Report::Positions`](ringswarm_coordinator::report::Report::Positions) line: the
     /// frame at `t`, agent i's position at `xs[i]` (NaN for an agent not live then).
     pub(super) fn positions(&mut self, t: f64, xs: &[(u32, f64)]) {
-        self.frames.push(crate::plot::spacetime::Frame::from_ids(
-            t,
-            self.s.swarm.agents,
-            xs,
-        ));
+        self.frames
+            .push(ringswarm::plot::spacetime::Frame::from_ids(
+                t,
+                self.s.swarm.agents,
+                xs,
+            ));
     }
 }
 

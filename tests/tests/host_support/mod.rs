@@ -2,7 +2,7 @@
 //! (`launch/scripts/two-hosts.sh`), the two launchers, and the in-process oracle to compare with.
 //! Each test skips (with the reason) where it cannot make the namespaces.
 #![allow(dead_code)]
-use ringswarm_launch::engine::run_inprocess;
+use ringswarm::engine::run_inprocess;
 use ringswarm_proto::scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -271,7 +271,7 @@ pub fn wait_joined(host_pid: u32, secs: f64) -> bool {
 }
 
 /// The in-process run of the same scenario (`sets`, N agents): the oracle.
-pub fn oracle(n: usize, sets: &[&str]) -> ringswarm_launch::report::RunRecord {
+pub fn oracle(n: usize, sets: &[&str]) -> ringswarm::report::RunRecord {
     let mut all = vec![
         "runtime.engine=inprocess".to_string(),
         format!("swarm.agents={n}"),

@@ -2,15 +2,14 @@
 //! load × placement (columns), one line per transport, log x axis, so the floor, the body and
 //! the tail of every distribution can be read off the same figure.
 //!
-//! Built like `crate::plot` (plotters, both backends, the embedded DejaVu Sans font), with
+//! Built like `ringswarm::plot` (plotters, both backends, the embedded DejaVu Sans font), with
 //! the panel grid and the log-x CDF axes that module does not have.
-use anyhow::{anyhow, Context, Result};
+use anyhow::{Context, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::Path;
 
 const FONT: &str = "sans-serif";
-static FONT_BYTES: &[u8] = include_bytes!("../../../assets/DejaVuSans.ttf");
 const PANEL: (u32, u32) = (560, 380);
 
 /// One line of a panel: a label and its (latency µs, cumulative fraction) points.
@@ -45,8 +44,7 @@ pub fn cdf_grid(stem: &Path, title: &str, panels: &[Panel], cols: usize) -> Resu
     if panels.is_empty() {
         return Ok(());
     }
-    plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES)
-        .map_err(|_| anyhow!("failed to load the embedded DejaVuSans font"))?;
+    ringswarm::plot::ensure_font()?;
     let cols = cols.clamp(1, panels.len());
     let rows = panels.len().div_ceil(cols);
     let size = (PANEL.0 * cols as u32, PANEL.1 * rows as u32 + 50);

@@ -129,7 +129,13 @@ pub fn free_case(s: &Scenario, rec: &RunRecord, out: &str) -> FreeCase {
 /// Runs [`CASES`] × `rates` one after another (nothing else of the experiment runs meanwhile,
 /// so the latency is the transport's and the machine's, not the sweep's), each written like a
 /// `run` into `out/free-kp<K_p>-<rate>hz/`; `base` is the experiment's scenario (its `--set`s).
-pub fn run(base: &Scenario, rates: &[f64], out: &Path, quiet: bool) -> Result<Vec<FreeCase>> {
+pub fn run(
+    base: &Scenario,
+    rates: &[f64],
+    out: &Path,
+    quiet: bool,
+    processes: super::super::ProcessRunner<'_>,
+) -> Result<Vec<FreeCase>> {
     let mut cases = Vec::new();
     for &(kp, delta) in &CASES {
         for &rate in rates {
@@ -142,7 +148,6 @@ pub fn run(base: &Scenario, rates: &[f64], out: &Path, quiet: bool) -> Result<Ve
                 s.name = format!("delay {}", case_name(kp, delta, rate));
             });
             s.validate()?;
-            crate::preflight::check(&s)?;
             let dir_name = format!("free-kp{kp}-{rate}hz");
             let dir = out.join(&dir_name);
             if !quiet {
@@ -151,8 +156,7 @@ pub fn run(base: &Scenario, rates: &[f64], out: &Path, quiet: bool) -> Result<Ve
                     s.name, s.swarm.agents
                 );
             }
-            let rec = crate::processes::run_processes(&s, &dir, &mut |_| {})
-                .with_context(|| format!("free-mode case {}", s.name))?;
+            let rec = processes(&s, &dir).with_context(|| format!("free-mode case {}", s.name))?;
             crate::output::write_run(&dir, &rec, s.runtime.grid)
                 .with_context(|| format!("writing {}", dir.display()))?;
             if let Some(e) = &rec.error {

@@ -166,8 +166,12 @@ pub(crate) fn record(
     series.push(obs);
 }
 
+/// The run's record from what an engine measured: the monitor's series, the final positions,
+/// the tick count and timing, the sensing counts (entries read and neighbours kept per agent
+/// and tick) and the final density against the target. Shared by the in-process engine and
+/// the CLI's processes engine, so both report alike.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn finish(
+pub fn finish(
     s: &Scenario,
     engine: &str,
     series: Vec<Observation>,

@@ -302,6 +302,12 @@ pub fn run_cases(
         .collect()
 }
 
+/// Runs a scenario as real processes (an agent process per agent and a coordinator) into a
+/// run directory and returns its record: process supervision is the CLI's, so an experiment
+/// that needs processes (free mode in `delay`) is handed it. The runner checks the machine's
+/// limits before it spawns anything.
+pub type ProcessRunner<'a> = &'a mut dyn FnMut(&Scenario, &Path) -> Result<RunRecord>;
+
 /// Runs an experiment, writes `results.json` and one plot per experiment, prints the table.
 pub fn run(
     name: ExperimentName,
@@ -310,6 +316,7 @@ pub fn run(
     out: &Path,
     quiet: bool,
     free_rates: &[f64],
+    processes: ProcessRunner<'_>,
 ) -> Result<()> {
     let started = std::time::Instant::now();
     let cases = cases(name, scale, sets)?;
@@ -324,7 +331,9 @@ pub fn run(
     })?;
     pb.finish_and_clear();
     let free = match name {
-        ExperimentName::Delay => network::free::run(&base(scale, sets)?, free_rates, out, quiet)?,
+        ExperimentName::Delay => {
+            network::free::run(&base(scale, sets)?, free_rates, out, quiet, processes)?
+        }
         _ => Vec::new(),
     };
     let res = Results {

@@ -43,8 +43,9 @@ const RING_SIZE: (u32, u32) = (700, 700);
 /// At most this many distinct x values get their own tick in `points_plot`.
 const MAX_CATEGORY_TICKS: usize = 12;
 
-/// Register the embedded font (once per process).
-pub(crate) fn ensure_font() -> Result<()> {
+/// Registers the embedded font as "sans-serif" (once per process): every plot of the project
+/// draws with it, whatever fonts the machine has.
+pub fn ensure_font() -> Result<()> {
     let ok = *FONT_OK.get_or_init(|| {
         plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES).is_ok()
     });

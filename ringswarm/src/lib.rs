@@ -1,0 +1,22 @@
+//! ringswarm: continuification control of a swarm on a ring, as a library.
+//!
+//! What the `ringswarm` CLI, the tests and other programs call; process supervision (running a
+//! scenario as N agent processes and a coordinator) stays in the CLI, which hands it to the
+//! experiments that need it as a [`experiment::ProcessRunner`].
+//!
+//! - [`engine`]: the in-process engine (`--engine inprocess`): the agents' and the world's own
+//!   logic over the in-memory bus, deterministic, the oracle of every equivalence test;
+//! - [`reference`]: the centralised paper-grid controller (`controller = "paper-grid"`);
+//! - [`experiment`]: the paper's experiments and the network ones, their tables and plots;
+//! - [`fault`]: the `--fault` grammar and the planner of a run's timed signals;
+//! - [`effects`]: what each injected fault did, read from the run's monitor series;
+//! - [`report`]: the `summary.json` record and the series behind the CSV and plots;
+//! - [`output`]: writing a run's outputs; [`plot`]: the plots (PNG and SVG).
+pub mod effects;
+pub mod engine;
+pub mod experiment;
+pub mod fault;
+pub mod output;
+pub mod plot;
+pub mod reference;
+pub mod report;
