@@ -10,16 +10,11 @@
 //! - on a remote host the [`replay`] bridge creates the services as the coordinator would
 //!   (sized for N) and replays them to the local agents.
 //!
-//! The [`probe`] (hidden `ringswarm-bridge probe`) times one hop through the same join,
-//! sealing, keys and Zenoh configurations, against iceoryx2 alone and raw Zenoh.
-//!
 //! Only this crate links Zenoh.
 pub mod creds;
 pub mod hub;
 pub mod keys;
-pub mod probe;
 pub mod replay;
-pub mod rogue;
 pub mod seal;
 pub mod want;
 pub mod watch;

@@ -3,7 +3,7 @@
 //! them (`ringswarm run --listen …`, `ringswarm host --connect …`).
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use ringswarm_bridge::{hub, probe, replay, rogue, watch};
+use ringswarm_bridge::{hub, replay, watch};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -59,23 +59,6 @@ enum Side {
         #[arg(long)]
         host: Option<String>,
     },
-    /// For the security tests: a foreign Zenoh session publishing on a run's keys.
-    #[command(hide = true)]
-    Rogue {
-        #[arg(long)]
-        connect: String,
-        #[arg(long)]
-        credentials: Option<PathBuf>,
-        /// Seconds to keep publishing, in [0, 1e6].
-        #[arg(long, default_value_t = 3.0, value_parser = ringswarm_rt::clock::parse_seconds)]
-        seconds: f64,
-        /// Agent ids to forge states for (comma-separated).
-        #[arg(long, value_delimiter = ',')]
-        ids: Vec<u32>,
-    },
-    /// The one-hop latency probe (launch/scripts/bench-bridge-hop.sh).
-    #[command(hide = true, subcommand)]
-    Probe(probe::Role),
 }
 
 fn host_name() -> String {
@@ -118,22 +101,5 @@ fn main() -> Result<()> {
             host: host.unwrap_or_else(host_name),
         })
         .context("remote bridge"),
-        Side::Rogue {
-            connect,
-            credentials,
-            seconds,
-            ids,
-        } => {
-            let r = rogue::run(&rogue::RogueOptions {
-                connect,
-                credentials,
-                duration: Duration::from_secs_f64(seconds),
-                ids,
-            })
-            .context("rogue client")?;
-            println!("{}", serde_json::to_string(&r).context("rogue report")?);
-            Ok(())
-        }
-        Side::Probe(role) => probe::main(&role).context("probe"),
     }
 }

@@ -98,7 +98,7 @@ fn open_session(
 
 /// Asks the hub for the run as host `host` (its [`Hello`]) until a welcome in this bridge's
 /// protocol comes back or `timeout` passes; `at` names the endpoint in the error.
-pub(crate) fn ask_welcome(
+pub fn ask_welcome(
     session: &zenoh::Session,
     host: &str,
     at: &str,

@@ -20,7 +20,7 @@ PAYLOADS=${3:-state sector-1000}
 WARMUP=${4:-1000}
 HERE=$(cd "$(dirname "$0")" && pwd)
 S=$HERE/two-hosts.sh
-B=${RINGSWARM_BIN_DIR:-$HERE/../../target/release}/ringswarm-bridge
+B=${RINGSWARM_BIN_DIR:-$HERE/../../target/release}/ringswarm-dev
 [ -x "$B" ] || { echo "bench-bridge-hop: no $B (cargo build --release first)" >&2; exit 2; }
 O=$(mktemp -d /tmp/rsh-hop.XXXXXX)
 T=""

@@ -75,15 +75,6 @@ enum BenchCommand {
     Scaling(bench::scaling::Args),
     /// The in-process engine's ticks per second up to N = 10⁴.
     Engine(bench::engine::Args),
-    /// (internal) the event-only lock-step world of `bench scaling`.
-    #[command(hide = true)]
-    FloorWorld(bench::floor::WorldArgs),
-    /// (internal) one event-only agent.
-    #[command(hide = true)]
-    FloorAgent(bench::floor::AgentArgs),
-    /// One peer process of a `bench latency` row (started by `bench latency`, not by hand).
-    #[command(hide = true)]
-    LatencyPeer(bench::latency::PeerArgs),
     /// One case of `bench engine`, run by it in a child process (prints one JSON row).
     #[command(hide = true)]
     EngineCase(bench::engine::CaseArgs),
@@ -96,8 +87,6 @@ impl BenchCommand {
             BenchCommand::Latency(_) => "latency",
             BenchCommand::Scaling(_) => "scaling",
             BenchCommand::Engine(_) => "engine",
-            BenchCommand::FloorWorld(_) | BenchCommand::FloorAgent(_) => "floor",
-            BenchCommand::LatencyPeer(_) => "latency-peer",
             BenchCommand::EngineCase(_) => "engine-case",
         }
     }
@@ -446,14 +435,6 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
 }
 
 fn run_bench(a: BenchArgs) -> Result<()> {
-    // the probes' own processes: no output directory
-    match &a.bench {
-        BenchCommand::FloorWorld(w) => return bench::floor::world(w),
-        BenchCommand::FloorAgent(w) => return bench::floor::agent(w),
-        // a latency peer: the bench collects its histogram
-        BenchCommand::LatencyPeer(p) => return bench::latency::run_peer(p),
-        _ => {}
-    }
     let out = a
         .out
         .clone()
@@ -463,9 +444,6 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         BenchCommand::Latency(b) => bench::latency::run(b, &out)?,
         BenchCommand::Scaling(b) => bench::scaling::run(b, &out)?,
         BenchCommand::Engine(b) => bench::engine::run(b, &out)?,
-        BenchCommand::FloorWorld(_)
-        | BenchCommand::FloorAgent(_)
-        | BenchCommand::LatencyPeer(_) => {}
         // a child of `bench engine`: its stdout is the row, nothing else
         BenchCommand::EngineCase(c) => return bench::engine::run_case(c),
     }

@@ -246,3 +246,48 @@ fn experiment_writes_results_and_a_table() {
     assert!(out.join("kernel.png").exists() && out.join("kernel.svg").exists());
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The measuring and attacking tools live in `ringswarm-dev`: the user's binaries neither list
+/// nor run them.
+#[test]
+fn the_shipped_binaries_carry_no_test_tools() {
+    let help = bin().args(["bench", "--help"]).output().expect("spawn");
+    assert!(help.status.success());
+    let text = String::from_utf8_lossy(&help.stdout);
+    for gone in ["floor-world", "floor-agent", "latency-peer"] {
+        assert!(
+            !text.contains(gone),
+            "`ringswarm bench --help` lists {gone}"
+        );
+        let o = bin()
+            .args(["bench", gone, "--help"])
+            .output()
+            .expect("spawn");
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "`ringswarm bench {gone}` still runs"
+        );
+    }
+    let bridge =
+        std::path::Path::new(env!("CARGO_BIN_EXE_ringswarm")).with_file_name("ringswarm-bridge");
+    assert!(bridge.is_file(), "no {}", bridge.display());
+    let help = Command::new(&bridge).arg("--help").output().expect("spawn");
+    assert!(help.status.success());
+    let text = String::from_utf8_lossy(&help.stdout);
+    for gone in ["rogue", "probe"] {
+        assert!(
+            !text.contains(gone),
+            "`ringswarm-bridge --help` lists {gone}"
+        );
+        let o = Command::new(&bridge)
+            .args([gone, "--help"])
+            .output()
+            .expect("spawn");
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "`ringswarm-bridge {gone}` still runs"
+        );
+    }
+}

@@ -1,4 +1,4 @@
-//! The event-only floor probe of `bench scaling` (`ringswarm bench floor-world`) with a
+//! The event-only floor probe of `bench scaling` (`ringswarm-dev floor-world`) with a
 //! wake-up tree: every agent answers every round, a leader that dies fails the probe instead of
 //! hanging it or passing it, and neither leaves a process or an iceoryx2 file behind.
 use ringswarm_rt::guard::PARENT_ENV;
@@ -13,9 +13,9 @@ fn run_id(tag: &str) -> String {
 
 /// `floor-world` with this test as its launcher (the orphan guard takes the probe down with us).
 fn world(run: &str, agents: usize, ticks: usize, tree: (usize, usize), extra: &[&str]) -> Child {
-    let bin = ringswarm_launch::processes::binary("ringswarm").expect("ringswarm binary");
+    let bin = ringswarm_launch::processes::binary("ringswarm-dev").expect("ringswarm-dev binary");
     Command::new(bin)
-        .args(["bench", "floor-world", "--run", run, "--agents"])
+        .args(["floor-world", "--run", run, "--agents"])
         .arg(agents.to_string())
         .arg("--ticks")
         .arg(ticks.to_string())

@@ -1,4 +1,4 @@
-//! The one-hop latency probe over the bridge (`ringswarm-bridge probe`, driven by
+//! The one-hop latency probe over the bridge (`ringswarm-dev probe`, driven by
 //! `launch/scripts/bench-bridge-hop.sh`) on two namespaced hosts (`two-hosts.sh`): the
 //! originator on host a, the echoing peer on host b, the probe's relays in between.
 //!
@@ -105,7 +105,7 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
     let out = out_dir("hop-bridge");
     let creds = credentials(&out);
     let creds = creds.display().to_string();
-    let bridge = bin("ringswarm-bridge");
+    let dev = bin("ringswarm-dev");
     let (run_a, run_b) = (
         format!("hopa{}", std::process::id()),
         format!("hopb{}", std::process::id()),
@@ -115,7 +115,7 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
         &h,
         "b",
         &[
-            &bridge,
+            &dev,
             "probe",
             "pong",
             "--mode",
@@ -136,7 +136,7 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
         &h,
         "a",
         &[
-            &bridge,
+            &dev,
             "probe",
             "ping",
             "--mode",
@@ -165,7 +165,7 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
     let rogue = h.output(
         "b",
         &[
-            &bridge,
+            &dev,
             "rogue",
             "--connect",
             HUB,
@@ -243,7 +243,7 @@ fn the_baselines_complete_on_the_same_hosts() {
     let out = out_dir("hop-base");
     let creds = credentials(&out);
     let creds = creds.display().to_string();
-    let bridge = bin("ringswarm-bridge");
+    let dev = bin("ringswarm-dev");
     let run = format!("hopi{}", std::process::id());
     let common = [
         "--payload",
@@ -256,7 +256,7 @@ fn the_baselines_complete_on_the_same_hosts() {
 
     let (ilog, ishm) = (out.join("iox.log"), out.join("iox.shm"));
     let mut args = vec![
-        bridge.as_str(),
+        dev.as_str(),
         "probe",
         "ping",
         "--mode",
@@ -284,7 +284,7 @@ fn the_baselines_complete_on_the_same_hosts() {
         &h,
         "b",
         &[
-            &bridge,
+            &dev,
             "probe",
             "pong",
             "--mode",
@@ -299,7 +299,7 @@ fn the_baselines_complete_on_the_same_hosts() {
     );
     let (alog, ashm) = (out.join("za.log"), out.join("za.shm"));
     let mut args = vec![
-        bridge.as_str(),
+        dev.as_str(),
         "probe",
         "ping",
         "--mode",
@@ -335,7 +335,7 @@ fn the_baselines_complete_on_the_same_hosts() {
 /// Bad input is refused before anything starts: exit 2, naming the flag and its range.
 #[test]
 fn probe_flags_out_of_range_exit_2() {
-    let o = Command::new(bin("ringswarm-bridge"))
+    let o = Command::new(bin("ringswarm-dev"))
         .args(["probe", "ping", "--mode", "iox", "--period-ms", "5000"])
         .output()
         .expect("runs");

@@ -30,12 +30,12 @@ fn sockets(h: &TwoHosts, host: &str) -> (Vec<String>, Vec<String>) {
     (listen, udp)
 }
 
-/// The rogue client (`ringswarm-bridge rogue`) on host b: its one-line report.
+/// The rogue client (`ringswarm-dev rogue`) on host b: its one-line report.
 fn rogue(h: &TwoHosts, out: &Path, name: &str, creds: Option<&Path>) -> serde_json::Value {
-    let bridge = bin("ringswarm-bridge");
+    let dev = bin("ringswarm-dev");
     let log = out.join(format!("{name}.log"));
     let mut args = vec![
-        bridge.as_str(),
+        dev.as_str(),
         "rogue",
         "--connect",
         HUB,

@@ -43,20 +43,25 @@ fn vector(l: &Lanes) -> __m256d {
     _mm256_setr_pd(l[0], l[1], l[2], l[3])
 }
 
-/// The cell at byte offset `at` = 64·m of the table, m ∈ [0, M − 1] (the index above is
-/// clamped into the table before it is truncated, so every offset it makes is a cell's).
-/// Unchecked: the bounds check and the shift per neighbour were 3 % of a tick's instructions
-/// (N = 10⁴, counted by valgrind).
+/// The cell at byte offset `at` of the table, without a bounds check: the check and the shift
+/// per neighbour were 3 % of a tick's instructions (N = 10⁴, counted by valgrind).
+///
+/// # Safety
+///
+/// `at` must be 64·m for a cell index m ∈ [0, M − 1], i.e. the byte offset of a cell of
+/// `cells`. [`add_avx2`] makes every offset from an index clamped as a float into [0, M − 1]
+/// before it is truncated and shifted (the truncation of a value in that range is in it).
 #[allow(unsafe_code)]
 #[inline(always)]
-fn cell(cells: &[Cell; TABLE_CELLS], at: usize) -> &Cell {
+unsafe fn cell(cells: &[Cell; TABLE_CELLS], at: usize) -> &Cell {
     debug_assert!(at.is_multiple_of(std::mem::size_of::<Cell>()) && at / 64 < TABLE_CELLS);
-    // SAFETY: `at` is 64·m with 0 ≤ m ≤ M − 1 (clamped as a float into [0, M − 1], then
-    // truncated and shifted: the truncation of a value in that range is in it), so it is the
-    // offset of cell m of the M-cell array `cells`, alive for the borrow.
+    // SAFETY: the caller guarantees `at` is the offset of a cell of `cells`, which the borrow
+    // keeps alive.
     unsafe { &*cells.as_ptr().cast::<u8>().add(at).cast::<Cell>() }
 }
 
+// the one unsafe operation in it is the unchecked `cell` read, argued at the call
+#[allow(unsafe_code)]
 #[target_feature(enable = "avx2")]
 fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut, sum: &mut Lanes) {
     let zero = _mm256_setzero_pd();
@@ -128,7 +133,9 @@ fn add_avx2<const SPILL: bool>(t: &KernelTables, d: &[f64], x: &[f64], cut: Cut,
                 [0.0; 4]
             };
             for k in 0..$len {
-                let c = cell(cells, m[k]);
+                // SAFETY: m[k] is 64·⌊clamp(s, 0, M − 1)⌋ (above; a NaN s clamps to 0, the
+                // second operand `max_pd` returns), the offset of a cell
+                let c = unsafe { cell(cells, m[k]) };
                 let v = _mm256_add_pd(
                     vector(&c.v),
                     _mm256_mul_pd(vector(&c.dv), _mm256_set1_pd(fr[k])),

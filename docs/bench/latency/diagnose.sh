@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Syscalls and context switches per message of one `bench latency` row, measured on its two
-# peer processes (the hidden `ringswarm bench latency-peer`), for RESULTS.md.
+# peer processes (`ringswarm-dev latency-peer`), for RESULTS.md.
 #
 #   docs/bench/latency/diagnose.sh TRANSPORT WAIT PAYLOAD SENDER_CPU RECEIVER_CPU
 #   e.g. docs/bench/latency/diagnose.sh iceoryx2 blocking state 0 0
@@ -9,7 +9,7 @@
 # counts) or TOOL=record (where the CPU time goes, perf record); N recorded rounds (default 20000) after 1000 warm-up rounds; B the binary.
 set -euo pipefail
 transport=$1 wait=$2 payload=$3 cpu_tx=$4 cpu_rx=$5
-B=${B:-./target/release/ringswarm}
+B=${B:-./target/release/ringswarm-dev}
 N=${N:-20000}
 TOOL=${TOOL:-perf}
 run="latdiag$$"
@@ -37,10 +37,10 @@ wrap() {
     *) echo "TOOL must be perf, strace or record" >&2; exit 2 ;;
   esac
 }
-RINGSWARM_LOG=info wrap receiver "$B" bench latency-peer --role receiver --cpu "$cpu_rx" \
+RINGSWARM_LOG=info wrap receiver "$B" latency-peer --role receiver --cpu "$cpu_rx" \
   "${common[@]}" 2> "$dir/receiver.log" &
 rx=$!
-wrap sender "$B" bench latency-peer --role sender --cpu "$cpu_tx" "${common[@]}"
+wrap sender "$B" latency-peer --role sender --cpu "$cpu_tx" "${common[@]}"
 wait "$rx" || { cat "$dir/receiver.log" >&2; exit 1; }
 total=$((N + 1000 + 1))
 echo "== $transport $wait $payload ${EXTRA:-}, sender CPU $cpu_tx, receiver CPU $cpu_rx: $total messages"

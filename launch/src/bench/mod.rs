@@ -10,13 +10,11 @@
 //!
 //! Each writes `bench.json` (`{name, machine, <name>: [rows…], …}`) and its plots into `--out`.
 pub mod engine;
-pub mod floor;
 pub mod latency;
 pub mod lockstep;
-pub mod machine;
 pub mod scaling;
 
-pub use machine::Machine;
+pub use ringswarm_rt::machine::{self, Machine};
 
 use anyhow::{Context, Result};
 use std::path::Path;

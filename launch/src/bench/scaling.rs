@@ -4,12 +4,13 @@
 //! with no data and no law). Every processes row also carries where its tick went
 //! ([`TickBreakdown`], timestamps taken inside the run), CPU per agent-tick, and the memory and
 //! descriptors of the coordinator and of one agent.
-use super::{floor, median, Machine};
+use super::{median, Machine};
 use crate::processes::run_processes;
 use anyhow::{Context, Result};
 use ringswarm::engine::run_inprocess;
 use ringswarm::plot::{loglog_plot, StyledSeries};
 use ringswarm::report::{RunRecord, TickBreakdown};
+use ringswarm_dev::floor;
 use ringswarm_proto::scenario::Scenario;
 use serde::Serialize;
 use std::path::Path;

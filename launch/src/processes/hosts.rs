@@ -31,7 +31,7 @@ pub(super) struct BridgeProc {
 
 /// The bridge binary, found like the others.
 pub fn bridge_binary() -> Result<PathBuf> {
-    binary("ringswarm-bridge")
+    Ok(binary("ringswarm-bridge")?)
 }
 
 impl Supervisor<'_> {

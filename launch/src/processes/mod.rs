@@ -15,7 +15,7 @@ mod hosts;
 mod inject;
 mod record;
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{Context, Result};
 use ringswarm::effects::FaultLog;
 use ringswarm::fault::{FaultSpec, Planned};
 use ringswarm::report::{Progress, RunRecord};
@@ -35,40 +35,7 @@ pub use hosts::{bridge_binary, run_host};
 /// Grace between the stop tick and SIGTERM, and between SIGTERM and SIGKILL.
 pub const GRACE: Duration = Duration::from_secs(2);
 
-/// Where the child binaries are: `RINGSWARM_BIN_DIR`, else next to the running executable
-/// (and its parent, for test binaries in `target/<profile>/deps`).
-pub fn binary(name: &str) -> Result<PathBuf> {
-    let mut dirs = Vec::new();
-    if let Ok(d) = std::env::var("RINGSWARM_BIN_DIR") {
-        dirs.push(PathBuf::from(d));
-    }
-    if let Ok(exe) = std::env::current_exe() {
-        if let Some(d) = exe.parent() {
-            dirs.push(d.to_path_buf());
-            if let Some(p) = d.parent() {
-                dirs.push(p.to_path_buf());
-            }
-        }
-    }
-    dirs.iter()
-        .map(|d| d.join(name))
-        .find(|p| p.is_file())
-        .ok_or_else(|| {
-            anyhow!(
-                "cannot find the `{name}` binary in {dirs:?}: build the workspace \
-                 (cargo build --release) or set RINGSWARM_BIN_DIR"
-            )
-        })
-}
-
-/// A short unique run id, [a-z0-9]{≤16}.
-pub fn run_id() -> String {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.subsec_nanos())
-        .unwrap_or(0);
-    format!("r{:x}{:x}", std::process::id() & 0xfffff, nanos & 0xffffff)
-}
+pub use ringswarm_rt::run::{binary, run_id};
 
 /// The two child executables.
 #[derive(Debug, Clone, PartialEq, Eq)]

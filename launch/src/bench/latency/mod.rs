@@ -4,7 +4,7 @@
 //! bincode frames), against the physical floor measured in the same invocation: a blocking
 //! `UnixDatagram` ping-pong of a state-sized message.
 //!
-//! Every row is two fresh processes ([`peer`], the hidden `bench latency-peer`), pinned per
+//! Every row is two fresh processes (`ringswarm-dev latency-peer`), pinned per
 //! [`Placement`], exchanging `warmup + count` acknowledged messages with a fixed pause
 //! between rounds (so nothing queues and a blocking receiver is asleep when the message
 //! comes). The receiver records `recv − sent` (both `CLOCK_MONOTONIC`) in an hdrhistogram
@@ -14,13 +14,14 @@
 //!
 //! Output: `bench.json` (`{name, machine, count, latency: [rows], ratios: [..]}`),
 //! `latency_cdf.{png,svg}`, and a Markdown table with the ratios on stdout.
-pub mod peer;
 mod plot;
 mod swarm;
-pub mod wire;
 
-pub use peer::{run_peer, PeerArgs};
+use ringswarm_dev::latency::{peer, wire};
 pub use wire::{Load, Payload, Placement, Transport, Wait};
+
+/// The binary that runs the peers (and the other measuring processes).
+pub const DEV_BINARY: &str = "ringswarm-dev";
 
 use super::Machine;
 use anyhow::{anyhow, bail, Context, Result};
@@ -168,6 +169,8 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
 /// Measures every row and writes `bench.json` and the plots into `out`.
 pub fn latency(a: &Args, out: &Path) -> Result<Bench> {
     let exe = std::env::current_exe().context("locating the ringswarm executable")?;
+    // the peers are ringswarm-dev processes, built beside this binary
+    let peer_exe = ringswarm_rt::run::binary(DEV_BINARY)?;
     let cpus = usable_cpus()?;
     let mut placements = dedup(&a.placement);
     if cpus.len() < 2 && placements.contains(&Placement::TwoCores) {
@@ -208,7 +211,7 @@ pub fn latency(a: &Args, out: &Path) -> Result<Bench> {
         for spec in specs.iter().filter(|s| s.load == load) {
             idx += 1;
             let t_row = Instant::now();
-            let row = run_row(&exe, a, &tmp.path, &cpus, *spec, idx)
+            let row = run_row(&peer_exe, a, &tmp.path, &cpus, *spec, idx)
                 .with_context(|| format!("row {}", spec.label()))?;
             eprintln!(
                 "latency: [{idx}/{}] {:<48} p50 {:>9.2} µs  p99 {:>9.2} µs  n {:>6}  {:>5.1} s ({:.0} s)",
@@ -392,7 +395,7 @@ fn run_row(
         let log = std::fs::File::create(dir.join(format!("{name}.log")))
             .with_context(|| format!("{name} log"))?;
         let mut cmd = Command::new(exe);
-        cmd.args(["bench", "latency-peer", "--role", name])
+        cmd.args(["latency-peer", "--role", name])
             .args(["--transport", spec.transport.as_str()])
             .args(["--wait", spec.wait.as_str()])
             .args(["--payload", spec.payload.as_str()])

@@ -55,7 +55,7 @@ pub fn loadavg() -> String {
 }
 
 /// User + system CPU seconds of this process so far (`getrusage(RUSAGE_SELF)`).
-pub fn cpu_seconds() -> anyhow::Result<f64> {
+pub fn cpu_seconds() -> nix::Result<f64> {
     use nix::sys::resource::{getrusage, UsageWho};
     use nix::sys::time::TimeValLike;
     let u = getrusage(UsageWho::RUSAGE_SELF)?;

@@ -1,5 +1,5 @@
-//! The one-hop latency probe over the bridge (`ringswarm-bridge probe …`, hidden from
-//! `--help`; `launch/scripts/bench-bridge-hop.sh` drives it). A ping-pong: the originator on
+//! The one-hop latency probe over the bridge (`ringswarm-dev probe …`;
+//! `launch/scripts/bench-bridge-hop.sh` drives it). A ping-pong: the originator on
 //! host a publishes a small message, a peer on host b echoes it, and the originator stamps
 //! send and receive with its one monotonic clock, so no clock skew between hosts enters:
 //!
@@ -11,15 +11,15 @@
 //!
 //! - **`iox`**: originator and peer on one host, iceoryx2 only (no bridge);
 //! - **`zenoh`**: originator and peer each holding a Zenoh session (the run's configurations,
-//!   [`crate::zconf`], with the run's user/password), the message as raw bytes: what Zenoh
+//!   [`ringswarm_bridge::zconf`], with the run's user/password), the message as raw bytes: what Zenoh
 //!   over the wire costs, without our relay or sealing;
 //! - **`bridge`**: the run's path. Host a: originator → iceoryx2 → hub relay → Zenoh/TCP;
 //!   host b: → remote relay → iceoryx2 → peer, and the echo back the same way. The relays
-//!   ([`relay`]) join as a run's bridges do (one `hello`, a [`crate::wire::Welcome`] with a
-//!   fresh key), use the run's keys ([`crate::keys`]) under the probe's own run id, encode
-//!   each message as a [`crate::wire::SectorSnap`] with [`crate::wire::encode`] and seal it
-//!   with [`crate::seal::Seal`] both ways, with the same threads and wake-ups as
-//!   [`crate::hub`] and [`crate::replay`]. A frame that does not open is refused and counted,
+//!   ([`relay`]) join as a run's bridges do (one `hello`, a [`ringswarm_bridge::wire::Welcome`] with a
+//!   fresh key), use the run's keys ([`ringswarm_bridge::keys`]) under the probe's own run id, encode
+//!   each message as a [`ringswarm_bridge::wire::SectorSnap`] with [`ringswarm_bridge::wire::encode`] and seal it
+//!   with [`ringswarm_bridge::seal::Seal`] both ways, with the same threads and wake-ups as
+//!   [`ringswarm_bridge::hub`] and [`ringswarm_bridge::replay`]. A frame that does not open is refused and counted,
 //!   never echoed.
 //!
 //! Payloads ([`Payload`]): `state` is one 32-byte entry (an `AgentState`'s size), `sector-1000`
@@ -208,13 +208,13 @@ fn parse_period_ms(s: &str) -> Result<f64, String> {
 }
 
 fn parse_endpoint(s: &str) -> Result<String, String> {
-    crate::zconf::check_endpoint(s)
+    ringswarm_bridge::zconf::check_endpoint(s)
         .map(|()| s.to_string())
         .map_err(|e| e.to_string())
 }
 
 /// Runs one role.
-pub fn main(role: &Role) -> Result<(), crate::BridgeError> {
+pub fn main(role: &Role) -> Result<(), ringswarm_bridge::BridgeError> {
     match role {
         Role::Ping(a) => ping::ping(a),
         Role::Pong(a) => ping::pong(a),

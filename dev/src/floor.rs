@@ -12,8 +12,8 @@
 //! each agent it wakes on 2 cores, is what bounds the floor. Every agent still answers the world
 //! directly on `ready`.
 //!
-//! Processes: the bench spawns `ringswarm bench floor-world`, which spawns N
-//! `ringswarm bench floor-agent` children (each its own process group, with the orphan guard),
+//! Processes: the bench spawns `ringswarm-dev floor-world`, which spawns N
+//! `ringswarm-dev floor-agent` children (each its own process group, with the orphan guard),
 //! creates the services in a fresh run namespace, times `ticks` rounds after a warm-up, stops
 //! the agents, reaps them, removes the namespace and prints one JSON line.
 use anyhow::{bail, Context, Result};
@@ -183,7 +183,7 @@ impl FromStr for TreeSpec {
     }
 }
 
-/// Flags of the hidden `bench floor-world`.
+/// Flags of `ringswarm-dev floor-world`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct WorldArgs {
     #[arg(long)]
@@ -204,7 +204,7 @@ pub struct WorldArgs {
     pub patience_ms: u64,
 }
 
-/// Flags of the hidden `bench floor-agent`.
+/// Flags of `ringswarm-dev floor-agent`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct AgentArgs {
     #[arg(long)]
@@ -269,9 +269,9 @@ struct AgentReport {
 
 /// Runs the probe for `agents` with wake-up `tree` in a child `floor-world` process.
 pub fn measure(agents: usize, ticks: usize, tree: Tree) -> Result<FloorResult> {
-    let exe = std::env::current_exe().context("locating the ringswarm binary")?;
+    let exe = ringswarm_rt::run::binary("ringswarm-dev")?;
     let out = Command::new(exe)
-        .args(["bench", "floor-world", "--agents"])
+        .args(["floor-world", "--agents"])
         .arg(agents.to_string())
         .arg("--ticks")
         .arg(ticks.to_string())
@@ -320,7 +320,7 @@ fn usage() -> Result<(f64, i64)> {
     use nix::sys::resource::{getrusage, UsageWho};
     let u = getrusage(UsageWho::RUSAGE_SELF)?;
     Ok((
-        super::machine::cpu_seconds()?,
+        ringswarm_rt::machine::cpu_seconds()?,
         u.involuntary_context_switches() as i64,
     ))
 }
@@ -354,7 +354,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     let run = a
         .run
         .clone()
-        .unwrap_or_else(|| format!("fl{}", crate::processes::run_id()));
+        .unwrap_or_else(|| format!("fl{}", ringswarm_rt::run::run_id()));
     let run: String = run
         .chars()
         .take(ringswarm_transport::iox::MAX_RUN_LEN)
@@ -387,12 +387,12 @@ pub fn world(a: &WorldArgs) -> Result<()> {
         .map_err(|e| anyhow::anyhow!("ready listener: {e}"))?;
     // the services exist before any agent starts: N processes retrying to open them would
     // keep both cores busy
-    let exe = std::env::current_exe().context("locating the ringswarm binary")?;
+    let exe = std::env::current_exe().context("locating the ringswarm-dev binary")?;
     let me = std::process::id().to_string();
     let mut agents = Agents(Vec::with_capacity(n));
     for id in 0..n {
         let child = Command::new(&exe)
-            .args(["bench", "floor-agent", "--run", &run, "--id"])
+            .args(["floor-agent", "--run", &run, "--id"])
             .arg(id.to_string())
             .arg("--agents")
             .arg(n.to_string())
@@ -602,14 +602,14 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
                 f.notify_with_custom_event_id(EventId::new(STOP))
                     .map_err(|e| anyhow::anyhow!("forwarding stop: {e}"))?;
             }
-            let cpu_s = super::machine::cpu_seconds()? - cpu_from;
+            let cpu_s = ringswarm_rt::machine::cpu_seconds()? - cpu_from;
             println!("{}", serde_json::to_string(&AgentReport { cpu_s, cpus })?);
             return Ok(());
         }
         if go {
             gos += 1;
             if gos == WARMUP + 1 {
-                cpu_from = super::machine::cpu_seconds()?;
+                cpu_from = ringswarm_rt::machine::cpu_seconds()?;
             }
             // children first: their wake-ups then run beside this agent's answer
             if let Some(f) = &forwarder {

@@ -7,7 +7,6 @@
 //!
 //! A message of sequence number `seq` carries [`pattern`]`(seq, n)`, so the originator can
 //! check that the echo it got is the message it sent, bit for bit.
-use crate::BridgeError;
 use iceoryx2::node::Node;
 use iceoryx2::port::event_id::EventId;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
@@ -16,6 +15,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::ipc;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use ringswarm_bridge::BridgeError;
 use ringswarm_proto::msg::SectorEntry;
 use ringswarm_transport::iox::{IoxError, RunNamespace};
 use std::time::{Duration, Instant};

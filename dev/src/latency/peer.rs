@@ -1,4 +1,4 @@
-//! The two processes of a latency row (`ringswarm bench latency-peer`, hidden): a sender that
+//! The two processes of a latency row (`ringswarm-dev latency-peer`): a sender that
 //! stamps each message with `CLOCK_MONOTONIC` just before publishing it, and a receiver that
 //! stamps it again as soon as it is usable and records the difference. The receiver
 //! acknowledges every message on the same kind of channel and the sender publishes the next
@@ -49,7 +49,7 @@ const UDS_SOCK: &str = "uds.sock";
 const RAW_RX: &str = "raw-rx.sock";
 const RAW_TX: &str = "raw-tx.sock";
 
-/// Flags of the hidden `ringswarm bench latency-peer` (set by `bench latency`, not by hand).
+/// Flags of `ringswarm-dev latency-peer` (set by `ringswarm bench latency`, not by hand).
 #[derive(clap::Args, Debug, Clone)]
 pub struct PeerArgs {
     #[arg(long, value_enum)]
@@ -118,7 +118,7 @@ trait RecvEnd {
     fn ack(&mut self, seq: u64) -> Result<()>;
 }
 
-/// Entry point of the hidden subcommand.
+/// `ringswarm-dev latency-peer`.
 pub fn run_peer(a: &PeerArgs) -> Result<()> {
     pin_to(a.cpu)?;
     // the pause between rounds is a sleep: without slack it lasts what it says

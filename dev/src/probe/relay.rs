@@ -1,13 +1,13 @@
 //! The two relays of the probe's `bridge` row, each the probe-sized twin of a run's bridge:
 //!
-//! - [`hub`] (host a), as [`crate::hub`]: a Zenoh router on the one `--endpoint` with the
-//!   run's user/password ([`crate::zconf::hub`]); it answers one `hello` on the run's
+//! - [`hub`] (host a), as [`ringswarm_bridge::hub`]: a Zenoh router on the one `--endpoint` with the
+//!   run's user/password ([`ringswarm_bridge::zconf::hub`]); it answers one `hello` on the run's
 //!   `welcome` key with a [`Welcome`] carrying a fresh seal key, refuses every later one; its
 //!   main thread sleeps on the `probe/ping` event, encodes each message as a [`SectorSnap`],
 //!   seals it ([`Dir::Down`]) and publishes it on `down` (express, blocking congestion
 //!   control); a thread of its own receives `up`, opens ([`Dir::Up`]) and decodes each frame
 //!   and publishes it on `probe/pong`.
-//! - [`remote`] (host b), as [`crate::replay`]: a Zenoh client ([`crate::zconf::remote`]) that
+//! - [`remote`] (host b), as [`ringswarm_bridge::replay`]: a Zenoh client ([`ringswarm_bridge::zconf::remote`]) that
 //!   joins, then a Zenoh thread queues every `down` frame and wakes the main thread through the
 //!   local `probe/pong` event, the one the peer's echoes also ring; the main thread sends the
 //!   echoes up (sealed, [`Dir::Up`]) and replays the opened `down` frames on `probe/ping`.
@@ -17,10 +17,10 @@
 use super::legs::{Leg, Rx, Tx, Waker, STOP};
 use super::ping::WAKE;
 use super::RelayArgs;
-use crate::creds::Credentials;
-use crate::seal::{Dir, Seal};
-use crate::wire::{self, Hello, SectorSnap, Welcome, BRIDGE_PROTO};
-use crate::{keys, zconf, BridgeError};
+use ringswarm_bridge::creds::Credentials;
+use ringswarm_bridge::seal::{Dir, Seal};
+use ringswarm_bridge::wire::{self, Hello, SectorSnap, Welcome, BRIDGE_PROTO};
+use ringswarm_bridge::{keys, zconf, BridgeError};
 use ringswarm_transport::iox::RunNamespace;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, OnceLock};
@@ -256,7 +256,7 @@ pub fn remote(a: &RelayArgs) -> Result<(), BridgeError> {
     let creds = Credentials::load(&a.credentials)?;
     let session = connect(a, &creds)?;
     // the join of a run's remote bridge, as host "probe"
-    let w = crate::replay::ask_welcome(&session, "probe", &a.endpoint, timeout)?;
+    let w = ringswarm_bridge::replay::ask_welcome(&session, "probe", &a.endpoint, timeout)?;
     let seal = Seal::from_key(w.seal_key);
     let ns = RunNamespace::new(&a.common.run_id())?;
     let n = a.common.payload.entries();

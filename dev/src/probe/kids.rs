@@ -3,7 +3,7 @@
 //! host's `/dev/shm` and the parent can remove the probe's iceoryx2 files once they ended.
 //! A child carries the orphan guard's variable (it dies with its parent) and is killed and
 //! reaped if its parent gives up on it: nothing outlives the probe.
-use crate::BridgeError;
+use ringswarm_bridge::BridgeError;
 use std::io::BufRead;
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;

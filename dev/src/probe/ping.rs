@@ -10,7 +10,7 @@
 use super::kids::Kid;
 use super::legs::{fill, Leg, Rx, Tx, STOP};
 use super::{Mode, PingArgs, PongArgs};
-use crate::BridgeError;
+use ringswarm_bridge::BridgeError;
 use ringswarm_proto::msg::SectorEntry;
 use ringswarm_rt::stats::DurationHist;
 use ringswarm_transport::iox::RunNamespace;

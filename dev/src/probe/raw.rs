@@ -1,5 +1,5 @@
 //! The `zenoh` row: the same ping-pong with Zenoh alone, the run's configurations and
-//! credentials ([`crate::zconf`]) and the run's publisher settings (express, blocking
+//! credentials ([`ringswarm_bridge::zconf`]) and the run's publisher settings (express, blocking
 //! congestion control), but no relay process, no iceoryx2, no codec and no seal: a message is
 //! `seq` (8 bytes, little-endian) followed by the payload's bytes, and the peer puts the very
 //! sample it got back. What the `bridge` row costs above this is what our bridge adds.
@@ -7,8 +7,8 @@
 use super::legs::{pattern, STOP};
 use super::ping::{measure, Echo, Hop, Measured, WAKE};
 use super::{PingArgs, PongArgs};
-use crate::creds::Credentials;
-use crate::{zconf, BridgeError};
+use ringswarm_bridge::creds::Credentials;
+use ringswarm_bridge::{zconf, BridgeError};
 use std::path::Path;
 use std::time::{Duration, Instant};
 use zenoh::handlers::FifoChannelHandler;

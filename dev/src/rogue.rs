@@ -1,22 +1,22 @@
-//! A rogue Zenoh client, for the security tests (`ringswarm-bridge rogue`, hidden from
-//! `--help`). It does what a foreign session on the run's network would try: connect (with or
-//! without a copy of the run's credentials file), sniff `ringswarm/**` to learn the run and its
-//! current tick, ask to join, and then, for a while, publish on the run's keys:
+//! A rogue Zenoh client, for the security tests (`ringswarm-dev rogue`, never part of the
+//! shipped binaries). It does what a foreign session on the run's network would try: connect
+//! (with or without a copy of the run's credentials file), sniff `ringswarm/**` to learn the
+//! run and its current tick, ask to join, and then, for a while, publish on the run's keys:
 //!
 //! - on `up`: forged [`Up::States`] for the remote agents at the current tick, unsealed and
 //!   with a forged seal, sniffed `up` frames replayed, garbage;
 //! - on `down`: forged next and stop [`Down::Tick`]s, unsealed and with a forged seal, sniffed
 //!   `down` frames replayed, garbage;
 //! - on `alive`: a liveliness token of its own, declared and withdrawn over and over, so the
-//!   hub sees withdrawals on the key the real bridge's token lives on ([`crate::watch`]).
+//!   hub sees withdrawals on the key the real bridge's token lives on ([`ringswarm_bridge::watch`]).
 //!
 //! It prints one JSON line saying what it managed ([`RogueReport`]). None of it may move an
 //! agent: the hub and the remote bridge open only frames sealed with the key of the one join
-//! ([`crate::seal`]).
-use crate::creds::Credentials;
-use crate::seal::HEADER;
-use crate::wire::{self, Down, Hello, Up, BRIDGE_PROTO};
-use crate::{zconf, BridgeError};
+//! ([`ringswarm_bridge::seal`]).
+use ringswarm_bridge::creds::Credentials;
+use ringswarm_bridge::seal::HEADER;
+use ringswarm_bridge::wire::{self, Down, Hello, Up, BRIDGE_PROTO};
+use ringswarm_bridge::{zconf, BridgeError};
 use ringswarm_proto::msg::{AgentState, Tick};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -138,7 +138,7 @@ pub fn run(o: &RogueOptions) -> Result<RogueReport, BridgeError> {
         },
     )?;
     if let Ok(replies) = session
-        .get(crate::keys::welcome(&run))
+        .get(ringswarm_bridge::keys::welcome(&run))
         .payload(hello)
         .timeout(Duration::from_secs(1))
         .wait()
@@ -152,9 +152,12 @@ pub fn run(o: &RogueOptions) -> Result<RogueReport, BridgeError> {
             .into();
         }
     }
-    let (up, down) = (crate::keys::up(&run), crate::keys::down(&run));
+    let (up, down) = (
+        ringswarm_bridge::keys::up(&run),
+        ringswarm_bridge::keys::down(&run),
+    );
     let t0 = Instant::now();
-    let alive = crate::keys::alive(&run);
+    let alive = ringswarm_bridge::keys::alive(&run);
     let mut token = None;
     let mut round = 0u64;
     while t0.elapsed() < o.duration {

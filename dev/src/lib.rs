@@ -1,0 +1,12 @@
+//! ringswarm-dev: the tools that measure and attack ringswarm, kept out of the binaries a
+//! user runs (`ringswarm`, `ringswarm-bridge`). The benches and tests spawn the
+//! `ringswarm-dev` binary, found beside them like the run's own binaries.
+//!
+//! - [`floor`]: the event-only lock-step floor of `bench scaling` (wake-ups, no data, no law);
+//! - [`latency`]: the two peers of each `bench latency` row;
+//! - [`probe`]: the one-hop latency probe over the bridge between hosts;
+//! - [`rogue`]: a foreign Zenoh client for the security tests.
+pub mod floor;
+pub mod latency;
+pub mod probe;
+pub mod rogue;
