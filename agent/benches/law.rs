@@ -227,7 +227,7 @@ fn bench_law(c: &mut Criterion<ThreadCpuTime>) {
         g.bench_function(BenchmarkId::new(&case.label, format!("entries={e}")), |b| {
             b.iter(|| {
                 let x_c = case.fields.x_c;
-                let (nbhd, sums) = law.sense(&mut sensor, black_box(x), x_c, &case.entries);
+                let (nbhd, sums) = law.sense(sensor.pass(black_box(x), &case.entries), x_c);
                 (
                     nbhd.len(),
                     law.compute_with(x, sums, &case.fields, n_i, 0.0),

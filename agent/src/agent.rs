@@ -219,9 +219,8 @@ impl Agent {
             MassCoordinate::Relay => plan.between(),
             MassCoordinate::Oracle => None,
         };
-        let (nbhd, sums, counted) =
-            self.law
-                .sense_counting(&mut self.sensor, self.x, fields.x_c, entries, between);
+        let pass = self.sensor.pass(self.x, entries);
+        let (nbhd, sums, counted) = self.law.sense_counting(pass, fields.x_c, between);
         let own = self.sensor.own_in(&nbhd).ok_or(missing)?;
         let v_world = own.v_world;
         if self.joining && !restarted {

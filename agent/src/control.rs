@@ -12,11 +12,11 @@
 //! C̄(t_i − s_j) − C̄(−s_j) − 1{s_j < t_i} = H(d_ij) − G(s_j), H(d) = C(d) − 1{d > 0}, and the
 //! cut spill G(s_j) = C̄(−s_j) vanishes unless j is within the kernel's support of the cut.
 use crate::mass::{self, Between};
-use crate::sensing::{Lanes, Neighbourhood, Sensor, Term};
+use crate::sensing::{Lanes, Neighbourhood, SensePass, Term};
 use crate::tables::{Cut, KernelTables};
 use ringswarm_model::grid::Grid;
 use ringswarm_model::ring::{ccw, wrap, TAU};
-use ringswarm_proto::msg::{MissionFields, SectorEntry};
+use ringswarm_proto::msg::MissionFields;
 use ringswarm_proto::scenario::Scenario;
 use std::sync::Arc;
 
@@ -82,17 +82,32 @@ impl LocalLaw {
         self.tables.is_mapped()
     }
 
-    /// Senses the neighbours of an agent at `x` among `entries` and takes the law's sensed sums
-    /// in the same pass (one table cell per neighbour, and the cut spill where it can be
-    /// nonzero), for the cut `x_c` of the mission.
-    pub fn sense<'a>(
-        &self,
-        sensor: &mut Sensor,
-        x: f64,
-        x_c: f64,
-        entries: &'a [SectorEntry],
-    ) -> (Neighbourhood<'a>, SensedSums) {
-        let (nbhd, sums, _) = self.sense_counting(sensor, x, x_c, entries, None);
+    /// Runs the sensing `pass` of the agent and takes the law's sensed sums in it (one table
+    /// cell per neighbour, and the cut spill where it can be nonzero), for the cut `x_c` of the
+    /// mission. The law is handed the pass, never the sector entries, so what it reads is
+    /// (d_ij, x_j) of the neighbours within r_s:
+    ///
+    /// ```
+    /// # use ringswarm_agent::{control::LocalLaw, sensing::Sensor};
+    /// # use ringswarm_proto::{msg::SectorEntry, scenario::Scenario};
+    /// # let s = Scenario::from_sources(None, &[]).unwrap();
+    /// # let (law, entries) = (LocalLaw::new(&s), [SectorEntry::default()]);
+    /// let mut sensor = Sensor::new(1, s.sensing_radius(), s.swarm.agents);
+    /// let (nbhd, _sums) = law.sense(sensor.pass(0.5, &entries), 0.0);
+    /// assert_eq!(nbhd.len(), 1); // agent 0 at x = 0, within r_s of x_1 = 0.5
+    /// ```
+    ///
+    /// and it does not compile with the entries themselves:
+    ///
+    /// ```compile_fail
+    /// # use ringswarm_agent::{control::LocalLaw, sensing::Sensor};
+    /// # use ringswarm_proto::{msg::SectorEntry, scenario::Scenario};
+    /// # let s = Scenario::from_sources(None, &[]).unwrap();
+    /// # let (law, entries) = (LocalLaw::new(&s), [SectorEntry::default()]);
+    /// let (nbhd, _sums) = law.sense(&entries[..], 0.0);
+    /// ```
+    pub fn sense<'a>(&self, pass: SensePass<'_, 'a>, x_c: f64) -> (Neighbourhood<'a>, SensedSums) {
+        let (nbhd, sums, _) = self.sense_counting(pass, x_c, None);
         (nbhd, sums)
     }
 
@@ -101,14 +116,12 @@ impl LocalLaw {
     /// relay counts); `None` if it was not taken (then the relay counts for itself).
     pub fn sense_counting<'a>(
         &self,
-        sensor: &mut Sensor,
-        x: f64,
+        pass: SensePass<'_, 'a>,
         x_c: f64,
-        entries: &'a [SectorEntry],
         between: Option<Between>,
     ) -> (Neighbourhood<'a>, SensedSums, Option<u64>) {
         let t = &*self.tables;
-        match self.spill_reach(x, x_c, sensor.radius()) {
+        match self.spill_reach(pass.x(), x_c, pass.radius()) {
             Some(cut) => {
                 let counted = std::cell::Cell::new(0);
                 let term = CutTerm {
@@ -117,12 +130,12 @@ impl LocalLaw {
                     between,
                     counted: &counted,
                 };
-                let (nbhd, lanes) = sensor.sense(x, entries, t.start(), term);
+                let (nbhd, lanes) = pass.run(t.start(), term);
                 let counted = between.map(|_| counted.get());
                 (nbhd, SensedSums(lanes), counted)
             }
             None => {
-                let (nbhd, lanes) = sensor.sense(x, entries, t.start(), CellTerm(t));
+                let (nbhd, lanes) = pass.run(t.start(), CellTerm(t));
                 (nbhd, SensedSums(lanes), None)
             }
         }
@@ -270,7 +283,9 @@ mod reference;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sensing::Sensor;
     use ringswarm_model::kde::VonMises;
+    use ringswarm_proto::msg::SectorEntry;
     use std::f64::consts::PI;
 
     /// The relay's count taken in the sensing pass is the relay's own count, for agents with
@@ -296,7 +311,7 @@ mod tests {
                 let plan = mass::plan(x, x_c, r);
                 let mut sensor = Sensor::new(7, r, 300);
                 let (nbhd, _, counted) =
-                    law.sense_counting(&mut sensor, x, x_c, &entries, plan.between());
+                    law.sense_counting(sensor.pass(x, &entries), x_c, plan.between());
                 assert_eq!(
                     counted.is_some(),
                     plan.between().is_some(),

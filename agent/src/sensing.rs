@@ -321,6 +321,34 @@ impl<'a> Neighbourhood<'a> {
     }
 }
 
+/// One sensing pass of an agent over the tick's sector entries, not yet run: what the law is
+/// handed instead of the entries. The law runs it with its own term ([`SensePass::run`]) and
+/// gets back the [`Neighbourhood`] and the sums; it cannot read the entries (the fields are
+/// private to this module), so it never sees an entry beyond r_s, a refused one, or any
+/// agent's world velocity: the term is called with (d_ij, x_j) of neighbours only.
+pub struct SensePass<'s, 'a> {
+    sensor: &'s mut Sensor,
+    x_i: f64,
+    entries: &'a [SectorEntry],
+}
+
+impl<'a> SensePass<'_, 'a> {
+    /// x_i, the position the pass senses from.
+    pub fn x(&self) -> f64 {
+        self.x_i
+    }
+
+    /// r_s.
+    pub fn radius(&self) -> f64 {
+        self.sensor.radius
+    }
+
+    /// Runs the pass: [`Sensor::sense`] with `start` and `term`.
+    pub fn run(self, start: Lanes, term: impl Term) -> (Neighbourhood<'a>, Lanes) {
+        self.sensor.sense(self.x_i, self.entries, start, term)
+    }
+}
+
 /// What the world reports about the agent itself: its world velocity (for the plant) and, for
 /// a restarted agent, where its body is and its last mass coordinate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -459,6 +487,16 @@ impl Sensor {
             own: p.own,
         };
         (nbhd, p.sum)
+    }
+
+    /// The pass of an agent at `x_i` over `entries`, not yet run: what the law is handed
+    /// ([`SensePass`]).
+    pub fn pass<'s, 'a>(&'s mut self, x_i: f64, entries: &'a [SectorEntry]) -> SensePass<'s, 'a> {
+        SensePass {
+            sensor: self,
+            x_i,
+            entries,
+        }
     }
 
     /// Counts (and logs) the refused entries of a pass that found some: rare, so off the loop.
