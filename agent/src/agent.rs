@@ -111,7 +111,7 @@ impl Agent {
         a
     }
 
-    pub fn is_joining(&self) -> bool {
+    pub(crate) fn is_joining(&self) -> bool {
         self.joining
     }
 
@@ -144,7 +144,7 @@ impl Agent {
         self.last
     }
     /// How long the last [`Agent::serve_tick`] spent publishing its state.
-    pub fn last_publish(&self) -> std::time::Duration {
+    pub(crate) fn last_publish(&self) -> std::time::Duration {
         self.last_publish
     }
 

@@ -114,7 +114,7 @@ impl LocalLaw {
     /// [`LocalLaw::sense`], and in the same pass the relay's count of the neighbours
     /// `between` ([`mass::count_between`]) when the agent's arc reaches the cut (where the
     /// relay counts); `None` if it was not taken (then the relay counts for itself).
-    pub fn sense_counting<'a>(
+    pub(crate) fn sense_counting<'a>(
         &self,
         pass: SensePass<'_, 'a>,
         x_c: f64,

@@ -17,7 +17,7 @@ pub fn relay(last: i64, x_i: f64, x_c: f64, n_live: u32, nbhd: &Neighbourhood) -
 
 /// [`relay`] by its [`plan`], with the plan's count already taken (`counted`, e.g. in the
 /// sensing pass by [`count_between`] over the same neighbours), or taken here if `None`.
-pub fn relay_counted(
+pub(crate) fn relay_counted(
     last: i64,
     n_live: u32,
     plan: Plan,

@@ -26,7 +26,7 @@ struct Received {
 
 /// An agent's view through the network.
 #[derive(Debug, Clone)]
-pub struct Perception {
+pub(crate) struct Perception {
     id: u32,
     draws: Draws,
     /// Anything to do at all (delay, jitter or loss on).
@@ -59,8 +59,10 @@ impl Perception {
         }
     }
 
-    /// Neighbour entries lost or not found at their jittered age so far.
-    pub fn dropped(&self) -> u64 {
+    /// Neighbour entries lost or not found at their jittered age so far (the tests' check of
+    /// the loss and jitter draws; a run reports the loss the world applied).
+    #[cfg(test)]
+    fn dropped(&self) -> u64 {
         self.lost
     }
 

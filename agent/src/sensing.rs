@@ -361,7 +361,7 @@ pub struct OwnEntry {
 
 /// Why an entry was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BadEntry {
+pub(crate) enum BadEntry {
     /// x not finite or outside [−π, π).
     Position,
     /// Mass coordinate outside 0..=N.

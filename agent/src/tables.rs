@@ -22,7 +22,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 /// Table resolution: h = 2π/2¹² ≈ 1.5e-3 rad; the linear-interpolation error of K is
 /// h²|K''|/8 ≤ 3e-5·K(0) at σ = 0.1, and the 98 KB table stays in L1/L2 (a 2¹⁴ table made the
 /// law latency-bound on table loads: measured 2× slower).
-pub const TABLE_CELLS: usize = 1 << 12;
+pub(crate) const TABLE_CELLS: usize = 1 << 12;
 
 /// One table cell: the lanes [K, F, C, 0] at z_m = −π + m h, and their slopes to z_{m+1} (per
 /// cell). H = C − 1{z > 0} is applied at the lookup, so a cell straddling nothing needs no branch.
@@ -251,7 +251,7 @@ impl KernelTables {
 
     /// [`KernelTables::add_block`] with the cut spill: `sum` += Σ_k lanes_cut(cut, d_k, x_k).
     #[inline]
-    pub fn add_block_cut(&self, cut: Cut, d: &[f64], x: &[f64], sum: &mut Lanes) {
+    pub(crate) fn add_block_cut(&self, cut: Cut, d: &[f64], x: &[f64], sum: &mut Lanes) {
         debug_assert_eq!(d.len(), x.len());
         #[cfg(target_arch = "x86_64")]
         if simd::available() {

@@ -242,7 +242,7 @@ struct Flags {
 /// What the down side relayed: ticks, sector snapshots sent against those the coordinator
 /// published (S per tick), bytes; ticks after the host was lost are not relayed, not counted.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct RelayCounts {
+pub(crate) struct RelayCounts {
     pub ticks: u64,
     pub sectors_sent: u64,
     pub sectors_offered: u64,

@@ -29,7 +29,7 @@ pub fn around(x: f64, sectors: usize) -> u64 {
 
 /// The host's agents' newest positions, and the union of their sets.
 #[derive(Debug, Clone, Default)]
-pub struct Want {
+pub(crate) struct Want {
     sectors: usize,
     per_agent: BTreeMap<u32, u64>,
 }

@@ -36,7 +36,7 @@ pub use ringswarm_rt::clock::{parse_host_timeout, DEFAULT_HOST_TIMEOUT_S, HOST_T
 
 /// Why the hub gave a host up.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Lost {
+pub(crate) enum Lost {
     /// Its liveliness token was withdrawn: its bridge's session ended.
     Withdrawn,
     /// Nothing heard from it for this long (≥ the host timeout).
@@ -55,7 +55,7 @@ impl Lost {
 }
 
 /// The hub's watch over one remote host.
-pub struct HostWatch {
+pub(crate) struct HostWatch {
     session: zenoh::Session,
     key: String,
     tokens: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,

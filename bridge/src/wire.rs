@@ -51,7 +51,7 @@ pub struct FieldsSnap {
 
 impl FieldsSnap {
     /// Rebuilds [`MissionFields`] the way an agent does from its sample.
-    pub fn to_fields(&self) -> MissionFields {
+    pub(crate) fn to_fields(&self) -> MissionFields {
         MissionFields::from_sample(&self.header, &self.data)
     }
 }

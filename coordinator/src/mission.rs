@@ -63,7 +63,7 @@ impl Mission {
     }
 
     /// Versions continue above `base` (see `Coordinator::set_epoch`).
-    pub fn set_version_base(&mut self, base: u64) {
+    pub(crate) fn set_version_base(&mut self, base: u64) {
         self.version = self.version.max(base);
     }
 

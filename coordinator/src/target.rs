@@ -18,7 +18,7 @@ pub enum Target {
 }
 
 impl Target {
-    pub fn from_spec(spec: &TargetSpec) -> Self {
+    pub(crate) fn from_spec(spec: &TargetSpec) -> Self {
         match spec.kind {
             TargetKind::VonMises => Target::VonMises {
                 mu: spec.mu,
@@ -44,7 +44,7 @@ impl Target {
     }
 
     /// Whether g depends on t (fields must then be republished every tick).
-    pub fn is_static(&self) -> bool {
+    pub(crate) fn is_static(&self) -> bool {
         !matches!(self, Target::Moving { omega, .. } if *omega != 0.0)
     }
 

@@ -84,72 +84,72 @@ pub const SCHEMA_MAX_AGENTS: usize = 10_000;
 /// Descriptors the coordinator holds per agent besides its sector links: 4 connections, the
 /// agent's state `.data`, one `.event_mgmt`, one socket (measured 8 per agent at S = 1,
 /// 7 + L(1)).
-pub const COORD_FDS_PER_AGENT: u64 = 7;
+pub(crate) const COORD_FDS_PER_AGENT: u64 = 7;
 /// Coordinator descriptors per sector link of an agent (one `.connection`).
-pub const COORD_FDS_PER_LINK: u64 = 1;
+pub(crate) const COORD_FDS_PER_LINK: u64 = 1;
 /// Coordinator descriptors per `states/<b>` bucket and per sector service (`.dynamic`,
 /// `.port_tag`, the publisher's `.data`).
-pub const COORD_FDS_PER_SERVICE: u64 = 3;
+pub(crate) const COORD_FDS_PER_SERVICE: u64 = 3;
 /// Coordinator descriptors independent of N and S (measured: 8·N + 3·⌈N/32⌉ + 31 at S = 1).
-pub const COORD_FDS_FIXED: u64 = 28;
+pub(crate) const COORD_FDS_FIXED: u64 = 28;
 /// Descriptors the launcher holds per agent: its stdout pipe and its pidfd.
-pub const LAUNCHER_FDS_PER_AGENT: u64 = 2;
+pub(crate) const LAUNCHER_FDS_PER_AGENT: u64 = 2;
 /// Launcher descriptors independent of N (measured 2·N + 12).
-pub const LAUNCHER_FDS_FIXED: u64 = 12;
+pub(crate) const LAUNCHER_FDS_FIXED: u64 = 12;
 /// An agent's descriptors without its sector subscribers (measured 42 at S = 1, 52 at S = 3).
-pub const AGENT_FDS_FIXED: u64 = 37;
+pub(crate) const AGENT_FDS_FIXED: u64 = 37;
 /// An agent's descriptors per sector subscriber.
-pub const AGENT_FDS_PER_LINK: u64 = 5;
+pub(crate) const AGENT_FDS_PER_LINK: u64 = 5;
 /// Headroom on every descriptor limit for transient opens.
-pub const FD_HEADROOM: u64 = 32;
+pub(crate) const FD_HEADROOM: u64 = 32;
 
 /// `/dev/shm` bytes charged per agent besides its sector links (measured 38339 B per agent at
 /// L = 1, minus one link).
-pub const SHM_BYTES_PER_AGENT: u64 = 33_914;
+pub(crate) const SHM_BYTES_PER_AGENT: u64 = 33_914;
 /// `/dev/shm` bytes per sector link of an agent (S = 1, 2, 3 at N = 200: +4383 B per link).
-pub const SHM_BYTES_PER_LINK: u64 = 4_383;
+pub(crate) const SHM_BYTES_PER_LINK: u64 = 4_383;
 /// `/dev/shm` bytes independent of N (measured 124 KiB, rounded up).
-pub const SHM_BYTES_FIXED: u64 = 128 * 1024;
+pub(crate) const SHM_BYTES_FIXED: u64 = 128 * 1024;
 /// Chunks of a data segment counted as touched (measured: 2 of the fields segment with a
 /// target republished every tick).
-pub const SHM_TOUCHED_CHUNKS: u64 = 3;
+pub(crate) const SHM_TOUCHED_CHUNKS: u64 = 3;
 /// Bytes per grid point of a fields sample (4 arrays of f64).
-pub const FIELDS_BYTES_PER_POINT: u64 = 32;
+pub(crate) const FIELDS_BYTES_PER_POINT: u64 = 32;
 /// Bytes per entry of a sector snapshot (`SectorEntry`).
-pub const SECTOR_ENTRY_BYTES: u64 = 32;
+pub(crate) const SECTOR_ENTRY_BYTES: u64 = 32;
 /// tmpfs inodes per agent besides its sector links (measured 27.1 per agent at L = 1,
 /// rounded).
-pub const SHM_INODES_PER_AGENT: u64 = 25;
+pub(crate) const SHM_INODES_PER_AGENT: u64 = 25;
 /// tmpfs inodes per sector link of an agent.
-pub const SHM_INODES_PER_LINK: u64 = 3;
+pub(crate) const SHM_INODES_PER_LINK: u64 = 3;
 /// tmpfs inodes independent of N (measured 46).
-pub const SHM_INODES_FIXED: u64 = 64;
+pub(crate) const SHM_INODES_FIXED: u64 = 64;
 
 /// Tasks (threads: each takes a pid) per agent process: main and the orphan guard.
-pub const TASKS_PER_AGENT: u64 = 2;
+pub(crate) const TASKS_PER_AGENT: u64 = 2;
 /// Tasks of the coordinator (2) and the launcher (1).
-pub const TASKS_FIXED: u64 = 3;
+pub(crate) const TASKS_FIXED: u64 = 3;
 /// Headroom on the task limit.
-pub const TASK_HEADROOM: u64 = 32;
+pub(crate) const TASK_HEADROOM: u64 = 32;
 
 /// Memory per agent process: `Private_Dirty` 3008 kB plus page tables and kernel stacks.
-pub const MEM_BYTES_PER_AGENT: u64 = 3_300_000;
+pub(crate) const MEM_BYTES_PER_AGENT: u64 = 3_300_000;
 /// Memory of the coordinator and the launcher.
-pub const MEM_BYTES_FIXED: u64 = 64 * 1024 * 1024;
+pub(crate) const MEM_BYTES_FIXED: u64 = 64 * 1024 * 1024;
 
 /// uds: the coordinator's descriptors per agent (its connection's socket).
-pub const UDS_COORD_FDS_PER_AGENT: u64 = 1;
+pub(crate) const UDS_COORD_FDS_PER_AGENT: u64 = 1;
 /// uds: the coordinator's other descriptors (measured N + 12 at N = 100: stdio, the listener,
 /// tokio's epoll and eventfd, the stdin pipe to the launcher).
-pub const UDS_COORD_FDS_FIXED: u64 = 12;
+pub(crate) const UDS_COORD_FDS_FIXED: u64 = 12;
 /// uds: an agent's descriptors (measured 6: stdio, its socket, the orphan guard's).
-pub const UDS_AGENT_FDS: u64 = 6;
+pub(crate) const UDS_AGENT_FDS: u64 = 6;
 /// uds: tasks of the coordinator (main, stdin reader, the IO worker, the orphan guard) and
 /// the launcher.
-pub const UDS_TASKS_FIXED: u64 = 5;
+pub(crate) const UDS_TASKS_FIXED: u64 = 5;
 /// uds: memory per agent process (measured: `MemAvailable` dropped by 1.15 MB per agent at
 /// N = 100, `Private_Dirty` 0.9 MB; rounded up for socket buffers of a stopped agent).
-pub const UDS_MEM_BYTES_PER_AGENT: u64 = 1_500_000;
+pub(crate) const UDS_MEM_BYTES_PER_AGENT: u64 = 1_500_000;
 
 /// Where POSIX shared memory (and every run root) lives.
 const SHM_DIR: &str = "/dev/shm";
@@ -215,7 +215,7 @@ pub fn limits_with(m: &Machine, grid: usize, sectors: usize) -> Limits {
 }
 
 /// [`limits_with`] for a run on `transport`.
-pub fn limits_with_transport(
+pub(crate) fn limits_with_transport(
     m: &Machine,
     grid: usize,
     sectors: usize,
@@ -254,7 +254,7 @@ pub fn check(s: &Scenario) -> Result<Limits, ScenarioError> {
 }
 
 /// [`check`] against given limits.
-pub fn verdict(s: &Scenario, l: Limits) -> Result<Limits, ScenarioError> {
+pub(crate) fn verdict(s: &Scenario, l: Limits) -> Result<Limits, ScenarioError> {
     let n = s.swarm.agents;
     if s.runtime.engine != Engine::Processes || n <= l.max_agents {
         return Ok(l);
@@ -330,7 +330,7 @@ pub fn max_agents_for(m: &Machine, grid: usize, sectors: usize) -> (usize, Strin
 
 /// [`max_agents_for`] for a run on `transport`: the iceoryx2 needs, or the Unix-socket ones
 /// (no shared memory; one socket per agent in the coordinator, see the module docs).
-pub fn max_agents_for_transport(
+pub(crate) fn max_agents_for_transport(
     m: &Machine,
     grid: usize,
     sectors: usize,

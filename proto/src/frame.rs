@@ -21,7 +21,7 @@ use std::borrow::Cow;
 pub use crate::codec::MAX_FRAME;
 
 /// Bytes of the length prefix.
-pub const LEN_PREFIX: usize = 4;
+pub(crate) const LEN_PREFIX: usize = 4;
 /// Version of this protocol, exchanged in [`Frame::Hello`] and [`Frame::Welcome`]; bump on any
 /// change of [`Frame`] or of the messages it carries.
 pub const PROTO: u32 = 1;

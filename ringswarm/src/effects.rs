@@ -8,9 +8,9 @@ use serde::Serialize;
 use std::time::Instant;
 
 /// Re-converged: KL stays within this factor of the value it settles at…
-pub const RECONVERGED_FACTOR: f64 = 1.1;
+pub(crate) const RECONVERGED_FACTOR: f64 = 1.1;
 /// …or this much above it, whichever is larger (a converged KL of ~0.01 moves by noise).
-pub const RECONVERGED_SLACK: f64 = 1e-3;
+pub(crate) const RECONVERGED_SLACK: f64 = 1e-3;
 
 /// One fault's outcome.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]

@@ -114,7 +114,7 @@ fn pi_label(x: f64) -> String {
 /// Grid of the paper-grid reference in experiments. At the paper's M = 512 the reference is
 /// not converged on the unstable K_p = 10, Δ ≤ 0.2π cases (final KL 0.168 at M = 512, 0.204 at
 /// M = 2048 and 0.2045 at M = 8192, where the local law gives 0.2046 at any M); M = 2048 is.
-pub const REFERENCE_GRID: usize = 2048;
+pub(crate) const REFERENCE_GRID: usize = 2048;
 
 /// Adds `s` once per controller (local law, paper-grid reference).
 fn push_both(out: &mut Vec<Case>, experiment: &'static str, name: &str, s: &Scenario) {

@@ -149,7 +149,7 @@ impl Step {
         }
     }
     /// Kills and stops come before spawns and conts at equal times (see the module doc).
-    pub fn takes_down(&self) -> bool {
+    pub(crate) fn takes_down(&self) -> bool {
         matches!(
             self,
             Step::KillAgent(_) | Step::StopAgent(_) | Step::KillCoordinator | Step::StopCoordinator

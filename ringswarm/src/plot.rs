@@ -588,7 +588,7 @@ where
 /// (skip legend when a single series has an empty label). Log scale ignores points with y <= 0.
 ///
 /// Non-finite points (and, on a log scale, points with y <= 0) are left out and break the line.
-pub fn line_plot(
+pub(crate) fn line_plot(
     stem: &Path,
     title: &str,
     x_label: &str,
@@ -621,7 +621,12 @@ pub fn points_plot(
 ///
 /// Non-finite positions are skipped; the target curve is omitted when it has no finite, positive maximum
 /// (negative densities are drawn as 0).
-pub fn ring_plot(stem: &Path, title: &str, positions: &[f64], target: &[(f64, f64)]) -> Result<()> {
+pub(crate) fn ring_plot(
+    stem: &Path,
+    title: &str,
+    positions: &[f64],
+    target: &[(f64, f64)],
+) -> Result<()> {
     let agents: Vec<(f64, f64)> = positions
         .iter()
         .filter(|x| x.is_finite())

@@ -85,7 +85,7 @@ impl PaperGrid {
     }
 
     /// The same law with another integration constant.
-    pub fn with_gauge(mut self, gauge: Gauge) -> Self {
+    pub(crate) fn with_gauge(mut self, gauge: Gauge) -> Self {
         self.gauge = gauge;
         self
     }
@@ -108,7 +108,7 @@ impl PaperGrid {
 
     /// [`PaperGrid::controls`] into `out`, every grid buffer reused.
     #[allow(clippy::too_many_arguments)]
-    pub fn controls_into(
+    pub(crate) fn controls_into(
         &mut self,
         xs: &[f64],
         rho_d: &[f64],
@@ -193,7 +193,10 @@ impl PaperGrid {
 }
 
 /// Runs the paper-grid law with the paper's zero-mean-velocity gauge.
-pub fn run_paper_grid(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunRecord> {
+pub(crate) fn run_paper_grid(
+    s: &Scenario,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<RunRecord> {
     run_paper_grid_with(s, Gauge::ZeroMeanVelocity, progress)
 }
 

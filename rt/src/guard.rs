@@ -40,7 +40,7 @@ impl ParentWatch {
     }
 
     /// Blocks until the watched process has exited (a pidfd is readable from then on).
-    pub fn wait_gone(&self) {
+    pub(crate) fn wait_gone(&self) {
         loop {
             let mut fds = [PollFd::new(&self.fd, PollFlags::IN)];
             match poll(&mut fds, None) {

@@ -27,7 +27,7 @@ pub const WORLD_FIFO_PRIORITY: u8 = 10;
 /// Sets the calling thread's niceness to `nice` (0..=19: raising it is always permitted). On
 /// Linux the niceness is per thread: call it first thing in `main`, and every thread created
 /// afterwards inherits it.
-pub fn nice_self(nice: i32) -> Result<(), SchedError> {
+pub(crate) fn nice_self(nice: i32) -> Result<(), SchedError> {
     rustix::process::setpriority_process(None, nice).map_err(|e| SchedError::Nice {
         nice,
         source: e.into(),
@@ -45,7 +45,7 @@ pub fn raise_nice(by: i32) -> Result<i32, SchedError> {
 }
 
 /// The calling thread's niceness.
-pub fn own_nice() -> Option<i32> {
+pub(crate) fn own_nice() -> Option<i32> {
     rustix::process::getpriority_process(None).ok()
 }
 

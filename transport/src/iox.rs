@@ -46,15 +46,15 @@ pub const UNCLAIMED_GRACE: Duration = Duration::from_secs(30);
 /// node while its dead predecessor is not cleaned yet, and a monitor may attach.
 pub const SLACK: usize = 4;
 /// Largest mission-parameter blob the `params` service carries.
-pub const MAX_PARAMS: usize = 64 * 1024;
+pub(crate) const MAX_PARAMS: usize = 64 * 1024;
 /// Agents per `states/<b>` bucket: the coordinator's `receive()` scans every publisher of a
 /// service on each call, so N publishers on one service cost O(N²) per tick; buckets of 32
 /// drained only when one of their agents signalled cut that to O(N·32) (spike §6.4).
 pub const STATE_BUCKET_SIZE: usize = 32;
 /// Value of the `proto` attribute stamped on the tick service; bump on any protocol change.
-pub const PROTO_VERSION: &str = "ringswarm/1";
+pub(crate) const PROTO_VERSION: &str = "ringswarm/1";
 /// Name of the coordinator's node.
-pub const COORDINATOR_NODE: &str = "coordinator";
+pub(crate) const COORDINATOR_NODE: &str = "coordinator";
 
 /// The services of a run, as the `what` of [`RunNamespace::service_name`].
 pub mod names {
@@ -79,11 +79,11 @@ pub mod names {
 
 /// Keys of the attributes the coordinator stamps on the tick service; agents verify
 /// `proto` and `n_agents` on open and read `sectors` and `grid`.
-pub mod attr {
+pub(crate) mod attr {
     pub const PROTO: &str = "proto";
-    pub const N_AGENTS: &str = "n_agents";
-    pub const SECTORS: &str = "sectors";
-    pub const GRID: &str = "grid";
+    pub(crate) const N_AGENTS: &str = "n_agents";
+    pub(crate) const SECTORS: &str = "sectors";
+    pub(crate) const GRID: &str = "grid";
 }
 
 /// What the coordinator created a run's services for; stamped as attributes on the tick
@@ -97,7 +97,7 @@ pub struct RunShape {
 
 impl RunShape {
     /// The attributes the tick service is created with.
-    pub fn specifier(&self) -> Result<AttributeSpecifier, IoxError> {
+    pub(crate) fn specifier(&self) -> Result<AttributeSpecifier, IoxError> {
         let mut spec = AttributeSpecifier::new();
         for (k, v) in [
             (attr::PROTO, PROTO_VERSION.to_string()),
@@ -174,7 +174,7 @@ pub fn agent_node_name(id: u32) -> String {
 }
 
 /// The agent id of a node named by [`agent_node_name`].
-pub fn parse_agent_node_name(name: &str) -> Option<u32> {
+pub(crate) fn parse_agent_node_name(name: &str) -> Option<u32> {
     let digits = name.strip_prefix("agent-")?;
     if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) {
         return None;
@@ -517,7 +517,7 @@ impl RunNamespace {
     /// so the slots can be reused by restarted agents or a restarted coordinator. Returns the
     /// names of the nodes cleaned; one that could not be cleaned is logged and left for the
     /// next call or the janitor.
-    pub fn cleanup_dead_nodes(&self) -> Result<Vec<String>, IoxError> {
+    pub(crate) fn cleanup_dead_nodes(&self) -> Result<Vec<String>, IoxError> {
         let mut dead = Vec::new();
         Node::<ipc::Service>::list(&self.config, |state| {
             if let NodeState::Dead(view) = state {

@@ -73,7 +73,7 @@ pub fn append_sectors<'a>(
 /// The same entries as [`append_sectors`] as one slice: the sector's own when one is wanted
 /// (no copy), else gathered into `scratch` (cleared first). The body of
 /// [`AgentLink::sector_view`] for such a transport.
-pub fn lend_sectors<'a>(
+pub(crate) fn lend_sectors<'a>(
     sectors: &[usize],
     scratch: &'a mut Vec<SectorEntry>,
     current: impl Fn(usize) -> Option<&'a [SectorEntry]>,

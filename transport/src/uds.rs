@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 /// File name of the world's listening socket inside the run's root.
-pub const SOCKET_FILE: &str = "world.sock";
+pub(crate) const SOCKET_FILE: &str = "world.sock";
 
 /// An agent that lost (or never reached) the world tries to reconnect at most this often: the
 /// same period at which it republishes its state while it holds (`process::Options`), so a
@@ -80,7 +80,7 @@ impl UdsError {
             reason: reason.into(),
         }
     }
-    pub fn setup(path: &Path, reason: impl Into<String>) -> Self {
+    pub(crate) fn setup(path: &Path, reason: impl Into<String>) -> Self {
         UdsError::Setup {
             path: path.to_path_buf(),
             reason: reason.into(),

@@ -10,7 +10,7 @@ use ringswarm_model::ring::{ccw, wrap, TAU};
 use std::f64::consts::PI;
 
 /// The two-table layout of the kernel tables.
-pub struct TwoTables {
+pub(crate) struct TwoTables {
     f: Vec<f64>,
     near: Vec<[f64; 2]>,
     near_lo: usize,

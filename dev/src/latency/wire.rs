@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 
 /// Grid size M of the mission fields the runtime publishes (the payload is 4·M values).
-pub const FIELDS_GRID: usize = 512;
+pub(crate) const FIELDS_GRID: usize = 512;
 /// Sequence number of the message that ends a row (acknowledged, never recorded).
 pub const STOP: u64 = u64::MAX;
 /// Size of the raw-datagram message: an `AgentState`, so the floor moves the same bytes as
@@ -111,7 +111,7 @@ pub enum Role {
 
 impl Payload {
     /// Number of `SectorEntry` of a sector payload.
-    pub fn sector_len(self) -> Option<usize> {
+    pub(crate) fn sector_len(self) -> Option<usize> {
         match self {
             Payload::Sector100 => Some(100),
             Payload::Sector1000 => Some(1000),
@@ -136,7 +136,7 @@ impl Payload {
 /// An `AgentState` as a uds frame body: the same fields in the same order, so bincode writes
 /// what a serde-derived `AgentState` would.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct StateFrame {
+pub(crate) struct StateFrame {
     pub id: u32,
     pub flags: u32,
     /// The sequence number of the round.
@@ -148,7 +148,7 @@ pub struct StateFrame {
 
 /// A `SectorEntry` on the wire.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct EntryFrame {
+pub(crate) struct EntryFrame {
     pub id: u32,
     pub flags: u32,
     pub x: f64,
@@ -159,7 +159,7 @@ pub struct EntryFrame {
 /// A sector snapshot on the wire: the tick header (here the timestamp) and the entries (the
 /// first entry's `mass` carries the sequence number).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SectorFrame {
+pub(crate) struct SectorFrame {
     pub tick: u64,
     pub entries: Vec<EntryFrame>,
 }
@@ -167,7 +167,7 @@ pub struct SectorFrame {
 /// The mission fields on the wire: the `FieldsHeader` scalars (`version` = sequence number,
 /// `tick` = timestamp) and the 4·M values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FieldsFrame {
+pub(crate) struct FieldsFrame {
     pub version: u64,
     pub tick: u64,
     pub x_c: f64,
@@ -178,7 +178,7 @@ pub struct FieldsFrame {
 
 /// Plausible values: an agent at `i` on the ring, so no field is trivially zero (bincode's
 /// varints would otherwise make the frames unrealistically short).
-pub fn sample_state(i: usize) -> AgentState {
+pub(crate) fn sample_state(i: usize) -> AgentState {
     AgentState {
         id: i as u32,
         flags: 0,
@@ -189,7 +189,7 @@ pub fn sample_state(i: usize) -> AgentState {
 }
 
 /// The entries of a sector snapshot of `n` agents.
-pub fn sample_entries(n: usize) -> Vec<SectorEntry> {
+pub(crate) fn sample_entries(n: usize) -> Vec<SectorEntry> {
     (0..n)
         .map(|i| {
             let s = sample_state(i);
@@ -205,13 +205,13 @@ pub fn sample_entries(n: usize) -> Vec<SectorEntry> {
 }
 
 /// The 4·M field values.
-pub fn sample_fields() -> Vec<f64> {
+pub(crate) fn sample_fields() -> Vec<f64> {
     (0..4 * FIELDS_GRID)
         .map(|i| 0.5 + (i as f64 * 0.01).cos() / 3.0)
         .collect()
 }
 
-pub fn state_frame(s: &AgentState) -> StateFrame {
+pub(crate) fn state_frame(s: &AgentState) -> StateFrame {
     StateFrame {
         id: s.id,
         flags: s.flags,
@@ -221,7 +221,7 @@ pub fn state_frame(s: &AgentState) -> StateFrame {
     }
 }
 
-pub fn entry_frames(e: &[SectorEntry]) -> Vec<EntryFrame> {
+pub(crate) fn entry_frames(e: &[SectorEntry]) -> Vec<EntryFrame> {
     e.iter()
         .map(|e| EntryFrame {
             id: e.id,
@@ -235,7 +235,7 @@ pub fn entry_frames(e: &[SectorEntry]) -> Vec<EntryFrame> {
 
 /// The scalars of the fields header the sender publishes (sequence and time are set per
 /// round).
-pub fn fields_header() -> FieldsHeader {
+pub(crate) fn fields_header() -> FieldsHeader {
     FieldsHeader {
         version: 0,
         tick: 0,

@@ -10,7 +10,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 /// A running child and the lines of its stdout (each also printed on ours as it comes).
-pub struct Kid {
+pub(crate) struct Kid {
     child: Option<Child>,
     lines: mpsc::Receiver<String>,
     what: String,

@@ -25,7 +25,7 @@ pub const STOP: u64 = u64::MAX;
 
 /// One direction on a host.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Leg {
+pub(crate) enum Leg {
     /// Originator → echoing peer (on host b: remote bridge → peer).
     Ping,
     /// Echoing peer → originator (on host a: hub bridge → originator).
@@ -128,7 +128,7 @@ impl Service {
 }
 
 /// The writing end of a leg: publisher and notifier (fields in drop order).
-pub struct Tx {
+pub(crate) struct Tx {
     publisher: Publisher<ipc::Service, [SectorEntry], u64>,
     notifier: Notifier<ipc::Service>,
     svc: Service,
@@ -183,7 +183,7 @@ impl Tx {
 
 /// A notifier alone on a leg's event: how the remote bridge's Zenoh thread wakes its main
 /// thread, which waits on that event for the peer's echoes.
-pub struct Waker {
+pub(crate) struct Waker {
     notifier: Notifier<ipc::Service>,
     svc: Service,
 }
@@ -214,7 +214,7 @@ impl Waker {
 }
 
 /// The reading end of a leg: subscriber and listener (fields in drop order).
-pub struct Rx {
+pub(crate) struct Rx {
     subscriber: Subscriber<ipc::Service, [SectorEntry], u64>,
     listener: Listener<ipc::Service>,
     svc: Service,

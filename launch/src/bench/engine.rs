@@ -136,7 +136,7 @@ pub fn default_ticks(n: usize) -> u64 {
 }
 
 /// The scenario of one case; t_final = ticks · dt so the engine runs exactly `ticks` ticks.
-pub fn case_scenario(
+pub(crate) fn case_scenario(
     agents: usize,
     delta: f64,
     controller: ControllerKind,

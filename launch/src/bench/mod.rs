@@ -29,7 +29,7 @@ pub fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Writes `value` as `out/bench.json` (pretty), creating `out`.
-pub fn write_json(out: &Path, value: &impl serde::Serialize) -> Result<()> {
+pub(crate) fn write_json(out: &Path, value: &impl serde::Serialize) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let path = out.join("bench.json");
     std::fs::write(&path, serde_json::to_string_pretty(value)?)

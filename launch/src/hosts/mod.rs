@@ -65,7 +65,7 @@ impl Remote {
 
     /// The remote agents' exit reports, as the hub's closing line carried them back
     /// (`exits`; none if the remote host never sent them).
-    pub fn exit_reports(&self) -> Vec<ringswarm_agent::report::ExitReport> {
+    pub(crate) fn exit_reports(&self) -> Vec<ringswarm_agent::report::ExitReport> {
         let relay = self.relay.lock().ok().and_then(|g| g.clone());
         relay
             .and_then(|v| v.get("exits").and_then(|e| e.as_array()).cloned())
@@ -76,7 +76,7 @@ impl Remote {
     }
 
     /// The hub's `host_lost` report, if it gave the remote host up.
-    pub fn lost_report(&self) -> Option<serde_json::Value> {
+    pub(crate) fn lost_report(&self) -> Option<serde_json::Value> {
         self.lost.lock().ok().and_then(|g| g.clone())
     }
 
@@ -168,7 +168,7 @@ pub fn parse_range(text: &str) -> Result<Range<u32>, String> {
 }
 
 /// The ids must stay inside 0..N (checked for each remote host's range).
-pub fn check_remote_ids(
+pub(crate) fn check_remote_ids(
     ids: &Range<u32>,
     n_agents: usize,
 ) -> Result<(), ringswarm_proto::scenario::ScenarioError> {
@@ -269,7 +269,7 @@ pub fn parse_host_name(text: &str) -> Result<String, String> {
     }
 }
 
-pub fn local_host_name() -> String {
+pub(crate) fn local_host_name() -> String {
     std::fs::read_to_string("/proc/sys/kernel/hostname")
         .map(|s| s.trim().to_string())
         .unwrap_or_else(|_| "unknown".into())
@@ -285,7 +285,7 @@ pub struct Joined {
 }
 
 /// Parses the remote bridge's `joined` line.
-pub fn parse_joined(line: &str) -> Result<Joined> {
+pub(crate) fn parse_joined(line: &str) -> Result<Joined> {
     let j: Joined = serde_json::from_str(line)
         .with_context(|| format!("the bridge's first line is not a join report: {line}"))?;
     if j.agents.iter().any(|&i| i >= j.n_agents) {

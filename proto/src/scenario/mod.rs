@@ -58,7 +58,7 @@ pub enum ScenarioError {
 }
 
 /// Most ticks a run may have (t_f = 10⁵ at dt = 10⁻³): a run of 10⁸ ticks already takes hours.
-pub const MAX_TICKS: f64 = 1e8;
+pub(crate) const MAX_TICKS: f64 = 1e8;
 
 /// A complete scenario: one TOML file, sections as below.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

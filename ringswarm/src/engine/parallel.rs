@@ -38,7 +38,7 @@ impl Stepper {
     }
 
     /// Exactly `threads` threads (at least 1).
-    pub fn with_threads(threads: usize) -> Self {
+    pub(crate) fn with_threads(threads: usize) -> Self {
         Self {
             scratch: (0..threads.max(1)).map(|_| Scratch::default()).collect(),
         }

@@ -25,10 +25,10 @@ use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::Path;
 
-pub const KPS: [f64; 2] = [10.0, 100.0];
-pub const DELTAS: [f64; 2] = [0.2 * PI, PI];
-pub const DELAYS: [u64; 8] = [0, 2, 5, 10, 20, 50, 100, 200];
-pub const LOSSES: [f64; 6] = [0.0, 0.05, 0.1, 0.3, 0.5, 0.8];
+pub(crate) const KPS: [f64; 2] = [10.0, 100.0];
+pub(crate) const DELTAS: [f64; 2] = [0.2 * PI, PI];
+pub(crate) const DELAYS: [u64; 8] = [0, 2, 5, 10, 20, 50, 100, 200];
+pub(crate) const LOSSES: [f64; 6] = [0.0, 0.05, 0.1, 0.3, 0.5, 0.8];
 
 /// Settled: KL over the last time unit varies by at most this fraction of its mean …
 const SETTLED_SPREAD: f64 = 0.1;

@@ -12,7 +12,7 @@ use std::path::Path;
 
 /// One free-mode run on the delay plot.
 #[derive(Debug, Clone, PartialEq)]
-pub struct FreePoint {
+pub(crate) struct FreePoint {
     pub label: String,
     /// K_p·τ at the p50 latency.
     pub x: f64,
@@ -107,7 +107,7 @@ impl Render for Delay<'_> {
 
 /// `<stem>.png/.svg`: `series` as lines with markers (dashed ones dashed), `free` as
 /// triangles with p99 whiskers. Points that are not finite and positive are left out.
-pub fn delay_plot(
+pub(crate) fn delay_plot(
     stem: &Path,
     title: &str,
     x_label: &str,

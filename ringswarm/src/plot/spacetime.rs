@@ -42,7 +42,7 @@ impl Frame {
 
 /// `positions.csv`: `tick,t,x_0,…,x_{N−1}`, one row per frame, an empty cell where an agent was
 /// not live. Nothing when the run recorded no frames.
-pub fn write_csv(path: &Path, rec: &crate::report::RunRecord) -> Result<()> {
+pub(crate) fn write_csv(path: &Path, rec: &crate::report::RunRecord) -> Result<()> {
     use anyhow::Context;
     use std::io::Write;
     let Some(first) = rec.frames.first() else {
@@ -158,7 +158,7 @@ impl Render for Picture<'_> {
 /// `<stem>.png/.svg` of a run from its recorded frames, the target's mode at each frame's
 /// time computed by the mission (argmax of ρ^d on the grid). Nothing when the run recorded no
 /// frames (a processes run whose coordinator never reported a sample).
-pub fn for_run(stem: &Path, rec: &crate::report::RunRecord) -> Result<()> {
+pub(crate) fn for_run(stem: &Path, rec: &crate::report::RunRecord) -> Result<()> {
     if rec.frames.is_empty() {
         return Ok(());
     }
@@ -193,7 +193,7 @@ pub fn for_run(stem: &Path, rec: &crate::report::RunRecord) -> Result<()> {
 
 /// Draws `frames` (each the agents' positions at time t; NaN entries are left out) as ρ(x, t) with the KDE kernel of
 /// concentration `kappa` and interaction scale `w`, and `mode` as (x, t) points.
-pub fn spacetime_plot(
+pub(crate) fn spacetime_plot(
     stem: &Path,
     title: &str,
     frames: &[Frame],

@@ -14,7 +14,7 @@ use std::time::Duration;
 /// stays attached until its socket is closed, which removes it from the epoll set (epoll(7)).
 /// The endpoint must declare its listener field before its wait set, so it drops first.
 /// Signal handling is left to the process (its own SIGTERM/SIGINT handler), not to iceoryx2.
-pub fn attach_once(
+pub(crate) fn attach_once(
     listener: &Listener<ipc::Service>,
     name: &str,
 ) -> Result<WaitSet<ipc::Service>, IoxError> {
@@ -32,7 +32,7 @@ pub fn attach_once(
 /// Blocks in `waitset` until an attachment is readable or `timeout` passes; `Ok(true)` when one
 /// fired. A signal interrupting the wait (SIGSTOP/SIGCONT of this process, a straggler fault)
 /// is a spurious wake-up, `Ok(false)`, not an error.
-pub fn wait_once(
+pub(crate) fn wait_once(
     waitset: &WaitSet<ipc::Service>,
     timeout: Duration,
     name: &str,

@@ -21,7 +21,7 @@ use ringswarm_dev::latency::{peer, wire};
 pub use wire::{Load, Payload, Placement, Transport, Wait};
 
 /// The binary that runs the peers (and the other measuring processes).
-pub const DEV_BINARY: &str = "ringswarm-dev";
+pub(crate) const DEV_BINARY: &str = "ringswarm-dev";
 
 use super::Machine;
 use anyhow::{anyhow, bail, Context, Result};
@@ -80,7 +80,7 @@ pub struct Args {
 
 /// What one row measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct RowSpec {
+pub(crate) struct RowSpec {
     pub transport: Transport,
     pub wait: Wait,
     pub payload: Payload,
@@ -155,9 +155,9 @@ pub struct Bench {
 }
 
 /// Target: iceoryx2 blocking `state` p50 within this factor of the raw datagram's.
-pub const RAW_TARGET: f64 = 1.5;
+pub(crate) const RAW_TARGET: f64 = 1.5;
 /// Target: iceoryx2 blocking p50 at most this fraction of uds's for the big payloads.
-pub const UDS_TARGET: f64 = 0.5;
+pub(crate) const UDS_TARGET: f64 = 0.5;
 
 /// Runs the benchmark into `out` and prints its table and ratios.
 pub fn run(a: &Args, out: &Path) -> Result<()> {
@@ -259,7 +259,7 @@ fn dedup<T: Copy + PartialEq>(v: &[T]) -> Vec<T> {
 }
 
 /// Every row the flags select, in the order they run (load, placement, transport, payload).
-pub fn row_specs(a: &Args, placements: &[Placement]) -> Vec<RowSpec> {
+pub(crate) fn row_specs(a: &Args, placements: &[Placement]) -> Vec<RowSpec> {
     let payloads = dedup(&a.payload);
     let transports = dedup(&a.transport);
     let waits = dedup(&a.wait);
@@ -359,7 +359,7 @@ impl Drop for RowGuard {
 
 /// The iceoryx2 run id of row `idx`: the bench's pid in hex, so a test can look for
 /// leftovers of exactly this bench.
-pub fn row_run_id(pid: u32, idx: usize) -> String {
+pub(crate) fn row_run_id(pid: u32, idx: usize) -> String {
     format!("lat{pid:x}r{idx}")
 }
 

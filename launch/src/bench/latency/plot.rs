@@ -13,13 +13,13 @@ const FONT: &str = "sans-serif";
 const PANEL: (u32, u32) = (560, 380);
 
 /// One line of a panel: a label and its (latency µs, cumulative fraction) points.
-pub struct Cdf {
+pub(crate) struct Cdf {
     pub label: String,
     pub points: Vec<(f64, f64)>,
 }
 
 /// One panel of the grid.
-pub struct Panel {
+pub(crate) struct Panel {
     pub title: String,
     pub lines: Vec<Cdf>,
 }
@@ -40,7 +40,7 @@ fn colour(label: &str) -> RGBColor {
 }
 
 /// Writes `<stem>.png` and `<stem>.svg`: `panels` laid out `cols` per row.
-pub fn cdf_grid(stem: &Path, title: &str, panels: &[Panel], cols: usize) -> Result<()> {
+pub(crate) fn cdf_grid(stem: &Path, title: &str, panels: &[Panel], cols: usize) -> Result<()> {
     if panels.is_empty() {
         return Ok(());
     }

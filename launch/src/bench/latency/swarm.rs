@@ -74,7 +74,7 @@ impl Swarm {
 
     /// Blocks until every agent and the coordinator run and the coordinator keeps waking up
     /// (it is ticking), recording them for the clean-up.
-    pub fn wait_ticking(&mut self) -> Result<()> {
+    pub(crate) fn wait_ticking(&mut self) -> Result<()> {
         let Some(launcher) = self.pid() else {
             bail!("the swarm was stopped")
         };

@@ -22,7 +22,7 @@ use std::path::Path;
 /// `--free-rates` when not given, Hz.
 pub const DEFAULT_RATES: &str = "200,1000";
 /// Largest rate accepted, Hz (the range of `runtime.rate_hz`).
-pub const MAX_RATE_HZ: f64 = 1e5;
+pub(crate) const MAX_RATE_HZ: f64 = 1e5;
 /// The sweep's cases also run free: Δ = π, where the loop margin is what breaks, at both K_p.
 pub const CASES: [(f64, f64); 2] = [(10.0, PI), (100.0, PI)];
 
@@ -56,7 +56,7 @@ pub fn parse_rates(text: &str) -> Result<FreeRates, String> {
 
 /// A publish→use latency of `latency_us` at an agent rate of `agent_rate_hz`, in ticks:
 /// D = L·r/10⁶ (see the module docs).
-pub fn latency_ticks(latency_us: f64, agent_rate_hz: f64) -> f64 {
+pub(crate) fn latency_ticks(latency_us: f64, agent_rate_hz: f64) -> f64 {
     latency_us * agent_rate_hz / 1e6
 }
 
@@ -97,7 +97,7 @@ fn case_name(kp: f64, delta: f64, rate: f64) -> String {
 }
 
 /// The free-mode row of `rec`, a run of `s`.
-pub fn free_case(s: &Scenario, rec: &RunRecord, out: &str) -> FreeCase {
+pub(crate) fn free_case(s: &Scenario, rec: &RunRecord, out: &str) -> FreeCase {
     let free = rec.summary.free;
     let latency = free.map(|f| f.latency_us).unwrap_or_default();
     let r = free.and_then(|f| f.agent_rate_hz).unwrap_or(f64::NAN);
