@@ -2,7 +2,7 @@
 //! Not a user's tool: every subcommand is started by `ringswarm bench …` or a test.
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use ringswarm_dev::{floor, latency, probe, rogue};
+use ringswarm_dev::{engine_case, floor, latency, probe, rogue};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -18,6 +18,8 @@ struct Args {
 
 #[derive(Subcommand, Debug)]
 enum Tool {
+    /// One case of `ringswarm bench engine` (prints its row as one JSON line).
+    EngineCase(engine_case::CaseArgs),
     /// The event-only lock-step world of `ringswarm bench scaling` (it starts its agents).
     FloorWorld(floor::WorldArgs),
     /// One event-only agent of the floor.
@@ -47,6 +49,7 @@ fn main() -> Result<()> {
     // the floor's world holds a pidfd and a pipe per agent: the default soft limit would cap N
     ringswarm_rt::guard::raise_fd_limit();
     match Args::parse().tool {
+        Tool::EngineCase(c) => engine_case::run_case(&c),
         Tool::FloorWorld(w) => floor::world(&w),
         Tool::FloorAgent(a) => floor::agent(&a),
         Tool::LatencyPeer(p) => latency::peer::run_peer(&p),

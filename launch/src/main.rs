@@ -75,9 +75,6 @@ enum BenchCommand {
     Scaling(bench::scaling::Args),
     /// The in-process engine's ticks per second up to N = 10⁴.
     Engine(bench::engine::Args),
-    /// One case of `bench engine`, run by it in a child process (prints one JSON row).
-    #[command(hide = true)]
-    EngineCase(bench::engine::CaseArgs),
 }
 
 impl BenchCommand {
@@ -87,7 +84,6 @@ impl BenchCommand {
             BenchCommand::Latency(_) => "latency",
             BenchCommand::Scaling(_) => "scaling",
             BenchCommand::Engine(_) => "engine",
-            BenchCommand::EngineCase(_) => "engine-case",
         }
     }
 }
@@ -444,8 +440,6 @@ fn run_bench(a: BenchArgs) -> Result<()> {
         BenchCommand::Latency(b) => bench::latency::run(b, &out)?,
         BenchCommand::Scaling(b) => bench::scaling::run(b, &out)?,
         BenchCommand::Engine(b) => bench::engine::run(b, &out)?,
-        // a child of `bench engine`: its stdout is the row, nothing else
-        BenchCommand::EngineCase(c) => return bench::engine::run_case(c),
     }
     println!("-> {}", out.display());
     Ok(())

@@ -254,7 +254,7 @@ fn the_shipped_binaries_carry_no_test_tools() {
     let help = bin().args(["bench", "--help"]).output().expect("spawn");
     assert!(help.status.success());
     let text = String::from_utf8_lossy(&help.stdout);
-    for gone in ["floor-world", "floor-agent", "latency-peer"] {
+    for gone in ["floor-world", "floor-agent", "latency-peer", "engine-case"] {
         assert!(
             !text.contains(gone),
             "`ringswarm bench --help` lists {gone}"

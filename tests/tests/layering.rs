@@ -102,6 +102,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
     (
         "dev",
         &[
+            "ringswarm",
             "ringswarm-proto",
             "ringswarm-rt",
             "ringswarm-transport",
