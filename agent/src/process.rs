@@ -72,15 +72,188 @@ impl Options {
     }
 }
 
-/// Staleness seen by a free-running agent.
-#[derive(Debug, Clone, Default, PartialEq)]
+/// Steps on one world tick whose age in world ticks waits for the next tick (which tells the
+/// world's pace); beyond this many, the rest are counted at the age of the newest of them (an
+/// upper bound). Only a stalled world with `runtime.max_staleness` above it gets there.
+const PENDING: usize = 256;
+
+/// Values in each quantile sketch of the exit report ([`Staleness::age_us_sketch`]).
+pub const SKETCH: usize = 200;
+
+/// How stale the data a free-running agent acted on was, in memory fixed at creation (two
+/// histograms and one short buffer): an agent may run for hours at ~1 kHz, and every step is
+/// recorded.
+///
+/// Per step, the data's age — the world tick the step used (its fields, snapshots and world
+/// velocity), from its publication by the world to the step:
+/// - in µs: now − the tick's publication time;
+/// - in world ticks: how many ticks the world published after that one and before the step.
+///   An agent reads the newest tick it has, so on one host this is 0 unless the delivery lags
+///   (a bridge, a busy socket); it is known once the next tick arrives, whose number and
+///   publication time give the world's pace in between (ticks in between are taken as evenly
+///   spaced; the last tick of a run is closed at the pace before it).
+///
+/// Per world tick used: how many of its own steps the agent took on it (at most
+/// `runtime.max_staleness`: then it holds).
+#[derive(Debug, Clone)]
 pub struct Staleness {
-    /// Own steps minus the world tick used, per step.
-    pub ticks: Vec<u64>,
-    /// Wall time from the world's publication of the tick to its use, µs, per step.
-    pub latency_us: Vec<f64>,
     /// Steps skipped (position held) because the world's data was older than the bound.
     pub held: u64,
+    /// Steps taken; world ticks used (closed), the steps taken on those, the most on one.
+    steps: u64,
+    ticks_used: u64,
+    closed_steps: u64,
+    steps_per_tick_max: u64,
+    /// The world tick being stepped on: its number, its publication time (ns since the Unix
+    /// epoch) and the steps taken on it.
+    current: Option<(u64, u64, u64)>,
+    /// The steps on `current` whose age in ticks is not known yet: ns since its publication.
+    pending: Vec<u64>,
+    /// Steps on `current` beyond [`PENDING`]: how many, and the newest one's offset.
+    overflow: (u64, u64),
+    /// The world's pace between the last two ticks used (ticks, ns): for the steps on the
+    /// last tick of a run, which no newer tick closes.
+    pace: Option<(u64, u64)>,
+    age_ticks: Option<hdrhistogram::Histogram<u64>>,
+    age: DurationHist,
+}
+
+impl Default for Staleness {
+    fn default() -> Self {
+        Self {
+            held: 0,
+            steps: 0,
+            ticks_used: 0,
+            closed_steps: 0,
+            steps_per_tick_max: 0,
+            current: None,
+            pending: Vec::with_capacity(PENDING),
+            overflow: (0, 0),
+            pace: None,
+            // constant bounds within hdrhistogram's limits (2 significant digits, exact below
+            // 256): `Some`; a `None` would only record nothing, never panic
+            age_ticks: hdrhistogram::Histogram::new_with_bounds(1, 1 << 32, 2).ok(),
+            age: DurationHist::new(),
+        }
+    }
+}
+
+impl Staleness {
+    /// One step taken at `now_ns` on world tick `tick`, published at `sent_ns` (0: unknown,
+    /// the step then counts for the steps per tick only).
+    pub fn step(&mut self, tick: u64, sent_ns: u64, now_ns: u64) {
+        match self.current {
+            Some((t, _, ref mut n)) if t == tick => *n += 1,
+            _ => {
+                self.close(Some((tick, sent_ns)));
+                self.current = Some((tick, sent_ns, 1));
+            }
+        }
+        self.steps += 1;
+        if sent_ns == 0 {
+            return;
+        }
+        let offset = now_ns.saturating_sub(sent_ns);
+        self.age.record_ns(offset);
+        if self.pending.len() < PENDING {
+            self.pending.push(offset);
+        } else {
+            self.overflow = (self.overflow.0 + 1, offset);
+        }
+    }
+
+    /// Closes the tick being stepped on: its steps per tick, and its steps' ages in ticks now
+    /// that `next` (the next tick's number and publication time) tells the world's pace in
+    /// between; without one (the run ended, or a clock went back), the last pace seen.
+    fn close(&mut self, next: Option<(u64, u64)>) {
+        let Some((tick, sent, n)) = self.current.take() else {
+            return;
+        };
+        self.ticks_used += 1;
+        self.closed_steps += n;
+        self.steps_per_tick_max = self.steps_per_tick_max.max(n);
+        if let Some((t, s)) = next.filter(|&(t, s)| t > tick && s > sent && sent > 0) {
+            self.pace = Some((t - tick, s - sent));
+        }
+        // ticks published in (sent, sent + offset]: offset / period; no pace known yet (a
+        // single tick): the step had the newest there was
+        let pace = self.pace;
+        let age = |offset: u64| {
+            pace.map_or(0, |(dt, ds)| {
+                (u128::from(offset) * u128::from(dt) / u128::from(ds)) as u64
+            })
+        };
+        if let Some(h) = &mut self.age_ticks {
+            for &o in &self.pending {
+                h.saturating_record(age(o));
+            }
+            if self.overflow.0 > 0 {
+                // the newest step's age bounds those before it
+                let _ = h.record_n(age(self.overflow.1).min(h.high()), self.overflow.0);
+            }
+        }
+        self.pending.clear();
+        self.overflow = (0, 0);
+    }
+
+    /// Ends the recording: the steps on the last tick are closed by `next` (the stop tick,
+    /// when it says when it was published) or at the last pace seen.
+    pub fn finish(&mut self, next: Option<(u64, u64)>) {
+        self.close(next);
+    }
+
+    /// Steps taken (not held).
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Own steps per world tick used: the mean, and the most on one tick (ticks closed by a
+    /// newer one or by [`Staleness::finish`]; 0 before any).
+    pub fn steps_per_world_tick(&self) -> (f64, u64) {
+        if self.ticks_used == 0 {
+            return (0.0, 0);
+        }
+        (
+            self.closed_steps as f64 / self.ticks_used as f64,
+            self.steps_per_tick_max,
+        )
+    }
+
+    /// The data's age in world ticks at `q` ∈ [0, 1] (closed ticks only; 0 when empty).
+    pub fn age_ticks(&self, q: f64) -> u64 {
+        self.age_ticks
+            .as_ref()
+            .filter(|h| !h.is_empty())
+            .map_or(0, |h| h.value_at_quantile(q.clamp(0.0, 1.0)))
+    }
+
+    /// The data's age in µs at `q` ∈ [0, 1] (0 when empty).
+    pub fn age_us(&self, q: f64) -> f64 {
+        self.age.quantile_us(q)
+    }
+
+    /// [`SKETCH`] ages in world ticks at evenly spaced quantiles 0, …, 1 (min to max): what the
+    /// exit report carries, so the launcher can pool agents into percentiles. Empty without
+    /// a recorded age.
+    pub fn age_ticks_sketch(&self) -> Vec<u64> {
+        if self.age_ticks.as_ref().is_none_or(|h| h.is_empty()) {
+            return Vec::new();
+        }
+        quantiles().map(|q| self.age_ticks(q)).collect()
+    }
+
+    /// Likewise for the age in µs.
+    pub fn age_us_sketch(&self) -> Vec<f64> {
+        if self.age.is_empty() {
+            return Vec::new();
+        }
+        quantiles().map(|q| self.age_us(q)).collect()
+    }
+}
+
+/// [`SKETCH`] evenly spaced quantiles from 0 to 1.
+fn quantiles() -> impl Iterator<Item = f64> {
+    (0..SKETCH).map(|i| i as f64 / (SKETCH - 1) as f64)
 }
 
 /// Checks a republished parameter blob: one that does not decode is counted and dropped (the
@@ -113,8 +286,21 @@ fn check_params<L: AgentLink>(
 /// `--sync free`: step on the agent's own timer at `rate_hz` with the newest world data
 /// (neighbour states, world velocity, fields), whatever their age, up to
 /// [`Options::max_staleness`] steps on the same world tick; then hold. Records how stale the
-/// data was.
+/// data was into `stale` ([`Staleness`], fixed memory), finished when the loop ends.
 pub fn run_free<L: AgentLink>(
+    agent: &mut Agent,
+    link: &mut L,
+    rate_hz: f64,
+    opts: Options,
+    stale: &mut Staleness,
+) -> Result<Exit, L::Error> {
+    let r = run_free_loop(agent, link, rate_hz, opts, stale);
+    // no-op after the stop tick closed it
+    stale.finish(None);
+    r
+}
+
+fn run_free_loop<L: AgentLink>(
     agent: &mut Agent,
     link: &mut L,
     rate_hz: f64,
@@ -147,6 +333,7 @@ pub fn run_free<L: AgentLink>(
             continue;
         };
         if tick.stop != 0 {
+            stale.finish(Some((tick.tick, tick.sent_ns)));
             return Ok(Exit::Stopped);
         }
         if steps == 0 {
@@ -174,10 +361,7 @@ pub fn run_free<L: AgentLink>(
             }
             continue;
         }
-        stale.ticks.push(steps.saturating_sub(tick.tick));
-        if tick.sent_ns > 0 {
-            stale.latency_us.push(age.as_secs_f64() * 1e6);
-        }
+        stale.step(tick.tick, tick.sent_ns, now);
         steps += 1;
         check_params(agent, link, &opts)?;
         last_publish = Instant::now();
@@ -339,6 +523,71 @@ mod tests {
             self.published += 1;
             Ok(())
         }
+    }
+
+    /// A world ticking every 1 ms and an agent stepping every 250 µs (4× faster), its ticks
+    /// delivered `lag` ticks late: steps `steps` of them, each on the newest tick it has.
+    fn four_times_faster(lag: u64, steps: u64) -> Staleness {
+        const MS: u64 = 1_000_000;
+        let t0 = 1_700_000_000 * 1_000 * MS;
+        let mut st = Staleness::default();
+        for j in 0..steps {
+            let now = 10 * MS + j * MS / 4;
+            let tick = now / MS - lag;
+            st.step(tick, t0 + tick * MS, t0 + now);
+        }
+        st.finish(None);
+        st
+    }
+
+    /// Steps on the same tick and the data's age say what they are named, not how far the
+    /// agent's own step count ran ahead of the world's (that difference, the old figure,
+    /// would be ~3/4 of the steps here: 30 000).
+    #[test]
+    fn staleness_of_an_agent_four_times_faster_than_the_world() {
+        let st = four_times_faster(0, 40_000);
+        assert_eq!(st.steps(), 40_000);
+        assert_eq!(st.steps_per_world_tick(), (4.0, 4));
+        // it always had the newest tick: 0 ticks old, and less than one world period in µs
+        assert_eq!(st.age_ticks(1.0), 0);
+        assert!(
+            st.age_us(0.0) >= 0.0 && st.age_us(1.0) < 1_000.0,
+            "{}",
+            st.age_us(1.0)
+        );
+        // the ages are 0, 250, 500 and 750 µs, a quarter each (2 significant digits)
+        assert!((st.age_us(0.5) - 250.0).abs() < 5.0, "{}", st.age_us(0.5));
+        // delivered 3 ticks late (a bridge): 3 ticks old, 3–4 periods in µs
+        let st = four_times_faster(3, 40_000);
+        assert_eq!(st.steps_per_world_tick(), (4.0, 4));
+        assert_eq!((st.age_ticks(0.0), st.age_ticks(1.0)), (3, 3));
+        assert!(st.age_us(0.0) >= 2_970.0 && st.age_us(1.0) < 4_050.0);
+        let sketch = st.age_ticks_sketch();
+        assert_eq!(sketch.len(), SKETCH);
+        assert!(sketch.iter().all(|&a| a == 3), "{sketch:?}");
+        assert_eq!(st.age_us_sketch().len(), SKETCH);
+        assert!(Staleness::default().age_us_sketch().is_empty());
+    }
+
+    /// A stalled world: the steps on its last tick had the newest data (0 ticks old), however
+    /// many there are, and the buffer of steps waiting for the next tick never grows past its
+    /// capacity.
+    #[test]
+    fn a_stalled_world_holds_memory_and_says_zero_ticks() {
+        let mut st = Staleness::default();
+        let cap = st.pending.capacity();
+        for j in 0..1_000_000u64 {
+            st.step(7, 1_000, 2_000 + j);
+        }
+        assert_eq!(st.pending.capacity(), cap);
+        assert_eq!(st.overflow.0, 1_000_000 - PENDING as u64);
+        // the next tick comes 1 s later: every step on tick 7 was before it, 0 ticks old
+        st.step(8, 1_000 + 1_000_000_000, 1_000_002_000);
+        assert_eq!(st.age_ticks(1.0), 0);
+        assert_eq!(st.steps_per_world_tick(), (1_000_000.0, 1_000_000));
+        st.finish(None);
+        assert_eq!(st.steps_per_world_tick(), (500_000.5, 1_000_000));
+        assert_eq!(st.pending.capacity(), cap);
     }
 
     /// Before its first tick an agent waits the start-up grace, not the (shorter) coordinator

@@ -51,9 +51,20 @@ pub struct ExitReport {
     pub sectors_missing: u64,
     /// Free mode: steps held because the world's data was too old.
     pub held: u64,
-    pub stale_ticks_mean: f64,
-    pub stale_ticks_max: u64,
-    /// Free mode: a sample of publish→use latencies, µs (the launcher pools them).
+    /// Free mode: own steps taken on one world tick, the mean over the ticks used and the most
+    /// (at most `runtime.max_staleness`: with that many the agent holds).
+    #[serde(default)]
+    pub steps_per_world_tick_mean: f64,
+    #[serde(default)]
+    pub steps_per_world_tick_max: u64,
+    /// Free mode: the age in world ticks of the data each step acted on (ticks the world
+    /// published after the one used, before the step), as a quantile sketch:
+    /// [`crate::process::SKETCH`] values at evenly spaced quantiles 0 … 1, min to max (the
+    /// launcher pools them into percentiles).
+    #[serde(default)]
+    pub data_age_ticks: Vec<u64>,
+    /// Free mode: the same data's age in µs (the world's publication of the tick → its use),
+    /// a quantile sketch likewise.
     pub latency_us: Vec<f64>,
     #[serde(default)]
     pub timing: Option<AgentTiming>,

@@ -55,13 +55,20 @@ pub struct Resources {
     pub agents_rss_kb_total: u64,
 }
 
-/// Staleness of a free-running run.
+/// Staleness of a free-running run (README: outputs).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct FreeStats {
-    /// Mean over agents of (own steps − world tick used).
-    pub staleness_ticks_mean: f64,
-    pub staleness_ticks_max: u64,
-    /// World publication → agent use, µs, pooled over agents.
+    /// Own steps an agent took on one world tick: the mean over agents of each one's mean over
+    /// the ticks it used, and the most any agent took on one (≤ `runtime.max_staleness`: with
+    /// that many an agent holds).
+    pub steps_per_world_tick_mean: f64,
+    pub steps_per_world_tick_max: u64,
+    /// Age of the data a step acted on, in world ticks: how many ticks the world published
+    /// after the one the step used and before the step (0: it had the newest), pooled over
+    /// agents' steps (nearest rank over their quantile sketches).
+    pub data_age_ticks: Percentiles,
+    /// The same age in µs: the world's publication of the tick → the agent's step with it,
+    /// pooled over agents.
     pub latency_us: Percentiles,
     /// Steps agents skipped, holding their position, because the world's data was older than
     /// `runtime.max_staleness` ticks (e.g. while the coordinator was down); Σ over agents.

@@ -189,6 +189,8 @@ fn experiment_delay_places_free_mode_runs_at_their_measured_latency() {
         let kp_tau = f["kp_tau_p50"].as_f64().expect("kp_tau");
         assert!((kp_tau - kp * ticks * 1e-3).abs() < 1e-12, "{f}");
         assert!(f["final_kl"].as_f64().is_some_and(f64::is_finite), "{f}");
+        assert!(f["steps_per_world_tick_mean"].as_f64().is_some(), "{f}");
+        assert!(f["data_age_ticks"]["p99"].as_f64().is_some(), "{f}");
         assert_eq!(f["rate_hz"].as_f64(), Some(200.0));
         let run = out.join(f["out"].as_str().expect("out"));
         for file in [

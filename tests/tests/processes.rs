@@ -269,6 +269,15 @@ fn free_running_converges_and_reports_staleness() {
     );
     let agents = free.agent_rate_hz.expect("agent rate");
     assert!(agents > 0.0 && agents <= 1.05 * free.rate_hz, "{free:?}");
+    // staleness: own steps on one world tick, within the bound where an agent holds; on one
+    // host an agent reads the newest tick, so its data is mostly 0 world ticks old (the old
+    // figure, own steps − world tick, accumulated the two rates' difference instead)
+    assert!(
+        free.steps_per_world_tick_mean >= 1.0
+            && free.steps_per_world_tick_max <= s.runtime.max_staleness,
+        "{free:?}"
+    );
+    assert!(free.data_age_ticks.p50 <= 1.0, "{free:?}");
 }
 
 /// The launcher as a real process: Ctrl-C (SIGINT) stops cooperatively and still writes the

@@ -546,7 +546,12 @@ fn free_mode_runs_and_reports_staleness() {
         free.latency_us.p50 > 0.0 && free.latency_us.p50 < 1e6,
         "{free:?}"
     );
-    assert!(free.staleness_ticks_mean.is_finite(), "{free:?}");
+    assert!(
+        free.steps_per_world_tick_mean >= 1.0
+            && free.steps_per_world_tick_max <= rec.summary.params.runtime.max_staleness,
+        "{free:?}"
+    );
+    assert!(free.data_age_ticks.max.is_finite(), "{free:?}");
 }
 
 /// SIGKILL of an agent: its socket closes, the coordinator finds it dead at that tick's

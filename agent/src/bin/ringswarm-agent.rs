@@ -179,13 +179,7 @@ fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exi
     }
     .with_context(|| format!("agent {}", a.id))?;
     let st = agent.stats();
-    let mean = |v: &[u64]| {
-        if v.is_empty() {
-            0.0
-        } else {
-            v.iter().sum::<u64>() as f64 / v.len() as f64
-        }
-    };
+    let (steps_mean, steps_max) = stale.steps_per_world_tick();
     // one JSON line for the launcher: what this agent read, how stale it was, where its ticks went
     let report = ExitReport {
         agent: a.id,
@@ -205,20 +199,13 @@ fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exi
         fields_behind: st.fields_behind,
         sectors_missing: link.missing_sectors(),
         held: stale.held,
-        stale_ticks_mean: mean(&stale.ticks),
-        stale_ticks_max: stale.ticks.iter().max().copied().unwrap_or(0),
-        latency_us: sample(&stale.latency_us, 200),
+        steps_per_world_tick_mean: steps_mean,
+        steps_per_world_tick_max: steps_max,
+        data_age_ticks: stale.age_ticks_sketch(),
+        latency_us: stale.age_us_sketch(),
         timing: (!timing.answer.is_empty()).then(|| timing.report()),
         tables_shared: agent.tables_mapped(),
     };
     println!("{}", report.line());
     Ok(exit)
-}
-
-/// At most `k` evenly spread values of `v` (the launcher pools them into percentiles).
-fn sample(v: &[f64], k: usize) -> Vec<f64> {
-    if v.len() <= k {
-        return v.to_vec();
-    }
-    (0..k).map(|i| v[i * v.len() / k]).collect()
 }

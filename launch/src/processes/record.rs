@@ -32,13 +32,17 @@ impl Supervisor<'_> {
         lines.extend(remote_lines);
         let mut remote_latencies = Vec::new();
         let (mut ticks_sum, mut entries, mut neighbours) = (0u64, 0u64, 0u64);
-        let (mut stale_mean_sum, mut stale_max, mut latencies) = (0.0, 0u64, Vec::new());
+        let (mut steps_means, mut steps_max, mut latencies) = (Vec::new(), 0u64, Vec::new());
+        let mut ages = Vec::new();
         for (i, v) in lines.iter().enumerate() {
             ticks_sum += v.ticks;
             entries += v.entries_read;
             neighbours += v.neighbours;
-            stale_mean_sum += v.stale_ticks_mean;
-            stale_max = stale_max.max(v.stale_ticks_max);
+            if v.steps_per_world_tick_mean > 0.0 {
+                steps_means.push(v.steps_per_world_tick_mean);
+            }
+            steps_max = steps_max.max(v.steps_per_world_tick_max);
+            ages.extend(v.data_age_ticks.iter().map(|&t| t as f64));
             if i < n_local {
                 latencies.extend_from_slice(&v.latency_us);
             } else {
@@ -152,8 +156,17 @@ impl Supervisor<'_> {
         }
         if s.runtime.sync == SyncMode::Free {
             rec.summary.free = Some(crate::report::FreeStats {
-                staleness_ticks_mean: stale_mean_sum / lines.len().max(1) as f64,
-                staleness_ticks_max: stale_max,
+                steps_per_world_tick_mean: steps_means.iter().sum::<f64>()
+                    / steps_means.len().max(1) as f64,
+                steps_per_world_tick_max: steps_max,
+                data_age_ticks: crate::report::LatencyTail::of(&ages).map_or_else(
+                    Percentiles::default,
+                    |t| Percentiles {
+                        p50: t.p50,
+                        p99: t.p99,
+                        max: t.max,
+                    },
+                ),
                 latency_us: {
                     let mut h = DurationHist::new();
                     latencies.iter().for_each(|&us| h.record_us(us));

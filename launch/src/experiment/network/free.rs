@@ -81,8 +81,10 @@ pub struct FreeCase {
     /// K_p·τ at the p50 latency (the plot's x) and at the p99 (the whisker's end).
     pub kp_tau_p50: f64,
     pub kp_tau_p99: f64,
-    /// Mean over agents of own steps − world tick used.
-    pub staleness_ticks_mean: f64,
+    /// Own steps an agent took on one world tick (mean over agents) and the data's age in
+    /// world ticks (summary.json `free`).
+    pub steps_per_world_tick_mean: f64,
+    pub data_age_ticks: Percentiles,
     pub final_kl: f64,
     pub max_kl_after_1: f64,
     pub kl_amplitude_last: f64,
@@ -116,7 +118,8 @@ pub fn free_case(s: &Scenario, rec: &RunRecord, out: &str) -> FreeCase {
         latency_ticks_p99: p99,
         kp_tau_p50: s.control.kp * p50 * s.plant.dt,
         kp_tau_p99: s.control.kp * p99 * s.plant.dt,
-        staleness_ticks_mean: free.map_or(f64::NAN, |f| f.staleness_ticks_mean),
+        steps_per_world_tick_mean: free.map_or(f64::NAN, |f| f.steps_per_world_tick_mean),
+        data_age_ticks: free.map(|f| f.data_age_ticks).unwrap_or_default(),
         final_kl: rec.summary.final_kl,
         max_kl_after_1: st.max_kl_after_1,
         kl_amplitude_last: st.amplitude,
