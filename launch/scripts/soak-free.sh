@@ -12,9 +12,10 @@
 # sampler must not need more CPU than the run leaves it.
 #   usage: soak-free.sh [DURATION_S] [N] [INTERVAL_S]      (default 600 100 10)
 # Bounds (env, kB of RSS per minute): AGENT_KB_MIN (default 8: 0.5 MB an hour), COORD_KB_MIN
-# (32), LAUNCHER_KB_MIN (512: the launcher keeps every monitor sample — one frame of N positions
-# per 0.1 time units — for positions.csv and the plots, so it grows with scenario time by
-# design, ~N·8 bytes a frame). WARM (default 60 s). KEEP=1 keeps the samples and the run.
+# (32), LAUNCHER_KB_MIN (200 + 10·N: the launcher keeps every monitor sample — one frame of N
+# positions per 0.1 time units, ~0.9 kB at N = 100 — for positions.csv and the plots, so it
+# grows with scenario time by design: ~540 kB/min at N = 100 when the world keeps the default
+# time scale of 1). WARM (default 60 s). KEEP=1 keeps the samples and the run.
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 export SOAK_BIN=${RINGSWARM_BIN_DIR:-$HERE/../../target/release}
@@ -27,7 +28,7 @@ warm = float(env.get("WARM", 60))
 bound = {
     "agent": float(env.get("AGENT_KB_MIN", 8)),
     "coordinator": float(env.get("COORD_KB_MIN", 32)),
-    "launcher": float(env.get("LAUNCHER_KB_MIN", 512)),
+    "launcher": float(env.get("LAUNCHER_KB_MIN", 200 + 10 * n)),
 }
 out = tempfile.mkdtemp(prefix="rs-soak.")
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
