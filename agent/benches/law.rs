@@ -169,7 +169,7 @@ fn bench_law(c: &mut Criterion<ThreadCpuTime>) {
 
     let mut g = c.benchmark_group("law/compute");
     for case in &cases {
-        let law = LocalLaw::new(&case.scenario);
+        let law = LocalLaw::new(&case.scenario.agent_config());
         let nbhd = case.nbhd();
         let k = nbhd.len();
         let x = case.xs[case.me];
@@ -218,7 +218,7 @@ fn bench_law(c: &mut Criterion<ThreadCpuTime>) {
 
     let mut g = c.benchmark_group("law/fused");
     for case in &cases {
-        let law = LocalLaw::new(&case.scenario);
+        let law = LocalLaw::new(&case.scenario.agent_config());
         let e = case.entries.len();
         let x = case.xs[case.me];
         let n_i = case.ranks[case.me];
@@ -254,7 +254,7 @@ fn bench_law(c: &mut Criterion<ThreadCpuTime>) {
     for case in &cases {
         let e = case.entries.len();
         let mut agent = Agent::new(
-            &case.scenario,
+            &case.scenario.agent_config(),
             case.me as u32,
             case.xs[case.me],
             case.ranks[case.me],

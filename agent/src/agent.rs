@@ -8,8 +8,9 @@ use crate::perception::Perception;
 use crate::plant;
 use crate::sensing::Sensor;
 use ringswarm_model::sectors::Sectors;
+use ringswarm_proto::config::AgentConfig;
 use ringswarm_proto::msg::{flags, AgentState, FieldError, MissionFields, SectorEntry, Tick};
-use ringswarm_proto::scenario::{MassCoordinate, Scenario};
+use ringswarm_proto::scenario::MassCoordinate;
 use ringswarm_transport::seam::AgentLink;
 use std::sync::Arc;
 
@@ -67,28 +68,28 @@ pub struct Agent {
 
 impl Agent {
     /// Agent `id` at x0 with launch rank `rank0` (its mass coordinate at start).
-    pub fn new(scenario: &Scenario, id: u32, x0: f64, rank0: i64) -> Self {
-        let radius = scenario.sensing_radius();
+    pub fn new(config: &AgentConfig, id: u32, x0: f64, rank0: i64) -> Self {
+        let radius = config.sensing_radius();
         Self {
             id,
             x: x0,
             mass: rank0,
             integral: 0.0,
             tick: 0,
-            dt: scenario.plant.dt,
-            sensor: Sensor::new(id, radius, scenario.swarm.agents),
-            perception: Perception::new(scenario, id),
-            mode: scenario.control.mass_coordinate,
-            law: LocalLaw::new(scenario),
+            dt: config.dt,
+            sensor: Sensor::new(id, radius, config.agents),
+            perception: Perception::new(&config.perception, id),
+            mode: config.law.mass_coordinate,
+            law: LocalLaw::new(config),
             sectors: Sectors::for_radius(radius),
             fields: None,
             wanted: Vec::new(),
             entries: Vec::new(),
-            grid: scenario.runtime.grid,
+            grid: config.grid,
             stats: AgentStats::default(),
             last: None,
             joining: false,
-            w: scenario.w(),
+            w: config.w,
             last_publish: std::time::Duration::ZERO,
         }
     }
@@ -96,8 +97,8 @@ impl Agent {
     /// A late joiner at `x0` (its body enters the ring there): it announces itself with
     /// [`flags::JOINING`] and guesses its mass coordinate from the mission, n_i ≈ P^d(x_i)/w − ½
     /// (the desired mass behind it), until the relay corrects it.
-    pub fn joining_at(scenario: &Scenario, id: u32, x0: f64) -> Self {
-        let mut a = Self::new(scenario, id, x0, 0);
+    pub fn joining_at(config: &AgentConfig, id: u32, x0: f64) -> Self {
+        let mut a = Self::new(config, id, x0, 0);
         a.joining = true;
         a
     }
@@ -105,8 +106,8 @@ impl Agent {
     /// A restarted agent: the process lost its state, its body is where it was. It reads its
     /// position and last mass coordinate from its own entry in the world's snapshot (what its
     /// sensors see), then the relay re-estimates the mass coordinate from its neighbours.
-    pub fn restarted(scenario: &Scenario, id: u32) -> Self {
-        let mut a = Self::new(scenario, id, f64::NAN, 0);
+    pub fn restarted(config: &AgentConfig, id: u32) -> Self {
+        let mut a = Self::new(config, id, f64::NAN, 0);
         a.joining = true;
         a
     }

@@ -16,8 +16,8 @@ use crate::sensing::{Lanes, Neighbourhood, SensePass, Term};
 use crate::tables::{Cut, KernelTables};
 use ringswarm_model::grid::Grid;
 use ringswarm_model::ring::{ccw, wrap, TAU};
+use ringswarm_proto::config::AgentConfig;
 use ringswarm_proto::msg::MissionFields;
-use ringswarm_proto::scenario::Scenario;
 use std::sync::Arc;
 
 /// Gains and constants of the law.
@@ -58,18 +58,18 @@ pub struct LocalLaw {
 }
 
 impl LocalLaw {
-    pub fn new(scenario: &Scenario) -> Self {
-        let c = &scenario.control;
-        let w = scenario.w();
+    /// The law of an agent told `config` (its law's parameters, N, w and M).
+    pub fn new(config: &AgentConfig) -> Self {
+        let (c, w) = (&config.law, config.w);
         Self {
             gains: Gains {
                 kp: c.kp,
                 ki: c.ki,
                 w,
-                rho_min: 1e-6 * w * scenario.swarm.agents as f64 / TAU,
+                rho_min: 1e-6 * w * config.agents as f64 / TAU,
             },
-            tables: KernelTables::of_scenario(scenario),
-            grid: Grid::new(scenario.runtime.grid),
+            tables: KernelTables::of_law(c),
+            grid: Grid::new(config.grid),
         }
     }
 
@@ -89,10 +89,10 @@ impl LocalLaw {
     ///
     /// ```
     /// # use ringswarm_agent::{control::LocalLaw, sensing::Sensor};
-    /// # use ringswarm_proto::{msg::SectorEntry, scenario::Scenario};
-    /// # let s = Scenario::from_sources(None, &[]).unwrap();
-    /// # let (law, entries) = (LocalLaw::new(&s), [SectorEntry::default()]);
-    /// let mut sensor = Sensor::new(1, s.sensing_radius(), s.swarm.agents);
+    /// # use ringswarm_proto::{config::AgentConfig, msg::SectorEntry};
+    /// # let c = AgentConfig::default();
+    /// # let (law, entries) = (LocalLaw::new(&c), [SectorEntry::default()]);
+    /// let mut sensor = Sensor::new(1, c.sensing_radius(), c.agents);
     /// let (nbhd, _sums) = law.sense(sensor.pass(0.5, &entries), 0.0);
     /// assert_eq!(nbhd.len(), 1); // agent 0 at x = 0, within r_s of x_1 = 0.5
     /// ```
@@ -101,9 +101,9 @@ impl LocalLaw {
     ///
     /// ```compile_fail
     /// # use ringswarm_agent::{control::LocalLaw, sensing::Sensor};
-    /// # use ringswarm_proto::{msg::SectorEntry, scenario::Scenario};
-    /// # let s = Scenario::from_sources(None, &[]).unwrap();
-    /// # let (law, entries) = (LocalLaw::new(&s), [SectorEntry::default()]);
+    /// # use ringswarm_proto::{config::AgentConfig, msg::SectorEntry};
+    /// # let c = AgentConfig::default();
+    /// # let (law, entries) = (LocalLaw::new(&c), [SectorEntry::default()]);
     /// let (nbhd, _sums) = law.sense(&entries[..], 0.0);
     /// ```
     pub fn sense<'a>(&self, pass: SensePass<'_, 'a>, x_c: f64) -> (Neighbourhood<'a>, SensedSums) {
@@ -292,8 +292,12 @@ mod tests {
     /// the cut behind, ahead and far, across the block boundaries of the pass.
     #[test]
     fn the_count_in_the_pass_is_the_relays_count() {
-        let s = Scenario::from_sources(None, &["swarm.agents=300".to_string()]).expect("scenario");
-        let law = LocalLaw::new(&s);
+        let s = ringswarm_proto::scenario::Scenario::from_sources(
+            None,
+            &["swarm.agents=300".to_string()],
+        )
+        .expect("scenario");
+        let law = LocalLaw::new(&s.agent_config());
         let r = s.sensing_radius();
         let entries: Vec<SectorEntry> = (0..300u32)
             .map(|i| SectorEntry {
@@ -331,8 +335,12 @@ mod tests {
     /// x_i (ARCHITECTURE.md: mass coordinate: the KDE mass between the cut and the agent), not ½ of it.
     #[test]
     fn own_kernel_mass_at_the_cut_is_counted_exactly() {
-        let s = Scenario::from_sources(None, &["swarm.agents=1".to_string()]).expect("scenario");
-        let law = LocalLaw::new(&s);
+        let s = ringswarm_proto::scenario::Scenario::from_sources(
+            None,
+            &["swarm.agents=1".to_string()],
+        )
+        .expect("scenario");
+        let law = LocalLaw::new(&s.agent_config());
         let m = s.runtime.grid;
         let x_c = -1.0;
         let fields = MissionFields {

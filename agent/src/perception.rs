@@ -13,9 +13,9 @@
 //! own position), and the [`OWNER_COPY`] entries of other agents are dropped (an observer sees
 //! each agent once, in the sector of its perceived position). The per-tick path reuses its
 //! buffers: no allocation once they have grown.
+use ringswarm_proto::config::PerceptionConfig;
 use ringswarm_proto::msg::SectorEntry;
 use ringswarm_proto::network::{Draws, OWNER_COPY};
-use ringswarm_proto::scenario::Scenario;
 
 /// One received snapshot: (id, x, n) of every other agent, sorted by id.
 #[derive(Debug, Clone, Default)]
@@ -37,10 +37,9 @@ pub(crate) struct Perception {
 }
 
 impl Perception {
-    pub fn new(scenario: &Scenario, id: u32) -> Self {
-        let net = &scenario.network;
+    pub fn new(net: &PerceptionConfig, id: u32) -> Self {
         let draws = Draws {
-            seed: scenario.runtime.seed,
+            seed: net.seed,
             loss: net.loss,
             jitter: net.jitter,
         };
@@ -135,9 +134,9 @@ impl Perception {
 mod tests {
     use super::*;
 
-    fn scenario(sets: &[&str]) -> Scenario {
+    fn scenario(sets: &[&str]) -> ringswarm_proto::scenario::Scenario {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
-        Scenario::from_sources(None, &sets).expect("scenario")
+        ringswarm_proto::scenario::Scenario::from_sources(None, &sets).expect("scenario")
     }
 
     fn entry(id: u32, x: f64, flags: u32) -> SectorEntry {
@@ -152,14 +151,19 @@ mod tests {
 
     #[test]
     fn an_ideal_network_passes_the_entries_through() {
-        let mut p = Perception::new(&scenario(&[]), 0);
+        let mut p = Perception::new(&scenario(&[]).agent_config().perception, 0);
         let es = [entry(0, 0.0, 0), entry(1, 0.1, OWNER_COPY)];
         assert_eq!(p.perceive(3, &es), &es);
     }
 
     #[test]
     fn loss_drops_neighbours_never_the_own_entry_and_copies_are_for_their_owner() {
-        let mut p = Perception::new(&scenario(&["network.loss=0.5", "swarm.agents=50"]), 0);
+        let mut p = Perception::new(
+            &scenario(&["network.loss=0.5", "swarm.agents=50"])
+                .agent_config()
+                .perception,
+            0,
+        );
         let es: Vec<SectorEntry> = (0..50).map(|i| entry(i, i as f64 * 0.01, 0)).collect();
         let mut kept = 0;
         for k in 0..100 {
@@ -171,10 +175,15 @@ mod tests {
         assert!((kept as f64 - 2450.0).abs() < 175.0, "{kept}");
         assert_eq!(p.dropped() as usize, 4900 - kept);
         // same key, same draw: a second agent 0 perceives exactly the same
-        let mut q = Perception::new(&scenario(&["network.loss=0.5", "swarm.agents=50"]), 0);
+        let mut q = Perception::new(
+            &scenario(&["network.loss=0.5", "swarm.agents=50"])
+                .agent_config()
+                .perception,
+            0,
+        );
         assert_eq!(q.perceive(7, &es), p.perceive(7, &es));
         // another agent's owner copy is dropped, its own kept
-        let mut d = Perception::new(&scenario(&["network.delay=2"]), 0);
+        let mut d = Perception::new(&scenario(&["network.delay=2"]).agent_config().perception, 0);
         let es = [
             entry(0, 0.0, OWNER_COPY),
             entry(1, 0.1, OWNER_COPY),
@@ -185,7 +194,10 @@ mod tests {
 
     #[test]
     fn jitter_reads_older_snapshots() {
-        let mut p = Perception::new(&scenario(&["network.jitter=3"]), 0);
+        let mut p = Perception::new(
+            &scenario(&["network.jitter=3"]).agent_config().perception,
+            0,
+        );
         // neighbour 1 moves by 0.01 per tick: x(k) = 0.01 k, so its age is visible
         let mut ages = [0usize; 4];
         for k in 0..400u64 {

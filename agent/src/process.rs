@@ -5,7 +5,7 @@
 //! every [`Options::tick_timeout`] (so a restarted coordinator gets the agents' latest samples
 //! without waiting for a tick); after [`Options::coordinator_grace`] it stops by itself.
 use crate::agent::{Agent, ServeError, StepError};
-use ringswarm_proto::msg::MissionParams;
+use ringswarm_proto::config::AgentConfig;
 use ringswarm_rt::stats::DurationHist;
 use ringswarm_transport::seam::AgentLink;
 use std::time::{Duration, Instant};
@@ -61,11 +61,11 @@ impl Options {
             .is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed))
     }
 
-    /// The scenario's timing; `params` the blob the agent started from.
-    pub fn for_scenario(s: &ringswarm_proto::scenario::Scenario, params: Vec<u8>) -> Self {
+    /// The agent's timing as its run told it; `params` the blob the agent started from.
+    pub fn for_config(c: &ringswarm_proto::config::AgentConfig, params: Vec<u8>) -> Self {
         Self {
-            coordinator_grace: Duration::from_secs_f64(s.runtime.coordinator_grace),
-            max_staleness: s.runtime.max_staleness,
+            coordinator_grace: Duration::from_secs_f64(c.timing.coordinator_grace),
+            max_staleness: c.timing.max_staleness,
             params,
             ..Self::default()
         }
@@ -265,7 +265,7 @@ fn check_params<L: AgentLink>(
     opts: &Options,
 ) -> Result<(), L::Error> {
     if let Some(blob) = link.read_params()? {
-        match ringswarm_proto::codec::decode::<MissionParams>(&blob) {
+        match AgentConfig::decode(&blob) {
             Err(e) => {
                 agent.reject_params();
                 tracing::warn!(
@@ -596,7 +596,7 @@ mod tests {
     #[test]
     fn the_coordinator_grace_counts_from_the_first_tick() {
         let s = Scenario::default();
-        let mut agent = Agent::new(&s, 0, 0.0, 0);
+        let mut agent = Agent::new(&s.agent_config(), 0, 0.0, 0);
         let mut link = Silent { published: 0 };
         let opts = Options {
             tick_timeout: Duration::from_millis(20),

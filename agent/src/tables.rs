@@ -174,13 +174,12 @@ impl KernelTables {
         matches!(self.cells, Cells::Mapped(_))
     }
 
-    /// [`KernelTables::shared`] for a scenario's model kernel, Δ and κ: the law's tables.
-    pub fn of_scenario(s: &ringswarm_proto::scenario::Scenario) -> Arc<Self> {
-        let c = &s.control;
+    /// [`KernelTables::shared`] for a law's model kernel f̃, Δ and κ: the law's tables.
+    pub fn of_law(c: &ringswarm_proto::config::LawConfig) -> Arc<Self> {
         Self::shared(
             Morse::new(c.model_kernel.g, c.model_kernel.l),
             c.delta,
-            s.kappa(),
+            c.kappa(),
         )
     }
 

@@ -130,7 +130,7 @@ fn a_free_agent_four_times_faster_than_a_lagging_world() {
         blocks_at_warm: None,
         blocks_at_end: None,
     };
-    let mut agent = Agent::new(&s, me as u32, xs[me], ranks[me]);
+    let mut agent = Agent::new(&s.agent_config(), me as u32, xs[me], ranks[me]);
     let opts = Options {
         max_staleness: 6,
         ..Options::default()

@@ -120,7 +120,7 @@ fn the_step_loop_allocates_nothing_per_tick_once_warm() {
         blocks_at_warm: None,
         blocks_at_end: None,
     };
-    let mut agent = Agent::new(&s, me as u32, xs[me], ranks[me]);
+    let mut agent = Agent::new(&s.agent_config(), me as u32, xs[me], ranks[me]);
     let mut timing = Timing::default();
     let exit = process::run(&mut agent, &mut world, Options::default(), &mut timing).expect("run");
     assert_eq!(exit, Exit::Stopped);

@@ -39,6 +39,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::{ipc, PortFactory as _};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use ringswarm_proto::msg::{AgentState, BlobHeader, FieldsHeader, SectorEntry, Tick};
+use ringswarm_proto::scenario::Scenario;
 use ringswarm_transport::iox::{self, names, IoxError, RunNamespace, RunShape, Services};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -68,6 +69,8 @@ pub struct HubOptions {
     /// The agent ids that run on the remote host.
     pub remote: Vec<u32>,
     pub listen: String,
+    /// The run's scenario file (for the remote host's launcher).
+    pub scenario: PathBuf,
     /// `user:password`, also the Zenoh dictionary of accepted users.
     pub credentials: PathBuf,
     /// How long to wait for the run's services and parameters.
@@ -85,6 +88,7 @@ fn report(v: serde_json::Value) {
 pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     let ns = RunNamespace::new(&o.run)?;
     let creds = Credentials::load(&o.credentials)?;
+    let scenario_toml = Scenario::load(&o.scenario)?.to_toml_string();
     if o.remote.iter().any(|&id| id as usize >= o.n_agents) || o.remote.is_empty() {
         return Err(BridgeError::Protocol(format!(
             "remote agent ids {:?} must be a non-empty subset of 0..{}",
@@ -115,6 +119,7 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
             sectors: shape.sectors as u32,
             grid: shape.grid as u32,
             params,
+            scenario_toml,
             agents: o.remote.clone(),
         },
     )?;

@@ -33,6 +33,12 @@ pub enum BridgeError {
         what: &'static str,
         source: ringswarm_proto::codec::CodecError,
     },
+    /// The hub handed over mission parameters that do not decode or are out of range.
+    #[error("{0}")]
+    Params(#[from] ringswarm_proto::config::ConfigError),
+    /// The hub's scenario file.
+    #[error("--scenario: {0}")]
+    Scenario(#[from] ringswarm_proto::scenario::ScenarioError),
     #[error("credentials file {path}: {reason}")]
     Credentials { path: String, reason: String },
     #[error("{0}")]

@@ -33,6 +33,9 @@ enum Side {
         /// The one endpoint to listen on, tcp/ADDR:PORT.
         #[arg(long)]
         listen: String,
+        /// The run's scenario file, handed to the remote host's launcher.
+        #[arg(long)]
+        scenario: PathBuf,
         /// `user:password` file (0600), also the list of accepted users.
         #[arg(long)]
         credentials: PathBuf,
@@ -76,6 +79,7 @@ fn main() -> Result<()> {
             agents,
             remote,
             listen,
+            scenario,
             credentials,
             open_timeout,
             host_timeout,
@@ -84,6 +88,7 @@ fn main() -> Result<()> {
             n_agents: agents,
             remote,
             listen,
+            scenario,
             credentials,
             open_timeout: Duration::from_secs_f64(open_timeout),
             host_timeout: Duration::from_secs_f64(host_timeout),

@@ -28,7 +28,8 @@ use crate::wire::{self, Down, Hello, Up, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
 use iceoryx2::port::event_id::EventId;
 use iceoryx2::port::listener::ListenerWaitError;
-use ringswarm_proto::msg::{AgentState, MissionParams, SectorEntry, ANY_TICK};
+use ringswarm_proto::config::AgentConfig;
+use ringswarm_proto::msg::{AgentState, SectorEntry, ANY_TICK};
 use ringswarm_transport::iox::world::IoxWorld;
 use ringswarm_transport::iox::{IoxError, RunNamespace, Services};
 use ringswarm_transport::seam::WorldLink;
@@ -152,11 +153,8 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
         .transpose()?;
     let session = open_session(o, creds.as_ref())?;
     let w = ask_welcome(&session, &o.host, &o.connect, o.join_timeout)?;
-    let params: MissionParams =
-        ringswarm_proto::codec::decode(&w.params).map_err(|source| BridgeError::Codec {
-            what: "params",
-            source,
-        })?;
+    // the blob goes on to this host's agents, which check it again; refused here, nothing starts
+    AgentConfig::decode(&w.params)?;
     let ns = RunNamespace::new(&w.run)?;
     // every message both ways is sealed with the key of this join (crate::seal)
     let seal = Seal::from_key(w.seal_key);
@@ -199,7 +197,7 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
             run: w.run.clone(),
             n_agents: w.n_agents,
             agents: w.agents.clone(),
-            scenario_toml: params.scenario_toml,
+            scenario_toml: w.scenario_toml.clone(),
         })
         .map_err(|e| BridgeError::Protocol(e.to_string()))?
     );

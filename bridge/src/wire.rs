@@ -7,7 +7,7 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use crate::BridgeError;
 
 /// The bridge protocol's version: a remote bridge of another version is refused.
-pub const BRIDGE_PROTO: &str = "ringswarm-bridge/3";
+pub const BRIDGE_PROTO: &str = "ringswarm-bridge/4";
 
 /// A remote bridge asking to join (the payload of its `welcome` query).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -26,8 +26,12 @@ pub struct Welcome {
     pub n_agents: u32,
     pub sectors: u32,
     pub grid: u32,
-    /// The mission-parameter blob as the coordinator published it.
+    /// The mission-parameter blob (an `AgentConfig`) as the coordinator published it: all
+    /// the remote agents are told.
     pub params: Vec<u8>,
+    /// The run's scenario as TOML, for the remote host's launcher (it supervises its agents
+    /// with the run's timing); never handed to an agent.
+    pub scenario_toml: String,
     /// Agent ids the remote host runs.
     pub agents: Vec<u32>,
     /// The key every later `up`/`down` message is sealed with ([`crate::seal`]).

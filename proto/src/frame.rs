@@ -41,7 +41,7 @@ pub enum Frame<'a> {
         sectors: u32,
         grid: u32,
     },
-    /// The mission-parameter blob (bincode [`crate::msg::MissionParams`]), sent after
+    /// The mission-parameter blob (bincode [`crate::config::AgentConfig`]), sent after
     /// `Welcome` on every connection (so a late joiner and a reconnecting agent get it).
     Params(Cow<'a, [u8]>),
     /// The mission fields: the header and the four grid arrays.

@@ -250,10 +250,3 @@ mod tests {
         ));
     }
 }
-
-/// The mission parameters, sent once as a bincode blob with history so late joiners get them:
-/// the scenario as TOML (decoded and validated by the receiver exactly like a scenario file).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct MissionParams {
-    pub scenario_toml: String,
-}

@@ -67,11 +67,12 @@ fn run_local_on(
     let started = Instant::now();
     let (xs, ranks) = initial_layout(s);
     let mut coord = Coordinator::new(s);
+    let config = s.agent_config();
     let mut agents: Vec<Agent> = xs
         .iter()
         .zip(&ranks)
         .enumerate()
-        .map(|(i, (&x, &r))| Agent::new(s, i as u32, x, r))
+        .map(|(i, (&x, &r))| Agent::new(&config, i as u32, x, r))
         .collect();
     for a in &agents {
         coord.ingest(a.state()).context("initial state")?;

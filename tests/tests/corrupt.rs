@@ -8,8 +8,9 @@ use ringswarm_coordinator::runtime::{self, Options};
 use ringswarm_coordinator::Coordinator;
 use ringswarm_launch::processes::Binaries;
 use ringswarm_model::sectors::Sectors;
-use ringswarm_proto::codec;
-use ringswarm_proto::msg::{BlobHeader, FieldsHeader, MissionParams};
+
+use ringswarm_proto::config::AgentConfig;
+use ringswarm_proto::msg::{BlobHeader, FieldsHeader};
 use ringswarm_proto::scenario::Scenario;
 use ringswarm_rt::guard::PARENT_ENV;
 use ringswarm_transport::iox::world::IoxWorld;
@@ -94,10 +95,7 @@ fn run(s: &Scenario, tag: &str, inject: bool) -> (Vec<(u32, f64)>, Vec<AgentOut>
     std::fs::create_dir_all(&tmp).expect("log dir");
     let n = s.swarm.agents;
     let grid = s.runtime.grid;
-    let blob = codec::encode(&MissionParams {
-        scenario_toml: s.to_toml_string(),
-    })
-    .expect("blob");
+    let blob = s.agent_config().encode().expect("blob");
     let mut finals = None;
     {
         // every iceoryx2 port of this process lives in this scope
@@ -192,10 +190,7 @@ fn run(s: &Scenario, tag: &str, inject: bool) -> (Vec<(u32, f64)>, Vec<AgentOut>
                         let b: Vec<u8> = (0..200u32)
                             .map(|i| (i.wrapping_mul(2_654_435_761) >> 13) as u8)
                             .collect();
-                        assert!(
-                            codec::decode::<MissionParams>(&b).is_err(),
-                            "random decodes"
-                        );
+                        assert!(AgentConfig::decode(&b).is_err(), "random decodes");
                         (b, 200)
                     };
                     let mut smp = params_pub

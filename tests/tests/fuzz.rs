@@ -5,7 +5,8 @@
 use proptest::prelude::*;
 use ringswarm::fault::FaultSpec;
 use ringswarm_agent::sensing::Sensor;
-use ringswarm_proto::msg::{MissionFields, MissionParams, SectorEntry};
+use ringswarm_proto::config::AgentConfig;
+use ringswarm_proto::msg::{MissionFields, SectorEntry};
 use ringswarm_proto::scenario::Scenario;
 use std::f64::consts::PI;
 
@@ -90,8 +91,10 @@ proptest! {
     /// The mission-parameter blob as it arrives (any bytes).
     #[test]
     fn parameter_blobs_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..256)) {
-        if let Ok(p) = ringswarm_proto::codec::decode::<MissionParams>(&bytes) {
-            let _ = Scenario::from_toml_str(&p.scenario_toml);
+        // decodes and validates, or refuses: never a panic, never an unchecked value
+        if let Ok(c) = AgentConfig::decode(&bytes) {
+            prop_assert!(c.validate().is_ok());
+            let _ = ringswarm_agent::agent::Agent::new(&c, 0, 0.0, 0);
         }
     }
 

@@ -119,7 +119,7 @@ fn run_over_iox(s: &Scenario, ns: &RunNamespace) -> IoxRun {
                 let blob = link.params(WAIT).expect("params");
                 let toml: String = ringswarm_proto::codec::decode(&blob).expect("decode");
                 let sc = Scenario::from_toml_str(&toml).expect("scenario from params");
-                let mut agent = Agent::new(&sc, id, x0, r0);
+                let mut agent = Agent::new(&sc.agent_config(), id, x0, r0);
                 link.publish_state(&agent.state()).expect("initial state");
                 let mut last = None;
                 let (mut wanted, mut copy, mut scratch) = (Vec::new(), Vec::new(), Vec::new());

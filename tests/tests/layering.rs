@@ -184,3 +184,95 @@ fn every_workspace_member_has_a_layer() {
         "a workspace member without a layer, or a layer without a crate"
     );
 }
+
+/// The lines of every `.rs` file under `dir` (the binaries included), comment lines dropped and,
+/// with `skip_tests`, every `#[cfg(test)] mod …` block left out.
+fn code_lines(dir: &Path, skip_tests: bool) -> Vec<(String, String)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        let entries = std::fs::read_dir(&d).unwrap_or_else(|e| panic!("{}: {e}", d.display()));
+        for e in entries {
+            let p = e.expect("directory entry").path();
+            if p.is_dir() {
+                stack.push(p);
+                continue;
+            }
+            if p.extension().is_none_or(|x| x != "rs") {
+                continue;
+            }
+            let text =
+                std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+            let lines: Vec<&str> = text.lines().collect();
+            let mut i = 0;
+            while i < lines.len() {
+                let t = lines[i].trim();
+                let next = lines.get(i + 1).map(|l| l.trim()).unwrap_or_default();
+                if skip_tests && t == "#[cfg(test)]" && next.starts_with("mod ") {
+                    // skip the module: up to the brace that closes the one it opens
+                    let mut depth = 0i64;
+                    i += 1;
+                    loop {
+                        let l = lines.get(i).copied().unwrap_or_default();
+                        depth += l.matches('{').count() as i64 - l.matches('}').count() as i64;
+                        i += 1;
+                        let closed = depth <= 0 && l.contains('}');
+                        let file_module = depth == 0 && l.trim_end().ends_with(';');
+                        if closed || file_module || i >= lines.len() {
+                            break;
+                        }
+                    }
+                    continue;
+                }
+                if !t.starts_with("//") {
+                    out.push((p.display().to_string(), t.to_string()));
+                }
+                i += 1;
+            }
+        }
+    }
+    out
+}
+
+/// Whether `line` names `word` as a whole identifier.
+fn names(line: &str, word: &str) -> bool {
+    line.match_indices(word).any(|(at, _)| {
+        let before = line[..at].chars().next_back();
+        let after = line[at + word.len()..].chars().next();
+        let ident = |c: Option<char>| c.is_some_and(|c| c.is_alphanumeric() || c == '_');
+        !ident(before) && !ident(after)
+    })
+}
+
+#[test]
+fn the_agent_is_handed_its_config_never_the_scenario() {
+    // the agent process (library and binary) is told an AgentConfig: the world's kernel, the
+    // disturbance schedule and the target exist in types it never names; its tests may build
+    // configs from scenarios
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../agent/src");
+    let banned = [
+        "Scenario",
+        "Plant",
+        "Disturbance",
+        "TargetSpec",
+        "Control",
+        "Runtime",
+    ];
+    let code = code_lines(&dir, true);
+    assert!(
+        code.len() > 1000,
+        "read only {} lines of agent/src",
+        code.len()
+    );
+    let hits: Vec<_> = code
+        .iter()
+        .filter(|(_, l)| banned.iter().any(|w| names(l, w)))
+        .collect();
+    assert!(hits.is_empty(), "the agent names the scenario: {hits:#?}");
+    // and the scan sees what it bans where it is allowed (the agent's unit tests)
+    let all = code_lines(&dir, false);
+    assert!(
+        all.iter().any(|(_, l)| names(l, "Scenario")),
+        "the scan found no Scenario even in the agent's tests"
+    );
+}

@@ -48,7 +48,7 @@ fn c_cut(s: &Scenario) -> f64 {
 fn u_of_agent0(s: &Scenario, xs: &[f64]) -> f64 {
     let (tick, fields, entries) = tick0(s, xs);
     let ranks = ringswarm_coordinator::monitor::exact_counts(xs, c_cut(s));
-    let mut a = Agent::new(s, 0, xs[0], ranks[0]);
+    let mut a = Agent::new(&s.agent_config(), 0, xs[0], ranks[0]);
     a.apply_fields(fields).expect("fields");
     a.step(&tick, &entries).expect("step");
     a.last_output().expect("output").u
@@ -102,7 +102,7 @@ fn full_sensing_cancels_the_fields_and_leaves_minus_kp_e_over_rho() {
         s.kappa(),
     );
     for i in [0usize, 7, 19, 33] {
-        let mut a = Agent::new(&s, i as u32, xs[i], ranks[i]);
+        let mut a = Agent::new(&s.agent_config(), i as u32, xs[i], ranks[i]);
         a.apply_fields(fields.clone()).expect("fields");
         a.step(&tick, &entries).expect("step");
         let o = a.last_output().expect("output");

@@ -7,8 +7,8 @@ use ringswarm_agent::process::{self, Exit, Options};
 use ringswarm_agent::report::{ExitKind, ExitReport};
 use ringswarm_agent::tables::KernelTables;
 use ringswarm_agent::Agent;
-use ringswarm_proto::msg::MissionParams;
-use ringswarm_proto::scenario::{Scenario, Transport};
+use ringswarm_proto::config::AgentConfig;
+use ringswarm_proto::scenario::Transport;
 use ringswarm_transport::iox::agent::IoxAgent;
 use ringswarm_transport::iox::RunNamespace;
 use ringswarm_transport::seam::AgentLink;
@@ -129,33 +129,32 @@ fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exi
     // a blob that does not decode is counted and the agent waits for a good one
     let started = std::time::Instant::now();
     let mut rejected = 0;
-    let (blob, params) = loop {
+    let (blob, config) = loop {
         let left = timeout.saturating_sub(started.elapsed());
         let blob = link.wait_params(left).context("mission parameters")?;
-        match ringswarm_proto::codec::decode::<MissionParams>(&blob) {
+        match AgentConfig::decode(&blob) {
             Ok(p) => break (blob, p),
             Err(e) if started.elapsed() < timeout => {
                 rejected += 1;
                 tracing::warn!("agent {}: rejected a mission-parameter blob: {e}", a.id);
             }
-            Err(e) => return Err(e).context("decoding the mission parameters"),
+            Err(e) => return Err(e).context("the mission parameters"),
         }
     };
-    let scenario = Scenario::from_toml_str(&params.scenario_toml).context("mission scenario")?;
     anyhow::ensure!(
-        (a.id as usize) < scenario.swarm.agents,
+        (a.id as usize) < config.agents,
         "--id {} out of range 0..{}",
         a.id,
-        scenario.swarm.agents
+        config.agents
     );
     let mut agent = match (a.join, a.x0) {
-        (true, Some(x0)) => Agent::joining_at(&scenario, a.id, x0),
-        (true, None) => Agent::restarted(&scenario, a.id),
+        (true, Some(x0)) => Agent::joining_at(&config, a.id, x0),
+        (true, None) => Agent::restarted(&config, a.id),
         (false, x0) => {
             let x0 = x0.unwrap_or_else(|| {
-                ringswarm_model::ring::evenly_spaced(scenario.swarm.agents)[a.id as usize]
+                ringswarm_model::ring::evenly_spaced(config.agents)[a.id as usize]
             });
-            Agent::new(&scenario, a.id, x0, a.rank.unwrap_or(a.id as i64))
+            Agent::new(&config, a.id, x0, a.rank.unwrap_or(a.id as i64))
         }
     };
     for _ in 0..rejected {
@@ -169,7 +168,7 @@ fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exi
     }
     let opts = Options {
         stop: Some(stop),
-        ..Options::for_scenario(&scenario, blob)
+        ..Options::for_config(&config, blob)
     };
     let mut stale = process::Staleness::default();
     let mut timing = process::Timing::default();

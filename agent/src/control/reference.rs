@@ -165,7 +165,7 @@ mod tests {
             let s = Scenario::from_sources(Some(path), &["swarm.agents=100".to_string()])
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             let n = s.swarm.agents;
-            let law = super::super::LocalLaw::new(&s);
+            let law = super::super::LocalLaw::new(&s.agent_config());
             let c = &s.control;
             let two = TwoTables::new(
                 Morse::new(c.model_kernel.g, c.model_kernel.l),

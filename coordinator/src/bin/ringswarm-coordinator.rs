@@ -6,7 +6,6 @@ use ringswarm_coordinator::coordinator::Coordinator;
 use ringswarm_coordinator::report::Report;
 use ringswarm_coordinator::runtime::{self, Options};
 use ringswarm_model::sectors::Sectors;
-use ringswarm_proto::msg::MissionParams;
 use ringswarm_proto::scenario::{Scenario, Transport, WorldSched};
 use ringswarm_transport::iox::world::IoxWorld;
 use ringswarm_transport::iox::RunNamespace;
@@ -100,10 +99,10 @@ fn run(a: Args) -> Result<()> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, stop.clone()).context("installing signal handlers")?;
     }
-    let blob = ringswarm_proto::codec::encode(&MissionParams {
-        scenario_toml: scenario.to_toml_string(),
-    })
-    .context("encoding the mission parameters")?;
+    let blob = scenario
+        .agent_config()
+        .encode()
+        .context("encoding the mission parameters")?;
     let n = scenario.swarm.agents;
     let sectors = Sectors::for_radius(scenario.sensing_radius()).count();
     let grid = scenario.runtime.grid;

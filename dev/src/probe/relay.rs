@@ -76,6 +76,7 @@ pub fn hub(a: &RelayArgs) -> Result<(), BridgeError> {
             sectors: 1,
             grid: 0,
             params: Vec::new(),
+            scenario_toml: String::new(),
             agents: Vec::new(),
             seal_key: key_bytes,
         },

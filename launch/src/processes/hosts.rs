@@ -64,6 +64,8 @@ impl Supervisor<'_> {
             .arg(ids.join(","))
             .arg("--listen")
             .arg(&r.listen)
+            .arg("--scenario")
+            .arg(&self.scenario_file)
             .arg("--credentials")
             .arg(&r.credentials)
             .arg("--host-timeout")

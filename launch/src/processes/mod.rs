@@ -223,7 +223,7 @@ impl<'a> Supervisor<'a> {
             .with_context(|| format!("writing {}", scenario_file.display()))?;
         let (tx, rx) = mpsc::unbounded_channel::<Event>();
         let done = vec![false; plan.len()];
-        let tables = KernelTables::of_scenario(s)
+        let tables = KernelTables::of_law(&s.agent_config().law)
             .seal()
             .inspect_err(|e| tracing::warn!("{e}; every agent builds its own kernel tables"))
             .ok();

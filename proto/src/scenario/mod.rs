@@ -15,6 +15,11 @@ mod modes;
 mod sections;
 mod validate;
 
+/// The range checks of [`Scenario::validate`], for values that come from scenario keys.
+pub(crate) mod ranges {
+    pub(crate) use super::validate::{int_range, kernel, range};
+}
+
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};

@@ -17,7 +17,7 @@ fn out_of_range(key: &str, value: impl fmt::Display, allowed: impl Into<String>)
 }
 
 /// v finite and in `r`, written as an interval: `(0, 0.1]`, `[0, inf)`.
-fn range(key: &str, v: f64, r: impl RangeBounds<f64>) -> Result<(), ScenarioError> {
+pub(crate) fn range(key: &str, v: f64, r: impl RangeBounds<f64>) -> Result<(), ScenarioError> {
     if v.is_finite() && r.contains(&v) {
         return Ok(());
     }
@@ -35,7 +35,13 @@ fn range(key: &str, v: f64, r: impl RangeBounds<f64>) -> Result<(), ScenarioErro
 }
 
 /// An integer in `lo..=hi`; `unit` follows the range in the message.
-fn int_range(key: &str, v: u64, lo: u64, hi: u64, unit: &str) -> Result<(), ScenarioError> {
+pub(crate) fn int_range(
+    key: &str,
+    v: u64,
+    lo: u64,
+    hi: u64,
+    unit: &str,
+) -> Result<(), ScenarioError> {
     if (lo..=hi).contains(&v) {
         Ok(())
     } else {
@@ -51,7 +57,7 @@ fn finite(key: &str, v: f64) -> Result<(), ScenarioError> {
     }
 }
 
-fn kernel(prefix: &str, k: &KernelParams) -> Result<(), ScenarioError> {
+pub(crate) fn kernel(prefix: &str, k: &KernelParams) -> Result<(), ScenarioError> {
     range(&format!("{prefix}.g"), k.g, 0.0..=10.0)?;
     range(&format!("{prefix}.l"), k.l, (Excluded(0.0), Included(10.0)))
 }
