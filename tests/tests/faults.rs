@@ -181,7 +181,13 @@ fn restart_and_late_join_rejoin_the_swarm() {
 /// does.
 #[test]
 fn coordinator_restart_resumes_where_it_died() {
-    let s = scenario(&["swarm.agents=20", "plant.t_final=2"]);
+    // a deadline no loaded machine misses: an agent marked a straggler (its last state reused
+    // for a tick) would move the run off the oracle for a reason that is not the restart
+    let s = scenario(&[
+        "swarm.agents=20",
+        "plant.t_final=2",
+        "runtime.deadline_ms=2000",
+    ]);
     let rec = run(&s, &["kill:coordinator@1.0..1.2"], "coord-restart");
     let sm = &rec.summary;
     assert!(sm.complete, "{:?}", sm.note);
@@ -191,21 +197,40 @@ fn coordinator_restart_resumes_where_it_died() {
     let oracle = run_inprocess(&s, &mut |_| {}).expect("oracle");
     assert_eq!(sm.final_positions.len(), 20);
     let dx = max_dx(&sm.final_positions, &oracle.summary.final_positions);
-    assert!(dx < 1e-9, "max |dx| = {dx}");
+    assert!(
+        dx < 1e-9,
+        "max |dx| = {dx}; stale agent-ticks {}, fields behind {}, sectors missing {}, faults {:?}",
+        sm.stale_agent_ticks,
+        sm.fields_behind,
+        sm.sectors_missing,
+        sm.faults
+    );
 }
 
 /// Item 5, SIGSTOP variant: nobody can notice a frozen coordinator but the agents, who hold;
 /// after SIGCONT the lock-step goes on from the same tick, so the run equals the oracle.
 #[test]
 fn a_stopped_coordinator_is_held_and_lock_step_resumes_exactly() {
-    let s = scenario(&["swarm.agents=20", "plant.t_final=2"]);
+    // as above: no straggler for a reason other than the stop
+    let s = scenario(&[
+        "swarm.agents=20",
+        "plant.t_final=2",
+        "runtime.deadline_ms=2000",
+    ]);
     let rec = run(&s, &["stop:coordinator@0.5..0.8"], "coord-stop");
     let sm = &rec.summary;
     assert!(sm.complete, "{:?}", sm.note);
     assert_eq!(sm.faults[0].effect.detected_as, "held");
     let oracle = run_inprocess(&s, &mut |_| {}).expect("oracle");
     let dx = max_dx(&sm.final_positions, &oracle.summary.final_positions);
-    assert!(dx < 1e-9, "max |dx| = {dx}");
+    assert!(
+        dx < 1e-9,
+        "max |dx| = {dx}; stale agent-ticks {}, fields behind {}, sectors missing {}, faults {:?}",
+        sm.stale_agent_ticks,
+        sm.fields_behind,
+        sm.sectors_missing,
+        sm.faults
+    );
 }
 
 /// Item 3 in free mode: there is no deadline, so a stopped agent is a straggler once its newest
