@@ -8,6 +8,7 @@ pub mod coordinator;
 pub mod liveness;
 pub mod mission;
 pub mod monitor;
+pub mod recording;
 pub mod report;
 pub mod runtime;
 pub mod target;

@@ -2,6 +2,7 @@
 use crate::plot::{line_plot, ring_plot, Series, YScale};
 use crate::report::RunRecord;
 use anyhow::{Context, Result};
+use ringswarm_coordinator::recording;
 use ringswarm_model::grid::Grid;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -47,16 +48,9 @@ pub fn write_run(dir: &Path, rec: &RunRecord, grid: usize) -> Result<()> {
     let mut f = std::io::BufWriter::new(
         std::fs::File::create(&csv).with_context(|| format!("creating {}", csv.display()))?,
     );
-    writeln!(
-        f,
-        "tick,t,kl,min_gap,mass_coord_error,agents_live,mass_coord_error_window"
-    )?;
+    writeln!(f, "{}", recording::TIMESERIES_HEADER)?;
     for o in &rec.timeseries {
-        writeln!(
-            f,
-            "{},{},{},{},{},{},{}",
-            o.tick, o.t, o.kl, o.min_gap, o.mass_err, o.n_live, o.mass_err_window
-        )?;
+        writeln!(f, "{}", recording::timeseries_row(o))?;
     }
     f.flush()
         .with_context(|| format!("writing {}", csv.display()))?;

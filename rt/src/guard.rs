@@ -97,6 +97,54 @@ pub fn arm(poll: Duration) {
     }
 }
 
+/// Arms the guard for a process that has something to save when its launcher vanishes (the
+/// coordinator writes its record, an agent leaves its loop and removes its shared memory):
+/// once the launcher (`RINGSWARM_PARENT_PID`) is gone, it waits `delay`, calls `on_gone`
+/// (which asks the process to stop, e.g. by setting its stop flag) and, should the process
+/// still run `grace` later, exits with status 3. No parent-death signal: a SIGKILL would leave
+/// nothing a chance to be saved (and the kernel sends it when the *thread* that spawned the
+/// process ends, not the launcher). Returns whether a launcher is watched.
+pub fn arm_graceful(
+    poll: Duration,
+    delay: Duration,
+    grace: Duration,
+    on_gone: impl FnOnce() + Send + 'static,
+) -> bool {
+    let Some(parent) = std::env::var(PARENT_ENV)
+        .ok()
+        .and_then(|v| v.parse::<i32>().ok())
+    else {
+        return false;
+    };
+    let check = move || nix::unistd::getppid().as_raw() == parent;
+    // the pidfd before the check (see ParentWatch::new)
+    let watch = ParentWatch::new(parent);
+    let spawned = std::thread::Builder::new()
+        .name("orphan-guard".into())
+        .spawn(move || {
+            // a pidfd wakes once, at the launcher's exit; without one (or should it fail),
+            // this polls every `poll`
+            while check() {
+                if let Some(w) = &watch {
+                    w.wait_gone();
+                }
+                if check() {
+                    std::thread::sleep(poll);
+                }
+            }
+            tracing::warn!("orphan guard: launcher {parent} is gone; stopping");
+            std::thread::sleep(delay);
+            on_gone();
+            std::thread::sleep(grace);
+            eprintln!("orphan guard: still running {grace:?} after the stop request; exiting");
+            std::process::exit(3);
+        });
+    if let Err(e) = spawned {
+        tracing::warn!("orphan guard: cannot start the watchdog thread: {e}");
+    }
+    true
+}
+
 /// Raises the soft RLIMIT_NOFILE to the hard limit: the coordinator holds a few descriptors per
 /// agent (≈ 5–8 at N = 1000), the default soft limit of 1024 is not enough.
 pub fn raise_fd_limit() {

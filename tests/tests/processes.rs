@@ -471,34 +471,88 @@ fn ctrl_c_during_a_coordinator_outage_keeps_every_position() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
+/// SIGKILL of the launcher mid-run: the coordinator notices (pidfd), stops the run with the
+/// stop tick, so every agent leaves its loop and removes its own shared memory, then removes
+/// what is left of the run and writes what it recorded: within seconds nothing of the run is
+/// left, and the run directory holds `summary.json` (`complete: false`, a note naming the
+/// launcher, every agent's final position) beside the streamed series.
 #[test]
-fn children_die_with_a_sigkilled_launcher() {
-    let out = out_dir("orphans");
-    let mut child = launcher(&["--agents", "10", "--set", "plant.t_final=1000"], &out);
+fn a_sigkilled_launcher_leaves_a_record_and_nothing_else() {
+    sigkill_the_launcher("orphans", "iceoryx2");
+}
+
+/// The same over the uds transport: the orphaned coordinator closes its socket after the stop
+/// tick and removes the run's root with the socket file.
+#[test]
+fn a_sigkilled_launcher_leaves_a_record_and_nothing_else_over_uds() {
+    sigkill_the_launcher("orphans-uds", "uds");
+}
+
+fn sigkill_the_launcher(name: &str, transport: &str) {
+    let out = out_dir(name);
+    let transport = format!("runtime.transport=\"{transport}\"");
+    let mut child = launcher(
+        &[
+            "--agents",
+            "10",
+            "--set",
+            "plant.t_final=1000",
+            "--set",
+            &transport,
+        ],
+        &out,
+    );
     let pid = child.id();
     assert!(
         wait_for(|| children_of(pid).len() >= 11, 20.0),
         "children never started"
     );
+    // a few monitor samples streamed (one every 0.1 time units)
+    let rows = || {
+        std::fs::read_to_string(out.join("timeseries.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0)
+    };
+    assert!(wait_for(|| rows() >= 4, 20.0), "no series streamed");
     child.kill().expect("SIGKILL launcher");
     let _ = child.wait();
+    let killed = std::time::Instant::now();
     assert!(
-        wait_for(|| children_of(pid).is_empty(), 1.0),
-        "orphans left after 1 s: {:?}",
+        wait_for(|| children_of(pid).is_empty(), 10.0),
+        "orphans left after 10 s: {:?}",
         children_of(pid)
     );
-    // the next run's janitor removes the dead run's iceoryx2 files
-    let base = ringswarm_transport::iox::RunNamespace::base();
-    ringswarm_transport::iox::sweep_stale(&base).expect("sweep");
-    for e in std::fs::read_dir(&base).into_iter().flatten().flatten() {
-        let owner = std::fs::read_to_string(e.path().join("owner.pid")).unwrap_or_default();
-        assert_ne!(
-            owner.trim(),
-            pid.to_string(),
-            "the dead launcher's run {:?} survived the janitor",
-            e.path()
-        );
-    }
+    let left = killed.elapsed();
+    assert!(
+        wait_for(|| out.join("summary.json").is_file(), 2.0),
+        "no summary.json from the orphaned coordinator"
+    );
+    let s = summary_in(&out);
+    assert_eq!(s["complete"], false, "{s}");
+    assert_eq!(s["written_by"], "coordinator", "{s}");
+    assert!(
+        s["note"].as_str().unwrap_or_default().contains("launcher"),
+        "{s}"
+    );
+    assert_eq!(
+        s["final_positions"].as_array().map(Vec::len),
+        Some(10),
+        "{s}"
+    );
+    let kl = s["kl"].as_array().map(Vec::len).unwrap_or(0);
+    assert!(kl >= 3, "{kl} KL samples");
+    assert!(s["final_kl"].as_f64().is_some_and(f64::is_finite), "{s}");
+    // the streams hold one row per sample, and they went on until the stop
+    assert!(rows() > kl, "timeseries.csv {} rows, {kl} samples", rows());
+    let positions = std::fs::read_to_string(out.join("positions.csv")).expect("positions.csv");
+    assert!(positions.lines().count() > kl, "{positions}");
+    // nothing of the run left, without any janitor's help
+    let run = s["run_id"].as_str().unwrap_or_default().to_string();
+    let ns = ringswarm_transport::iox::RunNamespace::new(&run).expect("ns");
+    assert!(ns.leftovers().is_empty(), "{:?}", ns.leftovers());
+    eprintln!(
+        "launcher SIGKILL ({transport}): every process gone after {left:?}, the record written"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 

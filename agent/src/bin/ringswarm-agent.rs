@@ -86,14 +86,24 @@ fn main() {
             );
         }
     }
-    ringswarm_rt::guard::arm(Duration::from_millis(200));
+    // the launcher gone: the coordinator stops the run within a tick and this agent leaves on
+    // its stop tick; if none comes (the coordinator is gone too), it leaves its loop by itself
+    // a little later and still removes its shared memory on the way out
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let s = stop.clone();
+    ringswarm_rt::guard::arm_graceful(
+        Duration::from_millis(200),
+        ORPHAN_DELAY,
+        ORPHAN_GRACE,
+        move || s.store(true, std::sync::atomic::Ordering::Relaxed),
+    );
     // before anything else is opened, so the descriptor can only be the launcher's
     if let Some(fd) = args.tables_fd {
         if let Err(e) = KernelTables::adopt(fd) {
             tracing::warn!("--tables-fd {fd}: {e}; building this agent's own tables");
         }
     }
-    match run(args) {
+    match run(args, stop) {
         Ok(Exit::Stopped | Exit::Signalled) => {}
         Ok(Exit::CoordinatorLost) => {
             eprintln!("agent: no tick from the coordinator within the grace period; stopped");
@@ -106,26 +116,36 @@ fn main() {
     }
 }
 
-fn run(a: Args) -> Result<Exit> {
+/// An orphaned agent waits this long for the coordinator's stop tick before it stops itself.
+const ORPHAN_DELAY: Duration = Duration::from_secs(2);
+/// And exits this long after that, should its loop not end.
+const ORPHAN_GRACE: Duration = Duration::from_secs(10);
+
+fn run(a: Args, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> Result<Exit> {
     let ns = RunNamespace::new(&a.run).context("--run")?;
     let timeout = Duration::from_secs_f64(a.open_timeout);
     match a.transport {
         Transport::Iceoryx2 => {
             let mut link = IoxAgent::open(&ns, a.id, a.agents, timeout)
                 .with_context(|| format!("agent {}: opening run {}", a.id, a.run))?;
-            serve(&a, &mut link, timeout)
+            serve(&a, &mut link, timeout, stop)
         }
         Transport::Uds => {
             let path = ringswarm_transport::uds::socket_path(&ns);
             let mut link = UdsAgent::open(&path, a.id, a.agents, a.join, timeout)
                 .with_context(|| format!("agent {}: connecting to run {}", a.id, a.run))?;
-            serve(&a, &mut link, timeout)
+            serve(&a, &mut link, timeout, stop)
         }
     }
 }
 
 /// Everything after the link is open, the same over every transport.
-fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exit> {
+fn serve<L: WaitParams>(
+    a: &Args,
+    link: &mut L,
+    timeout: Duration,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> Result<Exit> {
     // a blob that does not decode is counted and the agent waits for a good one
     let started = std::time::Instant::now();
     let mut rejected = 0;
@@ -162,7 +182,6 @@ fn serve<L: WaitParams>(a: &Args, link: &mut L, timeout: Duration) -> Result<Exi
     }
     // SIGTERM (the launcher's staged stop) or SIGINT: leave the loop between two ticks and still
     // print the counters and the position
-    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
         signal_hook::flag::register(sig, stop.clone()).context("installing signal handlers")?;
     }

@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use clap::Parser;
 use ringswarm_coordinator::coordinator::Coordinator;
+use ringswarm_coordinator::recording::Recording;
 use ringswarm_coordinator::report::Report;
 use ringswarm_coordinator::runtime::{self, Options};
 use ringswarm_model::sectors::Sectors;
@@ -13,7 +14,7 @@ use ringswarm_transport::seam::WorldLink;
 use ringswarm_transport::uds::world::UdsWorld;
 use std::io::Write;
 use std::path::PathBuf;
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -51,6 +52,11 @@ struct Args {
     /// Seconds to wait at a mark for the launcher's go-ahead, in [0, 1e6].
     #[arg(long, default_value_t = 10.0, value_parser = ringswarm_rt::clock::parse_seconds)]
     mark_timeout: f64,
+    /// The run directory: the coordinator streams its recording there as the run goes
+    /// (`coordinator.jsonl`, `timeseries.csv`, `positions.csv`) and, should its launcher
+    /// vanish, stops the run and writes `summary.json` itself.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
 
 /// Reads go-ahead lines from stdin on a thread (std has no timed read); the channel closes at
@@ -75,27 +81,96 @@ fn go_aheads() -> std::sync::mpsc::Receiver<()> {
     rx
 }
 
+/// How long an orphaned coordinator may take to stop the run and write its record.
+const ORPHAN_GRACE: Duration = Duration::from_secs(20);
+
 fn main() {
     ringswarm_rt::guard::init_logs();
-    ringswarm_rt::guard::arm(Duration::from_millis(200));
+    // the launcher gone: stop the run (the agents get the stop tick and remove their shared
+    // memory), then write the record and remove what is left of the run
+    let stop = Arc::new(AtomicBool::new(false));
+    let orphaned = Arc::new(AtomicBool::new(false));
+    let (s, o) = (stop.clone(), orphaned.clone());
+    ringswarm_rt::guard::arm_graceful(
+        Duration::from_millis(200),
+        Duration::ZERO,
+        ORPHAN_GRACE,
+        move || {
+            o.store(true, Ordering::Relaxed);
+            s.store(true, Ordering::Relaxed);
+        },
+    );
     ringswarm_rt::guard::raise_fd_limit();
-    if let Err(e) = run(Args::parse()) {
+    if let Err(e) = run(Args::parse(), stop, &orphaned) {
         eprintln!("coordinator: {e:#}");
         std::process::exit(1);
     }
 }
 
-fn emit(r: Report) {
-    let mut out = std::io::stdout().lock();
-    // the launcher reads line by line; a closed pipe means it is gone, and the guard handles that
-    let _ = writeln!(out, "{}", r.line());
-    let _ = out.flush();
+/// Where the coordinator's reports go: the launcher (JSON lines on stdout) and the run
+/// directory's recording.
+struct Emitter {
+    rec: Option<Recording>,
 }
 
-fn run(a: Args) -> Result<()> {
+impl Emitter {
+    fn emit(&mut self, r: Report) {
+        let line = r.line();
+        let mut out = std::io::stdout().lock();
+        // the launcher reads line by line; a closed pipe means it is gone, and the guard
+        // handles that
+        let _ = writeln!(out, "{line}");
+        let _ = out.flush();
+        if let Some(rec) = &mut self.rec {
+            if let Err(e) = rec.record(&r, &line) {
+                tracing::warn!("recording: {e}; the launcher still gets every report");
+                self.rec = None;
+            }
+        }
+    }
+}
+
+fn run(a: Args, stop: Arc<AtomicBool>, orphaned: &AtomicBool) -> Result<()> {
     let scenario = Scenario::load(&a.scenario).context("--scenario")?;
     let ns = RunNamespace::new(&a.run).context("--run")?;
-    let stop = Arc::new(AtomicBool::new(false));
+    let rec = match &a.out {
+        Some(dir) => Some(
+            Recording::create(dir, scenario.swarm.agents, a.resume)
+                .with_context(|| format!("--out {}", dir.display()))?,
+        ),
+        None => None,
+    };
+    let mut em = Emitter { rec };
+    let result = run_on(&a, &scenario, &ns, stop, &mut em, orphaned);
+    if orphaned.load(Ordering::Relaxed) {
+        // every port of this process is closed by now; the agents stopped on the stop tick
+        // and removed their own files, so what is left (dead nodes, the run's root) is this
+        // run's alone
+        match ns.remove_all() {
+            Ok(n) => tracing::info!("orphaned: removed {n} files of run {}", a.run),
+            Err(e) => tracing::warn!("orphaned: removing run {}: {e}", a.run),
+        }
+        if let (Some(rec), Some(dir)) = (&em.rec, &a.out) {
+            let parent = std::env::var(ringswarm_rt::guard::PARENT_ENV).unwrap_or_default();
+            let note = format!(
+                "the launcher (pid {parent}) vanished; the coordinator stopped the run and \
+                 wrote this record (agents' own counters and fault effects are missing)"
+            );
+            rec.write_orphan_summary(&scenario, &a.run, &note)
+                .with_context(|| format!("writing {}", dir.join("summary.json").display()))?;
+        }
+    }
+    result
+}
+
+fn run_on(
+    a: &Args,
+    scenario: &Scenario,
+    ns: &RunNamespace,
+    stop: Arc<AtomicBool>,
+    em: &mut Emitter,
+    orphaned: &AtomicBool,
+) -> Result<()> {
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(sig, stop.clone()).context("installing signal handlers")?;
     }
@@ -109,23 +184,23 @@ fn run(a: Args) -> Result<()> {
     match scenario.runtime.transport {
         Transport::Iceoryx2 => {
             let mut link = if a.resume {
-                IoxWorld::resume(&ns, n, sectors, grid, &blob)
+                IoxWorld::resume(ns, n, sectors, grid, &blob)
                     .with_context(|| format!("resuming run {}", a.run))?
             } else {
-                IoxWorld::create(&ns, n, sectors, grid, &blob)
+                IoxWorld::create(ns, n, sectors, grid, &blob)
                     .with_context(|| format!("creating the services of run {}", a.run))?
             };
-            serve(&a, &scenario, stop, &mut link)
+            serve(a, scenario, stop, &mut link, em, orphaned)
         }
         Transport::Uds => {
             let mut link = if a.resume {
-                UdsWorld::resume(&ns, n, sectors, grid, &blob)
+                UdsWorld::resume(ns, n, sectors, grid, &blob)
                     .with_context(|| format!("resuming run {} on its socket", a.run))?
             } else {
-                UdsWorld::create(&ns, n, sectors, grid, &blob)
+                UdsWorld::create(ns, n, sectors, grid, &blob)
                     .with_context(|| format!("listening for the agents of run {}", a.run))?
             };
-            let done = serve(&a, &scenario, stop, &mut link);
+            let done = serve(a, scenario, stop, &mut link, em, orphaned);
             // deliver the stop tick before the process ends
             link.close(ringswarm_transport::uds::world::CLOSE_WAIT);
             done
@@ -139,6 +214,8 @@ fn serve<W: WorldLink>(
     scenario: &Scenario,
     stop: Arc<AtomicBool>,
     link: &mut W,
+    em: &mut Emitter,
+    orphaned: &AtomicBool,
 ) -> Result<()> {
     let n = scenario.swarm.agents;
     let sectors = Sectors::for_radius(scenario.sensing_radius()).count();
@@ -154,7 +231,7 @@ fn serve<W: WorldLink>(
             }
         },
     };
-    emit(Report::Ready {
+    em.emit(Report::Ready {
         agents: n,
         sectors,
         sched,
@@ -197,6 +274,25 @@ fn serve<W: WorldLink>(
             }
         }
     };
-    runtime::run(&mut coord, link, &opts, &mut emit, &mut mark).context("run")?;
-    Ok(())
+    let done = runtime::run(&mut coord, link, &opts, &mut |r| em.emit(r), &mut mark);
+    if orphaned.load(Ordering::Relaxed) {
+        await_agents_gone(link, ORPHAN_AGENTS_WAIT);
+    }
+    done.context("run")
+}
+
+/// How long an orphaned coordinator waits, after the stop tick, for the agents to exit.
+const ORPHAN_AGENTS_WAIT: Duration = Duration::from_secs(3);
+
+/// Until no agent process of the run is alive (by the transport's liveness) or `wait` passed.
+fn await_agents_gone<W: WorldLink>(link: &mut W, wait: Duration) {
+    let until = std::time::Instant::now() + wait;
+    while std::time::Instant::now() < until {
+        match link.agent_liveness() {
+            Ok(Some(l)) if !l.alive.is_empty() => {}
+            _ => return,
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    tracing::warn!("orphaned: agents still alive {wait:?} after the stop tick");
 }

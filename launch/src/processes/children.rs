@@ -5,6 +5,7 @@ use nix::sys::signal::{killpg, Signal};
 use nix::unistd::Pid;
 use ringswarm_proto::scenario::SyncMode;
 use ringswarm_rt::guard::PARENT_ENV;
+use std::path::Path;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 use tokio::io::{AsyncBufReadExt, BufReader};
@@ -23,6 +24,8 @@ impl Supervisor<'_> {
             .arg(self.ns.run())
             .arg("--scenario")
             .arg(&self.scenario_file)
+            .arg("--out")
+            .arg(self.scenario_file.parent().unwrap_or(Path::new(".")))
             .arg("--epoch")
             .arg(self.epoch.to_string());
         if !marks.is_empty() {

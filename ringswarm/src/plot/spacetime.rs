@@ -52,22 +52,11 @@ pub(crate) fn write_csv(path: &Path, rec: &crate::report::RunRecord) -> Result<(
     let mut f = std::io::BufWriter::new(
         std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
     );
-    let head: Vec<String> = (0..first.xs.len()).map(|i| format!("x_{i}")).collect();
-    writeln!(f, "tick,t,{}", head.join(","))?;
+    use ringswarm_coordinator::recording::{positions_header, positions_row};
+    writeln!(f, "{}", positions_header(first.xs.len()))?;
     for fr in &rec.frames {
-        let cells: Vec<String> = fr
-            .xs
-            .iter()
-            .map(|x| {
-                if x.is_finite() {
-                    x.to_string()
-                } else {
-                    String::new()
-                }
-            })
-            .collect();
         let tick = (fr.t / dt).round() as u64;
-        writeln!(f, "{tick},{},{}", fr.t, cells.join(","))?;
+        writeln!(f, "{}", positions_row(tick, fr.t, &fr.xs))?;
     }
     f.flush()
         .with_context(|| format!("writing {}", path.display()))
