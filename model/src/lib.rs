@@ -4,15 +4,19 @@
 //! is tested alone and shared unchanged by the agent, the world, the in-process engine and
 //! the paper-grid reference.
 //!
+//! - [`draw`]: counter-based random draws (network effects, initial layouts);
+//! - [`layout`]: initial layouts (`swarm.initial`);
 //! - [`ring`]: the ring S = [−π, π), `wrap`, wrapped distances, evenly spaced layouts;
 //! - [`kernel`]: the interaction kernel f (repulsive Morse);
 //! - [`kde`]: the von Mises kernel K and density estimates ρ(x) = w Σ_j K(x − x_j);
 //! - [`grid`]: the M-point grid and circular convolutions (rustfft);
 //! - [`sectors`]: the ring cut into S sectors no narrower than r_s (sensing by sectors);
 //! - [`ring_sum`]: the world's interaction sum w Σ_{j≠i} f(d_ij) in O(N log N).
+pub mod draw;
 pub mod grid;
 pub mod kde;
 pub mod kernel;
+pub mod layout;
 pub mod ring;
 pub mod ring_sum;
 pub mod sectors;

@@ -6,15 +6,10 @@
 //! the same draw for the same (observer, observed, tick) whatever order they visit them in.
 //! The mixing is SplitMix64's finaliser (Steele, Lea & Flood 2014) applied to the key words in
 //! turn, h ← mix(h ⊕ word): each `mix` is a bijection of u64 with full avalanche, so two keys
-//! that differ in any bit give independent-looking outputs.
+//! that differ in any bit give independent-looking outputs ([`ringswarm_model::draw`], shared
+//! with the initial layouts).
 
-/// Which effect a draw is for: the streams of one (observer, observed, tick) are independent.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u64)]
-pub enum Stream {
-    Loss = 1,
-    Jitter = 2,
-}
+pub use ringswarm_model::draw::{draw, uniform, Stream};
 
 /// [`crate::msg::SectorEntry::flags`] bit set on the copy of an agent's entry that the
 /// coordinator puts in the sector of the agent's *current* position when `network.delay` moved
@@ -22,31 +17,6 @@ pub enum Stream {
 /// own world velocity among the sectors it reads; observers skip it (they see the entry in the
 /// sector of the perceived position).
 pub const OWNER_COPY: u32 = 4;
-
-const GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
-
-/// SplitMix64's output function: z ← (z ⊕ z≫30)·c₁, z ← (z ⊕ z≫27)·c₂, z ⊕ z≫31, after adding
-/// the golden-ratio increment.
-#[inline]
-fn mix(z: u64) -> u64 {
-    let mut z = z.wrapping_add(GAMMA);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-/// The raw 64-bit draw for one key.
-#[inline]
-pub fn draw(seed: u64, observer: u32, observed: u32, tick: u64, stream: Stream) -> u64 {
-    let ids = ((observer as u64) << 32) | observed as u64;
-    mix(mix(mix(mix(seed) ^ ids) ^ tick) ^ stream as u64)
-}
-
-/// The draw as a uniform f64 in [0, 1) (the top 53 bits).
-#[inline]
-pub fn uniform(seed: u64, observer: u32, observed: u32, tick: u64, stream: Stream) -> f64 {
-    (draw(seed, observer, observed, tick, stream) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-}
 
 /// The draws of one run: its seed and the `network.*` probabilities and ranges.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -13,7 +13,6 @@ use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::monitor::exact_counts;
 use ringswarm_coordinator::Coordinator;
-use ringswarm_model::ring::evenly_spaced;
 use ringswarm_proto::scenario::{ControllerKind, MassCoordinate, Scenario};
 use ringswarm_transport::bus::Bus;
 use ringswarm_transport::seam::WorldLink;
@@ -32,7 +31,7 @@ pub fn record_every(s: &Scenario) -> u64 {
 
 /// Initial layout and launch ranks (mass coordinate from the initial cut).
 pub fn initial_layout(s: &Scenario) -> (Vec<f64>, Vec<i64>) {
-    let xs = evenly_spaced(s.swarm.agents);
+    let xs = s.initial_positions();
     let x_c = Mission::new(s).cut(0.0);
     let ranks = exact_counts(&xs, x_c);
     (xs, ranks)
@@ -242,6 +241,7 @@ pub fn finish(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ringswarm_model::ring::evenly_spaced;
 
     #[test]
     fn parallel_steps_give_the_bits_of_one_thread() {

@@ -44,6 +44,64 @@ fn processes_mentioning(needle: &str) -> Vec<u32> {
     v
 }
 
+/// Every initial layout (`swarm.initial`): agents whose ids are not in ring order (random and
+/// clustered draws), a jittered one and a file of positions start, rank and relay alike as
+/// processes and in-process, to 1e-9 rad; the layout is the seed's, not the even one.
+#[test]
+fn every_initial_layout_runs_as_processes_as_in_process() {
+    let dir = out_dir("layout-file");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let csv = dir.join("xs.csv");
+    let xs: Vec<String> = (0..20)
+        .map(|i| format!("{}", -3.0 + 0.05 * (i * i) as f64))
+        .collect();
+    std::fs::write(&csv, xs.join("\n")).expect("csv");
+    let file = format!("swarm.file={:?}", csv.display().to_string());
+    for layout in [
+        vec!["swarm.initial=random-uniform"],
+        vec!["swarm.initial=jittered", "swarm.jitter=1"],
+        vec![
+            "swarm.initial=clustered",
+            "swarm.cluster_mu=2",
+            "swarm.cluster_k=3",
+        ],
+        vec!["swarm.initial=file", file.as_str()],
+    ] {
+        let mut sets = vec![
+            "swarm.agents=20",
+            "plant.t_final=0.5",
+            "runtime.deadline_ms=4000",
+            "runtime.seed=5",
+        ];
+        sets.extend(layout.iter().copied());
+        let s = scenario(&sets);
+        let start = s.initial_positions();
+        assert_ne!(
+            start,
+            ringswarm_model::ring::evenly_spaced(20),
+            "{layout:?}"
+        );
+        let a = processes(&s, "layout");
+        let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
+        assert!(a.summary.complete, "{layout:?}");
+        let worst = a
+            .summary
+            .final_positions
+            .iter()
+            .zip(&b.summary.final_positions)
+            .map(|(p, q)| {
+                assert_eq!(p.0, q.0);
+                (p.1 - q.1).abs()
+            })
+            .fold(0.0, f64::max);
+        assert!(worst <= 1e-9, "{layout:?}: max |dx| = {worst:e}");
+        // the relay starts from the layout's exact ranks: no mass-coordinate error at all
+        assert_eq!(b.summary.mass_coord_error_max, 0, "{layout:?}");
+        assert_eq!(a.summary.mass_coord_error_max, 0, "{layout:?}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// Over every transport (iceoryx2, uds): the multi-process lock-step run equals the
 /// in-process engine (ARCHITECTURE.md: timing).
 #[test]

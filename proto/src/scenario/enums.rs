@@ -127,6 +127,22 @@ kebab_enum! {
 }
 
 kebab_enum! {
+    /// Where the agents start (`swarm.initial`), drawn from `runtime.seed`.
+    pub enum InitialKind {
+        /// Evenly spaced, x_i = −π + 2π(i + ½)/N (the paper's).
+        Even => "even",
+        /// Independent and uniform on the ring.
+        RandomUniform => "random-uniform",
+        /// Even, each moved uniformly within `swarm.jitter` of its slot.
+        Jittered => "jittered",
+        /// Independent von Mises draws around `swarm.cluster_mu` with `swarm.cluster_k`.
+        Clustered => "clustered",
+        /// The positions in the CSV file `swarm.file` (read into `swarm.positions`).
+        File => "file",
+    }
+}
+
+kebab_enum! {
     /// How the world (the coordinator process) is scheduled against its agents.
     pub enum WorldSched {
         /// The default time-sharing class (agents below it by `runtime.agent_nice`).

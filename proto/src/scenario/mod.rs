@@ -22,12 +22,13 @@ pub(crate) mod ranges {
 
 use std::path::{Path, PathBuf};
 
+use ringswarm_model::layout::Initial;
 use serde::{Deserialize, Serialize};
 
 pub use angle::{parse_angle, Angle};
 pub use enums::{
-    ControllerKind, CutKind, Engine, MassCoordinate, Scale, SyncMode, TargetKind, Transport,
-    WorldSched,
+    ControllerKind, CutKind, Engine, InitialKind, MassCoordinate, Scale, SyncMode, TargetKind,
+    Transport, WorldSched,
 };
 pub use sections::{
     Control, Disturbance, KernelParams, Network, Plant, Runtime, Swarm, TargetSpec,
@@ -137,7 +138,8 @@ impl Scenario {
         for set in sets {
             keys::apply_set(&mut table, set)?;
         }
-        let scenario = keys::from_table(table)?;
+        let mut scenario = keys::from_table(table)?;
+        scenario.read_positions(file.and_then(Path::parent))?;
         scenario.validate()?;
         Ok(scenario)
     }
@@ -147,6 +149,76 @@ impl Scenario {
         // Only a seed beyond i64::MAX (rejected by `validate`) cannot be written as TOML.
         toml::to_string(self)
             .unwrap_or_else(|e| format!("# cannot write scenario {:?} as TOML: {e}\n", self.name))
+    }
+
+    /// The initial layout (`swarm.*`), to be placed by [`ringswarm_model::layout::positions`]
+    /// with `runtime.seed`.
+    pub fn initial(&self) -> Initial {
+        let s = &self.swarm;
+        match s.initial {
+            InitialKind::Even => Initial::Even,
+            InitialKind::RandomUniform => Initial::RandomUniform,
+            InitialKind::Jittered => Initial::Jittered { width: s.jitter },
+            InitialKind::Clustered => Initial::Clustered {
+                mu: s.cluster_mu,
+                k: s.cluster_k,
+            },
+            InitialKind::File => Initial::Positions(s.positions.clone()),
+        }
+    }
+
+    /// The N starting positions: [`Scenario::initial`] under `runtime.seed`.
+    pub fn initial_positions(&self) -> Vec<f64> {
+        ringswarm_model::layout::positions(&self.initial(), self.swarm.agents, self.runtime.seed)
+    }
+
+    /// `swarm.initial = "file"`: reads `swarm.file` (relative to `base`, the scenario file's
+    /// directory) into `swarm.positions`, unless they are given already. One position in
+    /// radians per line, in id order; a line `id,x` takes its last field; blank lines, `#`
+    /// comments and a first line that is not a number (a header) are skipped.
+    fn read_positions(&mut self, base: Option<&Path>) -> Result<(), ScenarioError> {
+        let s = &mut self.swarm;
+        if s.initial != InitialKind::File || !s.positions.is_empty() {
+            return Ok(());
+        }
+        if s.file.is_empty() {
+            return Err(ScenarioError::Invalid {
+                key: "swarm.file".into(),
+                reason:
+                    "swarm.initial = \"file\" needs a CSV of positions here (or swarm.positions)"
+                        .into(),
+            });
+        }
+        let path = match base {
+            Some(b) if Path::new(&s.file).is_relative() => b.join(&s.file),
+            _ => PathBuf::from(&s.file),
+        };
+        let text = std::fs::read_to_string(&path).map_err(|source| ScenarioError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        for (i, line) in text.lines().enumerate() {
+            let line = line.trim();
+            if line.is_empty() || line.starts_with('#') {
+                continue;
+            }
+            let field = line.rsplit(',').next().unwrap_or(line).trim();
+            match field.parse::<f64>() {
+                Ok(x) => s.positions.push(x),
+                Err(_) if s.positions.is_empty() && i == 0 => {} // a header
+                Err(_) => {
+                    return Err(ScenarioError::Invalid {
+                        key: "swarm.file".into(),
+                        reason: format!(
+                            "{}:{}: `{field}` is not a position in radians",
+                            path.display(),
+                            i + 1
+                        ),
+                    })
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Interaction scale w: 1 (`count`) or 1/N (`mean-field`).

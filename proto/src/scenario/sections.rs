@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 
 use super::angle;
 use super::enums::{
-    ControllerKind, CutKind, Engine, MassCoordinate, Scale, SyncMode, TargetKind, Transport,
-    WorldSched,
+    ControllerKind, CutKind, Engine, InitialKind, MassCoordinate, Scale, SyncMode, TargetKind,
+    Transport, WorldSched,
 };
 use super::modes;
 
@@ -41,6 +41,25 @@ pub struct Swarm {
     pub late_join: usize,
     /// `swarm.late_join_at`: scenario time the late agents start, in [0, t_final).
     pub late_join_at: f64,
+    /// `swarm.initial`: even | random-uniform | jittered | clustered | file, drawn from
+    /// `runtime.seed` (the same swarm in every engine and on every host).
+    pub initial: InitialKind,
+    /// `swarm.jitter`: for `jittered`, the width of each agent's uniform offset as a fraction
+    /// of the even spacing 2π/N, in [0, 1] (every agent stays in its own slot).
+    pub jitter: f64,
+    /// `swarm.cluster_mu`: for `clustered`, the centre μ of the von Mises draws (angle).
+    #[serde(deserialize_with = "angle::radians")]
+    pub cluster_mu: f64,
+    /// `swarm.cluster_k`: for `clustered`, the concentration k, in [0, 700] (0: uniform).
+    pub cluster_k: f64,
+    /// `swarm.file`: for `file`, a CSV of positions in radians, one agent per line in id order
+    /// (a first column `id` and a header line are allowed); relative to the scenario file.
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub file: String,
+    /// `swarm.positions`: for `file`, the positions read from `swarm.file` (or given inline),
+    /// one per agent; the resolved scenario carries them, so every host starts the same swarm.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub positions: Vec<f64>,
 }
 
 impl Default for Swarm {
@@ -50,6 +69,12 @@ impl Default for Swarm {
             scale: Scale::Count,
             late_join: 0,
             late_join_at: 1.0,
+            initial: InitialKind::Even,
+            jitter: 0.5,
+            cluster_mu: 0.0,
+            cluster_k: 2.0,
+            file: String::new(),
+            positions: Vec::new(),
         }
     }
 }

@@ -53,7 +53,13 @@ fn every_key_is_settable_and_serialized() {
     let mut leaves = Vec::new();
     collect_leaves(&table, "", &mut leaves);
     let mut got = leaves;
-    let mut want: Vec<String> = Scenario::KEYS.iter().map(|s| s.to_string()).collect();
+    // written only when set: the positions file and what was read from it
+    let unset = ["swarm.file", "swarm.positions"];
+    let mut want: Vec<String> = Scenario::KEYS
+        .iter()
+        .filter(|k| !unset.contains(k))
+        .map(|s| s.to_string())
+        .collect();
     got.sort();
     want.sort();
     assert_eq!(got, want);
@@ -416,4 +422,88 @@ fn scheduling_keys_are_validated() {
     let s = Scenario::from_sources(None, &sets).expect("valid");
     assert_eq!(s.runtime.agent_nice, 0);
     assert_eq!(s.runtime.world_sched, WorldSched::Fifo);
+}
+
+#[test]
+fn initial_layouts_are_keys_and_reproducible() {
+    let s = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|x| x.to_string()).collect();
+        Scenario::from_sources(None, &sets).expect("valid")
+    };
+    let even = s(&["swarm.agents=10"]);
+    assert_eq!(even.swarm.initial, InitialKind::Even);
+    assert_eq!(
+        even.initial_positions(),
+        ringswarm_model::ring::evenly_spaced(10)
+    );
+    let a = s(&[
+        "swarm.agents=10",
+        "swarm.initial=random-uniform",
+        "runtime.seed=3",
+    ]);
+    let b = s(&[
+        "swarm.agents=10",
+        "swarm.initial=random-uniform",
+        "runtime.seed=4",
+    ]);
+    assert_ne!(a.initial_positions(), b.initial_positions());
+    // the resolved scenario, written and read back, starts the same swarm
+    let back = Scenario::from_toml_str(&a.to_toml_string()).expect("round trip");
+    assert_eq!(back.initial_positions(), a.initial_positions());
+    let c = s(&[
+        "swarm.initial=clustered",
+        "swarm.cluster_mu=0.5pi",
+        "swarm.cluster_k=8",
+    ]);
+    assert_eq!(c.swarm.cluster_mu, std::f64::consts::FRAC_PI_2);
+    assert_rejects(&["swarm.jitter=1.5"], "swarm.jitter");
+    assert_rejects(&["swarm.cluster_k=-1"], "swarm.cluster_k");
+    let e = err_with_sets(&["swarm.initial=spiral"]).to_string();
+    assert!(
+        e.contains("swarm.initial") && e.contains("random-uniform"),
+        "{e}"
+    );
+    let e = err_with_sets(&["swarm.positions=[0.1, 0.2]"]).to_string();
+    assert!(
+        e.contains("swarm.positions") && e.contains("\"file\""),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_positions_file_is_read_into_the_resolved_scenario() {
+    let dir = std::env::temp_dir().join(format!("ringswarm-layout-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    std::fs::write(
+        dir.join("xs.csv"),
+        "id,x\n0,0.5\n1,-1.25\n# a comment\n\n2,3.0\n",
+    )
+    .expect("csv");
+    let file = dir.join("sc.toml");
+    std::fs::write(
+        &file,
+        "[swarm]\nagents = 3\ninitial = \"file\"\nfile = \"xs.csv\"\n",
+    )
+    .expect("toml");
+    let s = Scenario::load(&file).expect("valid");
+    assert_eq!(s.swarm.positions, vec![0.5, -1.25, 3.0]);
+    assert_eq!(s.initial_positions(), vec![0.5, -1.25, 3.0]);
+    let back = Scenario::from_toml_str(&s.to_toml_string()).expect("round trip");
+    assert_eq!(back.swarm.positions, s.swarm.positions);
+    // one short: the error names the key and the count
+    std::fs::write(dir.join("xs.csv"), "0.5\n1.0\n").expect("csv");
+    let e = Scenario::load(&file)
+        .expect_err("two for three")
+        .to_string();
+    assert!(
+        e.contains("swarm.positions") && e.contains("2 positions"),
+        "{e}"
+    );
+    std::fs::write(dir.join("xs.csv"), "0.5\nabc\n1\n").expect("csv");
+    let e = Scenario::load(&file).expect_err("garbage").to_string();
+    assert!(e.contains("swarm.file") && e.contains(":2:"), "{e}");
+    std::fs::remove_file(dir.join("xs.csv")).expect("rm");
+    let e = Scenario::load(&file).expect_err("missing").to_string();
+    assert!(e.contains("xs.csv"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -5,7 +5,7 @@ use std::f64::consts::PI;
 use std::fmt;
 use std::ops::{Bound, RangeBounds};
 
-use super::{KernelParams, Scenario, ScenarioError, TargetKind, MAX_TICKS};
+use super::{InitialKind, KernelParams, Scenario, ScenarioError, TargetKind, MAX_TICKS};
 use Bound::{Excluded, Included};
 
 fn out_of_range(key: &str, value: impl fmt::Display, allowed: impl Into<String>) -> ScenarioError {
@@ -86,6 +86,38 @@ impl Scenario {
             let allowed =
                 format!("0..{n} (fewer than swarm.agents = {n}: someone must start at t = 0)");
             return Err(out_of_range("swarm.late_join", s.late_join, allowed));
+        }
+
+        range("swarm.jitter", s.jitter, 0.0..=1.0)?;
+        finite("swarm.cluster_mu", s.cluster_mu)?;
+        range("swarm.cluster_k", s.cluster_k, 0.0..=700.0)?;
+        match (s.initial, s.positions.len()) {
+            (InitialKind::File, n) if n != s.agents => {
+                let from = if s.file.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (read from swarm.file {:?})", s.file)
+                };
+                return Err(invalid(
+                    "swarm.positions",
+                    format!(
+                        "{n} positions{from} for swarm.agents = {}: one per agent",
+                        s.agents
+                    ),
+                ));
+            }
+            (InitialKind::File, _) => {
+                for (i, &x) in s.positions.iter().enumerate() {
+                    finite(&format!("swarm.positions[{i}]"), x)?;
+                }
+            }
+            (kind, n) if n > 0 => {
+                return Err(invalid(
+                    "swarm.positions",
+                    format!("given with swarm.initial = \"{kind}\"; it is read only with \"file\""),
+                ));
+            }
+            _ => {}
         }
 
         range("plant.dt", p.dt, (Excluded(0.0), Included(0.1)))?;
