@@ -63,6 +63,10 @@ pub struct Observation {
     /// between two samples, e.g. after agents died or joined).
     pub mass_err_window: i64,
     pub n_live: u32,
+    /// L² between ρ and ρ^d, both of unit mass (`model::metrics::l2`).
+    pub l2: f64,
+    /// W₁ on the circle between the live agents and ρ^d (`model::metrics::w1`).
+    pub w1: f64,
 }
 
 #[derive(Debug)]
@@ -377,9 +381,14 @@ impl Coordinator {
         }
         let xs = self.positions();
         let rho = monitor::kde_on_grid(&self.kde, self.mission.grid(), self.scenario.w(), &xs);
-        let (kl, x_c) = match &self.state {
-            Some(st) => (monitor::kl(&rho, &st.rho_d), st.fields.x_c),
-            None => (f64::NAN, -std::f64::consts::PI),
+        let (kl, l2, w1, x_c) = match &self.state {
+            Some(st) => (
+                monitor::kl(&rho, &st.rho_d),
+                ringswarm_model::metrics::l2(&rho, &st.rho_d),
+                ringswarm_model::metrics::w1(&xs, &st.rho_d),
+                st.fields.x_c,
+            ),
+            None => (f64::NAN, f64::NAN, f64::NAN, -std::f64::consts::PI),
         };
         let exact = monitor::exact_counts(&xs, x_c);
         let mass_err = self
@@ -397,6 +406,8 @@ impl Coordinator {
             mass_err,
             mass_err_window,
             n_live,
+            l2,
+            w1,
         }
     }
 }

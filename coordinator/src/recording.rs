@@ -17,13 +17,13 @@ use std::path::{Path, PathBuf};
 
 /// The header of `timeseries.csv`.
 pub const TIMESERIES_HEADER: &str =
-    "tick,t,kl,min_gap,mass_coord_error,agents_live,mass_coord_error_window";
+    "tick,t,kl,min_gap,mass_coord_error,agents_live,mass_coord_error_window,l2,w1";
 
 /// One row of `timeseries.csv` (no newline).
 pub fn timeseries_row(o: &Observation) -> String {
     format!(
-        "{},{},{},{},{},{},{}",
-        o.tick, o.t, o.kl, o.min_gap, o.mass_err, o.n_live, o.mass_err_window
+        "{},{},{},{},{},{},{},{},{}",
+        o.tick, o.t, o.kl, o.min_gap, o.mass_err, o.n_live, o.mass_err_window, o.l2, o.w1
     )
 }
 
@@ -58,6 +58,7 @@ pub struct Recording {
     timeseries: LineWriter<File>,
     positions: LineWriter<File>,
     kl: Vec<[f64; 2]>,
+    last_obs: Option<Observation>,
     min_gap: f64,
     last_final: Option<Report>,
     started: std::time::Instant,
@@ -96,6 +97,7 @@ impl Recording {
             timeseries,
             positions,
             kl: Vec::new(),
+            last_obs: None,
             min_gap: f64::INFINITY,
             last_final: None,
             started: std::time::Instant::now(),
@@ -114,6 +116,8 @@ impl Recording {
                 mass_err,
                 mass_err_window,
                 n_live,
+                l2,
+                w1,
             } => {
                 let o = Observation {
                     tick,
@@ -123,8 +127,11 @@ impl Recording {
                     mass_err,
                     mass_err_window,
                     n_live,
+                    l2,
+                    w1,
                 };
                 self.kl.push([t, kl]);
+                self.last_obs = Some(o);
                 self.min_gap = self.min_gap.min(min_gap);
                 writeln!(self.timeseries, "{}", timeseries_row(&o))?;
             }
@@ -176,6 +183,8 @@ impl Recording {
             "scale": s.swarm.scale.as_str(),
             "mass_coordinate": s.control.mass_coordinate.as_str(),
             "final_kl": self.kl.last().map(|p| p[1]),
+            "final_l2": self.last_obs.map(|o| o.l2),
+            "final_w1": self.last_obs.map(|o| o.w1),
             "kl": self.kl,
             "final_positions": finals,
             "ticks": ticks,
@@ -221,6 +230,8 @@ mod tests {
             mass_err: 0,
             mass_err_window: 0,
             n_live: 2,
+            l2: 0.5,
+            w1: 0.25,
         };
         for resume in [false, true] {
             let mut r = Recording::create(&dir, 2, resume).expect("create");

@@ -26,6 +26,11 @@ pub enum Report {
         #[serde(default)]
         mass_err_window: i64,
         n_live: u32,
+        /// L² and W₁ to the target at this sample.
+        #[serde(default)]
+        l2: f64,
+        #[serde(default)]
+        w1: f64,
     },
     /// The live agents' positions at a monitor sample, right after its `Obs` (same tick): what
     /// the launcher draws the run's space-time picture from and writes to `positions.csv`.

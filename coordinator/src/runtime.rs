@@ -383,5 +383,7 @@ fn obs(o: crate::coordinator::Observation) -> Report {
         mass_err: o.mass_err,
         mass_err_window: o.mass_err_window,
         n_live: o.n_live,
+        l2: o.l2,
+        w1: o.w1,
     }
 }

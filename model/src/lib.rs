@@ -6,6 +6,7 @@
 //!
 //! - [`draw`]: counter-based random draws (network effects, initial layouts);
 //! - [`layout`]: initial layouts (`swarm.initial`);
+//! - [`metrics`]: L², W₁ on the circle, settling time, the peak after a switch-on;
 //! - [`ring`]: the ring S = [−π, π), `wrap`, wrapped distances, evenly spaced layouts;
 //! - [`kernel`]: the interaction kernel f (repulsive Morse);
 //! - [`kde`]: the von Mises kernel K and density estimates ρ(x) = w Σ_j K(x − x_j);
@@ -17,6 +18,7 @@ pub mod grid;
 pub mod kde;
 pub mod kernel;
 pub mod layout;
+pub mod metrics;
 pub mod ring;
 pub mod ring_sum;
 pub mod sectors;

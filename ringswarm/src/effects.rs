@@ -234,6 +234,8 @@ mod tests {
             mass_err: 0,
             mass_err_window: window,
             n_live,
+            l2: 0.0,
+            w1: 0.0,
         }
     }
 

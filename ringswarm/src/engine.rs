@@ -13,6 +13,7 @@ use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::monitor::exact_counts;
 use ringswarm_coordinator::Coordinator;
+use ringswarm_model::metrics;
 use ringswarm_proto::scenario::{ControllerKind, MassCoordinate, Scenario};
 use ringswarm_transport::bus::Bus;
 use ringswarm_transport::seam::WorldLink;
@@ -184,6 +185,7 @@ pub fn finish(
     rho_d: Vec<f64>,
 ) -> RunRecord {
     let last = series.last().copied();
+    let kl: Vec<[f64; 2]> = series.iter().map(|o| [o.t, o.kl]).collect();
     let local = s.control.controller == ControllerKind::Local
         && s.control.mass_coordinate == MassCoordinate::Relay;
     RunRecord {
@@ -198,7 +200,15 @@ pub fn finish(
             mass_coordinate: s.control.mass_coordinate.to_string(),
             local,
             final_kl: last.map_or(f64::NAN, |o| o.kl),
-            kl: series.iter().map(|o| [o.t, o.kl]).collect(),
+            kl: kl.clone(),
+            final_l2: last.map_or(f64::NAN, |o| o.l2),
+            l2: series.iter().map(|o| [o.t, o.l2]).collect(),
+            final_w1: last.map_or(f64::NAN, |o| o.w1),
+            w1: series.iter().map(|o| [o.t, o.w1]).collect(),
+            settling_time: metrics::settling_time(&kl),
+            peak_kl_after_disturbance: (s.disturbance.amplitude != 0.0)
+                .then(|| metrics::peak_after(&kl, s.disturbance.t_on))
+                .flatten(),
             final_positions,
             ticks,
             wall_s,
@@ -242,6 +252,35 @@ pub fn finish(
 mod tests {
     use super::*;
     use ringswarm_model::ring::evenly_spaced;
+
+    #[test]
+    fn a_run_reports_the_fields_metrics() {
+        let sets: Vec<String> = [
+            "swarm.agents=60",
+            "plant.t_final=4",
+            "disturbance.amplitude=1.5",
+            "disturbance.t_on=2",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let s = Scenario::from_sources(None, &sets).expect("scenario");
+        let r = run_inprocess(&s, &mut |_| {}).expect("run").summary;
+        let (l2, w1) = (&r.l2, &r.w1);
+        assert_eq!(l2.len(), r.kl.len());
+        assert_eq!(w1.len(), r.kl.len());
+        // the swarm converges: both distances fall from the even start
+        assert!(l2[0][1] > 5.0 * l2[19][1], "{l2:?}");
+        assert!(w1[0][1] > 5.0 * w1[19][1], "{w1:?}");
+        assert_eq!(r.final_l2, l2[l2.len() - 1][1]);
+        assert_eq!(r.final_w1, w1[w1.len() - 1][1]);
+        // the disturbance's step shows in the peak, which is at least KL at the switch-on
+        let peak = r.peak_kl_after_disturbance.expect("a disturbance is on");
+        let at_on = r.kl.iter().find(|p| (p[0] - 2.0).abs() < 1e-9).expect("t = 2")[1];
+        assert!(peak > at_on && peak >= r.final_kl, "{peak} vs {at_on}");
+        let ts = r.settling_time.expect("settles");
+        assert!((0.0..=4.0).contains(&ts), "{ts}");
+    }
 
     #[test]
     fn parallel_steps_give_the_bits_of_one_thread() {

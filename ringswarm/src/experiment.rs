@@ -64,6 +64,12 @@ pub struct CaseResult {
     pub params: CaseParams,
     pub final_kl: f64,
     pub kl_at_3: f64,
+    /// L² and W₁ to the target at t_f, the 5 % settling time of KL, the peak KL after a
+    /// disturbance's switch-on (the definitions of `summary.json`).
+    pub final_l2: f64,
+    pub final_w1: f64,
+    pub settling_time: Option<f64>,
+    pub peak_kl_after_disturbance: Option<f64>,
     pub mass_coord_error_max: i64,
     pub wall_s: f64,
     /// [t, KL] every 0.1.
@@ -254,6 +260,10 @@ fn case_result(c: &Case, rec: &RunRecord) -> CaseResult {
         },
         final_kl: rec.summary.final_kl,
         kl_at_3: kl_at(rec, 3.0),
+        final_l2: rec.summary.final_l2,
+        final_w1: rec.summary.final_w1,
+        settling_time: rec.summary.settling_time,
+        peak_kl_after_disturbance: rec.summary.peak_kl_after_disturbance,
         mass_coord_error_max: rec.summary.mass_coord_error_max,
         wall_s: rec.summary.wall_s,
         kl: rec.summary.kl.clone(),

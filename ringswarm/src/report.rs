@@ -197,6 +197,17 @@ pub struct Summary {
     pub final_kl: f64,
     /// [t, KL] every 0.1 time units.
     pub kl: Vec<[f64; 2]>,
+    /// L² = (∫(p − q)²)^{1/2} between ρ and ρ^d, both of unit mass, at the end and every 0.1.
+    pub final_l2: f64,
+    pub l2: Vec<[f64; 2]>,
+    /// W₁ on the circle between the live agents (1/N each) and ρ^d, at the end and every 0.1.
+    pub final_w1: f64,
+    pub w1: Vec<[f64; 2]>,
+    /// The first sample time after which KL stays within 5 % of its transient around the
+    /// final KL (`model::metrics::settling_time`).
+    pub settling_time: Option<f64>,
+    /// The largest KL at or after `disturbance.t_on` (a disturbance on only).
+    pub peak_kl_after_disturbance: Option<f64>,
     pub final_positions: Vec<(u32, f64)>,
     pub ticks: u64,
     pub wall_s: f64,

@@ -51,10 +51,10 @@ impl Supervisor<'_> {
                                     self.startup_s = startup_s;
                                     self.sample_resources();
                                 }
-                                Ok(Report::Obs { tick, t, kl, min_gap, mass_err, mass_err_window, n_live }) => {
+                                Ok(Report::Obs { tick, t, kl, min_gap, mass_err, mass_err_window, n_live, l2, w1 }) => {
                                     self.last_tick = self.last_tick.max(tick);
                                     (self.progress)(Progress { t, t_final: self.s.plant.t_final, kl, n_live });
-                                    self.series.push(Observation { tick, t, kl, min_gap, mass_err, mass_err_window, n_live });
+                                    self.series.push(Observation { tick, t, kl, min_gap, mass_err, mass_err_window, n_live, l2, w1 });
                                     if self.series.len().is_multiple_of(10) {
                                         self.sample_peak();
                                     }
