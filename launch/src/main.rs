@@ -31,6 +31,8 @@ enum Command {
     Run(RunArgs),
     /// Run one of the paper's experiments and print its table.
     Experiment(ExperimentArgs),
+    /// Run a grid over scenario keys × seeds (a sweep file), with per-case statistics.
+    Sweep(SweepArgs),
     /// Benchmarks (`lockstep`, `latency`, `scaling`, `engine`), each against a baseline measured
     /// in the same invocation.
     Bench(BenchArgs),
@@ -158,6 +160,27 @@ struct ExperimentArgs {
     free_rates: experiment::network::free::FreeRates,
 }
 
+#[derive(clap::Args, Debug)]
+struct SweepArgs {
+    /// The sweep file (TOML: name, scenario, seeds, first_seed, [set], [grid]).
+    file: PathBuf,
+    /// Output directory (default runs/sweep-<name>): a second invocation into the same
+    /// directory runs only what is missing.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Runs at once (in-process), in 1..=256 (default: the cores).
+    #[arg(long, value_parser = clap::value_parser!(u16).range(1..=256))]
+    jobs: Option<u16>,
+    /// inprocess (default) or processes (one run at a time, N + 1 processes each).
+    #[arg(long, default_value = "inprocess")]
+    engine: Engine,
+    /// Run every case again, finished or not.
+    #[arg(long)]
+    force: bool,
+    #[arg(long)]
+    quiet: bool,
+}
+
 /// Exit code for bad input (scenario, flags): nothing was started.
 const EXIT_USAGE: u8 = 2;
 
@@ -174,6 +197,7 @@ fn main() -> ExitCode {
             run(a)
         }
         Command::Experiment(a) => run_experiment(a),
+        Command::Sweep(a) => run_sweep(a),
         Command::Bench(a) => run_bench(a),
         Command::Host(a) => {
             ringswarm_rt::guard::arm(std::time::Duration::from_millis(200));
@@ -187,6 +211,8 @@ fn main() -> ExitCode {
             if e.downcast_ref::<ringswarm_proto::scenario::ScenarioError>()
                 .is_some()
                 || e.downcast_ref::<ringswarm::fault::FaultError>().is_some()
+                || e.downcast_ref::<ringswarm::sweep::spec::SpecError>()
+                    .is_some()
             {
                 ExitCode::from(EXIT_USAGE)
             } else {
@@ -428,6 +454,61 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
             processes::run_processes(s, dir, &mut |_| {})
         },
     )
+}
+
+fn run_sweep(args: SweepArgs) -> Result<()> {
+    use ringswarm::sweep::{self, spec::Spec, Runner};
+    let spec = Spec::load(&args.file)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("sweep-{}", spec.name)));
+    // Ctrl-C: the runs under way finish, nothing new starts, the outputs are written
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, stop.clone()).context("installing signal handlers")?;
+    }
+    let pb = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(0)
+    };
+    pb.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} elapsed, ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let progress = |done: usize, total: usize| {
+        pb.set_length(total as u64);
+        pb.set_position(done as u64);
+    };
+    let mut processes_runner = |s: &Scenario, dir: &std::path::Path| {
+        preflight::check(s)?;
+        processes::run_processes(s, dir, &mut |_| {})
+    };
+    let runner = match args.engine {
+        Engine::Inprocess => Runner::InProcess {
+            jobs: args.jobs.map_or_else(
+                || std::thread::available_parallelism().map_or(1, |n| n.get()),
+                usize::from,
+            ),
+        },
+        Engine::Processes => Runner::Processes(&mut processes_runner),
+    };
+    let o = sweep::run(&spec, &out, runner, args.force, &stop, &progress)?;
+    pb.finish_and_clear();
+    println!(
+        "sweep {}: {} runs ({} run now, {} from before, {} missing) in {}",
+        spec.name,
+        o.runs,
+        o.ran,
+        o.kept,
+        o.missing,
+        out.display()
+    );
+    if o.missing > 0 {
+        println!("interrupted: run the same command again to finish the missing runs");
+    }
+    Ok(())
 }
 
 fn run_bench(a: BenchArgs) -> Result<()> {

@@ -276,7 +276,10 @@ mod tests {
         assert_eq!(r.final_w1, w1[w1.len() - 1][1]);
         // the disturbance's step shows in the peak, which is at least KL at the switch-on
         let peak = r.peak_kl_after_disturbance.expect("a disturbance is on");
-        let at_on = r.kl.iter().find(|p| (p[0] - 2.0).abs() < 1e-9).expect("t = 2")[1];
+        let at_on =
+            r.kl.iter()
+                .find(|p| (p[0] - 2.0).abs() < 1e-9)
+                .expect("t = 2")[1];
         assert!(peak > at_on && peak >= r.final_kl, "{peak} vs {at_on}");
         let ts = r.settling_time.expect("settles");
         assert!((0.0..=4.0).contains(&ts), "{ts}");

@@ -354,6 +354,11 @@ pub fn run(
         wall_s: started.elapsed().as_secs_f64(),
     };
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // the first case's scenario stands for the experiment's (the cases differ in their keys,
+    // each of which results.json lists)
+    if let Some(c) = cases.first() {
+        crate::provenance::write(out, &c.scenario, None)?;
+    }
     let path = out.join("results.json");
     std::fs::write(&path, serde_json::to_string_pretty(&res)?)
         .with_context(|| format!("writing {}", path.display()))?;

@@ -11,6 +11,8 @@
 //! - [`fault`]: the `--fault` grammar and the planner of a run's timed signals;
 //! - [`effects`]: what each injected fault did, read from the run's monitor series;
 //! - [`report`]: the `summary.json` record and the series behind the CSV and plots;
+//! - [`sweep`]: grids over scenario keys × seeds, with per-case statistics;
+//! - [`provenance`]: what every output directory records of the build and the scenario;
 //! - [`output`]: writing a run's outputs; [`plot`]: the plots (PNG and SVG).
 pub mod effects;
 pub mod engine;
@@ -18,5 +20,7 @@ pub mod experiment;
 pub mod fault;
 pub mod output;
 pub mod plot;
+pub mod provenance;
 pub mod reference;
 pub mod report;
+pub mod sweep;

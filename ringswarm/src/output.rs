@@ -40,6 +40,7 @@ fn format_ts(secs: u64) -> String {
 /// Writes summary.json, timeseries.csv and the three plots into `dir`.
 pub fn write_run(dir: &Path, rec: &RunRecord, grid: usize) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    crate::provenance::write(dir, &rec.summary.params, None)?;
     let summary = dir.join("summary.json");
     let text = serde_json::to_string_pretty(&rec.summary).context("serialising summary")?;
     std::fs::write(&summary, text).with_context(|| format!("writing {}", summary.display()))?;
