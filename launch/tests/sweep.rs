@@ -78,6 +78,7 @@ fn a_sweep_writes_runs_summary_plots_and_resumes() {
         "different seeds, different layouts: {row:?}"
     );
     for f in [
+        "runs.parquet",
         "final_kl.png",
         "final_w1.svg",
         "kl_t.png",

@@ -4,10 +4,11 @@
 //! Every finished run is written at once, atomically (`runs/case-CCCC-seed-S.json`, written
 //! beside and renamed), so an interrupted sweep keeps every finished run and a second
 //! invocation runs only what is missing (`force` re-runs everything). Once the runs are done
-//! (or stopped), the outputs are rebuilt from every run file present: `runs.csv` (one row per
-//! case and seed), `summary.csv` (one row per case: n, mean, standard deviation and a seeded
+//! (or stopped), the outputs are rebuilt from every run file present: `runs.csv` and
+//! `runs.parquet` (one row per case and seed, [`parquet`]), `summary.csv` (one row per case: n, mean, standard deviation and a seeded
 //! bootstrap 95 % interval of each metric, [`stats`]), one plot per metric against the first
 //! swept key with the interval's bounds as lines, and KL(t) per case as mean and bounds.
+pub mod parquet;
 pub mod spec;
 pub mod stats;
 
@@ -254,6 +255,9 @@ fn write_outputs(spec: &Spec, cases: &[Case], dir: &Path) -> Result<usize> {
         out.push_str(&format!(",{}\n", r.wall_s));
     }
     write_atomic(&dir.join("runs.csv"), out.as_bytes())?;
+    let tmp = dir.join(format!("runs.parquet.tmp.{}", std::process::id()));
+    parquet::write(&tmp, &axes, &rows)?;
+    std::fs::rename(&tmp, dir.join("runs.parquet")).context("renaming runs.parquet")?;
     // summary.csv
     let mut out = String::from("case,label");
     for a in &axes {
