@@ -52,6 +52,7 @@ pub struct Agent {
     perception: Perception,
     mode: MassCoordinate,
     law: LocalLaw,
+    body: plant::Body,
     sectors: Sectors,
     fields: Option<Arc<MissionFields>>,
     wanted: Vec<usize>,
@@ -81,6 +82,7 @@ impl Agent {
             perception: Perception::new(&config.perception, id),
             mode: config.law.mass_coordinate,
             law: LocalLaw::new(config),
+            body: plant::Body::new(&config.plant, id, config.perception.seed, config.dt),
             sectors: Sectors::for_radius(radius),
             fields: None,
             wanted: Vec::new(),
@@ -238,7 +240,7 @@ impl Agent {
             .law
             .compute_with(self.x, sums, fields, self.mass, self.integral);
         self.integral += self.dt * out.e;
-        self.x = plant::step(self.x, v_world, out.u, self.dt);
+        self.x = self.body.step(self.x, v_world, out.u, self.dt, tick.tick);
         self.tick = tick.tick.saturating_add(1);
         self.stats.ticks += 1;
         self.stats.entries_read += read;

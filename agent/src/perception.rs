@@ -15,7 +15,7 @@
 //! buffers: no allocation once they have grown.
 use ringswarm_proto::config::PerceptionConfig;
 use ringswarm_proto::msg::SectorEntry;
-use ringswarm_proto::network::{Draws, OWNER_COPY};
+use ringswarm_proto::network::{Draws, Stream, OWNER_COPY};
 
 /// One received snapshot: (id, x, n) of every other agent, sorted by id.
 #[derive(Debug, Clone, Default)]
@@ -34,6 +34,8 @@ pub(crate) struct Perception {
     history: Vec<Received>,
     out: Vec<SectorEntry>,
     lost: u64,
+    /// σ_s of the sensors.
+    noise: f64,
 }
 
 impl Perception {
@@ -51,10 +53,11 @@ impl Perception {
         Self {
             id,
             draws,
-            active: net.delay > 0 || net.jitter > 0 || net.loss > 0.0,
+            active: net.delay > 0 || net.jitter > 0 || net.loss > 0.0 || net.sensing_noise > 0.0,
             history: vec![Received::default(); depth],
             out: Vec::new(),
             lost: 0,
+            noise: net.sensing_noise,
         }
     }
 
@@ -86,16 +89,31 @@ impl Perception {
                 continue;
             }
             let age = self.draws.jitter(self.id, e.id, tick);
-            if age == 0 {
-                self.out.push(*e);
-                continue;
-            }
-            match self.older(tick.checked_sub(age), e.id) {
-                Some((x, mass)) => self.out.push(SectorEntry { x, mass, ..*e }),
+            let seen = if age == 0 {
+                Some((e.x, e.mass))
+            } else {
+                self.older(tick.checked_sub(age), e.id)
+            };
+            match seen {
+                Some((x, mass)) => {
+                    let x = self.sensed(x, e.id, tick);
+                    self.out.push(SectorEntry { x, mass, ..*e })
+                }
                 None => self.lost += 1,
             }
         }
         &self.out
+    }
+
+    /// What the sensors make of neighbour `id` at `x`: x + σ_s ξ, ξ ~ N(0, 1) drawn from
+    /// (runtime.seed, observer, observed, tick).
+    #[inline]
+    fn sensed(&self, x: f64, id: u32, tick: u64) -> f64 {
+        if self.noise == 0.0 {
+            return x;
+        }
+        let xi = ringswarm_model::draw::normal(self.draws.seed, self.id, id, tick, Stream::Sensing);
+        ringswarm_model::ring::wrap(x + self.noise * xi)
     }
 
     /// Keeps this tick's snapshot (other agents, one entry each) for later jittered reads.

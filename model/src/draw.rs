@@ -15,6 +15,10 @@ pub enum Stream {
     Jitter = 2,
     /// An initial layout (`swarm.initial`): key (agent, attempt).
     Layout = 3,
+    /// Actuation noise (`plant.actuation_noise`): key (agent, 0, tick).
+    Actuation = 4,
+    /// Sensing noise (`plant.sensing_noise`): key (observer, observed, tick).
+    Sensing = 5,
 }
 
 const GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
@@ -40,4 +44,31 @@ pub fn draw(seed: u64, observer: u32, observed: u32, tick: u64, stream: Stream) 
 #[inline]
 pub fn uniform(seed: u64, observer: u32, observed: u32, tick: u64, stream: Stream) -> f64 {
     (draw(seed, observer, observed, tick, stream) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// A standard normal draw for one key, by Box–Muller from two uniforms (the second under the
+/// counter with its top bit set; counters never reach 2⁶³).
+#[inline]
+pub fn normal(seed: u64, observer: u32, observed: u32, tick: u64, stream: Stream) -> f64 {
+    let u1 = uniform(seed, observer, observed, tick, stream);
+    let u2 = uniform(seed, observer, observed, tick | (1 << 63), stream);
+    (-2.0 * (1.0 - u1).ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_draws_have_mean_0_and_variance_1() {
+        let n = 100_000u64;
+        let xs: Vec<f64> = (0..n)
+            .map(|k| normal(3, 1, 2, k, Stream::Actuation))
+            .collect();
+        let mean = xs.iter().sum::<f64>() / n as f64;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+        assert!(mean.abs() < 5.0 / (n as f64).sqrt(), "{mean}");
+        assert!((var - 1.0).abs() < 0.02, "{var}");
+        assert!(xs.iter().all(|x| x.is_finite()));
+    }
 }

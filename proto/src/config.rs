@@ -3,15 +3,16 @@
 //! The coordinator publishes it once (with history, so late joiners and restarted agents get
 //! it), built from the scenario by [`Scenario::agent_config`]. It holds the law's parameters —
 //! Δ, σ, m, K_p, K_i, the *model* kernel f̃, the mass-coordinate mode —, the swarm's launch
-//! size and scale, the step, the grid, how the network perceives neighbours and the agent's
-//! timing. It has no field for the world's true kernel f, the disturbance schedule or the
+//! size and scale, the step, the grid, its own body (saturation, lag, actuation noise: the
+//! plant applies them, the law never reads them), how the network and its sensors perceive
+//! neighbours and the agent's timing. It has no field for the world's true kernel f, the disturbance schedule or the
 //! target: those are nature's and the mission's, and an agent learns of them only through its
 //! world velocity and the broadcast fields. An agent's id and its run's address come from its
 //! command line.
 use serde::{Deserialize, Serialize};
 
 use crate::codec::{self, CodecError};
-use crate::scenario::{KernelParams, MassCoordinate, Scenario, ScenarioError};
+use crate::scenario::{KernelParams, MassCoordinate, PlantModel, Scenario, ScenarioError};
 
 /// Why a mission-parameter blob was refused.
 #[derive(Debug, thiserror::Error)]
@@ -67,6 +68,20 @@ pub struct PerceptionConfig {
     pub jitter: u64,
     /// Probability that a neighbour's entry is missing at one tick.
     pub loss: f64,
+    /// σ_s: each perceived neighbour position is x_j + σ_s ξ (rad).
+    pub sensing_noise: f64,
+}
+
+/// The agent's body (`[plant]`'s robot keys): how a commanded velocity becomes motion. The
+/// plant applies it; the law never reads it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantConfig {
+    /// The commanded velocity is saturated to [−v_max, v_max]; `None`: no saturation.
+    pub v_max: Option<f64>,
+    /// τ of a second-order plant (v̇ = (u − v)/τ); `None`: kinematic.
+    pub tau: Option<f64>,
+    /// σ_a of the Euler–Maruyama actuation noise.
+    pub actuation_noise: f64,
 }
 
 /// The agent process's own timing.
@@ -91,6 +106,7 @@ pub struct AgentConfig {
     /// M, points of the grid the mission fields are sampled on.
     pub grid: usize,
     pub law: LawConfig,
+    pub plant: PlantConfig,
     pub perception: PerceptionConfig,
     pub timing: TimingConfig,
 }
@@ -153,6 +169,19 @@ impl AgentConfig {
         int_range("network.delay", p.delay, 0, 10_000, " (ticks)")?;
         int_range("network.jitter", p.jitter, 0, 1_000, " (ticks)")?;
         range("network.loss", p.loss, (Included(0.0), Excluded(1.0)))?;
+        range(
+            "plant.sensing_noise",
+            p.sensing_noise,
+            0.0..=std::f64::consts::PI,
+        )?;
+        let b = &self.plant;
+        if let Some(v) = b.v_max {
+            range("plant.v_max", v, (Excluded(0.0), Included(1e6)))?;
+        }
+        if let Some(tau) = b.tau {
+            range("plant.tau", tau, (Excluded(0.0), Included(100.0)))?;
+        }
+        range("plant.actuation_noise", b.actuation_noise, 0.0..=100.0)?;
         let t = &self.timing;
         range(
             "runtime.coordinator_grace",
@@ -184,11 +213,17 @@ impl Scenario {
                 model_kernel: c.model_kernel.clone(),
                 mass_coordinate: c.mass_coordinate,
             },
+            plant: PlantConfig {
+                v_max: self.plant.v_max,
+                tau: (self.plant.model == PlantModel::SecondOrder).then_some(self.plant.tau),
+                actuation_noise: self.plant.actuation_noise,
+            },
             perception: PerceptionConfig {
                 seed: r.seed,
                 delay: n.delay,
                 jitter: n.jitter,
                 loss: n.loss,
+                sensing_noise: self.plant.sensing_noise,
             },
             timing: TimingConfig {
                 coordinator_grace: r.coordinator_grace,

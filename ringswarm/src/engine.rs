@@ -253,6 +253,74 @@ mod tests {
     use super::*;
     use ringswarm_model::ring::evenly_spaced;
 
+    fn run_with(sets: &[&str]) -> RunRecord {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let s = Scenario::from_sources(None, &sets).expect("scenario");
+        run_inprocess(&s, &mut |_| {}).expect("run")
+    }
+
+    #[test]
+    fn a_saturated_agent_never_moves_faster_than_v_max() {
+        // one agent (no interaction, no disturbance: the world velocity is 0) far from the
+        // target's centre, where the law demands more than v_max
+        let r = run_with(&[
+            "swarm.agents=1",
+            "swarm.initial=file",
+            "swarm.positions=[2.5]",
+            "plant.t_final=2",
+            "plant.v_max=0.3",
+        ]);
+        let xs: Vec<f64> = r.frames.iter().map(|f| f.xs[0]).collect();
+        let mut fastest = 0.0f64;
+        for w in xs.windows(2) {
+            fastest = fastest.max(ringswarm_model::ring::wrap(w[1] - w[0]).abs() / 0.1);
+        }
+        assert!(fastest <= 0.3 + 1e-12, "{fastest}");
+        // and it did move at the limit: the law asked for more
+        assert!(fastest > 0.299, "{fastest}");
+    }
+
+    #[test]
+    fn a_second_order_plant_approaches_the_kinematic_one_as_tau_shrinks() {
+        let base = ["swarm.agents=40", "plant.t_final=1"];
+        let kin = run_with(&base).summary.final_positions;
+        let gap = |tau: &str| {
+            let mut sets = base.to_vec();
+            let tau = format!("plant.tau={tau}");
+            sets.extend(["plant.model=second-order", tau.as_str()]);
+            let lag = run_with(&sets).summary.final_positions;
+            kin.iter()
+                .zip(&lag)
+                .map(|(a, b)| ringswarm_model::ring::wrap(a.1 - b.1).abs())
+                .fold(0.0, f64::max)
+        };
+        let (slow, fast, instant) = (gap("0.05"), gap("0.005"), gap("1e-9"));
+        assert!(fast < slow / 3.0, "τ = 0.05: {slow:e}, τ = 0.005: {fast:e}");
+        assert!(instant < 1e-12, "τ = 1e-9: {instant:e}");
+    }
+
+    #[test]
+    fn noisy_runs_are_the_seeds() {
+        let noisy = |seed: &str| {
+            run_with(&[
+                "swarm.agents=30",
+                "plant.t_final=0.5",
+                "plant.actuation_noise=0.2",
+                "plant.sensing_noise=0.01",
+                seed,
+            ])
+            .summary
+            .final_positions
+        };
+        let a = noisy("runtime.seed=1");
+        assert_eq!(a, noisy("runtime.seed=1"));
+        assert_ne!(a, noisy("runtime.seed=2"));
+        let quiet = run_with(&["swarm.agents=30", "plant.t_final=0.5"])
+            .summary
+            .final_positions;
+        assert_ne!(a, quiet);
+    }
+
     #[test]
     fn a_run_reports_the_fields_metrics() {
         let sets: Vec<String> = [

@@ -18,7 +18,7 @@ use ringswarm_coordinator::Coordinator;
 use ringswarm_model::grid::Grid;
 use ringswarm_model::kde::{DensityWindow, VonMises};
 use ringswarm_model::kernel::Morse;
-use ringswarm_model::ring::{wrap, TAU};
+use ringswarm_model::ring::TAU;
 use ringswarm_proto::msg::AgentState;
 use ringswarm_proto::scenario::Scenario;
 use std::time::Instant;
@@ -221,6 +221,12 @@ pub fn run_paper_grid_with(
     let mut tick_ms = ringswarm_rt::stats::DurationHist::with_digits(3);
     let mut v = Vec::new();
     let mut u = Vec::new();
+    // the agents' bodies (`plant.v_max`, `plant.model`, `plant.actuation_noise`) are the
+    // local law's (the grid law has no sensors: `plant.sensing_noise` does not apply)
+    let config = s.agent_config();
+    let mut bodies: Vec<ringswarm_agent::plant::Body> = (0..xs.len() as u32)
+        .map(|i| ringswarm_agent::plant::Body::new(&config.plant, i, s.runtime.seed, dt))
+        .collect();
     let mut state = mission.compute(0.0, 0, n_live);
     // no mass coordinate in the grid law: ingest exact counts so the monitor reports 0 error
     let cuts = Mission::new(s);
@@ -253,8 +259,8 @@ pub fn run_paper_grid_with(
         let f = &state.fields;
         law.controls_into(&xs, &state.rho_d, &f.vd, &f.jd, dt, Some(f.x_c), &mut u)?;
         world.velocities(&xs, t, &mut v);
-        for ((x, vi), ui) in xs.iter_mut().zip(&v).zip(&u) {
-            *x = wrap(*x + dt * (vi + ui));
+        for (((x, vi), ui), b) in xs.iter_mut().zip(&v).zip(&u).zip(&mut bodies) {
+            *x = b.step(*x, *vi, *ui, dt, k);
         }
         tick_ms.record(t0.elapsed());
     }

@@ -102,6 +102,42 @@ fn every_initial_layout_runs_as_processes_as_in_process() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The robot keys of `[plant]` together (saturation, a second-order lag, actuation and
+/// sensing noise drawn from the seed): the agent processes' bodies move as the in-process
+/// engine's, to 1e-9 rad.
+#[test]
+fn robot_plants_run_as_processes_as_in_process() {
+    let s = scenario(&[
+        "swarm.agents=20",
+        "plant.t_final=0.5",
+        "runtime.deadline_ms=4000",
+        "runtime.seed=3",
+        "plant.v_max=1.5",
+        "plant.model=second-order",
+        "plant.tau=0.05",
+        "plant.actuation_noise=0.1",
+        "plant.sensing_noise=0.02",
+    ]);
+    let a = processes(&s, "robot");
+    let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
+    assert!(a.summary.complete);
+    let worst = a
+        .summary
+        .final_positions
+        .iter()
+        .zip(&b.summary.final_positions)
+        .map(|(p, q)| (p.1 - q.1).abs())
+        .fold(0.0, f64::max);
+    assert!(worst <= 1e-9, "max |dx| = {worst:e}");
+    // and the keys did something
+    let plain = run_inprocess(
+        &scenario(&["swarm.agents=20", "plant.t_final=0.5", "runtime.seed=3"]),
+        &mut |_| {},
+    )
+    .expect("plain");
+    assert_ne!(plain.summary.final_positions, b.summary.final_positions);
+}
+
 /// Over every transport (iceoryx2, uds): the multi-process lock-step run equals the
 /// in-process engine (ARCHITECTURE.md: timing).
 #[test]

@@ -127,6 +127,16 @@ kebab_enum! {
 }
 
 kebab_enum! {
+    /// The agents' dynamics (`plant.model`).
+    pub enum PlantModel {
+        /// ẋ_i = u_i + world velocity (the paper's).
+        Kinematic => "kinematic",
+        /// v̇_i = (u_i − v_i)/τ, ẋ_i = v_i + world velocity (`plant.tau`).
+        SecondOrder => "second-order",
+    }
+}
+
+kebab_enum! {
     /// Where the agents start (`swarm.initial`), drawn from `runtime.seed`.
     pub enum InitialKind {
         /// Evenly spaced, x_i = −π + 2π(i + ½)/N (the paper's).

@@ -27,8 +27,8 @@ use serde::{Deserialize, Serialize};
 
 pub use angle::{parse_angle, Angle};
 pub use enums::{
-    ControllerKind, CutKind, Engine, InitialKind, MassCoordinate, Scale, SyncMode, TargetKind,
-    Transport, WorldSched,
+    ControllerKind, CutKind, Engine, InitialKind, MassCoordinate, PlantModel, Scale, SyncMode,
+    TargetKind, Transport, WorldSched,
 };
 pub use sections::{
     Control, Disturbance, KernelParams, Network, Plant, Runtime, Swarm, TargetSpec,

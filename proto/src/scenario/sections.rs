@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 
 use super::angle;
 use super::enums::{
-    ControllerKind, CutKind, Engine, InitialKind, MassCoordinate, Scale, SyncMode, TargetKind,
-    Transport, WorldSched,
+    ControllerKind, CutKind, Engine, InitialKind, MassCoordinate, PlantModel, Scale, SyncMode,
+    TargetKind, Transport, WorldSched,
 };
 use super::modes;
 
@@ -89,6 +89,20 @@ pub struct Plant {
     pub t_final: f64,
     /// `plant.kernel.{g,l}`: G, L of the true interaction kernel f.
     pub kernel: KernelParams,
+    /// `plant.v_max`: the commanded velocity u_i is saturated to [−v_max, v_max] (rad per time
+    /// unit, in (0, 1e6]; unset: no saturation). The world velocity is nature's and is not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub v_max: Option<f64>,
+    /// `plant.model`: kinematic (ẋ_i = u_i + v_world) | second-order (v̇_i = (u_i − v_i)/τ).
+    pub model: PlantModel,
+    /// `plant.tau`: τ of the second-order plant, in (0, 100] time units.
+    pub tau: f64,
+    /// `plant.actuation_noise`: σ_a, Euler–Maruyama noise x += σ_a √dt ξ per agent and tick,
+    /// in [0, 100] (rad per √time unit).
+    pub actuation_noise: f64,
+    /// `plant.sensing_noise`: σ_s, each perceived neighbour position x_j + σ_s ξ per observer,
+    /// observed and tick, in [0, π] rad.
+    pub sensing_noise: f64,
 }
 
 impl Default for Plant {
@@ -97,6 +111,11 @@ impl Default for Plant {
             dt: 1e-3,
             t_final: 6.0,
             kernel: KernelParams::default(),
+            v_max: None,
+            model: PlantModel::Kinematic,
+            tau: 0.1,
+            actuation_noise: 0.0,
+            sensing_noise: 0.0,
         }
     }
 }

@@ -54,7 +54,7 @@ fn every_key_is_settable_and_serialized() {
     collect_leaves(&table, "", &mut leaves);
     let mut got = leaves;
     // written only when set: the positions file and what was read from it
-    let unset = ["swarm.file", "swarm.positions"];
+    let unset = ["swarm.file", "swarm.positions", "plant.v_max"];
     let mut want: Vec<String> = Scenario::KEYS
         .iter()
         .filter(|k| !unset.contains(k))

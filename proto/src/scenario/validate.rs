@@ -136,6 +136,12 @@ impl Scenario {
             ));
         }
         kernel("plant.kernel", &p.kernel)?;
+        if let Some(v) = p.v_max {
+            range("plant.v_max", v, (Excluded(0.0), Included(1e6)))?;
+        }
+        range("plant.tau", p.tau, (Excluded(0.0), Included(100.0)))?;
+        range("plant.actuation_noise", p.actuation_noise, 0.0..=100.0)?;
+        range("plant.sensing_noise", p.sensing_noise, 0.0..=PI)?;
         if s.late_join > 0 {
             range("swarm.late_join_at", s.late_join_at, 0.0..p.t_final)?;
         }
