@@ -143,12 +143,8 @@ impl Case {
     }
 
     fn tables(&self) -> Arc<KernelTables> {
-        let c = &self.scenario.control;
-        KernelTables::shared(
-            Morse::new(c.model_kernel.g, c.model_kernel.l),
-            c.delta,
-            self.scenario.kappa(),
-        )
+        let (c, mk) = (&self.scenario.control, self.scenario.model_kernel());
+        KernelTables::shared(Morse::new(mk.g, mk.l), c.delta, self.scenario.kappa())
     }
 }
 

@@ -176,12 +176,8 @@ impl KernelTables {
 
     /// [`KernelTables::shared`] for a scenario's model kernel, Δ and κ: the law's tables.
     pub fn of_scenario(s: &ringswarm_proto::scenario::Scenario) -> Arc<Self> {
-        let c = &s.control;
-        Self::shared(
-            Morse::new(c.model_kernel.g, c.model_kernel.l),
-            c.delta,
-            s.kappa(),
-        )
+        let (c, mk) = (&s.control, s.model_kernel());
+        Self::shared(Morse::new(mk.g, mk.l), c.delta, s.kappa())
     }
 
     /// The tables for these parameters, built once per process and shared (the in-process

@@ -31,7 +31,7 @@ pub struct MissionState {
 impl Mission {
     pub fn new(scenario: &Scenario) -> Self {
         let grid = Grid::new(scenario.runtime.grid);
-        let mk = &scenario.control.model_kernel;
+        let mk = scenario.model_kernel();
         let f_model = Morse::new(mk.g, mk.l);
         let delta = scenario.control.delta;
         Self {

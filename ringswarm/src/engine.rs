@@ -195,6 +195,7 @@ pub fn finish(
             agents_live: last.map_or(0, |o| o.n_live),
             controller: s.control.controller.to_string(),
             scale: s.swarm.scale.to_string(),
+            model_kernel: s.model_kernel(),
             mass_coordinate: s.control.mass_coordinate.to_string(),
             local,
             final_kl: last.map_or(f64::NAN, |o| o.kl),

@@ -8,7 +8,7 @@ use crate::engine::run_inprocess;
 use crate::plot::{line_plot, points_plot, Series, YScale};
 use crate::report::RunRecord;
 use anyhow::{Context, Result};
-use ringswarm_proto::scenario::{ControllerKind, Scale, Scenario};
+use ringswarm_proto::scenario::{ControllerKind, KernelParams, ModelKernel, Scale, Scenario};
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::Path;
@@ -47,6 +47,7 @@ pub struct CaseParams {
     pub ki: f64,
     pub delta: f64,
     pub d_hat: f64,
+    /// G, L of the model kernel f̃ the case ran with (the plant's unless the case sets them).
     pub g: f64,
     pub l: f64,
     pub scale: String,
@@ -194,8 +195,8 @@ pub fn cases(name: ExperimentName, scale: Scale, sets: &[String]) -> Result<Vec<
                 for gl in [0.1, 0.5, 0.9] {
                     let s = with(&b, |s| {
                         s.control.kp = 10.0;
-                        s.control.model_kernel.g = gl;
-                        s.control.model_kernel.l = gl;
+                        s.control.model_kernel =
+                            ModelKernel::explicit(KernelParams { g: gl, l: gl });
                     });
                     push_both(&mut out, "kernel", &format!("G=L={gl}"), &s);
                 }
@@ -211,8 +212,8 @@ pub fn cases(name: ExperimentName, scale: Scale, sets: &[String]) -> Result<Vec<
                     let s = with(&b, |s| {
                         s.control.kp = 10.0;
                         s.control.ki = ki;
-                        s.control.model_kernel.g = 0.9;
-                        s.control.model_kernel.l = 0.9;
+                        s.control.model_kernel =
+                            ModelKernel::explicit(KernelParams { g: 0.9, l: 0.9 });
                     });
                     push_both(&mut out, "integral", &format!("G=L=0.9 ki={ki}"), &s);
                 }
@@ -244,8 +245,8 @@ fn case_result(c: &Case, rec: &RunRecord) -> CaseResult {
             ki: s.control.ki,
             delta: s.control.delta,
             d_hat: s.disturbance.amplitude,
-            g: s.control.model_kernel.g,
-            l: s.control.model_kernel.l,
+            g: s.model_kernel().g,
+            l: s.model_kernel().l,
             scale: s.swarm.scale.to_string(),
             sensing_margin: s.control.sensing_margin,
             controller: s.control.controller.to_string(),

@@ -64,7 +64,7 @@ pub enum Gauge {
 impl PaperGrid {
     pub fn new(s: &Scenario) -> Result<Self> {
         let grid = Grid::new(s.runtime.grid);
-        let mk = &s.control.model_kernel;
+        let mk = s.model_kernel();
         let f = Morse::new(mk.g, mk.l);
         let delta = s.control.delta;
         let w = s.w();

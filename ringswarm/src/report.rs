@@ -191,6 +191,9 @@ pub struct Summary {
     pub agents_live: u32,
     pub controller: String,
     pub scale: String,
+    /// G, L of the model kernel f̃ the controller used: `control.model_kernel`, each parameter
+    /// not given taken from the plant's kernel f (`plant.kernel`).
+    pub model_kernel: ringswarm_proto::scenario::KernelParams,
     pub mass_coordinate: String,
     /// False for the oracle mass coordinate and the paper-grid controller (not a local law).
     pub local: bool,

@@ -166,12 +166,8 @@ mod tests {
                 .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
             let n = s.swarm.agents;
             let law = super::super::LocalLaw::new(&s);
-            let c = &s.control;
-            let two = TwoTables::new(
-                Morse::new(c.model_kernel.g, c.model_kernel.l),
-                c.delta,
-                s.kappa(),
-            );
+            let mk = s.model_kernel();
+            let two = TwoTables::new(Morse::new(mk.g, mk.l), s.control.delta, s.kappa());
             let fields = Mission::new(&s).compute(0.0, 0, n as u32).fields;
             for xs in layouts(n) {
                 let ranks = exact_counts(&xs, fields.x_c);

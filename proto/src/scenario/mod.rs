@@ -25,7 +25,7 @@ pub use enums::{
     WorldSched,
 };
 pub use sections::{
-    Control, Disturbance, KernelParams, Network, Plant, Runtime, Swarm, TargetSpec,
+    Control, Disturbance, KernelParams, ModelKernel, Network, Plant, Runtime, Swarm, TargetSpec,
 };
 
 /// Errors from loading, overriding or validating a scenario. Every variant names the key (or
@@ -155,6 +155,12 @@ impl Scenario {
     /// KDE concentration κ = 1/σ².
     pub fn kappa(&self) -> f64 {
         1.0 / (self.control.sigma * self.control.sigma)
+    }
+
+    /// The controller's model kernel f̃: `control.model_kernel`, each parameter not given
+    /// taken from the plant's kernel f (`plant.kernel`).
+    pub fn model_kernel(&self) -> KernelParams {
+        self.control.model_kernel.resolve(&self.plant.kernel)
     }
 
     /// Sensing radius r_s = Δ + m·σ.

@@ -28,6 +28,37 @@ impl Default for KernelParams {
     }
 }
 
+/// `control.model_kernel.{g,l}`: the controller's model kernel f̃ as given. A parameter left
+/// unset takes the plant's, so f̃ = f unless the scenario says otherwise (the kernel
+/// experiments set both): f̃ = Morse(g.unwrap_or(G), l.unwrap_or(L)) with (G, L) =
+/// `plant.kernel` ([`ModelKernel::resolve`], [`super::Scenario::model_kernel`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelKernel {
+    /// G of f̃, in [0, 10]; `None`: `plant.kernel.g`.
+    pub g: Option<f64>,
+    /// L of f̃, in (0, 10]; `None`: `plant.kernel.l`.
+    pub l: Option<f64>,
+}
+
+impl ModelKernel {
+    /// Both parameters given.
+    pub fn explicit(k: KernelParams) -> Self {
+        ModelKernel {
+            g: Some(k.g),
+            l: Some(k.l),
+        }
+    }
+
+    /// f̃'s parameters: each one given, else the plant's.
+    pub fn resolve(&self, plant: &KernelParams) -> KernelParams {
+        KernelParams {
+            g: self.g.unwrap_or(plant.g),
+            l: self.l.unwrap_or(plant.l),
+        }
+    }
+}
+
 /// `[swarm]`: the agents.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -128,8 +159,9 @@ pub struct Control {
     pub sensing_margin: f64,
     /// `control.cut`: x_c, target-min (the target's minimum) | fixed (±π).
     pub cut: CutKind,
-    /// `control.model_kernel.{g,l}`: G, L of the controller's model kernel f̃.
-    pub model_kernel: KernelParams,
+    /// `control.model_kernel.{g,l}`: G, L of the controller's model kernel f̃; each one unset
+    /// follows `plant.kernel` (f̃ = f by default).
+    pub model_kernel: ModelKernel,
 }
 
 impl Default for Control {
@@ -143,7 +175,7 @@ impl Default for Control {
             mass_coordinate: MassCoordinate::Relay,
             sensing_margin: 4.0,
             cut: CutKind::TargetMin,
-            model_kernel: KernelParams::default(),
+            model_kernel: ModelKernel::default(),
         }
     }
 }

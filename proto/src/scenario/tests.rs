@@ -48,7 +48,10 @@ fn defaults_validate() {
 
 #[test]
 fn every_key_is_settable_and_serialized() {
-    let text = Scenario::default().to_toml_string();
+    // the model kernel is written only where it is given (else it follows the plant's)
+    let mut s = Scenario::default();
+    s.control.model_kernel = ModelKernel::explicit(KernelParams::default());
+    let text = s.to_toml_string();
     let table: toml::Table = text.parse().expect("toml");
     let mut leaves = Vec::new();
     collect_leaves(&table, "", &mut leaves);
@@ -71,7 +74,7 @@ fn round_trip() {
     s.target.modes = vec![[-PI / 2.0, 4.0, 1.0], [0.7 * PI, 8.5, 2.0]];
     s.control.delta = 0.1 * PI;
     s.control.ki = 0.1;
-    s.control.model_kernel = KernelParams { g: 0.9, l: 0.9 };
+    s.control.model_kernel = ModelKernel::explicit(KernelParams { g: 0.9, l: 0.9 });
     s.disturbance.amplitude = 1.5 * PI;
     s.runtime.seed = 12345;
     s.runtime.sync = SyncMode::Free;
@@ -84,6 +87,54 @@ fn round_trip() {
         Scenario::from_toml_str(&d.to_toml_string()).expect("defaults"),
         d
     );
+}
+
+/// f̃ follows f (ARCHITECTURE.md: model kernel): a scenario that changes only the plant's kernel gets a
+/// controller that models that kernel; a model parameter given (`--set` or file) wins, one
+/// not given stays the plant's; the default writes nothing, so f̃ still follows f read back.
+#[test]
+fn the_model_kernel_follows_the_plant_unless_given() {
+    let plant = ["plant.kernel.g=0.3", "plant.kernel.l=0.7"];
+    let s = Scenario::from_sources(None, &sets(&plant)).expect("plant only");
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.3, l: 0.7 });
+    assert_eq!(s.control.model_kernel, ModelKernel::default());
+    // read back from its own TOML (what the coordinator and agent processes get), still f
+    let text = s.to_toml_string();
+    let back = Scenario::from_toml_str(&text).expect("round trip");
+    assert_eq!(back, s, "{text}");
+    assert_eq!(back.model_kernel(), KernelParams { g: 0.3, l: 0.7 });
+
+    // one given: that one wins, the other follows the plant
+    let mut items = plant.to_vec();
+    items.push("control.model_kernel.g=0.9");
+    let s = Scenario::from_sources(None, &sets(&items)).expect("g given");
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.9, l: 0.7 });
+    // both given (the kernel experiments): the plant does not matter
+    items.push("control.model_kernel.l=0.1");
+    let s = Scenario::from_sources(None, &sets(&items)).expect("both given");
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.9, l: 0.1 });
+    let back = Scenario::from_toml_str(&s.to_toml_string()).expect("round trip");
+    assert_eq!(back.model_kernel(), KernelParams { g: 0.9, l: 0.1 });
+
+    // the same from a file: a model kernel equal to the default is still given
+    let s = Scenario::from_toml_str(
+        "[plant.kernel]\ng = 0.9\nl = 0.9\n[control.model_kernel]\ng = 0.5\nl = 0.5\n",
+    )
+    .expect("file");
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.5, l: 0.5 });
+    assert_eq!(s.plant.kernel, KernelParams { g: 0.9, l: 0.9 });
+    let s = Scenario::from_toml_str("[plant.kernel]\ng = 0.9\n").expect("file, plant only");
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.9, l: 0.5 });
+
+    // a bad given value names the model's key, a bad plant value the plant's
+    assert_rejects(
+        &["plant.kernel.g=0.3", "control.model_kernel.l=0"],
+        "control.model_kernel.l",
+    );
+    let msg = err_with_sets(&["plant.kernel.g=11"]).to_string();
+    assert!(msg.starts_with("plant.kernel.g"), "{msg}");
+    let msg = err_with_sets(&["control.model_kernel.g=\"x\""]).to_string();
+    assert!(msg.contains("control.model_kernel.g"), "{msg}");
 }
 
 #[test]
@@ -163,8 +214,9 @@ fn set_overrides() {
     assert_eq!(s.swarm.scale, Scale::MeanField);
     assert_eq!(s.runtime.sync, SyncMode::Free);
     assert_eq!(s.name, "my-case");
-    assert_eq!(s.control.model_kernel.g, 0.9);
-    assert_eq!(s.control.model_kernel.l, 0.5);
+    assert_eq!(s.control.model_kernel.g, Some(0.9));
+    assert_eq!(s.control.model_kernel.l, None);
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.9, l: 0.5 });
     assert!((s.w() - 1.0 / 250.0).abs() < 1e-15);
 
     let s = Scenario::from_sources(

@@ -147,7 +147,8 @@ impl Scenario {
         }
         range("control.sigma", c.sigma, 0.02..=1.0)?;
         range("control.sensing_margin", c.sensing_margin, 0.0..=10.0)?;
-        kernel("control.model_kernel", &c.model_kernel)
+        // what is not given is the plant's, checked above
+        kernel("control.model_kernel", &self.model_kernel())
     }
 
     fn validate_runtime(&self) -> Result<(), ScenarioError> {
