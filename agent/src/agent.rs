@@ -124,6 +124,13 @@ impl Agent {
         self.mass
     }
 
+    /// I_i, the integral of E(x_i) along the agent's path (bounded by [`Gains::integrate`]).
+    ///
+    /// [`Gains::integrate`]: crate::control::Gains::integrate
+    pub fn integral(&self) -> f64 {
+        self.integral
+    }
+
     pub fn id(&self) -> u32 {
         self.id
     }
@@ -236,7 +243,7 @@ impl Agent {
         let out = self
             .law
             .compute_with(self.x, sums, fields, self.mass, self.integral);
-        self.integral += self.dt * out.e;
+        self.integral = self.law.gains().integrate(self.integral, out.e, self.dt);
         self.x = plant::step(self.x, v_world, out.u, self.dt);
         self.tick = tick.tick.saturating_add(1);
         self.stats.ticks += 1;

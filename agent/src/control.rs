@@ -2,8 +2,9 @@
 //!
 //! u_i = −V^d(x_i) + V̂^e(x_i) + [J^d(x_i) − K_p E(x_i) − K_i I_i] / max(ρ(x_i), ρ_min)
 //!
-//! with V̂^e(x_i) = (f̂∗ρ^d)(x_i) − w Σ_{j≠i, |d_ij|≤r_s} F(d_ij), ρ(x_i) = w Σ_{|d_ij|≤r_s} K(d_ij)
-//! (self included), E = P^d − P and the mass coordinate
+//! with the integral I_i ← min(max(I_i + dt·E(x_i), −λwN), λwN) (anti-windup by clamping,
+//! [`Gains::integrate`]), V̂^e(x_i) = (f̂∗ρ^d)(x_i) − w Σ_{j≠i, |d_ij|≤r_s} F(d_ij),
+//! ρ(x_i) = w Σ_{|d_ij|≤r_s} K(d_ij) (self included), E = P^d − P and the mass coordinate
 //! P(x_i) = w·(n_i + ∫_{x_c}^{x_i} K(y − x_i) dy + Σ_{j sensed} [∫_{x_c}^{x_i} K(y − x_j) dy
 //! − 1{j counted in n_i}]), the KDE mass between the cut and x_i, the agent's own kernel
 //! included: its term is ½ − G(s_i).
@@ -29,6 +30,24 @@ pub struct Gains {
     pub w: f64,
     /// ρ_min = 1e-6 · w·N/(2π).
     pub rho_min: f64,
+    /// I_max = λ·w·N, the anti-windup bound of the integral state (λ =
+    /// `control.integral_limit`; inf: none).
+    pub i_max: f64,
+}
+
+impl Gains {
+    /// One forward-Euler step of the integral state with anti-windup by clamping:
+    ///
+    /// I_i(k+1) = min(max(I_i(k) + dt·E(x_i), −I_max), I_max),  I_max = λ·w·N
+    ///
+    /// Inside the bound this is I_i + dt·E, bit for bit; at the bound the integrator stops
+    /// accumulating an error the swarm cannot remove (a stalled or saturated swarm) and starts
+    /// unwinding as soon as E changes sign. K_i·I_max is the largest command the integral can
+    /// add to the numerator J^d − K_p E − K_i I_i.
+    #[inline]
+    pub fn integrate(&self, integral: f64, e: f64, dt: f64) -> f64 {
+        (integral + dt * e).max(-self.i_max).min(self.i_max)
+    }
 }
 
 /// The terms of u_i, for diagnostics and tests.
@@ -67,6 +86,7 @@ impl LocalLaw {
                 ki: c.ki,
                 w,
                 rho_min: 1e-6 * w * scenario.swarm.agents as f64 / TAU,
+                i_max: c.integral_limit * w * scenario.swarm.agents as f64,
             },
             tables: KernelTables::of_scenario(scenario),
             grid: Grid::new(scenario.runtime.grid),

@@ -189,7 +189,7 @@ impl Coordinator {
     /// Marks the latest states of `ids` as reused ([`flags::STALE`], seen by their neighbours in
     /// the sector entries): their agents missed a deadline. The agent's next own state clears
     /// it (it replaces the stored one with its own flags).
-    pub(crate) fn mark_stale(&mut self, ids: impl IntoIterator<Item = u32>) {
+    pub fn mark_stale(&mut self, ids: impl IntoIterator<Item = u32>) {
         for id in ids {
             if let Some(Some(st)) = self.latest.get_mut(id as usize) {
                 st.flags |= flags::STALE;

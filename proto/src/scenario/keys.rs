@@ -26,6 +26,7 @@ impl Scenario {
         "target.omega",
         "control.kp",
         "control.ki",
+        "control.integral_limit",
         "control.delta",
         "control.sigma",
         "control.controller",

@@ -26,6 +26,7 @@ pub use enums::{
 };
 pub use sections::{
     Control, Disturbance, KernelParams, ModelKernel, Network, Plant, Runtime, Swarm, TargetSpec,
+    DEFAULT_INTEGRAL_LIMIT,
 };
 
 /// Errors from loading, overriding or validating a scenario. Every variant names the key (or

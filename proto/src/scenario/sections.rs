@@ -138,6 +138,11 @@ impl Default for TargetSpec {
     }
 }
 
+/// Default of `control.integral_limit`, λ in |I_i| ≤ λ·w·N: above the largest |I_i| of the
+/// paper's integral cases (1.13·w·N, count scale, f̃ with G = L = 0.9, at t_f = 6), which
+/// therefore run as without anti-windup.
+pub const DEFAULT_INTEGRAL_LIMIT: f64 = 2.0;
+
 /// `[control]`: the control law (§2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -146,6 +151,11 @@ pub struct Control {
     pub kp: f64,
     /// `control.ki`: K_i, integral gain on I_i = ∫ E(x_i) dt, ≥ 0.
     pub ki: f64,
+    /// `control.integral_limit`: λ, the anti-windup bound of the local law's integral state,
+    /// |I_i| ≤ λ·w·N (N = `swarm.agents`): I_i is integrated with clamping,
+    /// I_i ← min(max(I_i + dt·E(x_i), −λwN), λwN). In time units (the largest possible error,
+    /// the whole swarm's mass w·N, held for λ), in (0, inf]; inf: no anti-windup.
+    pub integral_limit: f64,
     /// `control.delta`: Δ, sensing half-width of the window f̂ = f̃·1{|z| ≤ Δ} (angle), in (0, π].
     #[serde(deserialize_with = "angle::radians")]
     pub delta: f64,
@@ -169,6 +179,7 @@ impl Default for Control {
         Control {
             kp: 10.0,
             ki: 0.0,
+            integral_limit: DEFAULT_INTEGRAL_LIMIT,
             delta: std::f64::consts::PI,
             sigma: 0.1,
             controller: ControllerKind::Local,

@@ -137,6 +137,34 @@ fn the_model_kernel_follows_the_plant_unless_given() {
     assert!(msg.contains("control.model_kernel.g"), "{msg}");
 }
 
+/// `control.integral_limit`: λ in (0, inf], inf (no anti-windup) accepted from `--set` and
+/// files and written back; the error names the key and the range.
+#[test]
+fn the_integral_limit_is_validated() {
+    assert_eq!(
+        Scenario::default().control.integral_limit,
+        DEFAULT_INTEGRAL_LIMIT
+    );
+    for bad in ["0", "-1", "nan", "-inf"] {
+        let set = format!("control.integral_limit={bad}");
+        let msg = err_with_sets(&[set.as_str()]).to_string();
+        assert!(
+            msg.starts_with("control.integral_limit = ") && msg.contains("allowed (0, inf]"),
+            "{bad}: {msg}"
+        );
+    }
+    let s = Scenario::from_sources(None, &sets(&["control.integral_limit=0.25"])).expect("0.25");
+    assert_eq!(s.control.integral_limit, 0.25);
+    let s = Scenario::from_sources(None, &sets(&["control.integral_limit=inf"])).expect("inf");
+    assert_eq!(s.control.integral_limit, f64::INFINITY);
+    let back = Scenario::from_toml_str(&s.to_toml_string()).expect("round trip");
+    assert_eq!(back, s);
+    let msg = Scenario::from_toml_str("[control]\nintegral_limit = \"big\"\n")
+        .expect_err("a string")
+        .to_string();
+    assert!(msg.contains("control.integral_limit"), "{msg}");
+}
+
 #[test]
 fn angle_strings() {
     let cases: &[(&str, f64)] = &[

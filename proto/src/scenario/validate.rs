@@ -142,6 +142,15 @@ impl Scenario {
             return Err(out_of_range("control.kp", c.kp, allowed));
         }
         range("control.ki", c.ki, 0.0..)?;
+        if c.integral_limit.is_nan() || c.integral_limit <= 0.0 {
+            let allowed = "(0, inf] (time units: |I_i| <= control.integral_limit * w * N; \
+                           inf: no anti-windup)";
+            return Err(out_of_range(
+                "control.integral_limit",
+                c.integral_limit,
+                allowed,
+            ));
+        }
         if !(c.delta > 0.0 && c.delta <= PI) {
             return Err(out_of_range("control.delta", c.delta, "(0, pi]"));
         }
