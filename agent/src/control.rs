@@ -6,8 +6,11 @@
 //! [`Gains::integrate`]), V̂^e(x_i) = (f̂∗ρ^d)(x_i) − w Σ_{j≠i, |d_ij|≤r_s} F(d_ij),
 //! ρ(x_i) = w Σ_{|d_ij|≤r_s} K(d_ij) (self included), E = P^d − P and the mass coordinate
 //! P(x_i) = w·(n_i + ∫_{x_c}^{x_i} K(y − x_i) dy + Σ_{j sensed} [∫_{x_c}^{x_i} K(y − x_j) dy
-//! − 1{j counted in n_i}]), the KDE mass between the cut and x_i, the agent's own kernel
-//! included: its term is ½ − G(s_i).
+//! − 1{j counted in n_i}]), the agent's own kernel included: its term is ½ − G(s_i). It is the
+//! KDE mass between the cut and x_i of every agent but for the relay's error in n_i and the cut
+//! spill of the agents not sensed (an arc that reaches one side of the cut misses the other
+//! side's: first order in the density at the cut; small because the cut sits at the target's
+//! minimum).
 //!
 //! With s_j = ccw(x_c, x_j) and C̄ the periodic extension of C(z) = ∫_{−π}^{z} K, the bracket is
 //! C̄(t_i − s_j) − C̄(−s_j) − 1{s_j < t_i} = H(d_ij) − G(s_j), H(d) = C(d) − 1{d > 0}, and the
@@ -56,6 +59,8 @@ pub struct ControlOutput {
     pub u: f64,
     /// E(x_i) = P^d(x_i) − P(x_i).
     pub e: f64,
+    /// P(x_i), the mass coordinate: w·(n_i + ½ − G(s_i) + Σ_{j sensed} [H(d_ij) − G(s_j)]).
+    pub p: f64,
     /// ρ(x_i).
     pub rho: f64,
     /// V^d(x_i).
@@ -228,7 +233,14 @@ impl LocalLaw {
         let ve = self.grid.interp(&fields.fhat_rhod, x) - g.w * f_sum;
         let jd = self.grid.interp(&fields.jd, x);
         let u = -vd + ve + (jd - g.kp * e - g.ki * integral) / rho.max(g.rho_min);
-        ControlOutput { u, e, rho, vd, ve }
+        ControlOutput {
+            u,
+            e,
+            p,
+            rho,
+            vd,
+            ve,
+        }
     }
 }
 

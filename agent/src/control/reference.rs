@@ -119,7 +119,14 @@ pub fn compute(
     let ve = law.grid.interp(&fields.fhat_rhod, x) - g.w * f_sum;
     let jd = law.grid.interp(&fields.jd, x);
     let u = -vd + ve + (jd - g.kp * e - g.ki * integral) / rho.max(g.rho_min);
-    super::ControlOutput { u, e, rho, vd, ve }
+    super::ControlOutput {
+        u,
+        e,
+        p,
+        rho,
+        vd,
+        ve,
+    }
 }
 
 #[cfg(test)]
