@@ -42,6 +42,8 @@ pub struct LawConfig {
     pub model_kernel: KernelParams,
     /// How P(x_i) is obtained: the relay, or the coordinator's exact counts (ablation).
     pub mass_coordinate: MassCoordinate,
+    /// λ of the anti-windup clamp |I_i| ≤ λ·w·N (time units; infinite: none).
+    pub integral_limit: f64,
 }
 
 impl LawConfig {
@@ -164,6 +166,13 @@ impl AgentConfig {
         range("control.sigma", l.sigma, 0.02..=1.0)?;
         range("control.sensing_margin", l.sensing_margin, 0.0..=10.0)?;
         kernel("control.model_kernel", &l.model_kernel)?;
+        if l.integral_limit.is_nan() || l.integral_limit <= 0.0 {
+            return Err(ScenarioError::OutOfRange {
+                key: "control.integral_limit".into(),
+                value: l.integral_limit.to_string(),
+                allowed: "(0, inf]".into(),
+            });
+        }
         let p = &self.perception;
         int_range("runtime.seed", p.seed, 0, i64::MAX as u64, "")?;
         int_range("network.delay", p.delay, 0, 10_000, " (ticks)")?;
@@ -210,8 +219,9 @@ impl Scenario {
                 delta: c.delta,
                 sigma: c.sigma,
                 sensing_margin: c.sensing_margin,
-                model_kernel: c.model_kernel.clone(),
+                model_kernel: self.model_kernel(),
                 mass_coordinate: c.mass_coordinate,
+                integral_limit: c.integral_limit,
             },
             plant: PlantConfig {
                 v_max: self.plant.v_max,

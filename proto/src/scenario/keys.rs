@@ -37,6 +37,7 @@ impl Scenario {
         "target.omega",
         "control.kp",
         "control.ki",
+        "control.integral_limit",
         "control.delta",
         "control.sigma",
         "control.controller",

@@ -31,7 +31,8 @@ pub use enums::{
     TargetKind, Transport, WorldSched,
 };
 pub use sections::{
-    Control, Disturbance, KernelParams, Network, Plant, Runtime, Swarm, TargetSpec,
+    Control, Disturbance, KernelParams, ModelKernel, Network, Plant, Runtime, Swarm, TargetSpec,
+    DEFAULT_INTEGRAL_LIMIT,
 };
 
 /// Errors from loading, overriding or validating a scenario. Every variant names the key (or
@@ -232,6 +233,12 @@ impl Scenario {
     /// KDE concentration κ = 1/σ².
     pub fn kappa(&self) -> f64 {
         1.0 / (self.control.sigma * self.control.sigma)
+    }
+
+    /// The controller's model kernel f̃: `control.model_kernel`, each parameter not given
+    /// taken from the plant's kernel f (`plant.kernel`).
+    pub fn model_kernel(&self) -> KernelParams {
+        self.control.model_kernel.resolve(&self.plant.kernel)
     }
 
     /// Sensing radius r_s = Δ + m·σ.

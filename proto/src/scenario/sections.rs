@@ -28,6 +28,37 @@ impl Default for KernelParams {
     }
 }
 
+/// `control.model_kernel.{g,l}`: the controller's model kernel f̃ as given. A parameter left
+/// unset takes the plant's, so f̃ = f unless the scenario says otherwise (the kernel
+/// experiments set both): f̃ = Morse(g.unwrap_or(G), l.unwrap_or(L)) with (G, L) =
+/// `plant.kernel` ([`ModelKernel::resolve`], [`super::Scenario::model_kernel`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelKernel {
+    /// G of f̃, in [0, 10]; `None`: `plant.kernel.g`.
+    pub g: Option<f64>,
+    /// L of f̃, in (0, 10]; `None`: `plant.kernel.l`.
+    pub l: Option<f64>,
+}
+
+impl ModelKernel {
+    /// Both parameters given.
+    pub fn explicit(k: KernelParams) -> Self {
+        ModelKernel {
+            g: Some(k.g),
+            l: Some(k.l),
+        }
+    }
+
+    /// f̃'s parameters: each one given, else the plant's.
+    pub fn resolve(&self, plant: &KernelParams) -> KernelParams {
+        KernelParams {
+            g: self.g.unwrap_or(plant.g),
+            l: self.l.unwrap_or(plant.l),
+        }
+    }
+}
+
 /// `[swarm]`: the agents.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -151,6 +182,11 @@ impl Default for TargetSpec {
     }
 }
 
+/// Default of `control.integral_limit`, λ in |I_i| ≤ λ·w·N: above the largest |I_i| of the
+/// paper's integral cases (1.13·w·N, count scale, f̃ with G = L = 0.9, at t_f = 6), which
+/// therefore run as without anti-windup.
+pub const DEFAULT_INTEGRAL_LIMIT: f64 = 2.0;
+
 /// `[control]`: the control law (§2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -159,6 +195,11 @@ pub struct Control {
     pub kp: f64,
     /// `control.ki`: K_i, integral gain on I_i = ∫ E(x_i) dt, ≥ 0.
     pub ki: f64,
+    /// `control.integral_limit`: λ, the anti-windup bound of the local law's integral state,
+    /// |I_i| ≤ λ·w·N (N = `swarm.agents`): I_i is integrated with clamping,
+    /// I_i ← min(max(I_i + dt·E(x_i), −λwN), λwN). In time units (the largest possible error,
+    /// the whole swarm's mass w·N, held for λ), in (0, inf]; inf: no anti-windup.
+    pub integral_limit: f64,
     /// `control.delta`: Δ, sensing half-width of the window f̂ = f̃·1{|z| ≤ Δ} (angle), in (0, π].
     #[serde(deserialize_with = "angle::radians")]
     pub delta: f64,
@@ -172,8 +213,9 @@ pub struct Control {
     pub sensing_margin: f64,
     /// `control.cut`: x_c, target-min (the target's minimum) | fixed (±π).
     pub cut: CutKind,
-    /// `control.model_kernel.{g,l}`: G, L of the controller's model kernel f̃.
-    pub model_kernel: KernelParams,
+    /// `control.model_kernel.{g,l}`: G, L of the controller's model kernel f̃; each one unset
+    /// follows `plant.kernel` (f̃ = f by default).
+    pub model_kernel: ModelKernel,
 }
 
 impl Default for Control {
@@ -181,13 +223,14 @@ impl Default for Control {
         Control {
             kp: 10.0,
             ki: 0.0,
+            integral_limit: DEFAULT_INTEGRAL_LIMIT,
             delta: std::f64::consts::PI,
             sigma: 0.1,
             controller: ControllerKind::Local,
             mass_coordinate: MassCoordinate::Relay,
             sensing_margin: 4.0,
             cut: CutKind::TargetMin,
-            model_kernel: KernelParams::default(),
+            model_kernel: ModelKernel::default(),
         }
     }
 }

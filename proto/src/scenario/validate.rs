@@ -186,12 +186,22 @@ impl Scenario {
             return Err(out_of_range("control.kp", c.kp, allowed));
         }
         range("control.ki", c.ki, 0.0..)?;
+        if c.integral_limit.is_nan() || c.integral_limit <= 0.0 {
+            let allowed = "(0, inf] (time units: |I_i| <= control.integral_limit * w * N; \
+                           inf: no anti-windup)";
+            return Err(out_of_range(
+                "control.integral_limit",
+                c.integral_limit,
+                allowed,
+            ));
+        }
         if !(c.delta > 0.0 && c.delta <= PI) {
             return Err(out_of_range("control.delta", c.delta, "(0, pi]"));
         }
         range("control.sigma", c.sigma, 0.02..=1.0)?;
         range("control.sensing_margin", c.sensing_margin, 0.0..=10.0)?;
-        kernel("control.model_kernel", &c.model_kernel)
+        // what is not given is the plant's, checked above
+        kernel("control.model_kernel", &self.model_kernel())
     }
 
     fn validate_runtime(&self) -> Result<(), ScenarioError> {
