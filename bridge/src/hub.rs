@@ -1,12 +1,15 @@
 //! The coordinator's host side. The hub opens the run's iceoryx2 services as an agent would and
-//! stands in for the remote agents:
+//! stands in for the remote agents; its iceoryx2 ends are the transport's
+//! ([`ringswarm_transport::iox::relay`]), and the hub itself does the Zenoh side, the seal,
+//! the watch and the glue:
 //!
-//! - **down** (this thread): woken by the `tick` event, it reads the tick, any new fields and
-//!   the snapshots of every sector (all S locally: cheap, and a snapshot is then never missed
-//!   for want of a subscriber made too late), and sends one [`Down::Tick`] carrying only the
-//!   sectors the remote host asked for;
-//! - **up** (a thread of its own): per remote agent an iceoryx2 node `agent-<id>` with a states
-//!   publisher and a `ready` notifier, exactly what that agent would hold; each [`Up::States`]
+//! - **down** (this thread): woken by the `tick` event ([`IoxDownlink::wait_tick`]), it reads
+//!   the tick, any new fields and the snapshots of every sector (all S locally: cheap, and a
+//!   snapshot is then never missed for want of a subscriber made too late), and sends one
+//!   [`Down::Tick`] carrying only the sectors the remote host asked for;
+//! - **up** (a thread of its own): per remote agent an [`IoxStand`], an iceoryx2 node
+//!   `agent-<id>` with a states publisher and a `ready` notifier, exactly what that agent
+//!   would hold; each [`Up::States`]
 //!   is published and signalled as the agent would, and the host's wanted sectors are stored
 //!   before, so the next tick carries them. [`Up::Gone`] drops that agent's node: the
 //!   coordinator then finds it dead as it would a local agent.
@@ -18,7 +21,7 @@
 //!   join, seal and watch; they share only the run's iceoryx2 services, where each reads as
 //!   one agent would (K hubs stand for at least K remote agents, so the readers stay within
 //!   N) and holds the stands of its own ids, leaving `ready` once the parameters came
-//!   ([`Downlink::leave_ready`]): the coordinator's service sizes hold for any number of hubs,
+//!   ([`IoxDownlink::leave_ready`]): the coordinator's service sizes hold for any number of hubs,
 //!   and one lost host drops only its own agents.
 //! - **the coordinator's death** does not end the hub: its ports stay open on the services
 //!   the agents hold, and a resumed coordinator (`--resume`) publishes on them again.
@@ -30,25 +33,15 @@ use crate::seal::{Dir, Seal};
 use crate::watch::{HostWatch, Lost};
 use crate::wire::{self, Down, FieldsSnap, Hello, SectorSnap, Up, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
-use iceoryx2::node::Node;
-use iceoryx2::port::event_id::EventId;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::{ipc, PortFactory as _};
-use iceoryx2::service::port_factory::{event, publish_subscribe};
-use ringswarm_proto::msg::{AgentState, BlobHeader, FieldsHeader, SectorEntry, Tick};
 use ringswarm_proto::scenario::Scenario;
-use ringswarm_transport::iox::{self, names, IoxError, RunNamespace, RunShape, Services};
+use ringswarm_transport::iox::relay::{IoxDownlink, IoxStand};
+use ringswarm_transport::iox::RunNamespace;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
-
-type PubSub<T, H = ()> = publish_subscribe::PortFactory<ipc::Service, T, H>;
 
 /// How often a blocked wait looks up from its wait (to notice a stop).
 const WAKE: Duration = Duration::from_millis(250);
@@ -95,11 +88,11 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
             o.remote, o.n_agents
         )));
     }
-    let mut down = Downlink::open(&ns, o.n_agents, o.remote[0], o.open_timeout)?;
+    let mut down = IoxDownlink::open(&ns, o.n_agents, o.remote[0], o.open_timeout)?;
     let params = down.params(o.open_timeout)?;
     // several hubs in one run: none keeps a node on `ready` beyond its stands (see below)
     down.leave_ready();
-    let shape = down.shape;
+    let shape = down.shape();
     let session = zenoh::open(zconf::hub(&o.listen, &creds, &o.credentials)?)
         .wait()
         .map_err(|e| BridgeError::zenoh(format!("listening on {}", o.listen), e))?;
@@ -194,7 +187,14 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
             .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
     };
     let mut counts = RelayCounts::default();
-    let r = down.relay(&publisher, &want, &seal, &flags.lost, &mut counts);
+    let r = relay(
+        &mut down,
+        &publisher,
+        &want,
+        &seal,
+        &flags.lost,
+        &mut counts,
+    );
     // from here on the remote host may leave (its run is over): that is no loss
     flags.ended.store(true, Ordering::SeqCst);
     // the remote agents' exit reports: they come once the stop tick reached them (a lost
@@ -254,321 +254,74 @@ pub(crate) struct RelayCounts {
     pub bytes_down: u64,
 }
 
-/// The hub's agent-like reading side. Ports first, factories next, the node last (drop order).
-struct Downlink {
-    tick_listener: Listener<ipc::Service>,
-    tick_sub: Subscriber<ipc::Service, Tick, ()>,
-    fields_sub: Subscriber<ipc::Service, [f64], FieldsHeader>,
-    params_sub: Subscriber<ipc::Service, [u8], BlobHeader>,
-    sector_subs: Vec<Subscriber<ipc::Service, [SectorEntry], u64>>,
-    /// Only until the parameters came ([`Downlink::leave_ready`]).
-    hello: Option<Notifier<ipc::Service>>,
-    _tick: PubSub<Tick>,
-    _tick_ev: event::PortFactory<ipc::Service>,
-    _fields: PubSub<[f64], FieldsHeader>,
-    _params: PubSub<[u8], BlobHeader>,
-    _sectors: Vec<PubSub<[SectorEntry], u64>>,
-    ready: Option<event::PortFactory<ipc::Service>>,
-    _node: Node<ipc::Service>,
-    ns: RunNamespace,
-    shape: RunShape,
-}
-
-impl Downlink {
-    /// Opens the run's services (node `bridge`), retrying until `ready` exists (the
-    /// coordinator creates it last) or `timeout` passed.
-    fn open(
-        ns: &RunNamespace,
-        n: usize,
-        hello_id: u32,
-        timeout: Duration,
-    ) -> Result<Self, BridgeError> {
-        let node = ns.node("bridge")?;
-        let svc = Services::for_agents(n);
-        let deadline = Instant::now() + timeout;
-        let ready = loop {
-            match svc.ready().builder(&node, ns)?.open() {
-                Ok(r) => break r,
-                Err(e) if Instant::now() < deadline => {
-                    tracing::debug!("waiting for the run's services: {e}");
-                    std::thread::sleep(Duration::from_millis(20));
-                }
-                Err(e) => return Err(IoxError::open(&svc.ready().name(ns), e).into()),
-            }
+/// Relays every tick until the stop tick. Never spins: it blocks on the `tick` listener.
+fn relay(
+    down: &mut IoxDownlink,
+    publisher: &zenoh::pubsub::Publisher<'_>,
+    want: &AtomicU64,
+    seal: &OnceLock<Seal>,
+    lost: &AtomicBool,
+    counts: &mut RelayCounts,
+) -> Result<(), BridgeError> {
+    let n_sectors = down.shape().sectors;
+    let mut last: Option<u64> = None;
+    let mut send_errors = 0u64;
+    loop {
+        let Some(tick) = down.wait_tick(WAKE)? else {
+            continue;
         };
-        let open_err = |name: String| move |e: &dyn std::fmt::Display| IoxError::open(&name, e);
-        let port_err = |name: String, p: &'static str| {
-            move |e: &dyn std::fmt::Display| IoxError::port(&name, p, e)
-        };
-        let spec = svc.tick();
-        let tick = spec
-            .builder(&node, ns)?
-            .open_with_attributes(&RunShape::verifier(n)?)
-            .map_err(|e| open_err(spec.name(ns))(&e))?;
-        let shape = RunShape::from_attributes(tick.attributes())?;
-        let tick_ev = svc
-            .tick_event()
-            .builder(&node, ns)?
-            .open()
-            .map_err(|e| open_err(svc.tick_event().name(ns))(&e))?;
-        let fields = svc
-            .fields()
-            .builder(&node, ns)?
-            .open()
-            .map_err(|e| open_err(svc.fields().name(ns))(&e))?;
-        let params = svc
-            .params()
-            .builder(&node, ns)?
-            .open()
-            .map_err(|e| open_err(svc.params().name(ns))(&e))?;
-        let mut sectors = Vec::with_capacity(shape.sectors);
-        let mut sector_subs = Vec::with_capacity(shape.sectors);
-        for s in 0..shape.sectors {
-            let spec = svc.sector(s);
-            let f = spec
-                .builder(&node, ns)?
-                .open()
-                .map_err(|e| open_err(spec.name(ns))(&e))?;
-            sector_subs.push(
-                f.subscriber_builder()
-                    .create()
-                    .map_err(|e| port_err(spec.name(ns), "subscriber")(&e))?,
-            );
-            sectors.push(f);
+        if last.is_some_and(|l| tick.tick <= l) {
+            continue;
         }
-        let tn = svc.tick().name(ns);
-        Ok(Self {
-            tick_listener: tick_ev
-                .listener_builder()
-                .create()
-                .map_err(|e| port_err(tn.clone(), "listener")(&e))?,
-            tick_sub: tick
-                .subscriber_builder()
-                .create()
-                .map_err(|e| port_err(tn.clone(), "subscriber")(&e))?,
-            fields_sub: fields
-                .subscriber_builder()
-                .create()
-                .map_err(|e| port_err(svc.fields().name(ns), "subscriber")(&e))?,
-            params_sub: params
-                .subscriber_builder()
-                .create()
-                .map_err(|e| port_err(svc.params().name(ns), "subscriber")(&e))?,
-            sector_subs,
-            hello: Some(
-                ready
-                    .notifier_builder()
-                    .default_event_id(EventId::new(hello_id as usize))
-                    .create()
-                    .map_err(|e| port_err(svc.ready().name(ns), "notifier")(&e))?,
-            ),
-            _tick: tick,
-            _tick_ev: tick_ev,
-            _fields: fields,
-            _params: params,
-            _sectors: sectors,
-            ready: Some(ready),
-            _node: node,
-            ns: ns.clone(),
-            shape,
-        })
-    }
-
-    /// The parameter blob. As an agent does: the history reaches a late subscriber when the
-    /// coordinator next updates its connections, which it does on each `ready` wake-up, so
-    /// announce on `ready` every 100 ms while polling.
-    fn params(&mut self, timeout: Duration) -> Result<Vec<u8>, BridgeError> {
-        let name = self.ns.service_name(names::PARAMS);
-        let deadline = Instant::now() + timeout;
-        loop {
-            let mut newest = None;
-            while let Some(s) = self
-                .params_sub
-                .receive()
-                .map_err(|e| IoxError::receive(&name, e))?
-            {
-                if s.user_header().len == s.payload().len() as u64 {
-                    newest = Some(s.payload().to_vec());
-                }
-            }
-            if let Some(b) = newest {
-                return Ok(b);
-            }
-            if Instant::now() >= deadline {
-                return Err(
-                    IoxError::receive(&name, format!("no parameters within {timeout:?}")).into(),
-                );
-            }
-            let ready = self.ns.service_name(names::READY);
-            self.hello
-                .as_ref()
-                .ok_or_else(|| IoxError::publish(&ready, "the hub left `ready` already"))?
-                .notify()
-                .map_err(|e| IoxError::publish(&ready, e))?;
-            std::thread::sleep(Duration::from_millis(100));
-        }
-    }
-
-    /// Drops the `hello` notifier and this node's handle on `ready` (port first, then the
-    /// service), once the parameters came. The coordinator sizes `ready` for N agents + 1
-    /// world + `SLACK` nodes and notifiers; with K hubs the stands alone already hold what the
-    /// remote agents would (one node each), so a hub that kept its own would take K of the
-    /// `SLACK` meant for restarted agents: nodes on `ready` = (N − R) + R + 1 = N + 1 for any K.
-    fn leave_ready(&mut self) {
-        self.hello = None;
-        self.ready = None;
-    }
-
-    /// Relays every tick until the stop tick. Never spins: it blocks on the `tick` listener.
-    fn relay(
-        &mut self,
-        publisher: &zenoh::pubsub::Publisher<'_>,
-        want: &AtomicU64,
-        seal: &OnceLock<Seal>,
-        lost: &AtomicBool,
-        counts: &mut RelayCounts,
-    ) -> Result<(), BridgeError> {
-        let tick_name = self.ns.service_name(names::TICK);
-        let mut copies: Vec<(Option<u64>, Vec<SectorEntry>)> =
-            vec![(None, Vec::new()); self.shape.sectors];
-        let mut last: Option<u64> = None;
-        let mut send_errors = 0u64;
-        loop {
-            match self.tick_listener.timed_wait(|_| {}, WAKE) {
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => return Err(IoxError::wait(&tick_name, e).into()),
-            }
-            let mut newest = None;
-            while let Some(s) = self
-                .tick_sub
-                .receive()
-                .map_err(|e| IoxError::receive(&tick_name, e))?
-            {
-                newest = Some(*s.payload());
-            }
-            let Some(tick) = newest else { continue };
-            if last.is_some_and(|l| tick.tick <= l) {
-                continue;
-            }
-            last = Some(tick.tick);
-            let fields_name = self.ns.service_name(names::FIELDS);
-            let mut fields = None;
-            while let Some(s) = self
-                .fields_sub
-                .receive()
-                .map_err(|e| IoxError::receive(&fields_name, e))?
-            {
-                fields = Some(FieldsSnap {
-                    header: *s.user_header(),
-                    data: s.payload().to_vec(),
-                });
-            }
-            for (s, sub) in self.sector_subs.iter().enumerate() {
-                while let Some(sample) = sub
-                    .receive()
-                    .map_err(|e| IoxError::receive(&self.ns.service_name(&names::sector(s)), e))?
-                {
-                    copies[s].0 = Some(*sample.user_header());
-                    copies[s].1.clear();
-                    copies[s].1.extend_from_slice(sample.payload());
-                }
-            }
-            let w = want.load(Ordering::SeqCst);
-            let sectors: Vec<SectorSnap> = copies
-                .iter()
-                .enumerate()
-                .filter(|(s, c)| w & (1u64 << s) != 0 && c.0 == Some(tick.tick))
-                .map(|(s, c)| SectorSnap {
+        last = Some(tick.tick);
+        let fields = down.receive_fields()?.map(|f| FieldsSnap {
+            header: f.header,
+            data: f.data,
+        });
+        down.receive_sectors()?;
+        let w = want.load(Ordering::SeqCst);
+        let sectors: Vec<SectorSnap> = (0..n_sectors)
+            .filter(|s| w & (1u64 << s) != 0)
+            .filter_map(|s| {
+                let (t, entries) = down.sector(s)?;
+                (t == tick.tick).then(|| SectorSnap {
                     s: s as u32,
                     tick: tick.tick,
-                    entries: c.1.clone(),
+                    entries: entries.to_vec(),
                 })
-                .collect();
-            let n_sent = sectors.len() as u64;
-            let msg = wire::encode(
-                "down",
-                &Down::Tick {
-                    tick,
-                    fields,
-                    sectors,
-                },
-            )?;
-            // a lost host gets nothing more; a failed send is the watch's business, not fatal
-            if !lost.load(Ordering::SeqCst) {
-                // no bridge joined yet: nobody could open it (the coordinator waits for the
-                // remote agents before its first tick, so this is not expected)
-                let Some(seal) = seal.get() else {
-                    tracing::warn!("tick {} before any host joined: not sent", tick.tick);
-                    continue;
-                };
-                counts.ticks += 1;
-                counts.sectors_sent += n_sent;
-                counts.sectors_offered += self.shape.sectors as u64;
-                counts.bytes_down += msg.len() as u64;
-                if let Err(e) = publisher.put(seal.seal(Dir::Down, &msg)).wait() {
-                    send_errors += 1;
-                    if send_errors == 1 {
-                        tracing::warn!("sending tick {} to the remote host: {e}", tick.tick);
-                    }
+            })
+            .collect();
+        let n_sent = sectors.len() as u64;
+        let msg = wire::encode(
+            "down",
+            &Down::Tick {
+                tick,
+                fields,
+                sectors,
+            },
+        )?;
+        // a lost host gets nothing more; a failed send is the watch's business, not fatal
+        if !lost.load(Ordering::SeqCst) {
+            // no bridge joined yet: nobody could open it (the coordinator waits for the
+            // remote agents before its first tick, so this is not expected)
+            let Some(seal) = seal.get() else {
+                tracing::warn!("tick {} before any host joined: not sent", tick.tick);
+                continue;
+            };
+            counts.ticks += 1;
+            counts.sectors_sent += n_sent;
+            counts.sectors_offered += n_sectors as u64;
+            counts.bytes_down += msg.len() as u64;
+            if let Err(e) = publisher.put(seal.seal(Dir::Down, &msg)).wait() {
+                send_errors += 1;
+                if send_errors == 1 {
+                    tracing::warn!("sending tick {} to the remote host: {e}", tick.tick);
                 }
             }
-            if tick.stop != 0 {
-                return Ok(());
-            }
         }
-    }
-}
-
-/// What the hub holds for one remote agent: what that agent would hold on this host.
-struct Stand {
-    ready: Notifier<ipc::Service>,
-    states: Publisher<ipc::Service, AgentState, ()>,
-    _svc: PubSub<AgentState>,
-    _ready: event::PortFactory<ipc::Service>,
-    _node: Node<ipc::Service>,
-}
-
-impl Stand {
-    fn open(ns: &RunNamespace, n: usize, id: u32) -> Result<Self, BridgeError> {
-        let node = ns.node(&iox::agent_node_name(id))?;
-        let svc = Services::for_agents(n);
-        let spec = svc.states(iox::state_bucket(id, iox::state_buckets(n)));
-        let states = spec
-            .builder(&node, ns)?
-            .open()
-            .map_err(|e| IoxError::open(&spec.name(ns), e))?;
-        let ready = svc
-            .ready()
-            .builder(&node, ns)?
-            .open()
-            .map_err(|e| IoxError::open(&svc.ready().name(ns), e))?;
-        Ok(Self {
-            ready: ready
-                .notifier_builder()
-                .default_event_id(EventId::new(id as usize))
-                .create()
-                .map_err(|e| IoxError::port(&svc.ready().name(ns), "notifier", e))?,
-            states: states
-                .publisher_builder()
-                .max_loaned_samples(1)
-                .create()
-                .map_err(|e| IoxError::port(&spec.name(ns), "publisher", e))?,
-            _svc: states,
-            _ready: ready,
-            _node: node,
-        })
-    }
-
-    /// Publishes and signals `st`. An error (e.g. while the coordinator is down) is the
-    /// caller's to count: the agent would simply try again with its next state.
-    fn publish(&self, st: &AgentState) -> Result<(), IoxError> {
-        self.states
-            .send_copy(*st)
-            .map_err(|e| IoxError::publish("ringswarm/states", e))?;
-        self.ready
-            .notify()
-            .map_err(|e| IoxError::publish("ringswarm/ready", e))?;
-        Ok(())
+        if tick.stop != 0 {
+            return Ok(());
+        }
     }
 }
 
@@ -600,7 +353,7 @@ fn uplink(
     } = ends;
     let mut stands = BTreeMap::new();
     for &id in ids {
-        stands.insert(id, Stand::open(ns, n, id)?);
+        stands.insert(id, IoxStand::open(ns, n, id)?);
     }
     let key = keys::up(ns.run());
     let sub = session
@@ -689,7 +442,7 @@ const CHECK: Duration = Duration::from_millis(100);
 
 /// Gives the remote host up: its agents' nodes are dropped (the coordinator finds them dead),
 /// the launcher is told, and the down side stops relaying to it.
-fn lose_host(stands: &mut BTreeMap<u32, Stand>, why: Lost, flags: &Flags) {
+fn lose_host(stands: &mut BTreeMap<u32, IoxStand>, why: Lost, flags: &Flags) {
     flags.lost.store(true, Ordering::SeqCst);
     let ids: Vec<u32> = stands.keys().copied().collect();
     stands.clear();

@@ -10,7 +10,11 @@
 //! - on a remote host the [`replay`] bridge creates the services as the coordinator would
 //!   (sized for N) and replays them to the local agents.
 //!
-//! Only this crate links Zenoh.
+//! Only this crate links Zenoh, and it links no iceoryx2: every iceoryx2 end it holds is the
+//! transport's ([`ringswarm_transport::iox::relay`] for the hub's downlink and stands and the
+//! remote bridge's own `ready` listener and notifier, [`ringswarm_transport::iox::world`] for
+//! the remote host's world), opened from the same service specs as the agents' and the
+//! coordinator's. This crate does Zenoh, the seal, the watch over the other host and the glue.
 pub mod creds;
 pub mod hub;
 pub mod keys;

@@ -19,19 +19,23 @@
 //!
 //! Zenoh messages arrive on a thread of their own, which queues them and wakes the main
 //! thread through the local `ready` event: one thread owns the (non-`Send`) iceoryx2 world
-//! and nothing polls.
+//! and nothing polls. The iceoryx2 ends are the transport's: the world
+//! ([`IoxWorld`]), the main thread's own `ready` listener ([`IoxReadyListener`]) and the
+//! Zenoh thread's notifier ([`IoxReadyNotifier`]); this module does Zenoh, the seal and the
+//! glue.
 use crate::creds::Credentials;
 use crate::seal::{Dir, Seal};
 use crate::want::Want;
 use crate::watch::BEAT;
 use crate::wire::{self, Down, Hello, Up, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
-use iceoryx2::port::event_id::EventId;
-use iceoryx2::port::listener::ListenerWaitError;
 use ringswarm_proto::config::AgentConfig;
 use ringswarm_proto::msg::{AgentState, SectorEntry, ANY_TICK};
+use ringswarm_transport::iox::relay::{
+    IoxReadyListener, IoxReadyNotifier, BRIDGE_NODE, BRIDGE_WAKE_NODE,
+};
 use ringswarm_transport::iox::world::IoxWorld;
-use ringswarm_transport::iox::{IoxError, RunNamespace, Services};
+use ringswarm_transport::iox::RunNamespace;
 use ringswarm_transport::seam::WorldLink;
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -163,17 +167,7 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
     let mut world = IoxWorld::create(&ns, n, sectors, w.grid as usize, &w.params)?;
     // our own listener on `ready` (iceoryx2 allows 1 + SLACK): woken by agents and by the
     // down thread alike
-    let node = ns.node("bridge")?;
-    let svc = Services::for_agents(n);
-    let ready = svc
-        .ready()
-        .builder(&node, &ns)?
-        .open()
-        .map_err(|e| IoxError::open(&svc.ready().name(&ns), e))?;
-    let listener = ready
-        .listener_builder()
-        .create()
-        .map_err(|e| IoxError::port(&svc.ready().name(&ns), "listener", e))?;
+    let listener = IoxReadyListener::open(&ns, n, BRIDGE_NODE)?;
     let up = zconf::frames_publisher(&session, keys::up(&w.run), "up")?;
     let token_key = keys::alive(&w.run);
     let _alive = session
@@ -211,12 +205,8 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
     let mut last_check = Instant::now();
     let mut last_sent = Instant::now();
     let mut any_alive_once = false;
-    let ready_name = svc.ready().name(&ns);
     loop {
-        match listener.timed_wait(|_| {}, WAKE) {
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-            Err(e) => return Err(IoxError::wait(&ready_name, e).into()),
-        }
+        listener.timed_wait(WAKE)?;
         states.clear();
         world.collect_states_for(ANY_TICK, 0, Instant::now(), &mut states)?;
         states.retain(|s| mine.contains(&s.id));
@@ -397,18 +387,7 @@ fn downlink(
     wake_id: u32,
     tx: &mpsc::Sender<Vec<u8>>,
 ) -> Result<(), BridgeError> {
-    let node = ns.node("bridge-wake")?;
-    let svc = Services::for_agents(n);
-    let ready = svc
-        .ready()
-        .builder(&node, ns)?
-        .open()
-        .map_err(|e| IoxError::open(&svc.ready().name(ns), e))?;
-    let wake = ready
-        .notifier_builder()
-        .default_event_id(EventId::new(wake_id as usize))
-        .create()
-        .map_err(|e| IoxError::port(&svc.ready().name(ns), "notifier", e))?;
+    let wake = IoxReadyNotifier::open(ns, n, BRIDGE_WAKE_NODE, wake_id)?;
     let key = keys::down(run);
     let sub = session
         .declare_subscriber(&key)
@@ -418,8 +397,7 @@ fn downlink(
         if tx.send(sample.payload().to_bytes().into_owned()).is_err() {
             break;
         }
-        wake.notify()
-            .map_err(|e| IoxError::publish(&svc.ready().name(ns), e))?;
+        wake.notify()?;
     }
     Ok(())
 }

@@ -1,6 +1,9 @@
 //! iceoryx2 plumbing that the coordinator and every agent must agree on (ARCHITECTURE.md: iceoryx2 services): one
 //! isolated namespace per run, the service names, how each service is sized, the node names,
-//! the errors, and the janitor that removes what dead runs left behind.
+//! the errors, and the janitor that removes what dead runs left behind. The endpoints over
+//! them: the agent's ([`agent::IoxAgent`]), the world's ([`world::IoxWorld`]) and those of
+//! the bridge between hosts ([`relay`]: the hub's downlink and stands, a remote bridge's own
+//! `ready` listener and notifier).
 //!
 //! Facts this module is built on (iceoryx2 0.10, measured in the transport spike):
 //! - Every shared-memory object of a run starts with the config's `prefix` and every file lives
@@ -14,6 +17,7 @@
 //!   liveness check and in the janitor, never inside agents or the tick loop (upstream races
 //!   #1578, #1880 hit concurrent cleanups).
 pub mod agent;
+pub mod relay;
 pub mod services;
 pub mod waitset;
 pub mod world;
@@ -223,6 +227,13 @@ pub enum IoxError {
     Receive { name: String, reason: String },
     #[error("wait on {name}: {reason}")]
     Wait { name: String, reason: String },
+    /// A bridge's downlink ([`relay::IoxDownlink::params`]) got no parameter blob in time.
+    #[error("receive on {name}: no parameters within {waited:?}")]
+    NoParams { name: String, waited: Duration },
+    /// A bridge's downlink announced itself on `ready` after it left it
+    /// ([`relay::IoxDownlink::leave_ready`]).
+    #[error("publish on {name}: the hub left `ready` already")]
+    LeftReady { name: String },
     #[error("{what} {path}: {source}")]
     Io {
         what: &'static str,
