@@ -1,7 +1,8 @@
 //! The crate layering of docs/ARCHITECTURE.md ("Crate map"), read from every `Cargo.toml`: each
-//! crate imports only the workspace crates its row allows, iceoryx2 is linked by the transport,
-//! the bridge (which relays its services) and the measuring tools only, Zenoh by the bridge and
-//! its probe only, and the mathematics depends on no IPC, file or process crate at all.
+//! crate imports only the workspace crates its row allows, iceoryx2 is linked by the transport
+//! and the measuring tools only (the bridge relays the services through the transport's ends),
+//! Zenoh by the bridge and its probe only, and the mathematics depends on no IPC, file or
+//! process crate at all.
 use std::collections::BTreeSet;
 use std::path::Path;
 
@@ -131,11 +132,19 @@ fn the_coordinator_cannot_reach_the_law() {
 fn iceoryx2_and_zenoh_stay_where_they_belong() {
     for (dir, _) in ALLOWED {
         let d = deps(dir);
-        let iox = d.contains("iceoryx2");
+        // iceoryx2 itself and any of its own crates (`iceoryx2-*`); proto's derive of the
+        // zero-copy marker (`iceoryx2-bb-derive-macros`, `iceoryx2-bb-elementary-traits`) is the
+        // one use of those that links no iceoryx2
+        let marker = ["iceoryx2-bb-derive-macros", "iceoryx2-bb-elementary-traits"];
+        let iox: Vec<_> = d
+            .iter()
+            .filter(|n| n.as_str() == "iceoryx2" || n.starts_with("iceoryx2-"))
+            .filter(|n| !(*dir == "proto" && marker.contains(&n.as_str())))
+            .collect();
         assert_eq!(
-            iox,
-            matches!(*dir, "transport" | "bridge" | "dev"),
-            "{dir}: links iceoryx2 = {iox}"
+            !iox.is_empty(),
+            matches!(*dir, "transport" | "dev"),
+            "{dir}: links iceoryx2 crates {iox:?}"
         );
         let zenoh = d.contains("zenoh");
         assert_eq!(
