@@ -562,7 +562,12 @@ mod tests {
         let _world = IoxWorld::create(&ns, 2, 1, 4, b"p").expect("world");
         let listener = IoxReadyListener::open(&ns, 2, BRIDGE_NODE).expect("listener");
         let notifier = IoxReadyNotifier::open(&ns, 2, BRIDGE_WAKE_NODE, 1).expect("notifier");
-        assert_eq!(listener.timed_wait(Duration::from_millis(10)).expect("wait"), 0);
+        assert_eq!(
+            listener
+                .timed_wait(Duration::from_millis(10))
+                .expect("wait"),
+            0
+        );
         notifier.notify().expect("notify");
         assert!(listener.timed_wait(WAIT).expect("wait") >= 1);
     }

@@ -6,7 +6,8 @@
 //!
 //! Sizes depend only on N (every agent is one node, the coordinator one more, plus
 //! [`SLACK`] for a restarted agent whose dead predecessor is not cleaned yet): an agent knows N
-//! from its command line and learns S and M from the tick service's attributes ([`RunShape`]).
+//! from its command line and learns S and M from the tick service's attributes
+//! ([`RunShape`](super::RunShape)).
 use super::{names, state_buckets, IoxError, RunNamespace, SLACK};
 use iceoryx2::node::Node;
 use iceoryx2::prelude::{ipc, IceoryxSend, ZeroCopySend};
