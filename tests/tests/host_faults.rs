@@ -8,8 +8,8 @@
 //! Each test ends with "nothing left behind": no child of either launcher, nothing in either
 //! host's /dev/shm (listed by the script after the launcher ended) nor in this one's.
 //!
-//! Needs root and network namespaces: each test says why and passes without running where
-//! they cannot be made.
+//! Needs root (network namespaces): not root, each test prints `SKIP <test>: not root` and
+//! returns; as root a failed namespace set-up fails the test.
 mod host_support;
 
 use host_support::*;

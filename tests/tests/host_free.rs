@@ -4,7 +4,8 @@
 //! agents' own counters, carried back by the bridges. Also the shape of the bridge latency
 //! bench (`launch/scripts/bench-bridge-latency.sh`) at a tiny size.
 //!
-//! Needs root and network namespaces (skips with the reason otherwise).
+//! Needs root (network namespaces): not root, each test prints `SKIP <test>: not root` and
+//! returns; as root a failed namespace set-up fails the test.
 mod host_support;
 use host_support::*;
 use std::path::Path;

@@ -2,8 +2,8 @@
 //! `launch/scripts/bench-bridge-hop.sh`) on two namespaced hosts (`two-hosts.sh`): the
 //! originator on host a, the echoing peer on host b, the probe's relays in between.
 //!
-//! Needs root and network namespaces: the two-host tests say why and pass without running
-//! where they cannot be made.
+//! Needs root (network namespaces): not root, each test prints `SKIP <test>: not root` and
+//! returns; as root a failed namespace set-up fails the test.
 mod host_support;
 
 use host_support::*;

@@ -7,8 +7,8 @@
 //! Each namespaced test ends with "nothing left behind": no child of any launcher, nothing in
 //! any host's /dev/shm (listed by the script after its launcher ended) nor in this one's.
 //!
-//! Needs root and network namespaces: those tests say why and pass without running where
-//! they cannot be made.
+//! Needs root (network namespaces): not root, each test prints `SKIP <test>: not root` and
+//! returns; as root a failed namespace set-up fails the test.
 mod host_support;
 
 use host_support::*;

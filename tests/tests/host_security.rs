@@ -5,7 +5,8 @@
 //! everything it sends is refused, counted and logged, and lock-step still equals in-process
 //! to 1e-9 rad. Also: nothing on the coordinator's host listens beyond the `--listen` address.
 //!
-//! Needs root and network namespaces (skips with the reason otherwise).
+//! Needs root (network namespaces): not root, each test prints `SKIP <test>: not root` and
+//! returns; as root a failed namespace set-up fails the test.
 mod host_support;
 use host_support::*;
 use std::path::Path;

@@ -3,8 +3,8 @@
 //! --remote-agents …` (coordinator, local agents, hub bridge), host b `ringswarm host
 //! --connect …` (remote bridge and the other agents); iceoryx2 inside each, Zenoh between.
 //!
-//! Needs root and network namespaces: each test says why and passes without running where
-//! they cannot be made.
+//! Needs root (network namespaces): not root, each test prints `SKIP <test>: not root` and
+//! returns; as root a failed namespace set-up fails the test.
 mod host_support;
 
 use host_support::*;

@@ -1,17 +1,20 @@
 //! What the several-hosts tests share: two namespaced "hosts" on this machine
 //! (`launch/scripts/two-hosts.sh`), the two launchers, and the in-process oracle to compare with.
-//! Each test skips (with the reason) where it cannot make the namespaces.
+//! Each test skips, with a `SKIP <test>: not root` line on stderr, only when not root; as root a
+//! failed set-up fails the test with the script's stderr, and the namespaces are removed anyway.
 #![allow(dead_code)]
 use ringswarm::engine::run_inprocess;
 use ringswarm_proto::scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 pub const HUB: &str = "tcp/10.77.0.1:7447";
 
-/// Effective uid 0, from /proc.
-fn is_root() -> bool {
+/// Effective uid 0 (geteuid() == 0, read from /proc/self/status): what making network
+/// namespaces needs.
+pub fn is_root() -> bool {
     std::fs::read_to_string("/proc/self/status")
         .ok()
         .and_then(|t| {
@@ -22,24 +25,82 @@ fn is_root() -> bool {
         .unwrap_or(false)
 }
 
-/// Runs a namespace script's `up` and returns the tag it prints, or `None` (with the reason on
-/// stderr) where namespaces cannot be made: not root, or the script failed.
-fn script_up(test: &str, script: &Path, args: &[&str]) -> Option<String> {
-    if !is_root() {
-        eprintln!("SKIP {test}: needs root to make network namespaces");
-        return None;
-    }
-    match Command::new("bash").arg(script).args(args).output() {
-        Ok(o) if o.status.success() => Some(String::from_utf8_lossy(&o.stdout).trim().to_string()),
-        Ok(o) => {
-            eprintln!(
-                "SKIP {test}: network namespaces unavailable: {}",
-                String::from_utf8_lossy(&o.stderr).trim()
-            );
-            None
+/// A fresh tag for a namespace script: 8 characters of [a-z0-9] (the scripts' limit), this
+/// process's pid and a counter in base 36, so parallel tests and test binaries never collide.
+fn fresh_tag() -> String {
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    fn base36(mut v: u64, width: usize) -> String {
+        let mut s = vec![b'0'; width];
+        for c in s.iter_mut().rev() {
+            *c = b"0123456789abcdefghijklmnopqrstuvwxyz"[(v % 36) as usize];
+            v /= 36;
         }
-        Err(e) => {
-            eprintln!("SKIP {test}: cannot run {}: {e}", script.display());
+        String::from_utf8_lossy(&s).into_owned()
+    }
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
+    // pids stay below 2^22 < 36^5; 36^3 = 46656 set-ups per test binary
+    format!(
+        "{}{}",
+        base36(u64::from(std::process::id()), 5),
+        base36(u64::from(n), 3)
+    )
+}
+
+/// `SKIP <test>: <reason>` on the process's stderr itself, past libtest's capture (which
+/// takes only `eprintln!`), so that a passing run shows it and `.ci/test-counts` counts it.
+pub fn skip(test: &str, reason: &str) {
+    use std::io::Write;
+    let _ = std::io::stderr().write_all(format!("SKIP {test}: {reason}\n").as_bytes());
+}
+
+/// The one reason the several-hosts tests skip.
+pub const NOT_ROOT: &str = "not root (network namespaces need root)";
+
+/// Runs `script ARGS… TAG` (a namespace script's `up`) with a fresh TAG and returns the guard
+/// `guard(tag, script)` makes, whose drop runs the script's `down`. Not root: `Err` with the
+/// reason to skip for ([`NOT_ROOT`], the only one), the script not run. Root: a failed set-up
+/// panics with the script's stderr; the guard exists before the script runs, so the unwinding
+/// panic still runs `down` on whatever half of it was made.
+pub fn script_up<G>(
+    root: bool,
+    test: &str,
+    script: &Path,
+    args: &[&str],
+    guard: impl FnOnce(String, PathBuf) -> G,
+) -> Result<G, &'static str> {
+    if !root {
+        return Err(NOT_ROOT);
+    }
+    let tag = fresh_tag();
+    let g = guard(tag.clone(), script.to_path_buf());
+    let o = Command::new("bash")
+        .arg(script)
+        .args(args)
+        .arg(&tag)
+        .output()
+        .unwrap_or_else(|e| panic!("{test}: cannot run {}: {e}", script.display()));
+    assert!(
+        o.status.success(),
+        "{test}: `{} {} {tag}` failed ({}); its stderr:\n{}",
+        script.display(),
+        args.join(" "),
+        o.status,
+        String::from_utf8_lossy(&o.stderr).trim()
+    );
+    Ok(g)
+}
+
+/// [`script_up`] for a test: `None` after a `SKIP <test>: <reason>` line where it skips.
+fn up_or_skip<G>(
+    test: &str,
+    script: &Path,
+    args: &[&str],
+    guard: impl FnOnce(String, PathBuf) -> G,
+) -> Option<G> {
+    match script_up(is_root(), test, script, args, guard) {
+        Ok(g) => Some(g),
+        Err(why) => {
+            skip(test, why);
             None
         }
     }
@@ -52,11 +113,11 @@ pub struct TwoHosts {
 }
 
 impl TwoHosts {
-    /// The pair, or `None` (with the reason on stderr) where it cannot be made.
+    /// The pair; `None` (skipped, the reason on stderr) when not root; a panic with the
+    /// script's stderr when root and the set-up fails.
     pub fn up(test: &str) -> Option<Self> {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/scripts/two-hosts.sh");
-        let tag = script_up(test, &script, &["up"])?;
-        Some(Self { tag, script })
+        up_or_skip(test, &script, &["up"], |tag, script| Self { tag, script })
     }
 
     /// `args` on host `host` ("a" or "b"), stdout and stderr to `log`.
@@ -304,11 +365,15 @@ pub struct Hosts {
 }
 
 impl Hosts {
-    /// `k` hosts, or `None` (with the reason on stderr) where they cannot be made.
+    /// `k` hosts; `None` (skipped, the reason on stderr) when not root; a panic with the
+    /// script's stderr when root and the set-up fails.
     pub fn up(k: usize, test: &str) -> Option<Self> {
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch/scripts/hosts.sh");
-        let tag = script_up(test, &script, &["up", &k.to_string()])?;
-        Some(Self { tag, script })
+        let k = k.to_string();
+        up_or_skip(test, &script, &["up", &k], |tag, script| Self {
+            tag,
+            script,
+        })
     }
 
     /// The endpoint host a's hub for `host` listens on: `tcp/10.77.I.1:7447`.
