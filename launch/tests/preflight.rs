@@ -6,20 +6,23 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-/// The `prlimit(1)` utility (util-linux), if it is on the PATH.
-fn prlimit() -> Option<PathBuf> {
-    let path = std::env::var_os("PATH")?;
+/// The `prlimit(1)` utility on the PATH; the test fails without it (`.ci/run` installs it).
+fn prlimit() -> PathBuf {
+    let path = std::env::var_os("PATH").unwrap_or_default();
     std::env::split_paths(&path)
         .map(|d| d.join("prlimit"))
         .find(|p| p.is_file())
+        .unwrap_or_else(|| {
+            panic!(
+                "this test runs ringswarm under prlimit(1), which is not on the PATH: install \
+                 util-linux (Debian/Ubuntu: apt-get install util-linux)"
+            )
+        })
 }
 
 #[test]
 fn too_many_agents_for_the_fd_limit_exit_2_and_nothing_starts() {
-    let Some(prlimit) = prlimit() else {
-        eprintln!("skipped: no prlimit(1) on the PATH");
-        return;
-    };
+    let prlimit = prlimit();
     let nanos = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.subsec_nanos())
