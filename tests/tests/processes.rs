@@ -6,6 +6,20 @@ use ringswarm::report::RunRecord;
 use ringswarm_launch::processes::{run_processes, run_processes_with, Binaries};
 use ringswarm_proto::scenario::{Scenario, Transport};
 use std::path::PathBuf;
+use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
+
+/// The two tests that load the machine most (1000 agent processes; 100 of them for 6000 ticks)
+/// take this lock for writing, every other test of this file for reading: they run alone, so
+/// neither they nor the others have their deadlines and waits measured against each other.
+static MACHINE: RwLock<()> = RwLock::new(());
+
+fn shared() -> RwLockReadGuard<'static, ()> {
+    MACHINE.read().unwrap_or_else(PoisonError::into_inner)
+}
+
+fn alone() -> RwLockWriteGuard<'static, ()> {
+    MACHINE.write().unwrap_or_else(PoisonError::into_inner)
+}
 
 fn scenario(sets: &[&str]) -> Scenario {
     let mut all = vec!["runtime.engine=processes".to_string()];
@@ -48,6 +62,7 @@ fn processes_mentioning(needle: &str) -> Vec<u32> {
 /// in-process engine (ARCHITECTURE.md: timing).
 #[test]
 fn processes_equal_inprocess_to_1e_9() {
+    let _machine = shared();
     for transport in Transport::ALL {
         // a generous deadline: equality holds as long as no agent straggles on a loaded machine
         let s = scenario(&[
@@ -91,6 +106,7 @@ fn processes_equal_inprocess_to_1e_9() {
 /// the network visibly changed the run.
 #[test]
 fn processes_equal_inprocess_with_delay_jitter_and_loss() {
+    let _machine = shared();
     let net = [
         "swarm.agents=20",
         "plant.t_final=0.5",
@@ -126,6 +142,7 @@ fn processes_equal_inprocess_with_delay_jitter_and_loss() {
 
 #[test]
 fn sector_sensing_reads_neighbours_not_n() {
+    let _machine = shared();
     let narrow = processes(
         &scenario(&[
             "swarm.agents=60",
@@ -163,6 +180,7 @@ fn sector_sensing_reads_neighbours_not_n() {
 
 #[test]
 fn a_run_leaves_no_process_and_no_iceoryx2_file() {
+    let _machine = shared();
     let s = scenario(&["swarm.agents=20", "plant.t_final=0.5"]);
     let rec = processes(&s, "clean");
     let sm = &rec.summary;
@@ -194,6 +212,7 @@ fn a_run_leaves_no_process_and_no_iceoryx2_file() {
 
 #[test]
 fn a_crashing_agent_binary_is_a_clear_error_not_a_hang() {
+    let _machine = shared();
     let dir = out_dir("fakebin");
     std::fs::create_dir_all(&dir).expect("dir");
     let fake = dir.join("ringswarm-agent");
@@ -240,6 +259,7 @@ fn a_crashing_agent_binary_is_a_clear_error_not_a_hang() {
 
 #[test]
 fn free_running_converges_and_reports_staleness() {
+    let _machine = shared();
     let s = scenario(&[
         "swarm.agents=20",
         "plant.t_final=1",
@@ -352,6 +372,7 @@ fn wait_for(mut cond: impl FnMut() -> bool, secs: f64) -> bool {
 
 #[test]
 fn ctrl_c_stops_cleanly_and_keeps_partial_results() {
+    let _machine = shared();
     let out = out_dir("ctrlc");
     let mut child = launcher(&["--agents", "10", "--set", "plant.t_final=1000"], &out);
     let pid = child.id();
@@ -383,6 +404,7 @@ fn ctrl_c_stops_cleanly_and_keeps_partial_results() {
 /// measured (`complete: false`, a note) and exits non-zero.
 #[test]
 fn a_crashed_coordinator_keeps_partial_results_and_fails_the_run() {
+    let _machine = shared();
     let out = out_dir("coordcrash");
     let mut child = launcher(
         &[
@@ -429,6 +451,7 @@ fn a_crashed_coordinator_keeps_partial_results_and_fails_the_run() {
 /// outputs hold every agent's position.
 #[test]
 fn ctrl_c_during_a_coordinator_outage_keeps_every_position() {
+    let _machine = shared();
     let out = out_dir("ctrlc-outage");
     let mut child = launcher(
         &[
@@ -473,6 +496,7 @@ fn ctrl_c_during_a_coordinator_outage_keeps_every_position() {
 
 #[test]
 fn children_die_with_a_sigkilled_launcher() {
+    let _machine = shared();
     let out = out_dir("orphans");
     let mut child = launcher(&["--agents", "10", "--set", "plant.t_final=1000"], &out);
     let pid = child.id();
@@ -503,10 +527,12 @@ fn children_die_with_a_sigkilled_launcher() {
 }
 
 /// The default scenario (N = 100, 6000 ticks) as 100 processes equals the in-process run to
-/// 1e-9 rad. Long (~25 s): `cargo test --release -p ringswarm-tests --test processes -- --ignored`.
+/// 1e-9 rad (DESIGN's timing contract on the case users run first). Runs alone (`alone`); the
+/// deadline is 4 s rather than 200 ms because the equality holds only while no agent
+/// straggles, and a straggler on a loaded machine says nothing about the engines.
 #[test]
-#[ignore]
 fn default_scenario_processes_equal_inprocess() {
+    let _machine = alone();
     let s = scenario(&["runtime.deadline_ms=4000"]);
     let a = processes(&s, "equiv-default");
     let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
@@ -536,6 +562,7 @@ fn cpu_ticks(pid: u32) -> u64 {
 
 #[test]
 fn idle_agents_do_not_spin() {
+    let _machine = shared();
     let out = out_dir("idle");
     let mut child = launcher(&["--agents", "5", "--set", "plant.t_final=1000"], &out);
     let pid = child.id();
@@ -572,11 +599,11 @@ fn idle_agents_do_not_spin() {
 }
 
 /// N = 1000 with every default starts (the coordinator grace counts from an agent's first tick,
-/// not from its launch) and runs a few ticks. Slow on 2 cores (~10 s): `--ignored`; `bench
-/// scaling` runs N = 1000 with the defaults too.
+/// not from its launch) and runs a few ticks. Runs alone (`alone`): 1000 processes starting at
+/// once would otherwise be measured against the other tests' waits and deadlines.
 #[test]
-#[ignore]
 fn a_thousand_agents_start_with_the_defaults() {
+    let _machine = alone();
     let s = scenario(&["swarm.agents=1000", "plant.t_final=0.02"]);
     let rec = processes(&s, "thousand");
     assert!(rec.summary.complete, "{:?}", rec.summary.note);
@@ -595,6 +622,7 @@ fn nice_of(pid: u32) -> Option<i32> {
 /// the launcher's priority, and summary.json says how the world was scheduled.
 #[test]
 fn agents_run_below_the_world() {
+    let _machine = shared();
     let out = out_dir("nice");
     let mut l = launcher(
         &[

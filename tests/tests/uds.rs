@@ -686,9 +686,7 @@ fn coordinator_restart_on_uds_resumes_where_it_died() {
 }
 
 /// The fault soak of `faults.rs` over uds: 50 agents, 20 random kills, stops and restarts.
-/// Long (~15 s): `cargo test --release -p ringswarm-tests --test uds -- --ignored`.
 #[test]
-#[ignore]
 fn soak_twenty_random_faults_on_uds() {
     let s = scenario(&["swarm.agents=50", "plant.t_final=3", "runtime.seed=7"]);
     let specs = ringswarm::fault::random_specs(50, 3.0, 20, 7);
