@@ -378,7 +378,7 @@ impl Coordinator {
         let xs = self.positions();
         let rho = monitor::kde_on_grid(&self.kde, self.mission.grid(), self.scenario.w(), &xs);
         let (kl, x_c) = match &self.state {
-            Some(st) => (monitor::kl(&rho, &st.rho_d), st.fields.x_c),
+            Some(st) => (monitor::kl_ln(&rho, &st.ln_rho_d_hat), st.fields.x_c),
             None => (f64::NAN, -std::f64::consts::PI),
         };
         let exact = monitor::exact_counts(&xs, x_c);

@@ -26,6 +26,9 @@ pub struct Mission {
 pub struct MissionState {
     pub fields: MissionFields,
     pub rho_d: Vec<f64>,
+    /// ln ρ̂^d_m, the logarithm of ρ^d normalised to sum to 1 on the grid, formed from the
+    /// shape's logarithm: finite where ρ^d underflows to 0 (what the KL metric reads).
+    pub ln_rho_d_hat: Vec<f64>,
 }
 
 impl Mission {
@@ -83,6 +86,9 @@ impl Mission {
         let mass = self.w * n_live as f64;
         let scale = mass / grid.integral(&shape);
         let rho_d: Vec<f64> = shape.iter().map(|g| g * scale).collect();
+        // ρ̂^d_m = shape_m / Σ shape (the scale cancels); the sum is the peak's order, no underflow
+        let ln_sum = shape.iter().sum::<f64>().ln();
+        let ln_rho_d_hat = grid.sample(|x| self.target.ln_shape(x, t) - ln_sum);
         let jd = grid.sample(|x| self.target.shape_flux(x, t) * scale);
         let x_c = self.cut(t);
         self.version += 1;
@@ -99,6 +105,7 @@ impl Mission {
                 jd,
             },
             rho_d,
+            ln_rho_d_hat,
         }
     }
 }

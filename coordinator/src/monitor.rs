@@ -6,16 +6,25 @@ use ringswarm_model::kde::VonMises;
 use ringswarm_model::ring::{ccw, TAU};
 
 /// D_KL(ρ̂ ‖ ρ̂^d) = Σ_m ρ̂_m ln(ρ̂_m/ρ̂^d_m), both normalised to sum to 1 on the grid.
+/// Infinite where ρ^d is 0 and ρ is not: for a target whose values may underflow, use
+/// [`kl_ln`] with the target's logarithm.
 pub fn kl(rho: &[f64], rho_d: &[f64]) -> f64 {
+    let ln_sd = rho_d.iter().sum::<f64>().ln();
+    let ln_q: Vec<f64> = rho_d.iter().map(|q| q.ln() - ln_sd).collect();
+    kl_ln(rho, &ln_q)
+}
+
+/// D_KL(ρ̂ ‖ ρ̂^d) with the target given as ln ρ̂^d_m (normalised to sum to 1 on the grid):
+/// Σ_m ρ̂_m (ln ρ̂_m − ln ρ̂^d_m). Finite for any finite ln ρ̂^d, also where ρ̂^d itself would
+/// underflow (a von Mises target with k = 700 is e^{−1400} opposite its mode).
+pub fn kl_ln(rho: &[f64], ln_rho_d_hat: &[f64]) -> f64 {
     let s: f64 = rho.iter().sum();
-    let sd: f64 = rho_d.iter().sum();
     rho.iter()
-        .zip(rho_d)
-        .map(|(&p, &q)| {
+        .zip(ln_rho_d_hat)
+        .map(|(&p, &ln_q)| {
             let p = p / s;
-            let q = q / sd;
             if p > 0.0 {
-                p * (p / q).ln()
+                p * (p.ln() - ln_q)
             } else {
                 0.0
             }
@@ -81,6 +90,33 @@ mod tests {
         let rho_d = grid.sample(|x| 100.0 * VonMises::density(x, 0.0, 4.0));
         let d = kl(&rho, &rho_d);
         assert!((d - ln_bessel_i0(4.0)).abs() < 1e-3, "KL = {d}");
+    }
+
+    /// Evenly spaced agents against vonMises(0, k): KL = ln I₀(k) up to the KDE's ripple, also
+    /// at the top of `target.k`'s range, where ρ^d underflows to 0 opposite the mode (the plain
+    /// ratio then gives ∞).
+    #[test]
+    fn kl_stays_finite_and_right_where_the_target_underflows() {
+        let grid = Grid::new(512);
+        let k = VonMises::with_sigma(0.1);
+        let rho = kde_on_grid(&k, grid, 1.0, &evenly_spaced(100));
+        for kappa in [4.0, 100.0, 600.0, 700.0] {
+            let mut s = ringswarm_proto::scenario::Scenario::default();
+            s.target.k = kappa;
+            let st = crate::mission::Mission::new(&s).compute(0.0, 0, 100);
+            let d = kl_ln(&rho, &st.ln_rho_d_hat);
+            let want = ln_bessel_i0(kappa);
+            assert!(
+                (d - want).abs() < 1e-3 * want,
+                "k = {kappa}: KL = {d}, ln I0(k) = {want}"
+            );
+        }
+        // the plain form on the same target: ∞ (what the metric must not report)
+        let mut s = ringswarm_proto::scenario::Scenario::default();
+        s.target.k = 700.0;
+        let st = crate::mission::Mission::new(&s).compute(0.0, 0, 100);
+        assert!(st.rho_d.contains(&0.0));
+        assert_eq!(kl(&rho, &st.rho_d), f64::INFINITY);
     }
 
     #[test]

@@ -1,5 +1,5 @@
 //! Desired densities ρ^d (ARCHITECTURE.md: model): shapes of unit mass, scaled to w·N_live by the mission.
-use ringswarm_model::kde::VonMises;
+use ringswarm_model::kde::{bessel_i0e, VonMises};
 use ringswarm_model::ring::{wrap, TAU};
 use ringswarm_proto::scenario::{TargetKind, TargetSpec};
 use std::f64::consts::PI;
@@ -72,6 +72,29 @@ impl Target {
         }
     }
 
+    /// ln of [`Target::shape`], finite wherever the shape is positive in exact arithmetic,
+    /// also where the shape itself underflows to 0 (k = 700 puts e^{−1400} opposite the mode):
+    /// what the KL metric takes its logarithm of. Mixtures by log-sum-exp over their modes,
+    /// with the exponentially scaled Bessel function in each mode's normalisation.
+    pub fn ln_shape(&self, x: f64, t: f64) -> f64 {
+        let ln_vm = |x: f64, mu: f64, k: f64| k * ((x - mu).cos() - 1.0);
+        match self {
+            Target::VonMises { mu, k } => ln_vm(x, *mu, *k),
+            Target::Moving { mu0, k, omega } => ln_vm(x, mu0 + omega * t, *k),
+            Target::Uniform => -TAU.ln(),
+            Target::Multi { modes } => {
+                let terms = modes
+                    .iter()
+                    .map(|&(mu, k, a)| a.ln() + ln_vm(x, mu, k) - (TAU * bessel_i0e(k)).ln());
+                let top = terms.clone().fold(f64::NEG_INFINITY, f64::max);
+                if top == f64::NEG_INFINITY {
+                    return top;
+                }
+                top + terms.map(|l| (l - top).exp()).sum::<f64>().ln()
+            }
+        }
+    }
+
     /// j(x, t) up to the same factor as [`Target::shape`].
     pub fn shape_flux(&self, x: f64, t: f64) -> f64 {
         match self {
@@ -134,11 +157,47 @@ mod tests {
             let h = TAU / n as f64;
             let mass: f64 = (0..n).map(|i| g.density(-PI + i as f64 * h, 1.0) * h).sum();
             assert!((mass - 1.0).abs() < 1e-9, "{g:?}: mass {mass}");
+            for i in 0..n {
+                let x = -PI + i as f64 * h;
+                let (a, b) = (g.shape(x, 1.0).ln(), g.ln_shape(x, 1.0));
+                assert!(
+                    (a - b).abs() <= 1e-12 * a.abs().max(1.0),
+                    "{g:?} at {x}: {a} vs {b}"
+                );
+            }
             let m = g.minimum(1.0);
             let gm = g.density(m, 1.0);
             for i in 0..n {
                 assert!(g.density(-PI + i as f64 * h, 1.0) >= gm - 1e-12);
             }
         }
+    }
+
+    #[test]
+    fn ln_shape_stays_finite_where_the_shape_underflows() {
+        let specs = [
+            Target::VonMises { mu: 0.0, k: 700.0 },
+            Target::Multi {
+                modes: vec![(-1.5, 700.0, 0.25), (1.5, 700.0, 0.75)],
+            },
+        ];
+        for g in &specs {
+            // opposite the mode(s) the shape is 0 in f64, its logarithm about −1400
+            let x = if matches!(g, Target::Multi { .. }) {
+                -PI
+            } else {
+                PI
+            };
+            assert_eq!(g.shape(x, 0.0), 0.0, "{g:?}");
+            let l = g.ln_shape(x, 0.0);
+            assert!(l.is_finite() && l < -700.0, "{g:?}: {l}");
+        }
+        // at k = 700: −700·(1 − cos z) exactly
+        let g = &specs[0];
+        assert!((g.ln_shape(PI, 0.0) + 1400.0).abs() < 1e-9);
+        // the mixture: ln(0.75 e^{700(cos(x−1.5)−1)} / (2π I₀ₑ(700)) + 0.25 …) at x = 1.5
+        let want = (0.75 + 0.25 * (700.0 * ((3.0f64).cos() - 1.0)).exp()).ln()
+            - (TAU * bessel_i0e(700.0)).ln();
+        assert!((specs[1].ln_shape(1.5, 0.0) - want).abs() < 1e-12);
     }
 }

@@ -291,3 +291,41 @@ fn the_shipped_binaries_carry_no_test_tools() {
         );
     }
 }
+
+/// `target.k` at the top of its range (700): the target is e^{−1400} opposite its mode, below
+/// f64's range; the KL metric takes the target's logarithm and stays finite (∞ before).
+#[test]
+fn the_sharpest_target_gives_a_finite_kl() {
+    let out = tmp("k700");
+    let o = bin()
+        .args(["run", "--engine", "inprocess", "--quiet", "--agents", "40"])
+        .args([
+            "--set",
+            "plant.t_final=0.3",
+            "--set",
+            "target.k=700",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("spawn");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = json(&out.join("summary.json"));
+    let kl = s["final_kl"].as_f64();
+    assert!(
+        kl.is_some_and(f64::is_finite),
+        "final_kl {:?}",
+        s["final_kl"]
+    );
+    let series = s["kl"].as_array().expect("kl series");
+    assert!(!series.is_empty());
+    for p in series {
+        let v = p[1].as_f64();
+        assert!(v.is_some_and(|v| v.is_finite() && v > 0.0), "{p}");
+    }
+    // 40 evenly spaced agents start near the uniform density: KL(uniform ‖ vonMises(700)) is
+    // ln I₀(700) ≈ 695.8
+    let first = series[0][1].as_f64().unwrap_or(f64::NAN);
+    assert!((first - 695.8).abs() < 1.0, "KL at t = 0: {first}");
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -14,7 +14,7 @@ use crate::ring::TAU;
 ///
 /// Power series Σ (x/2)^{2k}/(k!)² with the e^{−x} factor folded into the first term for
 /// |x| ≤ 600 (terms stay in f64 range), the Hankel asymptotic series beyond.
-pub(crate) fn bessel_i0e(x: f64) -> f64 {
+pub fn bessel_i0e(x: f64) -> f64 {
     let x = x.abs();
     if x <= 600.0 {
         let q = 0.25 * x * x;
