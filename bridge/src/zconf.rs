@@ -14,17 +14,11 @@ fn quoted(s: &str) -> String {
     serde_json::Value::String(s.to_string()).to_string()
 }
 
-/// Refuses anything but `tcp/HOST:PORT`: the only transport this build links.
+/// Refuses anything but `tcp/ADDR:PORT` (`ringswarm_rt::endpoint`): the only transport this
+/// build links, with an address some host can have.
 pub fn check_endpoint(e: &str) -> Result<(), BridgeError> {
-    let rest = e
-        .strip_prefix("tcp/")
-        .ok_or_else(|| BridgeError::Protocol(format!("endpoint {e:?}: expected tcp/ADDR:PORT")))?;
-    match rest.rsplit_once(':') {
-        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => Ok(()),
-        _ => Err(BridgeError::Protocol(format!(
-            "endpoint {e:?}: expected tcp/ADDR:PORT with a port in 1..=65535"
-        ))),
-    }
+    ringswarm_rt::endpoint::check_endpoint(e)
+        .map_err(|err| BridgeError::Protocol(format!("endpoint {err}")))
 }
 
 fn common(c: &mut Config) -> Result<(), BridgeError> {
@@ -108,7 +102,13 @@ mod tests {
     fn endpoints_are_tcp_with_a_port() {
         assert!(check_endpoint("tcp/10.77.0.1:7447").is_ok());
         assert!(check_endpoint("tcp/[::1]:7447").is_ok());
-        for bad in ["udp/1.2.3.4:1", "tcp/1.2.3.4", "tcp/:1", "tcp/h:99999"] {
+        for bad in [
+            "udp/1.2.3.4:1",
+            "tcp/1.2.3.4",
+            "tcp/:1",
+            "tcp/h:99999",
+            "tcp/999.1.1.1:7447",
+        ] {
             assert!(check_endpoint(bad).is_err(), "{bad}");
         }
         let creds = Credentials {

@@ -41,7 +41,7 @@ enum Command {
 #[derive(clap::Args, Debug)]
 struct HostArgs {
     /// The coordinator host's endpoint, tcp/ADDR:PORT (its `run --listen`).
-    #[arg(long)]
+    #[arg(long, value_name = "tcp/ADDR:PORT", value_parser = ringswarm_rt::endpoint::parse_endpoint)]
     connect: String,
     /// The run's `user:password` file for this host (written by `run --listen` as
     /// OUT/credentials, or OUT/credentials-A-B for each of several remote hosts).
@@ -122,7 +122,8 @@ struct RunArgs {
         long,
         value_name = "tcp/ADDR:PORT",
         value_delimiter = ',',
-        requires = "remote_agents"
+        requires = "remote_agents",
+        value_parser = ringswarm_rt::endpoint::parse_endpoint
     )]
     listen: Vec<String>,
     /// Agent ids A..B (B exclusive) run by one remote host that joins with `ringswarm host`;

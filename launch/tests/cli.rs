@@ -292,6 +292,55 @@ fn the_shipped_binaries_carry_no_test_tools() {
     }
 }
 
+/// `run --listen` and `host --connect` take `tcp/ADDR:PORT` with an address some host can have,
+/// and `--listen` one of this host's: anything else exits 2 at once, naming the flag and what
+/// is expected, with nothing started (no output directory, no credentials), rather than a run
+/// waiting 60 s for a host that can never join.
+#[test]
+fn an_endpoint_no_host_can_have_exits_2_naming_the_flag_before_anything_starts() {
+    let run = [
+        "run",
+        "--quiet",
+        "--agents",
+        "4",
+        "--remote-agents",
+        "2..4",
+        "--listen",
+    ];
+    let host = ["host", "--connect"];
+    let form = "expected tcp/ADDR:PORT";
+    // an address of no interface here (TEST-NET-1, RFC 5737): the hub could never listen on it
+    let elsewhere = "expected an address of this host";
+    let cases: [(&[&str], &str, &str, &str); 5] = [
+        (&run, "tcp/999.1.1.1:7447", "--listen", form),
+        (&run, "tcp/[::g]:7447", "--listen", form),
+        (&run, "tcp/192.0.2.1:7447", "--listen", elsewhere),
+        (&host, "tcp/999.1.1.1:7447", "--connect", form),
+        (&host, "tcp/hub_1:7447", "--connect", form),
+    ];
+    for (args, endpoint, flag, expected) in cases {
+        let out = tmp("bad-endpoint");
+        let t0 = std::time::Instant::now();
+        let o = bin()
+            .args(args)
+            .args([endpoint, "--out"])
+            .arg(&out)
+            .output()
+            .expect("spawn");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(flag), "{args:?}: does not name {flag}: {err}");
+        assert!(err.contains(expected), "{args:?}: {err}");
+        assert!(err.contains(endpoint), "{args:?}: {err}");
+        assert!(
+            t0.elapsed().as_secs_f64() < 5.0,
+            "{args:?}: {:?}",
+            t0.elapsed()
+        );
+        assert!(!out.exists(), "{args:?}: {} was made", out.display());
+    }
+}
+
 /// `target.k` at the top of its range (700): the target is e^{−1400} opposite its mode, below
 /// f64's range; the KL metric takes the target's logarithm and stays finite (∞ before).
 #[test]

@@ -107,6 +107,7 @@ pub fn prepare_hosts(
     host_timeout: f64,
 ) -> Result<Vec<Remote>> {
     plan::check_hosts(ranges, listens, n_agents)?;
+    plan::check_can_listen(listens)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     ranges
         .iter()
@@ -184,20 +185,14 @@ pub(crate) fn check_remote_ids(
     Ok(())
 }
 
-/// `tcp/ADDR:PORT`, the only transport the bridge links.
+/// `tcp/ADDR:PORT`, the only transport the bridge links (`ringswarm_rt::endpoint`).
 pub fn check_endpoint(e: &str) -> Result<(), ringswarm_proto::scenario::ScenarioError> {
-    let ok = e
-        .strip_prefix("tcp/")
-        .and_then(|r| r.rsplit_once(':'))
-        .is_some_and(|(h, p)| !h.is_empty() && p.parse::<u16>().is_ok_and(|p| p > 0));
-    if ok {
-        Ok(())
-    } else {
-        Err(ringswarm_proto::scenario::ScenarioError::Invalid {
+    ringswarm_rt::endpoint::check_endpoint(e).map_err(|err| {
+        ringswarm_proto::scenario::ScenarioError::Invalid {
             key: "--listen/--connect".into(),
-            reason: format!("{e:?}: expected tcp/ADDR:PORT with a port in 1..=65535"),
-        })
-    }
+            reason: err.to_string(),
+        }
+    })
 }
 
 fn random_hex(bytes: usize) -> Result<String> {

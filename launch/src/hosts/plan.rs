@@ -9,7 +9,7 @@
 //! one host); no two endpoints that would bind the same socket.
 use super::{check_endpoint, check_remote_ids};
 use ringswarm_proto::scenario::ScenarioError;
-use std::net::IpAddr;
+use std::net::{IpAddr, ToSocketAddrs};
 use std::ops::Range;
 
 fn invalid(key: &str, reason: String) -> ScenarioError {
@@ -68,6 +68,45 @@ fn check_disjoint(ranges: &[Range<u32>]) -> Result<(), ScenarioError> {
     Ok(())
 }
 
+/// Each hub can listen on its `--listen` endpoint (already checked by [`check_hosts`]): the
+/// address resolves to one this host has and the port is free, tried by binding it and letting
+/// it go at once. An address of another host would leave the hub bridge unable to start and the
+/// run waiting for a host that can never join.
+pub fn check_can_listen(listens: &[String]) -> Result<(), ScenarioError> {
+    for l in listens {
+        let Some((host, port)) = addr_port(l) else {
+            continue;
+        };
+        let addrs: Vec<std::net::SocketAddr> = match (host, port).to_socket_addrs() {
+            Ok(a) => a.collect(),
+            Err(e) => {
+                return Err(invalid(
+                    "--listen",
+                    format!("{l}: {host} does not resolve ({e}); expected an address of this host"),
+                ))
+            }
+        };
+        let mut why = format!("{host} resolves to no address");
+        let bound = addrs.iter().any(|a| match std::net::TcpListener::bind(a) {
+            Ok(_) => true,
+            Err(e) => {
+                why = e.to_string();
+                false
+            }
+        });
+        if !bound {
+            return Err(invalid(
+                "--listen",
+                format!(
+                    "{l}: the hub cannot listen there ({why}); expected an address of this host \
+                     and a free port"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// `tcp/ADDR:PORT` split into address and port (already checked by [`check_endpoint`]).
 fn addr_port(e: &str) -> Option<(&str, u16)> {
     let (h, p) = e.strip_prefix("tcp/")?.rsplit_once(':')?;
@@ -113,6 +152,23 @@ fn check_no_clash(listens: &[String]) -> Result<(), ScenarioError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_hub_must_be_able_to_listen_on_its_endpoint() {
+        let free = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+        let port = free.local_addr().expect("addr").port();
+        drop(free);
+        assert!(check_can_listen(&ep(&[&format!("tcp/127.0.0.1:{port}")])).is_ok());
+        // a port in use, an address of no interface here (TEST-NET-1, RFC 5737)
+        let held = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+        let busy = format!("tcp/127.0.0.1:{}", held.local_addr().expect("addr").port());
+        for bad in [busy.as_str(), "tcp/192.0.2.1:7447"] {
+            let e = check_can_listen(&ep(&[bad])).expect_err(bad);
+            let text = e.to_string();
+            assert!(text.contains("cannot listen there"), "{bad}: {text}");
+            assert_eq!(key_of(e), "--listen", "{bad}");
+        }
+    }
 
     fn ep(v: &[&str]) -> Vec<String> {
         v.iter().map(|s| s.to_string()).collect()
