@@ -1,5 +1,6 @@
 //! The paper's experiments (README: experiments) in the count scale: the local law against the
-//! paper-grid reference, and the paper's claims.
+//! paper-grid reference, with the oracle mass coordinate and with the default relay, and the
+//! paper's claims.
 //!
 //! One test function so the ~80 runs are shared (run on all cores by `run_cases`).
 use ringswarm::experiment::{cases, run_cases, Case, CaseResult, ExperimentName};
@@ -18,9 +19,8 @@ const GAUGE_SENSITIVE: &[&str] = &[
     "G=L=0.1",
 ];
 
-/// Every tolerance above the default 5 % of final KL, and its reason (measured gap in session
-/// 3, after the own-spill fix of P(x_i); the bound leaves ~1.4× room for the oracle mass
-/// coordinate and rounding).
+/// The local law with the oracle mass coordinate (the law alone): every tolerance above the
+/// default 5 % of final KL, and its reason (the bound leaves ~1.4× room over the measured gap).
 const WIDER: &[(&str, f64, &str)] = &[
     (
         "kp=10 delta=0.2pi",
@@ -39,9 +39,31 @@ const WIDER: &[(&str, f64, &str)] = &[
     ),
 ];
 
-/// The tolerance of a case (by name prefix) and why.
-fn tolerance(base: &str) -> (f64, &'static str) {
-    WIDER
+/// The default law (the relay mass coordinate): every tolerance above 5 %, and its reason. The
+/// relay's final KL equals the oracle's on every case to 6 digits (measured; its count is exact
+/// throughout on every case but K_p = 1000 with Δ < π, whose largest count errors are 41–84),
+/// so the gaps and their reasons are the oracle's.
+const WIDER_RELAY: &[(&str, f64, &str)] = &[
+    (
+        "kp=10 delta=0.2pi",
+        0.15,
+        "gauge, as with the oracle (measured 10.4 %, the relay's KL equal to the oracle's)",
+    ),
+    (
+        "kp=10 d=0.5pi",
+        0.40,
+        "gauge under a disturbance, as with the oracle (measured 28.4 %)",
+    ),
+    (
+        "kp=10 d=1.5pi",
+        0.10,
+        "gauge under a disturbance, as with the oracle (measured 5.2 %)",
+    ),
+];
+
+/// The tolerance of a case (by name prefix) in `wider`, and why.
+fn tolerance(wider: &[(&str, f64, &'static str)], base: &str) -> (f64, &'static str) {
+    wider
         .iter()
         .find(|(prefix, _, _)| base.starts_with(prefix))
         .map_or((0.05, "default"), |&(_, tol, why)| (tol, why))
@@ -84,21 +106,28 @@ fn local_law_matches_the_reference_and_the_paper_claims_hold() {
             .final_kl
     };
 
-    // 1. local (oracle) vs paper-grid: 5 % of final KL, wider only where `WIDER` says why
+    // 1. the local law vs paper-grid, with the oracle mass coordinate (the law alone) and with
+    // the default relay: 5 % of final KL, wider only where `WIDER` / `WIDER_RELAY` say why
     let mut failures = Vec::new();
-    for r in results.iter().filter(|r| r.name.ends_with(" oracle")) {
-        let base = r.name.trim_end_matches(" oracle");
-        let grid = get(&r.experiment, &format!("{base} paper-grid"));
-        let (tol, why) = tolerance(base);
-        let d = rel(r.final_kl, grid);
-        if d > tol {
-            failures.push(format!(
-                "{} {base}: local {:.4} vs grid {grid:.4} ({:.1} %, allowed {:.0} %: {why})",
-                r.experiment,
-                r.final_kl,
-                d * 100.0,
-                tol * 100.0
-            ));
+    for (suffix, label, wider) in [
+        (" oracle", "oracle", WIDER),
+        (" local", "relay", WIDER_RELAY),
+    ] {
+        for r in results.iter().filter(|r| r.name.ends_with(suffix)) {
+            let base = r.name.trim_end_matches(suffix);
+            let grid = get(&r.experiment, &format!("{base} paper-grid"));
+            let (tol, why) = tolerance(wider, base);
+            let d = rel(r.final_kl, grid);
+            if d > tol {
+                failures.push(format!(
+                    "{} {base}: {} {:.4} vs grid {grid:.4} ({:.1} %, allowed {:.0} %: {why})",
+                    r.experiment,
+                    label,
+                    r.final_kl,
+                    d * 100.0,
+                    tol * 100.0
+                ));
+            }
         }
     }
     assert!(
@@ -106,6 +135,19 @@ fn local_law_matches_the_reference_and_the_paper_claims_hold() {
         "local vs paper-grid:\n{}",
         failures.join("\n")
     );
+
+    // 1a. the relay costs nothing measurable against the oracle count: final KL within 1 %
+    // (measured: equal to 6 digits on every case)
+    for r in results.iter().filter(|r| r.name.ends_with(" local")) {
+        let base = r.name.trim_end_matches(" local");
+        let oracle = get(&r.experiment, &format!("{base} oracle"));
+        assert!(
+            rel(r.final_kl, oracle) < 0.01,
+            "{} {base}: relay {} vs oracle {oracle}",
+            r.experiment,
+            r.final_kl
+        );
+    }
 
     // 1b. on the gauge-sensitive cases the cut-gauge reference agrees to 5 %
     for c in all.iter().filter(|c| {
