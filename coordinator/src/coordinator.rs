@@ -383,7 +383,7 @@ impl Coordinator {
         let rho = monitor::kde_on_grid(&self.kde, self.mission.grid(), self.scenario.w(), &xs);
         let (kl, l2, w1, x_c) = match &self.state {
             Some(st) => (
-                monitor::kl(&rho, &st.rho_d),
+                monitor::kl_ln(&rho, &st.ln_rho_d_hat),
                 ringswarm_model::metrics::l2(&rho, &st.rho_d),
                 ringswarm_model::metrics::w1(&xs, &st.rho_d),
                 st.fields.x_c,
