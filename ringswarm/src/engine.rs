@@ -14,6 +14,7 @@ use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::monitor::exact_counts;
 use ringswarm_coordinator::Coordinator;
 use ringswarm_model::metrics;
+use ringswarm_proto::msg::AgentState;
 use ringswarm_proto::scenario::{ControllerKind, MassCoordinate, Scenario};
 use ringswarm_transport::bus::Bus;
 use ringswarm_transport::seam::WorldLink;
@@ -148,6 +149,37 @@ fn run_local_on(
     rec.summary.fields_behind = agents.iter().map(|a| a.stats().fields_behind).sum();
     rec.frames = frames;
     Ok(rec)
+}
+
+/// The KDE of `positions` ((id, x) of the live agents; the others are not live) and the target
+/// on the grid at tick `k`, as the coordinator reports them: what a record read back from a
+/// run's files (or rebuilt after a lost coordinator) carries as `rho` and `rho_d`.
+pub fn density_of(s: &Scenario, positions: &[(u32, f64)], k: u64) -> (Vec<f64>, Vec<f64>) {
+    let mut c = Coordinator::new(s);
+    let mut have = vec![false; s.swarm.agents];
+    for &(id, x) in positions {
+        let st = AgentState {
+            id,
+            x,
+            ..AgentState::default()
+        };
+        if c.ingest(st).is_ok() {
+            if let Some(h) = have.get_mut(id as usize) {
+                *h = true;
+            }
+        }
+    }
+    for (id, h) in have.iter().enumerate() {
+        if !h {
+            c.set_live(id as u32, false);
+        }
+    }
+    c.observe(k);
+    let rho_d = c
+        .mission_state()
+        .map(|m| m.rho_d.clone())
+        .unwrap_or_default();
+    (c.density(), rho_d)
 }
 
 pub(crate) fn record(

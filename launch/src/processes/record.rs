@@ -1,15 +1,13 @@
 //! The run's record: from the coordinator's final report, or from what was measured when it
 //! never came.
 use super::{Ended, Supervisor};
-use ringswarm::engine::finish;
+use ringswarm::engine::{density_of, finish};
 use ringswarm::fault::FaultSpec;
 use ringswarm::report::{Percentiles, RunRecord, TickBreakdown};
 use ringswarm_agent::report::{AgentTiming, ExitReport};
-use ringswarm_coordinator::coordinator::Coordinator;
 use ringswarm_coordinator::report::CoordinatorTiming;
 use ringswarm_coordinator::report::Report;
-use ringswarm_proto::msg::AgentState;
-use ringswarm_proto::scenario::{Scenario, SyncMode};
+use ringswarm_proto::scenario::SyncMode;
 use ringswarm_rt::stats::{DurationHist, Summary as StatSummary};
 
 impl Supervisor<'_> {
@@ -292,33 +290,4 @@ fn breakdown(
         agents_cpu_s,
         cpu_us_per_agent_tick: (c.cpu_s + agents_cpu_s) * 1e6 / agent_ticks,
     }
-}
-
-/// KDE and target for `positions` at tick `k`, as the coordinator would have reported them.
-fn density_of(s: &Scenario, positions: &[(u32, f64)], k: u64) -> (Vec<f64>, Vec<f64>) {
-    let mut c = Coordinator::new(s);
-    let mut have = vec![false; s.swarm.agents];
-    for &(id, x) in positions {
-        let st = AgentState {
-            id,
-            x,
-            ..AgentState::default()
-        };
-        if c.ingest(st).is_ok() {
-            if let Some(h) = have.get_mut(id as usize) {
-                *h = true;
-            }
-        }
-    }
-    for (id, h) in have.iter().enumerate() {
-        if !h {
-            c.set_live(id as u32, false);
-        }
-    }
-    c.observe(k);
-    let rho_d = c
-        .mission_state()
-        .map(|m| m.rho_d.clone())
-        .unwrap_or_default();
-    (c.density(), rho_d)
 }
