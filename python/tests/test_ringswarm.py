@@ -7,6 +7,7 @@ import math
 import os
 import pathlib
 import subprocess
+import sys
 import threading
 import time
 
@@ -302,3 +303,34 @@ def test_the_processes_engine_runs_the_binary_and_loads_its_directory(tmp_path, 
     monkeypatch.setenv("RINGSWARM_BIN", str(tmp_path / "missing"))
     with pytest.raises(FileNotFoundError, match="RINGSWARM_BIN"):
         ringswarm.run(sets, engine="processes")
+
+
+def test_the_limited_sensing_example_runs_and_writes_its_points(tmp_path):
+    script = REPO / "examples" / "limited_sensing.py"
+    done = subprocess.run(
+        [
+            sys.executable,
+            str(script),
+            "--seeds",
+            "2",
+            "--t-final",
+            "0.2",
+            "--agents",
+            "30",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+    )
+    assert done.returncode == 0, done.stderr
+    with open(tmp_path / "limited_sensing.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 15
+    assert sorted({float(r["kp"]) for r in rows}) == [10.0, 100.0, 1000.0]
+    assert sorted({round(float(r["delta_over_pi"]), 9) for r in rows}) == [0.1, 0.2, 0.4, 0.7, 1.0]
+    for r in rows:
+        assert int(r["n"]) == 2
+        lo, mean, hi = (float(r[k]) for k in ("final_kl_ci_lo", "final_kl_mean", "final_kl_ci_hi"))
+        assert lo <= mean <= hi

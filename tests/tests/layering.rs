@@ -109,6 +109,15 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "ringswarm-bridge",
         ],
     ),
+    (
+        "python",
+        &[
+            "ringswarm",
+            "ringswarm-model",
+            "ringswarm-proto",
+            "ringswarm-coordinator",
+        ],
+    ),
 ];
 
 #[test]
