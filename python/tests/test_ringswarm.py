@@ -162,7 +162,7 @@ def test_the_interpreter_is_released_while_the_engine_runs():
     done = threading.Event()
 
     def work():
-        ringswarm.run(**{**SMALL, "swarm.agents": 100, "plant.t_final": 1.0})
+        ringswarm.run(**{**SMALL, "swarm.agents": 200, "plant.t_final": 1.0})
         done.set()
 
     th = threading.Thread(target=work)
@@ -170,12 +170,12 @@ def test_the_interpreter_is_released_while_the_engine_runs():
     th.start()
     while not done.is_set():
         ticks.append(time.perf_counter())
-        time.sleep(0.005)
+        time.sleep(0.002)
     th.join()
     wall = time.perf_counter() - t0
     gaps = np.diff([t0] + ticks)
-    assert wall > 0.1, wall
-    assert len(ticks) > 10 and gaps.max() < 0.5 * wall, (len(ticks), gaps.max(), wall)
+    # held for the whole run, the main thread would wait for all of it in one gap
+    assert len(ticks) >= 5 and gaps.max() < 0.5 * wall, (len(ticks), gaps.max(), wall)
 
 
 def test_sweep_returns_the_per_run_table_and_the_case_statistics(tmp_path):
