@@ -228,7 +228,9 @@ def run(
             default nothing is written (processes runs go to a temporary directory that is
             removed).
         progress: in-process only: called as ``progress(t, t_final, kl, agents_live)`` every
-            0.1 time units; an exception it raises is re-raised when the run ends.
+            0.1 time units; an exception it raises is re-raised when the run ends. (The
+            engine has no way to stop half-way: Ctrl-C during an in-process run takes effect
+            when the run ends.)
         **overrides: scenario keys applied after ``scenario``, in order, as
             ``ringswarm run --set``: dotted keys through a dict, ``run(**{"control.kp": 100})``,
             or with ``__`` for the dot, ``run(control__kp=100)``. Angles take radians or
