@@ -110,6 +110,15 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "ringswarm-bridge",
         ],
     ),
+    (
+        "python",
+        &[
+            "ringswarm",
+            "ringswarm-model",
+            "ringswarm-proto",
+            "ringswarm-coordinator",
+        ],
+    ),
 ];
 
 #[test]
