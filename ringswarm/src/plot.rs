@@ -26,6 +26,9 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
+/// The 95 % band around a curve: `(x, low, high)` points, drawn filled in its curve's colour.
+pub type Band = Vec<(f64, f64, f64)>;
+
 /// Axis scale for y.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum YScale {
@@ -228,6 +231,8 @@ struct XySpec<'a> {
     x_label: &'a str,
     y_label: &'a str,
     series: &'a [Series],
+    /// `bands[i]` is drawn under `series[i]` (fewer bands than series: the rest have none).
+    bands: &'a [Band],
     y_scale: YScale,
     markers: bool,
     x_range: (f64, f64),
@@ -245,6 +250,7 @@ impl<'a> XySpec<'a> {
         x_label: &'a str,
         y_label: &'a str,
         series: &'a [Series],
+        bands: &'a [Band],
         y_scale: YScale,
         markers: bool,
     ) -> Self {
@@ -254,8 +260,15 @@ impl<'a> XySpec<'a> {
                 .flat_map(|s| s.points.iter())
                 .filter(move |p| usable(p, y_scale))
         };
+        let band_pts = || {
+            bands
+                .iter()
+                .flatten()
+                .flat_map(|&(x, lo, hi)| [(x, lo), (x, hi)])
+                .filter(move |p| usable(p, y_scale))
+        };
         let xs = min_max(pts().map(|p| p.0));
-        let ys = min_max(pts().map(|p| p.1));
+        let ys = min_max(pts().copied().chain(band_pts()).map(|p| p.1));
         let x_pad = if markers { 0.08 } else { 0.0 };
         let x_range = pad_linear(xs, x_pad, (0.0, 1.0));
         let y_range = match y_scale {
@@ -280,6 +293,7 @@ impl<'a> XySpec<'a> {
             x_label,
             y_label,
             series,
+            bands,
             y_scale,
             markers,
             x_range,
@@ -530,6 +544,18 @@ where
         .light_line_style(BLACK.mix(0.04))
         .draw()?;
 
+    for (i, band) in spec.bands.iter().enumerate() {
+        let fill = colour(i).mix(0.2).filled();
+        for run in band_runs(band, spec.y_scale) {
+            let outline: Vec<(f64, f64)> = run
+                .iter()
+                .map(|&(x, _, hi)| (x, hi))
+                .chain(run.iter().rev().map(|&(x, lo, _)| (x, lo)))
+                .collect();
+            chart.draw_series(std::iter::once(Polygon::new(outline, fill)))?;
+        }
+    }
+
     for (i, s) in spec.series.iter().enumerate() {
         let c = colour(i);
         let line = c.stroke_width(2);
@@ -584,6 +610,23 @@ where
     Ok(())
 }
 
+/// The runs of consecutive band points that can be drawn (finite; on a log scale, both bounds
+/// positive), each of at least two points.
+fn band_runs(band: &[(f64, f64, f64)], y: YScale) -> Vec<Vec<(f64, f64, f64)>> {
+    let mut runs = vec![Vec::new()];
+    for &p in band {
+        if usable(&(p.0, p.1), y) && usable(&(p.0, p.2), y) {
+            if let Some(r) = runs.last_mut() {
+                r.push(p);
+            }
+        } else {
+            runs.push(Vec::new());
+        }
+    }
+    runs.retain(|r| r.len() >= 2);
+    runs
+}
+
 /// A line plot; writes `<stem>.png` (1000x600) and `<stem>.svg`. Series get distinct colours and a legend
 /// (skip legend when a single series has an empty label). Log scale ignores points with y <= 0.
 ///
@@ -596,7 +639,25 @@ pub(crate) fn line_plot(
     series: &[Series],
     y: YScale,
 ) -> Result<()> {
-    let spec = XySpec::new(title, x_label, y_label, series, y, false);
+    let spec = XySpec::new(title, x_label, y_label, series, &[], y, false);
+    write_both(stem, XY_SIZE, &spec)
+}
+
+/// A line plot with a filled band under each curve: `bands[i]` (`(x, low, high)`, e.g. a 95 %
+/// confidence interval) in the colour of `series[i]`, lighter. Otherwise as [`line_plot`];
+/// `markers` also marks each point (for a few categorical x values, as [`points_plot`]).
+#[allow(clippy::too_many_arguments)]
+pub fn band_plot(
+    stem: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    bands: &[Band],
+    y: YScale,
+    markers: bool,
+) -> Result<()> {
+    let spec = XySpec::new(title, x_label, y_label, series, bands, y, markers);
     write_both(stem, XY_SIZE, &spec)
 }
 
@@ -611,7 +672,7 @@ pub fn points_plot(
     series: &[Series],
     y: YScale,
 ) -> Result<()> {
-    let spec = XySpec::new(title, x_label, y_label, series, y, true);
+    let spec = XySpec::new(title, x_label, y_label, series, &[], y, true);
     write_both(stem, XY_SIZE, &spec)
 }
 
@@ -856,6 +917,59 @@ mod tests {
         check(&stem, "KL log", XY_SIZE);
         // The dot in the stem is kept, not replaced.
         assert!(dir.join("kl_log.v1.png").exists());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The band is filled (one polygon per finite run, in the curve's colour, lighter) and its
+    /// bounds widen the y range; a non-finite bound breaks the band instead of spoiling it.
+    #[test]
+    fn band_plot_fills_the_interval() {
+        let dir = temp_dir("band");
+        let series = vec![Series {
+            label: "mean".into(),
+            points: vec![(0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 2.0), (4.0, 1.0)],
+        }];
+        let band: Band = vec![
+            (0.0, 0.5, 1.5),
+            (1.0, 1.5, 2.5),
+            (2.0, f64::NAN, 3.5),
+            (3.0, 1.5, 2.5),
+            (4.0, 0.5, 9.0),
+        ];
+        let stem = dir.join("band");
+        band_plot(
+            &stem,
+            "band",
+            "x",
+            "y",
+            &series,
+            &[band.clone()],
+            YScale::Linear,
+            false,
+        )
+        .expect("band plot");
+        check(&stem, "band", XY_SIZE);
+        let svg = std::fs::read_to_string(stem.with_extension("svg")).expect("svg");
+        assert_eq!(
+            svg.matches("<polygon").count(),
+            2,
+            "one polygon per finite run"
+        );
+        assert_eq!(band_runs(&band, YScale::Linear).len(), 2);
+        let spec = XySpec::new(
+            "",
+            "",
+            "",
+            &series,
+            std::slice::from_ref(&band),
+            YScale::Linear,
+            false,
+        );
+        assert!(
+            spec.y_range.1 >= 9.0,
+            "the band's top is in range: {:?}",
+            spec.y_range
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -7,14 +7,14 @@
 //! (or stopped), the outputs are rebuilt from every run file present: `runs.csv` and
 //! `runs.parquet` (one row per case and seed, [`parquet`]), `summary.csv` (one row per case: n, mean, standard deviation and a seeded
 //! bootstrap 95 % interval of each metric, [`stats`]), one plot per metric against the first
-//! swept key with the interval's bounds as lines, and KL(t) per case as mean and bounds.
+//! swept key with the interval as a filled band, and KL(t) per case as its mean with a band.
 pub mod parquet;
 pub mod spec;
 pub mod stats;
 
 use crate::engine::run_inprocess;
 use crate::experiment::ProcessRunner;
-use crate::plot::{line_plot, Series, YScale};
+use crate::plot::{band_plot, Series, YScale};
 use crate::report::RunRecord;
 use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
@@ -305,8 +305,8 @@ fn write_outputs(spec: &Spec, cases: &[Case], dir: &Path) -> Result<usize> {
     Ok(rows.len())
 }
 
-/// One plot per metric against the first swept key (one line per value of the other keys,
-/// and its interval's bounds), and KL(t) per case (mean over seeds, and its bounds).
+/// One plot per metric against the first swept key (one line per value of the other keys, the
+/// 95 % interval as a band around it), and KL(t) per case (mean over seeds, with its band).
 fn plots(
     spec: &Spec,
     per_case: &[(&Case, Vec<Option<stats::Stats>>)],
@@ -340,70 +340,61 @@ fn plots(
             continue;
         }
         let mut series = Vec::new();
+        let mut bands = Vec::new();
         for (name, mut pts) in groups.into_iter().take(8) {
             pts.sort_by(|a, b| a.0.total_cmp(&b.0));
             series.push(Series {
-                label: format!("{name} (mean)"),
+                label: format!("{name} (mean, 95 % CI)"),
                 points: pts.iter().map(|(x, s)| (*x, s.mean)).collect(),
             });
-            series.push(Series {
-                label: format!("{name} 95 % CI, low"),
-                points: pts.iter().map(|(x, s)| (*x, s.ci_lo)).collect(),
-            });
-            series.push(Series {
-                label: format!("{name} 95 % CI, high"),
-                points: pts.iter().map(|(x, s)| (*x, s.ci_hi)).collect(),
-            });
+            bands.push(pts.iter().map(|(x, s)| (*x, s.ci_lo, s.ci_hi)).collect());
         }
         let y = if m.contains("kl") {
             YScale::Log
         } else {
             YScale::Linear
         };
-        line_plot(
+        band_plot(
             &dir.join(m),
             &format!("{m} — {} ({} seeds per case)", spec.name, spec.seeds),
             &first.key,
             m,
             &series,
+            &bands,
             y,
+            true,
         )?;
     }
-    // KL(t): mean and bootstrap bounds over seeds, per case (the first 8)
+    // KL(t): mean and bootstrap interval over seeds, per case (the first 8)
     let mut series = Vec::new();
+    let mut bands = Vec::new();
     for (c, _) in per_case.iter().take(8) {
         let mine: Vec<&RunRow> = rows.iter().filter(|r| r.case == c.index).collect();
         let len = mine.iter().map(|r| r.kl.len()).min().unwrap_or(0);
         let mut mean = Vec::new();
-        let (mut lo, mut hi) = (Vec::new(), Vec::new());
+        let mut band = Vec::new();
         for k in 0..len {
             let v: Vec<f64> = mine.iter().map(|r| r.kl[k][1]).collect();
             if let Some(s) = stats::stats(&v, k as u64) {
                 let t = mine[0].kl[k][0];
                 mean.push((t, s.mean));
-                lo.push((t, s.ci_lo));
-                hi.push((t, s.ci_hi));
+                band.push((t, s.ci_lo, s.ci_hi));
             }
         }
         series.push(Series {
             label: c.label.clone(),
             points: mean,
         });
-        series.push(Series {
-            label: format!("{} 95 % CI, low", c.label),
-            points: lo,
-        });
-        series.push(Series {
-            label: format!("{} 95 % CI, high", c.label),
-            points: hi,
-        });
+        bands.push(band);
     }
-    line_plot(
+    band_plot(
         &dir.join("kl_t"),
-        &format!("KL over time — {} (mean over seeds)", spec.name),
+        &format!("KL over time — {} (mean over seeds, 95 % CI)", spec.name),
         "t",
         "D_KL(ρ̂ ‖ ρ̂^d)",
         &series,
+        &bands,
         YScale::Log,
+        false,
     )
 }

@@ -831,3 +831,66 @@ fn agents_run_below_the_world() {
     assert_eq!(sm["world_sched"], "normal");
     assert_left_nothing(l.id(), &sm);
 }
+
+/// `ringswarm sweep --engine processes`: every (case, seed) a real run of agent processes, one
+/// at a time, and its rows equal those of the same sweep in-process (the layouts differ by
+/// seed, the engines agree: final KL to 1e-9), with nothing of any run left behind.
+#[test]
+fn a_sweep_of_processes_equals_the_same_sweep_in_process() {
+    let _machine = shared();
+    let dir = out_dir("sweep");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let file = dir.join("sweep.toml");
+    std::fs::write(
+        &file,
+        "name = \"p\"\nseeds = 2\n[set]\n\"swarm.agents\" = 10\n\"plant.t_final\" = 0.3\n\
+         \"swarm.initial\" = \"random-uniform\"\n[grid]\n\"control.kp\" = [10, 100]\n",
+    )
+    .expect("sweep file");
+    let bin = ringswarm_launch::processes::binary("ringswarm").expect("ringswarm binary");
+    let rows = |engine: &str| -> Vec<Vec<String>> {
+        let out = dir.join(engine);
+        let o = std::process::Command::new(&bin)
+            .args([
+                "sweep", "--quiet", "--jobs", "1", "--engine", engine, "--out",
+            ])
+            .arg(&out)
+            .arg(&file)
+            .output()
+            .expect("spawn sweep");
+        assert!(
+            o.status.success(),
+            "{engine}: {}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let text = std::fs::read_to_string(out.join("runs.csv")).expect("runs.csv");
+        text.lines()
+            .map(|l| l.split(',').map(str::to_string).collect())
+            .collect()
+    };
+    let procs = rows("processes");
+    let inproc = rows("inprocess");
+    assert_eq!(procs.len(), 5, "a header and 2 cases × 2 seeds: {procs:?}");
+    assert_eq!(procs[0], inproc[0], "the same columns");
+    let col = |name: &str| procs[0].iter().position(|h| h == name).expect(name);
+    let kl = col("final_kl");
+    let mut finals = Vec::new();
+    for (p, i) in procs[1..].iter().zip(&inproc[1..]) {
+        assert_eq!(p[..kl], i[..kl], "the same case, label, seed and point");
+        let (a, b): (f64, f64) = (
+            p[kl].parse().expect("final_kl"),
+            i[kl].parse().expect("final_kl"),
+        );
+        assert!(
+            (a - b).abs() <= 1e-9,
+            "processes {a} vs in-process {b}: {p:?}"
+        );
+        finals.push(a);
+    }
+    assert!(
+        finals[0] != finals[1],
+        "different seeds are different layouts: {finals:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
