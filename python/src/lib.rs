@@ -15,7 +15,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use ringswarm::engine::{density_of, run_inprocess};
 use ringswarm::report::{Progress, RunRecord};
-use ringswarm::sweep::spec::{Spec, SpecError};
+use ringswarm::sweep::spec::{dotted_leaves, Spec, SpecError};
 use ringswarm::sweep::{self, Runner, METRICS};
 use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_model::grid::Grid;
@@ -128,20 +128,13 @@ fn to_toml(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
     Err(type_err())
 }
 
-/// The dotted keys and values of a nested table (`{"control": {"kp": 1}}` and
-/// `{"control.kp": 1}` alike give `control.kp`).
-fn leaves(prefix: &str, t: &toml::Table, out: &mut Vec<String>) {
-    for (k, v) in t {
-        let key = if prefix.is_empty() {
-            k.clone()
-        } else {
-            format!("{prefix}.{k}")
-        };
-        match v {
-            toml::Value::Table(inner) => leaves(&key, inner, out),
-            other => out.push(format!("{key}={other}")),
-        }
-    }
+/// `--set`-style `key=value` pairs of a nested table (`sweep::spec::dotted_leaves`).
+fn leaves(t: &toml::Table, out: &mut Vec<String>) {
+    out.extend(
+        dotted_leaves(t)
+            .into_iter()
+            .map(|(k, v)| format!("{k}={v}")),
+    );
 }
 
 /// A Python mapping as a TOML table (its keys must be str).
@@ -212,16 +205,16 @@ fn scenario_of(
                     message: format!("invalid scenario TOML: {e}"),
                 })
             })?;
-            leaves("", &t, &mut sets);
+            leaves(&t, &mut sets);
         }
-        Given::Table(t) => leaves("", &t, &mut sets),
+        Given::Table(t) => leaves(&t, &mut sets),
     }
     if let Some(o) = overrides.filter(|o| !o.is_none()) {
         for pair in o.try_iter()? {
             let (key, value): (String, Bound<'_, PyAny>) = pair?.extract()?;
             let mut t = toml::Table::new();
             t.insert(key.clone(), to_toml(&key, &value)?);
-            leaves("", &t, &mut sets);
+            leaves(&t, &mut sets);
         }
     }
     if let Some(e) = engine {

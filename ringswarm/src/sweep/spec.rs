@@ -73,18 +73,26 @@ pub struct Case {
 /// Most runs one sweep may hold.
 pub const MAX_RUNS: u64 = 1_000_000;
 
-fn leaves(prefix: &str, t: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
-    for (k, v) in t {
-        let key = if prefix.is_empty() {
-            k.clone()
-        } else {
-            format!("{prefix}.{k}")
-        };
-        match v {
-            toml::Value::Table(inner) => leaves(&key, inner, out),
-            other => out.push((key, other.clone())),
+/// The dotted keys of a nested table and their values, in the table's order:
+/// `{"control": {"kp": 1}}` and `{"control.kp": 1}` both give `("control.kp", 1)`. A sweep
+/// file's `[set]` and `[grid]` and the Python API's scenario dicts are read through it.
+pub fn dotted_leaves(t: &toml::Table) -> Vec<(String, toml::Value)> {
+    fn walk(prefix: &str, t: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
+        for (k, v) in t {
+            let key = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            match v {
+                toml::Value::Table(inner) => walk(&key, inner, out),
+                other => out.push((key, other.clone())),
+            }
         }
     }
+    let mut out = Vec::new();
+    walk("", t, &mut out);
+    out
 }
 
 fn invalid(key: &str, reason: impl Into<String>) -> SpecError {
@@ -164,18 +172,14 @@ impl Spec {
                 "unknown; allowed: name, scenario, seeds, first_seed, [set], [grid]",
             ));
         }
-        let mut set_l = Vec::new();
-        leaves("", &set_t, &mut set_l);
         let mut set = Vec::new();
-        for (k, v) in set_l {
+        for (k, v) in dotted_leaves(&set_t) {
             scenario_key(&k)?;
             set.push(format!("{k}={v}"));
         }
-        let mut grid_l = Vec::new();
-        leaves("", &grid_t, &mut grid_l);
         let mut grid = Vec::new();
         let mut runs = seeds;
-        for (k, v) in grid_l {
+        for (k, v) in dotted_leaves(&grid_t) {
             scenario_key(&k)?;
             let toml::Value::Array(vs) = v else {
                 return Err(invalid(&k, format!("{v}: a list of values")));
@@ -273,6 +277,19 @@ impl Spec {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Nested and dotted spellings of a key give the same leaf; values are kept as TOML.
+    #[test]
+    fn dotted_leaves_flatten_nested_and_dotted_keys_alike() {
+        let t: toml::Table = "a = 1\n[control]\nkp = 10\n[x.y]\nz = \"w\"\n"
+            .parse()
+            .unwrap();
+        let got: Vec<String> = dotted_leaves(&t)
+            .into_iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect();
+        assert_eq!(got, ["a=1", "control.kp=10", "x.y.z=\"w\""]);
+    }
 
     #[test]
     fn the_grid_is_a_cartesian_product_of_checked_cases() {
