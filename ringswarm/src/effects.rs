@@ -4,6 +4,7 @@
 use crate::fault::{FaultSpec, Planned, Step};
 use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::report::AgentEvent;
+use schemars::JsonSchema;
 use serde::Serialize;
 use std::time::Instant;
 
@@ -13,7 +14,7 @@ pub(crate) const RECONVERGED_FACTOR: f64 = 1.1;
 pub(crate) const RECONVERGED_SLACK: f64 = 1e-3;
 
 /// One fault's outcome.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, JsonSchema)]
 pub struct FaultEffect {
     /// "t=2.000 SIGKILL agent 3", in order.
     pub signals: Vec<String>,

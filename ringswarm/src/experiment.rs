@@ -9,6 +9,7 @@ use crate::plot::{line_plot, points_plot, Series, YScale};
 use crate::report::RunRecord;
 use anyhow::{Context, Result};
 use ringswarm_proto::scenario::{ControllerKind, KernelParams, ModelKernel, Scale, Scenario};
+use schemars::JsonSchema;
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::Path;
@@ -41,7 +42,7 @@ impl std::fmt::Display for ExperimentName {
 }
 
 /// `params` of a case in `results.json` (delta in radians).
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct CaseParams {
     pub kp: f64,
     pub ki: f64,
@@ -58,7 +59,7 @@ pub struct CaseParams {
     pub grid: usize,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct CaseResult {
     pub experiment: String,
     pub name: String,
@@ -80,7 +81,7 @@ pub struct CaseResult {
     pub network: Option<network::NetworkCase>,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct Results {
     pub experiment: String,
     pub scale: String,

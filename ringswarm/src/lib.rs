@@ -13,7 +13,29 @@
 //! - [`report`]: the `summary.json` record and the series behind the CSV and plots;
 //! - [`sweep`]: grids over scenario keys × seeds, with per-case statistics;
 //! - [`provenance`]: what every output directory records of the build and the scenario;
-//! - [`output`]: writing a run's outputs; [`plot`]: the plots (PNG and SVG).
+//! - [`output`]: writing a run's outputs; [`plot`]: the plots (PNG and SVG);
+//! - [`schema`]: the JSON Schemas of `summary.json` and `results.json`.
+//!
+//! # Example
+//!
+//! The default scenario with 20 agents for half a time unit, in-process, with the
+//! overrides `ringswarm run --set` takes:
+//!
+//! ```
+//! use ringswarm::engine::run_inprocess;
+//! use ringswarm_proto::scenario::Scenario;
+//!
+//! let sets = ["swarm.agents=20", "plant.t_final=0.5", "runtime.engine=inprocess"]
+//!     .map(String::from);
+//! let scenario = Scenario::from_sources(None, &sets)?;
+//! let run = run_inprocess(&scenario, &mut |_progress| {})?;
+//! assert_eq!(run.summary.agents, 20);
+//! assert_eq!(run.summary.ticks, 500);
+//! // KL falls from its evenly spaced start, ln I₀(4) ≈ 2.425, as the swarm gathers
+//! assert!(run.summary.final_kl < run.timeseries[0].kl);
+//! println!("final KL {:.4}", run.summary.final_kl);
+//! # Ok::<(), anyhow::Error>(())
+//! ```
 pub mod effects;
 pub mod engine;
 pub mod experiment;
@@ -23,4 +45,5 @@ pub mod plot;
 pub mod provenance;
 pub mod reference;
 pub mod report;
+pub mod schema;
 pub mod sweep;

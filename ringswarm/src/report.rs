@@ -2,10 +2,11 @@
 //! and the plots.
 use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_rt::stats::{DurationHist, Summary as StatSummary};
+use schemars::JsonSchema;
 use serde::Serialize;
 
 /// Median, 99th percentile and maximum of a sample (nearest-rank).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema)]
 pub struct Percentiles {
     pub p50: f64,
     pub p99: f64,
@@ -35,7 +36,7 @@ impl Percentiles {
 }
 
 /// One applied fault and what followed.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct FaultRecord {
     pub spec: String,
     /// Scenario time of its first signal (`null`: never applied, the run ended first).
@@ -45,7 +46,7 @@ pub struct FaultRecord {
 
 /// Descriptors and resident memory (kB) of the coordinator (the maximum over the run) and of
 /// one agent (at start).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema)]
 pub struct Resources {
     pub coordinator_fds: usize,
     pub coordinator_rss_kb: u64,
@@ -56,7 +57,7 @@ pub struct Resources {
 }
 
 /// Staleness of a free-running run (README: outputs).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
 pub struct FreeStats {
     /// Own steps an agent took on one world tick: the mean over agents of each one's mean over
     /// the ticks it used, and the most any agent took on one (≤ `runtime.max_staleness`: with
@@ -93,7 +94,7 @@ pub struct FreeStats {
 
 /// Percentiles of pooled latency samples, µs, by nearest rank: p_q = v_(⌈q·n⌉) of the sorted
 /// samples v_(1) ≤ … ≤ v_(n) (p99.9 needs ≥ 10³ samples to mean anything).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema)]
 pub struct LatencyTail {
     pub samples: u64,
     pub p50: f64,
@@ -124,7 +125,7 @@ impl LatencyTail {
 
 /// Several hosts: the remote hosts' agents' own counters, from their exit reports carried
 /// back by the bridges (they are also in the run's totals above), and each remote host.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, JsonSchema)]
 pub struct RemoteAgents {
     /// Remote agents whose exit report came back.
     pub reported: u64,
@@ -140,7 +141,7 @@ pub struct RemoteAgents {
 }
 
 /// One remote host of a run: which agents it ran and whether it was lost.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, JsonSchema)]
 pub struct RemoteHost {
     /// The name its bridge gave when it joined (none: it never joined).
     pub host: Option<String>,
@@ -156,7 +157,7 @@ pub struct RemoteHost {
 /// Where a lock-step tick's wall time goes (processes engine), from timestamps taken inside
 /// the run. Coordinator stages are percentiles over ticks; agent stages are the median over
 /// agents of each agent's own p50 and p99 (`max_us`: the largest over agents, `count`: agents).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, JsonSchema)]
 pub struct TickBreakdown {
     /// World velocities, sector snapshots, fields.
     pub coordinator_prepare: StatSummary,
@@ -182,7 +183,7 @@ pub struct TickBreakdown {
 }
 
 /// `summary.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct Summary {
     pub scenario: String,
     pub engine: String,
@@ -260,7 +261,9 @@ pub struct Summary {
     /// Several hosts: the remote agents' own counters.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub remote_agents: Option<RemoteAgents>,
-    /// Every parameter of the run.
+    /// Every parameter of the run: the resolved scenario, its keys as in a scenario file
+    /// (docs/guide/scenario.md).
+    #[schemars(with = "serde_json::Map<String, serde_json::Value>")]
     pub params: ringswarm_proto::scenario::Scenario,
 }
 

@@ -90,7 +90,7 @@ impl DurationHist {
 }
 
 /// Percentiles of one recorded duration, µs.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct Summary {
     pub p50_us: f64,
     pub p99_us: f64,

@@ -1,5 +1,5 @@
 //! The scenario schema: every parameter of a run, loaded from TOML, overridden with
-//! `--set KEY=VALUE`, validated before anything starts (README's key table lists them).
+//! `--set KEY=VALUE`, validated before anything starts ([`reference::keys`] lists them).
 //!
 //! Sources are merged on a [`toml::Table`]: the file (or nothing, i.e. the defaults), then each
 //! `--set` in order, then one deserialization and one [`Scenario::validate`], so a value set on the
@@ -12,6 +12,7 @@ mod angle;
 mod enums;
 mod keys;
 mod modes;
+pub mod reference;
 mod sections;
 mod validate;
 

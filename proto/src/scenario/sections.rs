@@ -13,7 +13,7 @@ use super::enums::{
 use super::modes;
 
 /// Parameters of the repulsive Morse kernel f(z) = sign(z)[−G e^{−|z|/L} + e^{−|z|}] (§1).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct KernelParams {
     /// G: amplitude of the attractive term, in [0, 10].

@@ -21,6 +21,7 @@ use crate::plot::{points_plot, Series, StyledSeries, YScale};
 use crate::report::RunRecord;
 use anyhow::Result;
 use ringswarm_proto::scenario::Scenario;
+use schemars::JsonSchema;
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::Path;
@@ -36,7 +37,7 @@ const SETTLED_SPREAD: f64 = 0.1;
 const SETTLED_KL: f64 = 0.1;
 
 /// What a delay or loss case adds to its row in `results.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct NetworkCase {
     pub delay: u64,
     pub loss: f64,

@@ -15,6 +15,7 @@ use super::kl_stats;
 use crate::report::{Percentiles, RunRecord};
 use anyhow::{bail, Context, Result};
 use ringswarm_proto::scenario::{Engine, Scenario, SyncMode};
+use schemars::JsonSchema;
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::Path;
@@ -61,7 +62,7 @@ pub(crate) fn latency_ticks(latency_us: f64, agent_rate_hz: f64) -> f64 {
 }
 
 /// One free-mode run of `results.json`'s `free` array.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct FreeCase {
     pub name: String,
     pub kp: f64,
