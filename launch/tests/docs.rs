@@ -208,3 +208,150 @@ fn output_schemas_match_the_serde_types() {
     check(&dir.join("summary.schema.json"), &summary);
     check(&dir.join("results.schema.json"), &results);
 }
+
+/// Every Markdown file of the repository, outside build output and hidden directories.
+fn markdown_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if name.starts_with('.') || name == "target" || name == "node_modules" {
+            continue;
+        }
+        if path.is_dir() {
+            markdown_files(&path, out);
+        } else if name.ends_with(".md") {
+            out.push(path);
+        }
+    }
+}
+
+/// The lines of a Markdown text outside fenced code blocks, with their numbers.
+fn prose_lines(text: &str) -> Vec<(usize, &str)> {
+    let mut fenced = false;
+    let mut lines = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim_start().starts_with("```") {
+            fenced = !fenced;
+            continue;
+        }
+        if !fenced {
+            lines.push((i + 1, line));
+        }
+    }
+    lines
+}
+
+/// GitHub's anchor of a heading: lower case, letters, digits, `-` and `_` kept, spaces to
+/// `-`, everything else dropped.
+fn slug(heading: &str) -> String {
+    heading
+        .trim()
+        .to_lowercase()
+        .chars()
+        .filter(|c| c.is_alphanumeric() || matches!(c, '-' | '_' | ' '))
+        .map(|c| if c == ' ' { '-' } else { c })
+        .collect()
+}
+
+/// The anchors of a Markdown file's headings (a repeated heading gets `-1`, `-2`, …).
+fn anchors(text: &str) -> std::collections::HashSet<String> {
+    let mut seen = std::collections::HashMap::<String, usize>::new();
+    let mut out = std::collections::HashSet::new();
+    for (_, line) in prose_lines(text) {
+        let hashes = line.chars().take_while(|&c| c == '#').count();
+        if !(1..=6).contains(&hashes) || !line[hashes..].starts_with(' ') {
+            continue;
+        }
+        let s = slug(line[hashes..].trim().trim_end_matches('#'));
+        let n = seen.entry(s.clone()).or_insert(0);
+        out.insert(if *n == 0 {
+            s.clone()
+        } else {
+            format!("{s}-{n}")
+        });
+        *n += 1;
+    }
+    out
+}
+
+/// The targets of the inline links and images of one line, inline code left out.
+fn link_targets(line: &str) -> Vec<String> {
+    let mut prose = String::new();
+    let mut in_code = false;
+    for c in line.chars() {
+        if c == '`' {
+            in_code = !in_code;
+        } else if !in_code {
+            prose.push(c);
+        }
+    }
+    let mut targets = Vec::new();
+    let mut rest = prose.as_str();
+    while let Some(at) = rest.find("](") {
+        rest = &rest[at + 2..];
+        let end = rest.find([')', ' ']).unwrap_or(rest.len());
+        targets.push(rest[..end].to_string());
+        rest = &rest[end..];
+    }
+    targets
+}
+
+#[test]
+fn anchors_follow_github() {
+    assert_eq!(slug("Faults (`--fault`)"), "faults---fault");
+    assert_eq!(slug("The paper's four experiments"), "the-papers-four-experiments");
+    assert_eq!(slug("N = 1000 start-up"), "n--1000-start-up");
+    let a = anchors("# A\n```\n# not a heading\n```\n## A\n#no\n");
+    assert!(a.contains("a") && a.contains("a-1") && !a.contains("not-a-heading"));
+    assert_eq!(
+        link_targets("see [x](a.md#b) and `[y](no.md)` ![p](img.png)"),
+        ["a.md#b", "img.png"]
+    );
+}
+
+#[test]
+fn every_relative_link_and_anchor_resolves() {
+    let root = repo();
+    let mut files = Vec::new();
+    markdown_files(&root, &mut files);
+    assert!(
+        files.iter().any(|f| f.ends_with("README.md")) && files.len() > 10,
+        "found only {} Markdown files under {}",
+        files.len(),
+        root.display()
+    );
+    let mut broken = Vec::new();
+    let mut checked = 0;
+    for file in &files {
+        let text = std::fs::read_to_string(file).expect("read a Markdown file");
+        for (n, line) in prose_lines(&text) {
+            for target in link_targets(line) {
+                let scheme = target.split_once(':').map(|(s, _)| s);
+                if scheme.is_some_and(|s| s.chars().all(|c| c.is_ascii_alphabetic())) {
+                    continue; // https:, mailto:
+                }
+                checked += 1;
+                let (path, fragment) = target.split_once('#').unwrap_or((&target, ""));
+                let dest = if path.is_empty() {
+                    file.clone()
+                } else {
+                    file.parent().expect("a parent").join(path)
+                };
+                let at = format!("{}:{n}: {target}", file.strip_prefix(&root).unwrap_or(file).display());
+                if !dest.exists() {
+                    broken.push(format!("{at}: no such file"));
+                } else if !fragment.is_empty() && dest.extension().is_some_and(|e| e == "md") {
+                    let text = std::fs::read_to_string(&dest).expect("read a link's target");
+                    if !anchors(&text).contains(fragment) {
+                        broken.push(format!("{at}: no heading with that anchor"));
+                    }
+                }
+            }
+        }
+    }
+    assert!(checked > 50, "only {checked} links checked");
+    assert!(broken.is_empty(), "broken links:\n{}", broken.join("\n"));
+}

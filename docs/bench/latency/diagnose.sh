@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Syscalls and context switches per message of one `bench latency` row, measured on its two
-# peer processes (`ringswarm-dev latency-peer`), for RESULTS.md.
+# peer processes (`ringswarm-dev latency-peer`), for the reading of `bench latency` in BENCHMARKS.md.
 #
 #   docs/bench/latency/diagnose.sh TRANSPORT WAIT PAYLOAD SENDER_CPU RECEIVER_CPU
 #   e.g. docs/bench/latency/diagnose.sh iceoryx2 blocking state 0 0
