@@ -1,4 +1,4 @@
-//! Criterion benches of the per-agent law's hot path (ARCHITECTURE.md: law): what one agent computes per
+//! Criterion benches of the per-agent law's hot path (ARCHITECTURE.md, "The per-agent law"): what one agent computes per
 //! tick, per sensed neighbour.
 //!
 //! Every case is one agent in a realistic neighbourhood: N agents either evenly spaced (the

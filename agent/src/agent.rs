@@ -1,6 +1,6 @@
 //! One agent: own state (x_i, n_i, I_i), the last good mission, and the per-tick step.
 //!
-//! Each tick (ARCHITECTURE.md: timing): read the world velocity from the own sector entry, sense neighbours
+//! Each tick (ARCHITECTURE.md, "Timing"): read the world velocity from the own sector entry, sense neighbours
 //! within r_s, update the mass coordinate, compute u_i, integrate x(k+1), publish.
 use crate::control::{ControlOutput, LocalLaw};
 use crate::mass;
@@ -60,7 +60,7 @@ pub struct Agent {
     grid: usize,
     stats: AgentStats,
     last: Option<ControlOutput>,
-    /// (Re)joining (ARCHITECTURE.md: faults): publishes [`flags::JOINING`] until its first step.
+    /// (Re)joining (ARCHITECTURE.md, "Faults and recovery"): publishes [`flags::JOINING`] until its first step.
     joining: bool,
     w: f64,
     /// How long the last `serve_tick`'s publish took (the tick breakdown's "publish").

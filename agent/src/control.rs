@@ -1,4 +1,4 @@
-//! The per-agent control law (ARCHITECTURE.md: law):
+//! The per-agent control law (ARCHITECTURE.md, "The per-agent law"):
 //!
 //! u_i = −V^d(x_i) + V̂^e(x_i) + [J^d(x_i) − K_p E(x_i) − K_i I_i] / max(ρ(x_i), ρ_min)
 //!
@@ -364,7 +364,7 @@ mod tests {
     }
 
     /// An agent alone just past the cut: P(x_i) is the part of its own kernel between x_c and
-    /// x_i (ARCHITECTURE.md: mass coordinate: the KDE mass between the cut and the agent), not ½ of it.
+    /// x_i (ARCHITECTURE.md, "The mass coordinate and the relay": the KDE mass between the cut and the agent), not ½ of it.
     #[test]
     fn own_kernel_mass_at_the_cut_is_counted_exactly() {
         let s = ringswarm_proto::scenario::Scenario::from_sources(

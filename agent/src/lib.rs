@@ -1,6 +1,6 @@
 //! ringswarm-agent: one robot of the swarm.
 //!
-//! The controller sees only what ARCHITECTURE.md: knowledge allows: its own state, the neighbours within the
+//! The controller sees only what ARCHITECTURE.md, "What each process may know" allows: its own state, the neighbours within the
 //! sensing radius r_s (a [`sensing::Neighbourhood`], which can only be built by filtering with
 //! r_s) and the mission broadcast. The plant (nature) is separate and the controller never
 //! reads it.

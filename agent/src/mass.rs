@@ -1,4 +1,4 @@
-//! The mass-coordinate relay (ARCHITECTURE.md: mass coordinate): n_i, the number of agents counter-clockwise between
+//! The mass-coordinate relay (ARCHITECTURE.md, "The mass coordinate and the relay"): n_i, the number of agents counter-clockwise between
 //! the cut x_c and agent i, estimated from sensed neighbours only.
 //!
 //! - cut within r_s behind i: count the sensed agents between the cut and i;

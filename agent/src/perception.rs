@@ -1,4 +1,4 @@
-//! What the network does to one agent's perception before its sensors read it (ARCHITECTURE.md: network effects):
+//! What the network does to one agent's perception before its sensors read it (ARCHITECTURE.md, "Network effects"):
 //! jitter and loss, drawn per (observer, observed, tick) from `runtime.seed` by
 //! [`ringswarm_proto::network::Draws`], so every engine and transport perceives the same.
 //!

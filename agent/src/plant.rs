@@ -1,5 +1,5 @@
-//! The plant: the agent's body under nature's forward Euler step (ARCHITECTURE.md: model,
-//! timing). The paper's kinematic plant is x(k+1) = wrap(x(k) + dt·(v_world + u_i)); the robot
+//! The plant: the agent's body under nature's forward Euler step (ARCHITECTURE.md, "The model",
+//! "Timing"). The paper's kinematic plant is x(k+1) = wrap(x(k) + dt·(v_world + u_i)); the robot
 //! keys of `[plant]` ([`Body`]) add, each off by default:
 //! - saturation: u_i clamped to [−v_max, v_max] (the world velocity is nature's, never clamped);
 //! - a second-order lag v̇_i = (u_i − v_i)/τ, integrated exactly over a step,

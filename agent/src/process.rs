@@ -1,7 +1,7 @@
-//! The agent's process loop (ARCHITECTURE.md: processes, timing, faults), over any transport: publish the initial
+//! The agent's process loop (ARCHITECTURE.md, "Processes", "Timing", "Faults and recovery"), over any transport: publish the initial
 //! state, then block for each tick, serve it, publish. Never spins: `wait_tick` blocks.
 //!
-//! Without a coordinator (ARCHITECTURE.md: faults) an agent holds its position and republishes its state
+//! Without a coordinator (ARCHITECTURE.md, "Faults and recovery") an agent holds its position and republishes its state
 //! every [`Options::tick_timeout`] (so a restarted coordinator gets the agents' latest samples
 //! without waiting for a tick); after [`Options::coordinator_grace`] it stops by itself.
 use crate::agent::{Agent, ServeError, StepError};

@@ -1,5 +1,5 @@
 //! What an agent's sensors report: its own entry (for the plant) and the neighbours within r_s
-//! (for the law), and nothing else (ARCHITECTURE.md: knowledge).
+//! (for the law), and nothing else (ARCHITECTURE.md, "What each process may know").
 //!
 //! A [`Sensor`] owns r_s and is the only way to obtain a [`Neighbourhood`]: a view of the
 //! world's sector entries that lets through only sound entries (finite position on the ring, a

@@ -1,4 +1,4 @@
-//! Precomputed kernel tables the per-agent law reads per neighbour (ARCHITECTURE.md: law):
+//! Precomputed kernel tables the per-agent law reads per neighbour (ARCHITECTURE.md, "The per-agent law"):
 //!
 //! - K(z), the von Mises smoothing kernel (for ρ(x_i) = w Σ K(d_ij));
 //! - F(z) = (f̂ ∗ K)(z), f̂ = f̃·1{|z| ≤ Δ}: the sensing window seen through the KDE, so that

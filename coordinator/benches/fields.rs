@@ -1,5 +1,5 @@
-//! Criterion benches of the coordinator's per-tick work: the mission fields (ARCHITECTURE.md: law), the
-//! world's pairwise interaction sum (ARCHITECTURE.md: model), the KL metric and a whole `prepare_tick`.
+//! Criterion benches of the coordinator's per-tick work: the mission fields (ARCHITECTURE.md, "The per-agent law"), the
+//! world's pairwise interaction sum (ARCHITECTURE.md, "The model"), the KL metric and a whole `prepare_tick`.
 //!
 //! - `mission/compute`: [`Mission::compute`], every field at once (ρ^d, V^d, f̂∗ρ^d, P^d, J^d),
 //!   for the static default target and a rotating one (recomputed every tick), M = 512, 2048;

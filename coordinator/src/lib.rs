@@ -2,7 +2,7 @@
 //! does to the agents and what their sensors perceive), the clock and the monitor.
 //!
 //! The coordinator never computes a control input u_i and keeps no state it cannot rebuild from
-//! the agents' latest samples (ARCHITECTURE.md: knowledge).
+//! the agents' latest samples (ARCHITECTURE.md, "What each process may know").
 pub mod coordinator;
 
 pub mod liveness;

@@ -1,4 +1,4 @@
-//! Who is live (ARCHITECTURE.md: faults): an agent missing at a deadline is dead (its iceoryx2 node is
+//! Who is live (ARCHITECTURE.md, "Faults and recovery"): an agent missing at a deadline is dead (its iceoryx2 node is
 //! gone: it leaves N_live and its ports are cleaned), restarted (a new process for the same id
 //! is alive) or a straggler (alive but silent, e.g. SIGSTOPped: its last state is reused); a
 //! (re)joining agent is live from its first sample. Transport-agnostic: liveness comes from

@@ -1,5 +1,5 @@
 //! The mission: the desired density ρ^d(x, t) = w·N_live·g(x, t), the cut x_c and the grid
-//! fields every agent's law reads (ARCHITECTURE.md: law):
+//! fields every agent's law reads (ARCHITECTURE.md, "The per-agent law"):
 //!
 //! V^d = f̃ ∗ ρ^d,  f̂ ∗ ρ^d (f̂ = f̃·1{|z| ≤ Δ}),  P^d(x) = ∫_{x_c}^{x} ρ^d,  J^d = w·N_live·j.
 use crate::target::Target;
@@ -82,7 +82,7 @@ impl Mission {
     pub fn compute(&mut self, t: f64, tick: u64, n_live: u32) -> MissionState {
         let grid = self.grid;
         let shape = grid.sample(|x| self.target.shape(x, t));
-        // normalise on the grid so that ∫ρ^d = w·N_live exactly (ARCHITECTURE.md: model)
+        // normalise on the grid so that ∫ρ^d = w·N_live exactly (ARCHITECTURE.md, "The model")
         let mass = self.w * n_live as f64;
         let scale = mass / grid.integral(&shape);
         let rho_d: Vec<f64> = shape.iter().map(|g| g * scale).collect();

@@ -1,4 +1,4 @@
-//! The monitor: what a run is judged by (ARCHITECTURE.md: model, mass coordinate).
+//! The monitor: what a run is judged by (ARCHITECTURE.md, "The model", "The mass coordinate and the relay").
 use crate::coordinator::Coordinator;
 use crate::report::Report;
 use ringswarm_model::grid::Grid;
@@ -52,7 +52,7 @@ pub fn min_gap(positions: &[f64]) -> f64 {
 }
 
 /// Exact mass coordinates: for each agent, the number of agents counter-clockwise between the
-/// cut x_c and it (what the relay estimates; ARCHITECTURE.md: mass coordinate).
+/// cut x_c and it (what the relay estimates; ARCHITECTURE.md, "The mass coordinate and the relay").
 pub fn exact_counts(positions: &[f64], x_c: f64) -> Vec<i64> {
     let mut order: Vec<(f64, usize)> = positions
         .iter()

@@ -46,7 +46,7 @@ pub enum Report {
     Mark { tick: u64, t: f64 },
     /// A restarted coordinator took over at `tick` from the samples of `agents` agents.
     Resumed { tick: u64, t: f64, agents: usize },
-    /// Something happened to agents (ARCHITECTURE.md: faults); `n_live` is N_live afterwards.
+    /// Something happened to agents (ARCHITECTURE.md, "Faults and recovery"); `n_live` is N_live afterwards.
     Agents {
         event: AgentEvent,
         ids: Vec<u32>,

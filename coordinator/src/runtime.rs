@@ -1,8 +1,8 @@
-//! The coordinator's loop over any transport (ARCHITECTURE.md: timing, faults): agents publish x(k) ⇒ the world
+//! The coordinator's loop over any transport (ARCHITECTURE.md, "Timing", "Faults and recovery"): agents publish x(k) ⇒ the world
 //! collects them (deadline per tick) ⇒ publishes the fields, the sector snapshots and tick k+1
 //! ⇒ agents step.
 //!
-//! Faults (ARCHITECTURE.md: faults) are handled here and in [`crate::liveness`], transport-agnostically:
+//! Faults (ARCHITECTURE.md, "Faults and recovery") are handled here and in [`crate::liveness`], transport-agnostically:
 //! - an agent missing at the deadline is checked through the transport's liveness: a dead one
 //!   leaves N_live (ρ^d is rescaled from the next tick) and its resources are cleaned; a live
 //!   one (e.g. SIGSTOPped) becomes a *straggler*: its last state is reused and the lock-step no

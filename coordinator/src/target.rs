@@ -1,4 +1,4 @@
-//! Desired densities ρ^d (ARCHITECTURE.md: model): shapes of unit mass, scaled to w·N_live by the mission.
+//! Desired densities ρ^d (ARCHITECTURE.md, "The model"): shapes of unit mass, scaled to w·N_live by the mission.
 use ringswarm_model::kde::{bessel_i0e, VonMises};
 use ringswarm_model::ring::{wrap, TAU};
 use ringswarm_proto::scenario::{TargetKind, TargetSpec};

@@ -1,4 +1,4 @@
-//! The world: what nature does to each agent (ARCHITECTURE.md: model, knowledge).
+//! The world: what nature does to each agent (ARCHITECTURE.md, "The model", "What each process may know").
 //!
 //! v_i^world = w Σ_{j≠i} f(d_ij) + d(x_i, t), with the Morse kernel
 //! f(d) = sign(d)(e^{−|d|} − G e^{−|d|/L}) a difference of two exponentials: Σ_j f(d_ij) =

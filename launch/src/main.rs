@@ -4,14 +4,14 @@ use clap::Parser;
 use ringswarm_launch::cli::{BenchArgs, BenchCommand, Cli, Command, ExperimentArgs, HostArgs, RunArgs, SweepArgs};
 use indicatif::{ProgressBar, ProgressStyle};
 use ringswarm::engine::run_inprocess;
-use ringswarm::experiment::{self, ExperimentName};
+use ringswarm::experiment;
 use ringswarm::fault::{FaultSpec, Target};
 use ringswarm::output::{default_out_dir, write_run};
 use ringswarm::report::Progress;
 use ringswarm_launch::bench;
 use ringswarm_launch::preflight;
 use ringswarm_launch::processes::{self, run_processes_on, Binaries};
-use ringswarm_proto::scenario::{ControllerKind, Engine, Scale, Scenario, SyncMode, Transport};
+use ringswarm_proto::scenario::{ControllerKind, Engine, Scenario, SyncMode, Transport};
 use std::path::PathBuf;
 use std::process::ExitCode;
 

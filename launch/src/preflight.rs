@@ -31,8 +31,7 @@
 //!
 //! # Where the costs come from
 //!
-//! Measured on the development machine (2 cores, iceoryx2 0.10, release binaries of commit
-//! 48451d4, "Faults (issue 4), first cut") by sampling every 10–20 ms `/proc/<pid>/fd` of the
+//! Measured on a 2-core machine (iceoryx2 0.10, release binaries) by sampling every 10–20 ms `/proc/<pid>/fd` of the
 //! coordinator and the launcher, `/proc/<pid>/task`, `statvfs` of `/dev/shm` and
 //! `/proc/meminfo` during `ringswarm run --agents N --set plant.t_final=0.05 --quiet` (and
 //! `t_final` 0.3–3 for the sector cases):

@@ -1,4 +1,4 @@
-//! The `ringswarm` binary: outputs (README: CLI) and bad input (exit code 2, key named).
+//! The `ringswarm` binary: outputs (docs/guide/outputs.md) and bad input (exit code 2, key named).
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -1,4 +1,4 @@
-//! Criterion benches of the density estimate on the M-point grid (ARCHITECTURE.md: model) and of the FFT
+//! Criterion benches of the density estimate on the M-point grid (ARCHITECTURE.md, "The model") and of the FFT
 //! convolution every mission field is built on.
 //!
 //! - `kde/exact`: [`VonMises::kde_grid`], the monitor's KDE (one exp per grid point within the

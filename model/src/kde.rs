@@ -1,4 +1,4 @@
-//! Von Mises kernel density estimation on the ring (ARCHITECTURE.md: model).
+//! Von Mises kernel density estimation on the ring (ARCHITECTURE.md, "The model").
 //!
 //! K(z) = e^{κ cos z} / (2π I₀(κ)), κ = 1/σ². With σ = 0.1, κ = 100 and e^{κ} ≈ 2.7e43:
 //! we never form it, and write K(z) = e^{κ(cos z − 1)} / (2π I₀ₑ(κ)) with the exponentially

@@ -1,4 +1,4 @@
-//! The interaction kernel: repulsive Morse (ARCHITECTURE.md: model).
+//! The interaction kernel: repulsive Morse (ARCHITECTURE.md, "The model").
 //!
 //! f(z) = sign(z)[−G e^{−|z|/L} + e^{−|z|}], evaluated on the wrapped distance, with
 //! f(0) = 0 and f(−π) = f(π) = 0 so that f is odd *and* 2π-periodic.

@@ -1,4 +1,4 @@
-//! Ring geometry: S = [-π, π) and wrapped distances (ARCHITECTURE.md: model).
+//! Ring geometry: S = [-π, π) and wrapped distances (ARCHITECTURE.md, "The model").
 use std::f64::consts::PI;
 
 /// Full turn, 2π.

@@ -1,4 +1,4 @@
-//! Sensing by sectors (ARCHITECTURE.md: iceoryx2 services): the ring is cut into S equal sectors no narrower than r_s,
+//! Sensing by sectors (ARCHITECTURE.md, "iceoryx2 services"): the ring is cut into S equal sectors no narrower than r_s,
 //! so an agent's sensing arc [x − r_s, x + r_s] touches at most three of them.
 use crate::ring::TAU;
 use std::f64::consts::PI;

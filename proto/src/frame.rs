@@ -1,4 +1,4 @@
-//! The wire format of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md: iceoryx2 services): a
+//! The wire format of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md, "iceoryx2 services"): a
 //! stream of frames, each a `u32` little-endian body length followed by the body, one
 //! [`Frame`] encoded with [`crate::codec`] (bincode, standard configuration).
 //!

@@ -1,4 +1,4 @@
-//! Messages between agents and the coordinator (ARCHITECTURE.md: iceoryx2 services).
+//! Messages between agents and the coordinator (ARCHITECTURE.md, "iceoryx2 services").
 //!
 //! Fixed-size messages are `#[repr(C)]` plain data so a shared-memory transport can send them
 //! zero-copy; the mission fields are grid-sized arrays and travel as a slice (or a blackboard).
@@ -111,7 +111,7 @@ pub struct BlobHeader {
     pub len: u64,
 }
 
-/// The mission's grid fields (ARCHITECTURE.md: law), republished when they change.
+/// The mission's grid fields (ARCHITECTURE.md, "The per-agent law"), republished when they change.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct MissionFields {
     pub version: u64,

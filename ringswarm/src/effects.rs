@@ -1,4 +1,4 @@
-//! What each injected fault did (ARCHITECTURE.md: faults; README: CLI `faults: [{spec, applied_at, effect}]`): the
+//! What each injected fault did (ARCHITECTURE.md, "Faults and recovery"; docs/guide/faults.md, "What is reported": `faults: [{spec, applied_at, effect}]`): the
 //! signals the launcher sent, what the coordinator noticed and when, and the KL and
 //! mass-coordinate error around it, from the run's monitor series.
 use crate::fault::{FaultSpec, Planned, Step};

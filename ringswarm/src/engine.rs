@@ -1,5 +1,5 @@
 //! `--engine inprocess`: the coordinator and every agent in one process over the in-memory
-//! [`Bus`], in lock-step (ARCHITECTURE.md: timing). Deterministic (agents step in parallel on the cores,
+//! [`Bus`], in lock-step (ARCHITECTURE.md, "Timing"). Deterministic (agents step in parallel on the cores,
 //! each from the same shared snapshot, with the same bits as one thread); the oracle for the
 //! multi-process runtime.
 mod parallel;

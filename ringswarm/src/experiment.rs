@@ -1,4 +1,4 @@
-//! `ringswarm experiment NAME`: the paper's experiments (README: experiments), each case run in-process
+//! `ringswarm experiment NAME`: the paper's experiments (docs/results.md), each case run in-process
 //! with the local law and, beside it, the paper-grid reference; and the network experiments
 //! (`delay`, `loss`: [`network`]), local law only.
 pub mod network;

@@ -1,4 +1,4 @@
-//! `--fault ACTION:TARGET@T[..T2]` (ARCHITECTURE.md: faults; README: CLI): the grammar, and the planner that turns a
+//! `--fault ACTION:TARGET@T[..T2]` (ARCHITECTURE.md, "Faults and recovery"; docs/guide/faults.md): the grammar, and the planner that turns a
 //! run's fault specs into the timed signals the launcher sends. Pure: no processes, no IPC, so
 //! every rule (ranges, conflicts, "one agent stays up") is checked before anything is spawned.
 //!

@@ -1,4 +1,4 @@
-//! Writing a run's outputs (README: CLI): `summary.json`, `timeseries.csv`, and the plots.
+//! Writing a run's outputs (docs/guide/outputs.md): `summary.json`, `timeseries.csv`, and the plots.
 use crate::plot::{line_plot, ring_plot, Series, YScale};
 use crate::report::RunRecord;
 use anyhow::{Context, Result};

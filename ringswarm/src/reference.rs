@@ -1,5 +1,5 @@
 //! `controller = "paper-grid"`: the paper's centralised recipe on the grid, in-process only
-//! (ARCHITECTURE.md: law). Not a local law: it reads every agent's position.
+//! (ARCHITECTURE.md, "The per-agent law"). Not a local law: it reads every agent's position.
 //!
 //! ρ = KDE of all agents, e = ρ^d − ρ, V^e = f̂ ∗ e, and the source that gives
 //! e_t = −K_p e − K_i ∫e:

@@ -1,4 +1,4 @@
-//! What a run reports (README: CLI): the `summary.json` record and the series behind the CSV
+//! What a run reports (docs/guide/outputs.md): the `summary.json` record and the series behind the CSV
 //! and the plots.
 use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_rt::stats::{DurationHist, Summary as StatSummary};
@@ -56,7 +56,7 @@ pub struct Resources {
     pub agents_rss_kb_total: u64,
 }
 
-/// Staleness of a free-running run (README: outputs).
+/// Staleness of a free-running run (docs/guide/outputs.md, "summary.json").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
 pub struct FreeStats {
     /// Own steps an agent took on one world tick: the mean over agents of each one's mean over

@@ -1,4 +1,4 @@
-//! The free-running clock (ARCHITECTURE.md: timing): a fixed-rate pacer shared by the world's loop and every
+//! The free-running clock (ARCHITECTURE.md, "Timing"): a fixed-rate pacer shared by the world's loop and every
 //! agent's loop, so both keep the same schedule semantics.
 use std::time::{Duration, Instant};
 

@@ -1,13 +1,11 @@
 //! The orphan guard: an agent or coordinator process must not outlive the launcher that
-//! started it (ARCHITECTURE.md: processes, dora-style). Two mechanisms: the kernel's parent-death
+//! started it (ARCHITECTURE.md, "Processes"). Two mechanisms: the kernel's parent-death
 //! signal, and a watchdog thread that notices the launcher's exit (it covers the race where the
 //! parent died before `prctl` ran, and parents whose spawning thread is not the main thread).
 //!
 //! The watchdog blocks on a pidfd of the launcher ([`ParentWatch`]): it wakes once, when the
 //! launcher exits, instead of polling `getppid` on a timer. At N = 1000 a 200 ms poll was 5000
-//! wake-ups per second, ≈ 4 % of a run's CPU (BENCHMARKS.md: "Session 9: the sector read in place, and a guard
-//! that does not poll"); the timer
-//! remains the fallback where `pidfd_open` is refused.
+//! wake-ups per second, ≈ 4 % of a run's CPU; the timer remains the fallback where `pidfd_open` is refused.
 use rustix::event::{poll, PollFd, PollFlags};
 use rustix::fd::OwnedFd;
 use rustix::process::{pidfd_open, Pid, PidfdFlags};

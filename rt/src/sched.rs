@@ -2,7 +2,7 @@
 //!
 //! On a machine with fewer cores than agents, every runnable agent takes an equal share of the
 //! CPU, and the world's timer loop (free mode) is one more process among N + 1: with 100
-//! agents at 1000 Hz on 2 cores it ran at ≈ 40 Hz (BENCHMARKS.md: free mode). The world is the
+//! agents at 1000 Hz on 2 cores it ran at ≈ 40 Hz (BENCHMARKS.md, "Free mode: the world's clock"). The world is the
 //! plant, and a real plant never lags its controllers, so the simulated one takes precedence:
 //! agents raise their own niceness by `runtime.agent_nice` (allowed to any user), and the
 //! coordinator may ask for `SCHED_FIFO` (`runtime.world_sched = "fifo"`, root or

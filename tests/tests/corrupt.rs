@@ -1,4 +1,4 @@
-//! Corrupted mission data against real agent processes (ARCHITECTURE.md: faults: "corrupted or out-of-range
+//! Corrupted mission data against real agent processes (ARCHITECTURE.md, "Faults and recovery": "corrupted or out-of-range
 //! fields: rejected, counted, never applied"). The coordinator runs on the test thread; at
 //! marks a rogue publisher on the run's own `fields` and `params` services sends bad samples.
 //! The run must end exactly where a clean run ends, with every bad sample counted.

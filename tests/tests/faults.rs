@@ -1,4 +1,4 @@
-//! Faults with real processes and real signals (ARCHITECTURE.md: faults, issue 4): one test per fault kind,
+//! Faults with real processes and real signals (ARCHITECTURE.md, "Faults and recovery"): one test per fault kind,
 //! each asserting what the coordinator noticed, what the swarm did after, and that the run left
 //! no process and no iceoryx2 file behind; plus a soak test with 20 random faults.
 use ringswarm::engine::run_inprocess;

@@ -1,4 +1,4 @@
-//! Several hosts, free-running mode (issue 12 items 3, 4, 7): a free run split over two
+//! Several hosts, free-running mode: a free run split over two
 //! namespaced hosts converges, and its summary keeps the two hosts apart where they differ:
 //! publish→use latency pooled per host (the remote one crossed the bridge) and the remote
 //! agents' own counters, carried back by the bridges. Also the shape of the bridge latency

@@ -1,4 +1,4 @@
-//! Several hosts, security (issue 12 item 5): a foreign Zenoh session on the run's network
+//! Several hosts, security: a foreign Zenoh session on the run's network
 //! cannot move any agent. Without the run's credentials Zenoh refuses its session; with a copy
 //! of them (a stolen file) it can connect, sniff and publish on the run's keys, but the hub
 //! answers one join per run and both bridges open only frames sealed with that join's key, so

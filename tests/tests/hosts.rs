@@ -12,7 +12,7 @@ use ringswarm::engine::run_inprocess;
 use ringswarm_proto::scenario::Scenario;
 use std::time::Duration;
 
-/// ARCHITECTURE.md: timing across hosts: lock-step with 10 of 20 agents on the other host equals the
+/// ARCHITECTURE.md, "Several hosts": lock-step with 10 of 20 agents on the other host equals the
 /// in-process run to 1e-9 rad; the outputs say which host ran which agent, and neither host
 /// leaves anything behind.
 #[test]

@@ -1,7 +1,7 @@
 //! The iceoryx2 transport end to end in one process: a coordinator thread over `IoxWorld` and
 //! one thread per agent over `IoxAgent` (iceoryx2 ports are not `Send`, so every link is built
 //! inside its thread), running the real `Coordinator` and `Agent` in lock-step. The final
-//! positions must equal the in-process engine's (ARCHITECTURE.md: timing), and the run must leave nothing in
+//! positions must equal the in-process engine's (ARCHITECTURE.md, "Timing"), and the run must leave nothing in
 //! /dev/shm or under its root.
 use ringswarm::engine;
 use ringswarm_agent::Agent;

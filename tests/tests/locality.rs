@@ -1,5 +1,5 @@
-//! The controller sees only neighbours within r_s (ARCHITECTURE.md: knowledge), and with Δ = π the law reduces
-//! to the cancellation of ARCHITECTURE.md: law.
+//! The controller sees only neighbours within r_s (ARCHITECTURE.md, "What each process may know"), and with Δ = π the law reduces
+//! to the cancellation of ARCHITECTURE.md, "The per-agent law".
 use ringswarm_agent::Agent;
 use ringswarm_coordinator::Coordinator;
 use ringswarm_model::ring::wrap;

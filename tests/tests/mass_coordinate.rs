@@ -1,4 +1,4 @@
-//! What the mass coordinate P(x_i) is, measured (README: mass coordinate): the agent's
+//! What the mass coordinate P(x_i) is, measured (docs/guide/model.md, "Choices where the design is silent"): the agent's
 //! P(x_i) = w·(n_i + ½ − G(s_i) + Σ_{j sensed} [H(d_ij) − G(s_j)]) against the KDE mass between
 //! the cut and x_i of every agent,
 //!
@@ -200,7 +200,7 @@ fn paper_case(sets: &[&str]) -> Scenario {
     Scenario::from_sources(None, &sets).expect("valid scenario")
 }
 
-/// README's description, measured on two of the paper's cases (count scale, K_p = 10, relay):
+/// docs/guide/model.md's description, measured on two of the paper's cases (count scale, K_p = 10, relay):
 ///
 /// - Δ = π: every agent senses both sides of the cut, so P = P* up to the tables'
 ///   interpolation (< 1e-4 agents) at every tick;
@@ -239,7 +239,7 @@ fn the_mass_coordinate_misses_only_the_spill_of_agents_not_sensed() {
 
 /// The paper's cases (`experiment all`, local law, relay, both scales): prints the largest
 /// |P − P*| per case. `cargo test --release -p ringswarm-tests --test mass_coordinate --
-/// --ignored --nocapture` gives README's numbers.
+/// --ignored --nocapture` gives the numbers of docs/guide/model.md.
 #[test]
 #[ignore]
 fn measure_the_mass_coordinate_on_the_papers_cases() {

@@ -1,5 +1,5 @@
 //! The controller's model kernel f̃ follows the plant's f unless the scenario gives it
-//! (ARCHITECTURE.md: model kernel), and `summary.json` records the f̃ used.
+//! (ARCHITECTURE.md, "The model"), and `summary.json` records the f̃ used.
 use ringswarm::engine::run_inprocess;
 use ringswarm::report::RunRecord;
 use ringswarm_proto::scenario::{KernelParams, Scenario};

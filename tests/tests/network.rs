@@ -108,7 +108,7 @@ fn bad_network_values_exit_2_naming_the_key() {
 
 /// The default run (K_p = 10, Δ = π) with a loss probability of 0.3: measured, it does not
 /// converge to the lossless KL (0.010) but stays far below the initial ln I₀(4) ≈ 2.43 (0.55 in
-/// README's table), and the relay's direct count misses the lost agents between the cut and i.
+/// the loss table of docs/results.md), and the relay's direct count misses the lost agents between the cut and i.
 #[test]
 fn a_loss_of_0_3_degrades_the_default_run_but_does_not_diverge() {
     let lossy = run_inprocess(&scenario(&["network.loss=0.3"]), &mut |_| {}).expect("run");

@@ -1,4 +1,4 @@
-//! The paper's experiments (README: experiments) in the count scale: the local law against the
+//! The paper's experiments (docs/results.md) in the count scale: the local law against the
 //! paper-grid reference, with the oracle mass coordinate and with the default relay, and the
 //! paper's claims.
 //!

@@ -1,4 +1,4 @@
-//! The multi-process runtime (ARCHITECTURE.md: processes, iceoryx2 services, timing): real coordinator and agent processes over
+//! The multi-process runtime (ARCHITECTURE.md, "Processes", "iceoryx2 services", "Timing"): real coordinator and agent processes over
 //! iceoryx2 (the equivalence test over the Unix-socket transport too; the rest of uds is
 //! `uds.rs`), against the in-process oracle.
 use ringswarm::engine::run_inprocess;
@@ -155,7 +155,7 @@ fn robot_plants_run_as_processes_as_in_process() {
 }
 
 /// Over every transport (iceoryx2, uds): the multi-process lock-step run equals the
-/// in-process engine (ARCHITECTURE.md: timing).
+/// in-process engine (ARCHITECTURE.md, "Timing").
 #[test]
 fn processes_equal_inprocess_to_1e_9() {
     let _machine = shared();

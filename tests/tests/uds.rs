@@ -1,6 +1,6 @@
-//! The Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md: iceoryx2 services): its links in one process
+//! The Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md, "iceoryx2 services"): its links in one process
 //! (semantics, and peers that misbehave), then real coordinator and agent processes with real
-//! signals (ARCHITECTURE.md: faults). The lock-step equivalence with the in-process engine is
+//! signals (ARCHITECTURE.md, "Faults and recovery"). The lock-step equivalence with the in-process engine is
 //! `processes::processes_equal_inprocess_to_1e_9`, which runs over every transport.
 //!
 //! Every process test checks that no process and no file of the run is left.

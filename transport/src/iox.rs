@@ -1,11 +1,11 @@
-//! iceoryx2 plumbing that the coordinator and every agent must agree on (ARCHITECTURE.md: iceoryx2 services): one
+//! iceoryx2 plumbing that the coordinator and every agent must agree on (ARCHITECTURE.md, "iceoryx2 services"): one
 //! isolated namespace per run, the service names, how each service is sized, the node names,
 //! the errors, and the janitor that removes what dead runs left behind. The endpoints over
 //! them: the agent's ([`agent::IoxAgent`]), the world's ([`world::IoxWorld`]) and those of
 //! the bridge between hosts ([`relay`]: the hub's downlink and stands, a remote bridge's own
 //! `ready` listener and notifier).
 //!
-//! Facts this module is built on (iceoryx2 0.10, measured in the transport spike):
+//! Facts this module is built on (iceoryx2 0.10, measured):
 //! - Every shared-memory object of a run starts with the config's `prefix` and every file lives
 //!   under its `root_path`, so a per-run prefix and root isolate parallel runs completely.
 //! - The root goes on tmpfs (`/dev/shm/iox2rs/<run>/`): iceoryx2 fsyncs its static service
@@ -53,7 +53,7 @@ pub const SLACK: usize = 4;
 pub(crate) const MAX_PARAMS: usize = 64 * 1024;
 /// Agents per `states/<b>` bucket: the coordinator's `receive()` scans every publisher of a
 /// service on each call, so N publishers on one service cost O(N²) per tick; buckets of 32
-/// drained only when one of their agents signalled cut that to O(N·32) (spike §6.4).
+/// drained only when one of their agents signalled cut that to O(N·32).
 pub const STATE_BUCKET_SIZE: usize = 32;
 /// Value of the `proto` attribute stamped on the tick service; bump on any protocol change.
 pub(crate) const PROTO_VERSION: &str = "ringswarm/1";
@@ -328,7 +328,7 @@ impl RunNamespace {
         config.global.service.cleanup_dead_nodes_on_open = false;
         // Every subscriber preallocates (and touches) this many slots for the connections of
         // departed publishers that still hold unread samples: iceoryx2's default of 128 made
-        // it the largest part of an agent's start-up CPU (BENCHMARKS.md: N = 1000 start-up).
+        // it the largest part of an agent's start-up CPU (BENCHMARKS.md, "N = 1000 start-up").
         // A run's publishers are the coordinator's, one per epoch; SLACK restarts are plenty.
         config
             .defaults
@@ -475,7 +475,7 @@ impl RunNamespace {
         Ok(removed)
     }
 
-    /// The agents of this run by node state (ARCHITECTURE.md: faults): `alive` has a node that is alive (or
+    /// The agents of this run by node state (ARCHITECTURE.md, "Faults and recovery"): `alive` has a node that is alive (or
     /// cannot be inspected); `dead` has only dead nodes (the process is gone without cleaning
     /// up; a SIGSTOPped process stays alive). A restarted agent has a dead and an alive node: it
     /// is alive. Lists the node directory (milliseconds): call it on a deadline miss.

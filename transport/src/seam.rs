@@ -106,7 +106,7 @@ pub trait WorldLink {
         deadline: Instant,
         out: &mut Vec<AgentState>,
     ) -> Result<(), Self::Error>;
-    /// Which agents' processes are alive, if the transport can tell (ARCHITECTURE.md: faults: iceoryx2 node
+    /// Which agents' processes are alive, if the transport can tell (ARCHITECTURE.md, "Faults and recovery": iceoryx2 node
     /// liveness; a SIGSTOPped process is alive). `None`: everyone is (in-memory transport).
     fn agent_liveness(&mut self) -> Result<Option<AgentLiveness>, Self::Error> {
         Ok(None)

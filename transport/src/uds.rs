@@ -1,4 +1,4 @@
-//! What both ends of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md: iceoryx2 services) agree
+//! What both ends of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md, "iceoryx2 services") agree
 //! on besides the frames ([`ringswarm_proto::frame`]): where the world's socket is, how often an agent
 //! that lost it tries again, and the errors, each naming the socket and the peer.
 pub mod agent;

@@ -1,4 +1,4 @@
-//! `ringswarm-agent --id I --run RUN`: one agent process (ARCHITECTURE.md: processes). Thin: the loop is
+//! `ringswarm-agent --id I --run RUN`: one agent process (ARCHITECTURE.md, "Processes"). Thin: the loop is
 //! `ringswarm_agent::process::run` over the iceoryx2 link, or the Unix-socket one with
 //! `--transport uds`.
 use anyhow::{Context, Result};

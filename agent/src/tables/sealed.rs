@@ -6,7 +6,7 @@
 //! same in every agent, and 256 KB of cells each. With a private copy per process, 100 agents
 //! taking turns on 2 cores read 25 MB of tables, so every tick's cell reads missed the caches
 //! the previous agent had warmed; with one physical copy they hit them. It also spares each
-//! agent the ≈ 1.2 ms of building them at start-up (BENCHMARKS.md: shared tables).
+//! agent the ≈ 1.2 ms of building them at start-up.
 //!
 //! The file is a memfd: it has no name in any file system and is freed with the last process
 //! that holds it, so a SIGKILL of anyone leaves nothing behind. It is sealed against writing,

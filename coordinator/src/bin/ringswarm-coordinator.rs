@@ -1,5 +1,5 @@
 //! `ringswarm-coordinator --run RUN --scenario FILE`: the mission, the world, the clock and
-//! the monitor as one process (ARCHITECTURE.md: processes). Reports to the launcher as JSON lines on stdout.
+//! the monitor as one process (ARCHITECTURE.md, "Processes"). Reports to the launcher as JSON lines on stdout.
 use anyhow::{Context, Result};
 use clap::Parser;
 use ringswarm_coordinator::coordinator::Coordinator;

@@ -1,5 +1,5 @@
 //! `network.delay` on the world's side: a ring buffer of the agents' past published states,
-//! from which the sector snapshots show x_j(k − D) and n_j(k − D) (ARCHITECTURE.md: network effects).
+//! from which the sector snapshots show x_j(k − D) and n_j(k − D) (ARCHITECTURE.md, "Network effects").
 //!
 //! Depth D + 1 per agent: at tick k the slot k mod (D + 1) receives x_j(k) and the slot
 //! (k − D) mod (D + 1) is read. An agent's history starts when it becomes live (start-up,

@@ -1,5 +1,5 @@
 //! `network.fields_delay` on the coordinator's side: fields computed at tick k are published
-//! at tick k + F (ARCHITECTURE.md: network effects), a FIFO of the versions still in flight.
+//! at tick k + F (ARCHITECTURE.md, "Network effects"), a FIFO of the versions still in flight.
 //!
 //! The first fields of a run are visible at once: the mission is loaded before the first tick
 //! (an agent cannot step without fields), and only its changes arrive late.

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Re-measures the README's fault table: the default scenario (N = 100, K_p = 10, Δ = π, t_f = 6)
+# Re-measures the fault table of docs/guide/faults.md: the default scenario (N = 100, K_p = 10, Δ = π, t_f = 6)
 # under each fault (docs/ARCHITECTURE.md, "Faults and recovery"), as real processes. Needs `cargo build --release` first.
 # Usage: docs/results/faults/run.sh   (about 4 minutes on 2 cores)
 set -euo pipefail

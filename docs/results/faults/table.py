@@ -1,4 +1,4 @@
-# The README's fault table from docs/results/faults/*/summary.json (run.sh calls it).
+# The fault table of docs/guide/faults.md from docs/results/faults/*/summary.json (run.sh calls it).
 import json, sys, os
 out = sys.argv[1]
 rows = ["| case | fault | detected as | at t | detection (ms) | N_live after | back at t | KL before | KL peak | KL at end | settled at t | mass error peak | repaired at t | stale agent-ticks | complete |",

@@ -1,5 +1,5 @@
 //! Fault injection: which scenario times the coordinator stops at, and the signals sent there
-//! (ARCHITECTURE.md: faults). The coordinator's own outage and stop are timed by the wall clock.
+//! (ARCHITECTURE.md, "Faults and recovery"). The coordinator's own outage and stop are timed by the wall clock.
 use super::{Spawn, Supervisor};
 use anyhow::Result;
 use nix::sys::signal::{killpg, Signal};

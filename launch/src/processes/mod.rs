@@ -1,10 +1,10 @@
 //! `--engine processes`: the coordinator and N agents as OS processes over iceoryx2 (or Unix
 //! sockets, `runtime.transport = "uds"`: each agent gets `--transport`), supervised
-//! with tokio (ARCHITECTURE.md: processes): each child leads its own process group and carries the orphan guard;
+//! with tokio (ARCHITECTURE.md, "Processes"): each child leads its own process group and carries the orphan guard;
 //! the stop is staged (stop tick from the coordinator, grace, SIGTERM to every group, SIGKILL);
 //! Ctrl-C once stops cooperatively (partial results are still written), twice kills.
 //!
-//! Faults (ARCHITECTURE.md: faults, `--fault`) are injected here with real signals: the coordinator reports a
+//! Faults (ARCHITECTURE.md, "Faults and recovery", `--fault`) are injected here with real signals: the coordinator reports a
 //! `mark` before each tick at which a fault is due and waits for the launcher's go-ahead on its
 //! stdin, so a fault lands exactly between two ticks. The coordinator's own outage and stop
 //! cannot be timed by it, so they are timed by the wall clock: T2 − T scenario time units last

@@ -163,7 +163,7 @@ kebab_enum! {
 }
 
 kebab_enum! {
-    /// Timing of agent updates (ARCHITECTURE.md: timing).
+    /// Timing of agent updates (ARCHITECTURE.md, "Timing").
     pub enum SyncMode {
         /// Barrier per tick; equals the in-process run.
         Lockstep => "lockstep",

@@ -95,7 +95,7 @@ fn round_trip() {
     );
 }
 
-/// f̃ follows f (ARCHITECTURE.md: model kernel): a scenario that changes only the plant's kernel gets a
+/// f̃ follows f (ARCHITECTURE.md, "The model"): a scenario that changes only the plant's kernel gets a
 /// controller that models that kernel; a model parameter given (`--set` or file) wins, one
 /// not given stays the plant's; the default writes nothing, so f̃ still follows f read back.
 #[test]

@@ -11,7 +11,7 @@ Three calls, each returning NumPy arrays:
 A scenario is a dict (nested ``{"control": {"kp": 100}}`` or dotted ``{"control.kp": 100}``),
 a TOML string, or a path to a scenario file; keyword overrides use the same dotted keys
 (``**{"control.kp": 100}``, or ``control__kp=100``). Every key and its range is in the
-README's "Scenario keys" table and in :data:`KEYS`. A bad key or value raises ``ValueError``
+key table of docs/guide/scenario.md and in :data:`KEYS`. A bad key or value raises ``ValueError``
 with the library's message, which names the key and the allowed range.
 """
 
@@ -75,7 +75,7 @@ class RunResult:
     time units and at the end):
 
     - ``t``, ``tick``: the sample's time and tick;
-    - ``kl``, ``l2``, ``w1``: KL(rho || rho_d), L2 and W1 on the circle (README: Metrics);
+    - ``kl``, ``l2``, ``w1``: KL(rho || rho_d), L2 and W1 on the circle (docs/guide/outputs.md, "Metrics");
     - ``min_gap``: the smallest gap between neighbours;
     - ``mass_coord_error``, ``mass_coord_error_window``: max |n_i - exact| at the sample and
       since the previous one; ``agents_live``: the live agents;

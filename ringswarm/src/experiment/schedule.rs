@@ -1,8 +1,8 @@
 //! The order in which `run_cases` hands cases to its workers: longest first (LPT), so that the
 //! cores run out of work together instead of one finishing a long case alone at the end.
 //!
-//! A case's cost is modelled per tick from what dominates it (BENCHMARKS.md, the in-process
-//! engine; constants fitted to the count-scale `experiment all`, N = 100):
+//! A case's cost is modelled per tick from what dominates it (BENCHMARKS.md, "The
+//! in-process engine (`bench engine`)"; constants fitted to the count-scale `experiment all`, N = 100):
 //!
 //! ```text
 //!   local:      N (A + B N min(1, r/π))      r the sensing radius Δ + margin·σ

@@ -1,4 +1,4 @@
-//! The agent's side of the iceoryx2 transport (ARCHITECTURE.md: iceoryx2 services): opens the services the coordinator
+//! The agent's side of the iceoryx2 transport (ARCHITECTURE.md, "iceoryx2 services"): opens the services the coordinator
 //! created (see `crate::iox::world`) and implements [`AgentLink`] on them.
 //!
 //! Sensing by sectors: the agent holds a subscriber only for the sectors it needs. iceoryx2
@@ -11,7 +11,7 @@
 //! subscriber neither requested nor covered that way for 1000 consecutive `read_sectors`
 //! calls is dropped. Connections therefore grow as N·3, not N·S.
 //!
-//! Waiting for a tick (ARCHITECTURE.md: processes, timing): the `tick` listener is attached once, at open, to a
+//! Waiting for a tick (ARCHITECTURE.md, "Processes", "Timing"): the `tick` listener is attached once, at open, to a
 //! [`WaitSet`] (epoll on Linux) and is only ever drained with the non-blocking
 //! `Listener::try_wait`. iceoryx2's listener is a Unix datagram socket whose blocking mode is
 //! switched per call: a `timed_wait` sets it blocking (2 `fcntl`) with a receive timeout (1

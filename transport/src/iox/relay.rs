@@ -1,5 +1,5 @@
-//! The ends a bridge between hosts holds on a run's iceoryx2 services (ARCHITECTURE.md:
-//! several hosts), each opened from the same [`Services`] specs as the agents' and the world's:
+//! The ends a bridge between hosts holds on a run's iceoryx2 services (ARCHITECTURE.md,
+//! "Several hosts"), each opened from the same [`Services`] specs as the agents' and the world's:
 //!
 //! - [`IoxDownlink`]: on the coordinator's host, the hub's reading side. It opens the run's
 //!   services as an agent would (node `bridge`: one subscriber on the tick, fields, parameters

@@ -1,4 +1,4 @@
-//! Every iceoryx2 service of a run, specified once (ARCHITECTURE.md: iceoryx2 services): name, payload and header types,
+//! Every iceoryx2 service of a run, specified once (ARCHITECTURE.md, "iceoryx2 services"): name, payload and header types,
 //! and the sizes iceoryx2 fixes at creation. The coordinator calls `.create()` (or
 //! `.open_or_create()` when it resumes) on [`PubSubSpec::builder`] and agents call `.open()` on
 //! the very same builder, so the two sides cannot drift apart: an opener that asks for more

@@ -1,4 +1,4 @@
-//! The world's side of the iceoryx2 transport (ARCHITECTURE.md: iceoryx2 services): the coordinator creates every
+//! The world's side of the iceoryx2 transport (ARCHITECTURE.md, "iceoryx2 services"): the coordinator creates every
 //! service of a run, sized for N, and implements [`WorldLink`] on it.
 //!
 //! Services (names under [`RunNamespace::service_name`]):
@@ -11,7 +11,7 @@
 //!   ([`iox::state_buckets`]): agents → world.
 //! - `ready` event, event id = agent id: "my state is published".
 //!
-//! Collecting (ARCHITECTURE.md: timing): the `ready` listener is attached once to a [`WaitSet`] (epoll) and
+//! Collecting (ARCHITECTURE.md, "Timing"): the `ready` listener is attached once to a [`WaitSet`] (epoll) and
 //! drained only with the non-blocking `try_wait`, so its socket never switches blocking mode
 //! (a `timed_wait` costs 2 `fcntl` + 1 `setsockopt` before blocking and 2 `fcntl` + an EAGAIN
 //! `recvfrom` after). Agents' `ready` notifications are one datagram per listener drain at
@@ -113,7 +113,7 @@ impl IoxWorld {
         Self::build(ns, n_agents, sectors, grid, params_blob, false)
     }
 
-    /// A restarted coordinator (ARCHITECTURE.md: faults): removes the dead nodes' ports (the previous
+    /// A restarted coordinator (ARCHITECTURE.md, "Faults and recovery"): removes the dead nodes' ports (the previous
     /// coordinator's among them), then opens the services the agents still hold (creating
     /// any that vanished) with fresh ports. Agents' subscribers connect to the new publishers
     /// on their first send; their states reach the new subscribers from their next publish

@@ -1,4 +1,4 @@
-//! The agent's side of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md: iceoryx2 services), the
+//! The agent's side of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md, "iceoryx2 services"), the
 //! baseline against iceoryx2: [`AgentLink`] over one blocking-style `std` [`UnixStream`] to the
 //! coordinator's `world.sock` (see `crate::uds::world` for the world's side and
 //! [`ringswarm_proto::frame`] for the frames). No async runtime: one socket, one thread.

@@ -1,4 +1,4 @@
-//! The world's side of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md: iceoryx2 services): the
+//! The world's side of the Unix-socket transport (`runtime.transport = "uds"`, ARCHITECTURE.md, "iceoryx2 services"): the
 //! baseline the iceoryx2 transport is measured against. Same [`WorldLink`] semantics as
 //! [`crate::iox::world::IoxWorld`]; frames are [`ringswarm_proto::frame`].
 //!
@@ -272,7 +272,7 @@ impl UdsWorld {
         Self::build(ns, n_agents, sectors, grid, params_blob, false)
     }
 
-    /// A restarted coordinator (ARCHITECTURE.md: faults): removes the dead coordinator's socket file, binds
+    /// A restarted coordinator (ARCHITECTURE.md, "Faults and recovery"): removes the dead coordinator's socket file, binds
     /// anew, and waits up to [`RESUME_WAIT`] for the agents to reconnect (they retry every
     /// [`RECONNECT_EVERY`] and resend their state), so that the runtime's liveness question
     /// right after finds them.
