@@ -184,7 +184,6 @@ pub struct SweepArgs {
     pub quiet: bool,
 }
 
-
 /// The whole command tree (what `ringswarm --help` prints from).
 pub fn command() -> clap::Command {
     <Cli as clap::CommandFactory>::command()

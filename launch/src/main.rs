@@ -1,7 +1,6 @@
 //! `ringswarm`: run scenarios, the paper's experiments and benchmarks (docs/guide/cli.md).
 use anyhow::{Context, Result};
 use clap::Parser;
-use ringswarm_launch::cli::{BenchArgs, BenchCommand, Cli, Command, ExperimentArgs, HostArgs, RunArgs, SweepArgs};
 use indicatif::{ProgressBar, ProgressStyle};
 use ringswarm::engine::run_inprocess;
 use ringswarm::experiment;
@@ -9,6 +8,9 @@ use ringswarm::fault::{FaultSpec, Target};
 use ringswarm::output::{default_out_dir, write_run};
 use ringswarm::report::Progress;
 use ringswarm_launch::bench;
+use ringswarm_launch::cli::{
+    BenchArgs, BenchCommand, Cli, Command, ExperimentArgs, HostArgs, RunArgs, SweepArgs,
+};
 use ringswarm_launch::preflight;
 use ringswarm_launch::processes::{self, run_processes_on, Binaries};
 use ringswarm_proto::scenario::{ControllerKind, Engine, Scenario, SyncMode, Transport};

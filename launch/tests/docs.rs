@@ -39,11 +39,25 @@ fn check(path: &Path, want: &str) {
     }
 }
 
+/// One table cell: on one line, `|` escaped, and `<`/`>` outside code spans escaped so that
+/// Markdown does not take `<timestamp>` for an HTML tag.
 fn cell(text: &str) -> String {
-    text.split_whitespace()
-        .collect::<Vec<_>>()
-        .join(" ")
-        .replace('|', "\\|")
+    let one_line = text.split_whitespace().collect::<Vec<_>>().join(" ");
+    let mut out = String::new();
+    let mut in_code = false;
+    for c in one_line.chars() {
+        match c {
+            '`' => {
+                in_code = !in_code;
+                out.push(c);
+            }
+            '|' => out.push_str("\\|"),
+            '<' if !in_code => out.push_str("&lt;"),
+            '>' if !in_code => out.push_str("&gt;"),
+            _ => out.push(c),
+        }
+    }
+    out
 }
 
 fn render_command(out: &mut String, cmd: &clap::Command, path: &str) {
@@ -115,13 +129,16 @@ fn render_command(out: &mut String, cmd: &clap::Command, path: &str) {
                 .or(a.get_help())
                 .map(|h| cell(&h.to_string()))
                 .unwrap_or_default();
-            if matches!(a.get_action(), ArgAction::Append) {
+            if matches!(a.get_action(), ArgAction::Append) && !help.contains("repeatable") {
                 help.push_str(" (repeatable)");
             }
             if a.is_required_set() {
                 help.push_str(" (required)");
             }
-            out.push_str(&format!("| {flag} | {value} | {default} | {} |\n", help.trim()));
+            out.push_str(&format!(
+                "| {flag} | {value} | {default} | {} |\n",
+                help.trim()
+            ));
         }
         out.push('\n');
     }
@@ -179,8 +196,18 @@ fn keys_table() -> String {
 fn cli_reference_matches_the_command_tree() {
     let text = cli_md();
     // every subcommand is there
-    for sub in ["run", "experiment", "sweep", "bench", "host", "bench scaling"] {
-        assert!(text.contains(&format!("`ringswarm {sub}`")), "{sub} missing");
+    for sub in [
+        "run",
+        "experiment",
+        "sweep",
+        "bench",
+        "host",
+        "bench scaling",
+    ] {
+        assert!(
+            text.contains(&format!("`ringswarm {sub}`")),
+            "{sub} missing"
+        );
     }
     check(&repo().join("docs/guide/cli.md"), &text);
 }
@@ -202,7 +229,10 @@ fn output_schemas_match_the_serde_types() {
     let summary = ringswarm::schema::summary();
     let results = ringswarm::schema::results();
     for field in ["final_kl", "faults", "params", "timing"] {
-        assert!(summary.contains(&format!("\"{field}\"")), "summary: {field}");
+        assert!(
+            summary.contains(&format!("\"{field}\"")),
+            "summary: {field}"
+        );
     }
     assert!(results.contains("\"kl_at_3\""));
     check(&dir.join("summary.schema.json"), &summary);
@@ -302,7 +332,10 @@ fn link_targets(line: &str) -> Vec<String> {
 #[test]
 fn anchors_follow_github() {
     assert_eq!(slug("Faults (`--fault`)"), "faults---fault");
-    assert_eq!(slug("The paper's four experiments"), "the-papers-four-experiments");
+    assert_eq!(
+        slug("The paper's four experiments"),
+        "the-papers-four-experiments"
+    );
     assert_eq!(slug("N = 1000 start-up"), "n--1000-start-up");
     let a = anchors("# A\n```\n# not a heading\n```\n## A\n#no\n");
     assert!(a.contains("a") && a.contains("a-1") && !a.contains("not-a-heading"));
@@ -340,7 +373,10 @@ fn every_relative_link_and_anchor_resolves() {
                 } else {
                     file.parent().expect("a parent").join(path)
                 };
-                let at = format!("{}:{n}: {target}", file.strip_prefix(&root).unwrap_or(file).display());
+                let at = format!(
+                    "{}:{n}: {target}",
+                    file.strip_prefix(&root).unwrap_or(file).display()
+                );
                 if !dest.exists() {
                     broken.push(format!("{at}: no such file"));
                 } else if !fragment.is_empty() && dest.extension().is_some_and(|e| e == "md") {

@@ -123,7 +123,9 @@ fn variants(reason: &str) -> Option<String> {
 /// What the validator says about `key = probe`, when it rejects it with a range.
 fn probe(key: &str, value: &str) -> Option<String> {
     match Scenario::from_sources(None, &[format!("{key}={value}")]) {
-        Err(ScenarioError::OutOfRange { key: k, allowed, .. }) if k == key => Some(allowed),
+        Err(ScenarioError::OutOfRange {
+            key: k, allowed, ..
+        }) if k == key => Some(allowed),
         Err(ScenarioError::Invalid { key: k, reason }) if k == key => variants(&reason),
         _ => None,
     }
@@ -207,7 +209,11 @@ mod tests {
     #[test]
     fn every_key_has_what_it_allows() {
         for row in keys() {
-            assert_ne!(row.allowed, "any", "{}: the validator gave no range", row.key);
+            assert_ne!(
+                row.allowed, "any",
+                "{}: the validator gave no range",
+                row.key
+            );
         }
     }
 
