@@ -943,7 +943,7 @@ mod tests {
             "x",
             "y",
             &series,
-            &[band.clone()],
+            std::slice::from_ref(&band),
             YScale::Linear,
             false,
         )
