@@ -1,7 +1,7 @@
 //! The coordinator's host side. The hub opens the run's iceoryx2 services as an agent would and
 //! stands in for the remote agents; its iceoryx2 ends are the transport's
-//! ([`ringswarm_transport::iox::relay`]), and the hub itself does the Zenoh side, the seal,
-//! the watch and the glue:
+//! ([`ringswarm_transport::iox::relay`]), and the hub itself does the Zenoh side, the watch
+//! and the glue:
 //!
 //! - **down** (this thread): woken by the `tick` event ([`IoxDownlink::wait_tick`]), it reads
 //!   the tick, any new fields and the snapshots of every sector (all S locally: cheap, and a
@@ -17,8 +17,8 @@
 //!   heard for the host timeout): every node it stood in for is dropped at once, the hub says
 //!   `host_lost` on stdout and relays nothing more to that host. The coordinator finds its
 //!   agents dead and the run goes on with the others.
-//! - **several remote hosts**: one hub per host, each with its own endpoint, credentials file,
-//!   join, seal and watch; they share only the run's iceoryx2 services, where each reads as
+//! - **several remote hosts**: one hub per host, each with its own endpoint, certificate, join
+//!   and watch; they share only the run's iceoryx2 services, where each reads as
 //!   one agent would (K hubs stand for at least K remote agents, so the readers stay within
 //!   N) and holds the stands of its own ids, leaving `ready` once the parameters came
 //!   ([`IoxDownlink::leave_ready`]): the coordinator's service sizes hold for any number of hubs,
@@ -28,8 +28,7 @@
 //!
 //! The coordinator publishes the next tick only after every state is in, so the wanted set a
 //! tick is sent with is the one its states came with.
-use crate::creds::Credentials;
-use crate::seal::{Dir, Seal};
+use crate::creds::TlsMaterial;
 use crate::watch::{HostWatch, Lost};
 use crate::wire::{self, Down, FieldsSnap, Hello, SectorSnap, Up, Welcome, BRIDGE_PROTO};
 use crate::{keys, zconf, BridgeError};
@@ -39,7 +38,7 @@ use ringswarm_transport::iox::RunNamespace;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -64,8 +63,9 @@ pub struct HubOptions {
     pub listen: String,
     /// The run's scenario file (for the remote host's launcher).
     pub scenario: PathBuf,
-    /// `user:password`, also the Zenoh dictionary of accepted users.
-    pub credentials: PathBuf,
+    /// On `tls/`: the CA its clients must be signed by and its own server certificate and
+    /// key; `None` on `tcp/` (`--insecure`).
+    pub tls: Option<TlsMaterial>,
     /// How long to wait for the run's services and parameters.
     pub open_timeout: Duration,
     /// Nothing heard from the remote host this long ⇒ it is lost ([`crate::watch`]).
@@ -80,7 +80,6 @@ fn report(v: serde_json::Value) {
 /// Runs the hub until the coordinator's stop tick has been relayed.
 pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     let ns = RunNamespace::new(&o.run)?;
-    let creds = Credentials::load(&o.credentials)?;
     let scenario_toml = Scenario::load(&o.scenario)?.to_toml_string();
     if o.remote.iter().any(|&id| id as usize >= o.n_agents) || o.remote.is_empty() {
         return Err(BridgeError::Protocol(format!(
@@ -93,19 +92,16 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     // several hubs in one run: none keeps a node on `ready` beyond its stands (see below)
     down.leave_ready();
     let shape = down.shape();
-    let session = zenoh::open(zconf::hub(&o.listen, &creds, &o.credentials)?)
+    let session = zenoh::open(zconf::hub(&o.listen, o.tls.as_ref())?)
         .wait()
         .map_err(|e| BridgeError::zenoh(format!("listening on {}", o.listen), e))?;
 
-    // security: one bridge joins; its Welcome carries a fresh key that seals every later
-    // message both ways (crate::seal), so a second session with the same credentials can
-    // neither join nor publish anything the hub or the remote host would accept
-    let seal = Arc::new(OnceLock::<Seal>::new());
-    let fresh = Seal::fresh().map_err(|e| BridgeError::Protocol(format!("/dev/urandom: {e}")))?;
+    // one remote host per hub: the hub takes one Zenoh session at a time (a second one is
+    // refused in the handshake), and of the hellos on that session only the first joins;
+    // integrity, confidentiality and replay protection are the TLS link's
     let welcome = wire::encode(
         "welcome",
         &Welcome {
-            seal_key: fresh.key(),
             proto: BRIDGE_PROTO.into(),
             run: o.run.clone(),
             n_agents: shape.n_agents as u32,
@@ -121,7 +117,6 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     let j = joined.clone();
     let remote_ids = o.remote.clone();
     let reply_key = key.clone();
-    let (sealed, key_bytes) = (seal.clone(), fresh.key());
     let refused_hellos = Arc::new(AtomicU64::new(0));
     let rh = refused_hellos.clone();
     let _queryable = session
@@ -142,7 +137,6 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
                         let _ = q.reply_err("already joined").wait();
                         return;
                     }
-                    sealed.get_or_init(|| Seal::from_key(key_bytes));
                     if let Err(e) = q.reply(reply_key.as_str(), welcome.clone()).wait() {
                         tracing::warn!("welcome to {}: {e}", h.host);
                         // not delivered: the next hello may claim the run again
@@ -170,7 +164,7 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
     let (exits_tx, exits_rx) = std::sync::mpsc::channel::<Vec<String>>();
     let up = {
         let (session, ns, want, flags) = (session.clone(), ns.clone(), want.clone(), flags.clone());
-        let (ids, n, seal, exits) = (o.remote.clone(), o.n_agents, seal.clone(), exits_tx);
+        let (ids, n, exits) = (o.remote.clone(), o.n_agents, exits_tx);
         std::thread::Builder::new()
             .name("uplink".into())
             .spawn(move || {
@@ -181,7 +175,7 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
                     &ids,
                     &want,
                     &flags,
-                    UpEnds { seal, exits, watch },
+                    UpEnds { exits, watch },
                 )
             })
             .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
@@ -191,7 +185,7 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
         &mut down,
         &publisher,
         &want,
-        &seal,
+        &joined,
         &flags.lost,
         &mut counts,
     );
@@ -206,10 +200,10 @@ pub fn run(o: &HubOptions) -> Result<(), BridgeError> {
             None
         }
     };
-    if let (Some(_), Some(seal)) = (&exits, seal.get()) {
+    if exits.is_some() {
         // the remote bridge sends them until told (crate::replay::send_exits)
         let taken = wire::encode("down", &Down::ExitsTaken)?;
-        if let Err(e) = publisher.put(seal.seal(Dir::Down, &taken)).wait() {
+        if let Err(e) = publisher.put(taken).wait() {
             tracing::warn!("confirming the exit reports: {e}");
         }
     }
@@ -259,7 +253,7 @@ fn relay(
     down: &mut IoxDownlink,
     publisher: &zenoh::pubsub::Publisher<'_>,
     want: &AtomicU64,
-    seal: &OnceLock<Seal>,
+    joined: &AtomicBool,
     lost: &AtomicBool,
     counts: &mut RelayCounts,
 ) -> Result<(), BridgeError> {
@@ -302,17 +296,17 @@ fn relay(
         )?;
         // a lost host gets nothing more; a failed send is the watch's business, not fatal
         if !lost.load(Ordering::SeqCst) {
-            // no bridge joined yet: nobody could open it (the coordinator waits for the
-            // remote agents before its first tick, so this is not expected)
-            let Some(seal) = seal.get() else {
+            // no bridge joined yet (the coordinator waits for the remote agents before its
+            // first tick, so this is not expected)
+            if !joined.load(Ordering::SeqCst) {
                 tracing::warn!("tick {} before any host joined: not sent", tick.tick);
                 continue;
-            };
+            }
             counts.ticks += 1;
             counts.sectors_sent += n_sent;
             counts.sectors_offered += n_sectors as u64;
             counts.bytes_down += msg.len() as u64;
-            if let Err(e) = publisher.put(seal.seal(Dir::Down, &msg)).wait() {
+            if let Err(e) = publisher.put(msg).wait() {
                 send_errors += 1;
                 if send_errors == 1 {
                     tracing::warn!("sending tick {} to the remote host: {e}", tick.tick);
@@ -325,18 +319,17 @@ fn relay(
     }
 }
 
-/// What the up thread holds beyond the run: the join's seal, where the remote agents' exit
-/// reports go, and the watch over the remote host.
+/// What the up thread holds beyond the run: where the remote agents' exit reports go, and
+/// the watch over the remote host.
 struct UpEnds {
-    seal: Arc<OnceLock<Seal>>,
     exits: std::sync::mpsc::Sender<Vec<String>>,
     watch: HostWatch,
 }
 
 /// The up thread: remote states into the local services, as the remote agents would; the
-/// host's liveliness and silence watched between messages. Only frames sealed by the joined
-/// bridge are taken, and only they count as hearing from the host (a rogue's frames can
-/// neither keep a lost host alive nor feed the coordinator); it returns how many it refused.
+/// host's liveliness and silence watched between messages. The hub's one session is the
+/// joined host's TLS link, so what arrives is that host's; it returns how many messages it
+/// refused (undecodable, or for agents it does not host).
 fn uplink(
     session: &zenoh::Session,
     ns: &RunNamespace,
@@ -346,11 +339,7 @@ fn uplink(
     flags: &Flags,
     ends: UpEnds,
 ) -> Result<u64, BridgeError> {
-    let UpEnds {
-        seal,
-        exits,
-        mut watch,
-    } = ends;
+    let UpEnds { exits, mut watch } = ends;
     let mut stands = BTreeMap::new();
     for &id in ids {
         stands.insert(id, IoxStand::open(ns, n, id)?);
@@ -382,22 +371,10 @@ fn uplink(
             continue;
         }
         let bytes = sample.payload().to_bytes();
-        let opened = match seal.get() {
-            Some(s) => s.open(Dir::Up, &bytes),
-            None => Err(crate::seal::Refused::Tag),
-        };
-        let payload = match opened {
-            Ok(p) => p,
-            Err(e) => {
-                refused += 1;
-                tracing::warn!("refused a message on {key}: {e} ({refused} refused so far)");
-                continue;
-            }
-        };
-        // only a sealed frame (the heartbeat among them) is word from the host
-        watch.heard(Instant::now());
-        match wire::decode::<Up>("up", payload) {
+        match wire::decode::<Up>("up", &bytes) {
             Ok(Up::States { states, want: w }) => {
+                // a decoded message (the heartbeat among them) is word from the host
+                watch.heard(Instant::now());
                 // before the states: the tick they complete must carry these sectors
                 want.store(w, Ordering::SeqCst);
                 for st in &states {
@@ -419,9 +396,11 @@ fn uplink(
                 }
             }
             Ok(Up::Exits { lines }) => {
+                watch.heard(Instant::now());
                 let _ = exits.send(lines);
             }
             Ok(Up::Gone { ids }) => {
+                watch.heard(Instant::now());
                 for id in ids {
                     if stands.remove(&id).is_some() {
                         tracing::info!("remote agent {id} is gone: its node is dropped");
@@ -430,7 +409,7 @@ fn uplink(
             }
             Err(e) => {
                 refused += 1;
-                tracing::warn!("undecodable message on {key}: {e}");
+                tracing::warn!("refused a message on {key}: {e} ({refused} refused so far)");
             }
         }
     }

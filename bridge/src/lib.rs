@@ -1,8 +1,8 @@
 //! ringswarm-bridge: a run's iceoryx2 services relayed between hosts over Zenoh.
 //!
 //! iceoryx2 shared memory stays inside each host; one bridge per host carries the same
-//! services over Zenoh (TCP, user/password authentication), so agents and the coordinator
-//! never learn that a peer is remote:
+//! services over Zenoh (mutual TLS: the run's own CA, [`pki`]; plain TCP only when the user
+//! says `--insecure`), so agents and the coordinator never learn that a peer is remote:
 //!
 //! - on the coordinator's host one [`hub`] per remote host opens the run's services as an agent would and
 //!   relays tick, fields, parameters and the sector snapshots the remote host asks for;
@@ -14,12 +14,12 @@
 //! transport's ([`ringswarm_transport::iox::relay`] for the hub's downlink and stands and the
 //! remote bridge's own `ready` listener and notifier, [`ringswarm_transport::iox::world`] for
 //! the remote host's world), opened from the same service specs as the agents' and the
-//! coordinator's. This crate does Zenoh, the seal, the watch over the other host and the glue.
+//! coordinator's. This crate does Zenoh, the TLS material, the watch over the other host and the glue.
 pub mod creds;
 pub mod hub;
 pub mod keys;
+pub mod pki;
 pub mod replay;
-pub mod seal;
 pub mod want;
 pub mod watch;
 pub mod wire;
@@ -43,7 +43,9 @@ pub enum BridgeError {
     /// The hub's scenario file.
     #[error("--scenario: {0}")]
     Scenario(#[from] ringswarm_proto::scenario::ScenarioError),
-    #[error("credentials file {path}: {reason}")]
+    /// TLS material that is missing, does not parse or is not valid now; `path` names the
+    /// flag and file.
+    #[error("{path}: {reason}")]
     Credentials { path: String, reason: String },
     #[error("{0}")]
     Protocol(String),

@@ -3,6 +3,7 @@
 //! them (`ringswarm run --listen …`, `ringswarm host --connect …`).
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
+use ringswarm_bridge::creds::{TlsMaterial, TlsSource};
 use ringswarm_bridge::{hub, replay, watch};
 use std::path::PathBuf;
 use std::time::Duration;
@@ -30,15 +31,22 @@ enum Side {
         /// Agent ids run by the remote host (comma-separated).
         #[arg(long, value_delimiter = ',', required = true)]
         remote: Vec<u32>,
-        /// The one endpoint to listen on, tcp/ADDR:PORT.
+        /// The one endpoint to listen on, tls/ADDR:PORT (tcp/ADDR:PORT: no security).
         #[arg(long)]
         listen: String,
         /// The run's scenario file, handed to the remote host's launcher.
         #[arg(long)]
         scenario: PathBuf,
-        /// `user:password` file (0600), also the list of accepted users.
+        /// On tls/: the hub's bundle (the CA every client certificate must be signed by, the
+        /// hub's server certificate and key, PEM); `-` reads it from standard input.
         #[arg(long)]
-        credentials: PathBuf,
+        credentials: Option<PathBuf>,
+        /// On tls/: the same as three files instead of a bundle.
+        #[command(flatten)]
+        tls: TlsArgs,
+        /// Allow a plain tcp/ endpoint: nothing authenticated, nothing encrypted.
+        #[arg(long)]
+        insecure: bool,
         /// Seconds to wait for the run's services and parameters, in [0, 1e6].
         #[arg(long, default_value_t = 30.0, value_parser = ringswarm_rt::clock::parse_seconds)]
         open_timeout: f64,
@@ -49,12 +57,18 @@ enum Side {
     },
     /// On another host: replays the run's services to this host's agents.
     Remote {
-        /// The hub's endpoint, tcp/ADDR:PORT.
+        /// The hub's endpoint, tls/ADDR:PORT (tcp/ADDR:PORT: no security).
         #[arg(long)]
         connect: String,
-        /// `user:password` file handed out by the coordinator's host.
+        /// The host's bundle (the run's CA, this host's certificate and key) handed out by
+        /// the coordinator's host.
         #[arg(long)]
         credentials: Option<PathBuf>,
+        #[command(flatten)]
+        tls: TlsArgs,
+        /// Allow a plain tcp/ endpoint: nothing authenticated, nothing encrypted.
+        #[arg(long)]
+        insecure: bool,
         /// Seconds to keep trying to join, in [0, 1e6].
         #[arg(long, default_value_t = 30.0, value_parser = ringswarm_rt::clock::parse_seconds)]
         join_timeout: f64,
@@ -62,6 +76,43 @@ enum Side {
         #[arg(long)]
         host: Option<String>,
     },
+}
+
+/// A brought CA and certificate: all three files or none.
+#[derive(clap::Args, Debug)]
+struct TlsArgs {
+    /// CA certificate (PEM) the other side must be signed by.
+    #[arg(long)]
+    tls_ca: Option<PathBuf>,
+    /// This side's certificate (PEM).
+    #[arg(long)]
+    tls_cert: Option<PathBuf>,
+    /// This side's private key (PEM).
+    #[arg(long)]
+    tls_key: Option<PathBuf>,
+}
+
+impl TlsArgs {
+    fn source(self, bundle: Option<PathBuf>) -> TlsSource {
+        TlsSource {
+            bundle,
+            ca: self.tls_ca,
+            cert: self.tls_cert,
+            key: self.tls_key,
+        }
+    }
+}
+
+/// The TLS material of `endpoint`; a plain `tcp/` one only with `--insecure`.
+fn tls_for(endpoint: &str, source: &TlsSource, insecure: bool) -> Result<Option<TlsMaterial>> {
+    let kind = ringswarm_bridge::zconf::check_endpoint(endpoint)?;
+    if kind == ringswarm_rt::endpoint::LinkKind::Tcp && !insecure {
+        anyhow::bail!(
+            "{endpoint}: plain tcp/ authenticates nobody and encrypts nothing; use \
+             tls/ADDR:PORT, or give --insecure"
+        );
+    }
+    Ok(source.resolve(kind)?)
 }
 
 fn host_name() -> String {
@@ -81,15 +132,17 @@ fn main() -> Result<()> {
             listen,
             scenario,
             credentials,
+            tls,
+            insecure,
             open_timeout,
             host_timeout,
         } => hub::run(&hub::HubOptions {
+            tls: tls_for(&listen, &tls.source(credentials), insecure)?,
             run,
             n_agents: agents,
             remote,
             listen,
             scenario,
-            credentials,
             open_timeout: Duration::from_secs_f64(open_timeout),
             host_timeout: Duration::from_secs_f64(host_timeout),
         })
@@ -97,11 +150,13 @@ fn main() -> Result<()> {
         Side::Remote {
             connect,
             credentials,
+            tls,
+            insecure,
             join_timeout,
             host,
         } => replay::run(&replay::RemoteOptions {
+            tls: tls_for(&connect, &tls.source(credentials), insecure)?,
             connect,
-            credentials,
             join_timeout: Duration::from_secs_f64(join_timeout),
             host: host.unwrap_or_else(host_name),
         })

@@ -1,4 +1,4 @@
-//! A remote host's side. The bridge joins the hub (user/password), learns the run's shape,
+//! A remote host's side. The bridge joins the hub (mutual TLS on `tls/`), learns the run's shape,
 //! parameters and the agents its host runs, creates the run's iceoryx2 services exactly as the
 //! coordinator does (`IoxWorld::create`, sized for N) and replays:
 //!
@@ -21,10 +21,8 @@
 //! thread through the local `ready` event: one thread owns the (non-`Send`) iceoryx2 world
 //! and nothing polls. The iceoryx2 ends are the transport's: the world
 //! ([`IoxWorld`]), the main thread's own `ready` listener ([`IoxReadyListener`]) and the
-//! Zenoh thread's notifier ([`IoxReadyNotifier`]); this module does Zenoh, the seal and the
-//! glue.
-use crate::creds::Credentials;
-use crate::seal::{Dir, Seal};
+//! Zenoh thread's notifier ([`IoxReadyNotifier`]); this module does Zenoh and the glue.
+use crate::creds::TlsMaterial;
 use crate::want::Want;
 use crate::watch::BEAT;
 use crate::wire::{self, Down, Hello, Up, Welcome, BRIDGE_PROTO};
@@ -38,7 +36,6 @@ use ringswarm_transport::iox::world::IoxWorld;
 use ringswarm_transport::iox::RunNamespace;
 use ringswarm_transport::seam::WorldLink;
 use std::collections::BTreeSet;
-use std::path::PathBuf;
 use std::sync::mpsc;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -62,8 +59,9 @@ const EXITS_RESEND: Duration = Duration::from_millis(250);
 #[derive(Debug, Clone)]
 pub struct RemoteOptions {
     pub connect: String,
-    /// Without credentials the hub refuses the session (used by the refusal test).
-    pub credentials: Option<PathBuf>,
+    /// On `tls/`: the run's CA and this host's certificate and key (its bundle); `None` on
+    /// `tcp/` (`--insecure`).
+    pub tls: Option<TlsMaterial>,
     pub join_timeout: Duration,
     /// This host's name as recorded in the run's outputs.
     pub host: String,
@@ -79,13 +77,10 @@ pub struct Joined {
     pub scenario_toml: String,
 }
 
-fn open_session(
-    o: &RemoteOptions,
-    creds: Option<&Credentials>,
-) -> Result<zenoh::Session, BridgeError> {
+fn open_session(o: &RemoteOptions) -> Result<zenoh::Session, BridgeError> {
     let deadline = Instant::now() + o.join_timeout;
     loop {
-        match zenoh::open(zconf::remote(&o.connect, creds)?).wait() {
+        match zenoh::open(zconf::remote(&o.connect, o.tls.as_ref())?).wait() {
             Ok(s) => return Ok(s),
             Err(e) if Instant::now() < deadline => {
                 tracing::debug!("connecting to {}: {e}", o.connect);
@@ -150,18 +145,11 @@ pub fn ask_welcome(
 
 /// Joins, replays until the stop tick (and the agents' exit), then returns.
 pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
-    let creds = o
-        .credentials
-        .as_deref()
-        .map(Credentials::load)
-        .transpose()?;
-    let session = open_session(o, creds.as_ref())?;
+    let session = open_session(o)?;
     let w = ask_welcome(&session, &o.host, &o.connect, o.join_timeout)?;
     // the blob goes on to this host's agents, which check it again; refused here, nothing starts
     AgentConfig::decode(&w.params)?;
     let ns = RunNamespace::new(&w.run)?;
-    // every message both ways is sealed with the key of this join (crate::seal)
-    let seal = Seal::from_key(w.seal_key);
     let mut refused = 0u64;
     let (n, sectors) = (w.n_agents as usize, w.sectors as usize);
     let mut world = IoxWorld::create(&ns, n, sectors, w.grid as usize, &w.params)?;
@@ -224,22 +212,12 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
                     want: want.set(),
                 },
             )?;
-            up.put(seal.seal(Dir::Up, &msg))
+            up.put(msg)
                 .wait()
                 .map_err(|e| BridgeError::zenoh("sending states", e))?;
         }
         while let Ok(bytes) = rx.try_recv() {
-            let payload = match seal.open(Dir::Down, &bytes) {
-                Ok(p) => p,
-                Err(e) => {
-                    refused += 1;
-                    tracing::warn!(
-                        "refused a message on the down key: {e} ({refused} refused so far)"
-                    );
-                    continue;
-                }
-            };
-            match wire::decode::<Down>("down", payload) {
+            match wire::decode::<Down>("down", &bytes) {
                 Ok(Down::Tick {
                     tick,
                     fields,
@@ -260,7 +238,12 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
                     }
                 }
                 Ok(Down::ExitsTaken) => {}
-                Err(e) => tracing::warn!("undecodable tick: {e}"),
+                Err(e) => {
+                    refused += 1;
+                    tracing::warn!(
+                        "refused a message on the down key: {e} ({refused} refused so far)"
+                    );
+                }
             }
         }
         if last_check.elapsed() >= WAKE {
@@ -274,7 +257,7 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
                     }
                     tracing::info!("agents {gone:?} are gone on this host");
                     let msg = wire::encode("up", &Up::Gone { ids: gone })?;
-                    up.put(seal.seal(Dir::Up, &msg))
+                    up.put(msg)
                         .wait()
                         .map_err(|e| BridgeError::zenoh("sending gone", e))?;
                     world.cleanup_dead()?;
@@ -304,7 +287,7 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
     let lines = exit_lines();
     tracing::info!("sending {} exit reports to the hub", lines.len());
     let msg = wire::encode("up", &Up::Exits { lines })?;
-    send_exits(&up, &seal, &rx, &msg)
+    send_exits(&up, &rx, &msg)
 }
 
 /// Sends the exit reports (`msg`, an encoded [`Up::Exits`]) until the hub says it has them
@@ -313,12 +296,11 @@ pub fn run(o: &RemoteOptions) -> Result<(), BridgeError> {
 /// two never reached its hub); the hub takes the first copy only.
 fn send_exits(
     up: &zenoh::pubsub::Publisher<'_>,
-    seal: &Seal,
     rx: &mpsc::Receiver<Vec<u8>>,
     msg: &[u8],
 ) -> Result<(), BridgeError> {
     let deadline = Instant::now() + EXITS_TAKEN_WAIT;
-    up.put(seal.seal(Dir::Up, msg))
+    up.put(msg.to_vec())
         .wait()
         .map_err(|e| BridgeError::zenoh("sending the exit reports", e))?;
     loop {
@@ -329,10 +311,7 @@ fn send_exits(
                 Err(mpsc::RecvTimeoutError::Timeout) => break,
                 Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(()),
             };
-            let taken = seal
-                .open(Dir::Down, &bytes)
-                .ok()
-                .and_then(|p| wire::decode::<Down>("down", p).ok());
+            let taken = wire::decode::<Down>("down", &bytes).ok();
             if taken == Some(Down::ExitsTaken) {
                 return Ok(());
             }
@@ -342,7 +321,7 @@ fn send_exits(
             return Ok(());
         }
         // the hub may have ended meanwhile (then its confirmation was what got lost)
-        if let Err(e) = up.put(seal.seal(Dir::Up, msg)).wait() {
+        if let Err(e) = up.put(msg.to_vec()).wait() {
             tracing::debug!("sending the exit reports again: {e}");
             return Ok(());
         }

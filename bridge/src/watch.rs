@@ -9,12 +9,12 @@
 //!   means the link is cut: a partition shorter than `T` only makes the host's agents
 //!   stragglers, a longer one loses the host.
 //!
-//! Both signs hold against a rogue session that has the run's credentials: only frames sealed
-//! with the join's key count as heard ([`crate::seal`]), so a rogue cannot keep a lost host
-//! alive; and a withdrawn token is believed only if no token is left on the key when the hub
-//! asks (a liveliness query), so a rogue declaring and dropping a token of its own cannot make
-//! the hub give up a live host. (A rogue token still held only hides a real withdrawal: the
-//! silence timer then loses the host within `T`.)
+//! Nobody but the joined host can give either sign: on `tls/` the hub takes one session at a
+//! time, that of a client certificate signed by the run's CA. A withdrawn token is still
+//! believed only if no token is left on the key when the hub asks (a liveliness query), so a
+//! token of another session (on `tcp/`, `--insecure`) cannot make the hub give up a live host.
+//! (A token still held only hides a real withdrawal: the silence timer then loses the host
+//! within `T`.)
 //!
 //! A lost host is final for the run: the hub drops its agents' nodes, the coordinator finds
 //! them dead (N_live shrinks, ρ^d is rescaled) and nothing is relayed to that host any more.

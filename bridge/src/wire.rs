@@ -7,7 +7,7 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 use crate::BridgeError;
 
 /// The bridge protocol's version: a remote bridge of another version is refused.
-pub const BRIDGE_PROTO: &str = "ringswarm-bridge/4";
+pub const BRIDGE_PROTO: &str = "ringswarm-bridge/5";
 
 /// A remote bridge asking to join (the payload of its `welcome` query).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,8 +34,6 @@ pub struct Welcome {
     pub scenario_toml: String,
     /// Agent ids the remote host runs.
     pub agents: Vec<u32>,
-    /// The key every later `up`/`down` message is sealed with ([`crate::seal`]).
-    pub seal_key: [u8; 32],
 }
 
 /// One sector's snapshot: its index, the tick in its header, its entries.

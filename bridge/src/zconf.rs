@@ -1,8 +1,13 @@
-//! The Zenoh configurations of the two sides: TCP only, no scouting (nothing is announced or
-//! listened for beyond the one endpoint given), user/password authentication.
-use crate::creds::Credentials;
+//! The Zenoh configurations of the two sides: one endpoint, no scouting (nothing is announced
+//! or listened for beyond it), no admin space. On `tls/` both sides authenticate: the hub
+//! presents its server certificate and requires a client certificate signed by the run's CA
+//! (mutual TLS); the remote bridge presents its certificate and verifies the hub's against the
+//! same CA and the address it connects to. `tcp/` (`--insecure`) carries everything in clear
+//! and authenticates nobody.
+use crate::creds::TlsMaterial;
 use crate::BridgeError;
-use std::path::Path;
+use base64::Engine;
+use ringswarm_rt::endpoint::LinkKind;
 use zenoh::Config;
 
 fn set(c: &mut Config, key: &str, json5: &str) -> Result<(), BridgeError> {
@@ -14,11 +19,26 @@ fn quoted(s: &str) -> String {
     serde_json::Value::String(s.to_string()).to_string()
 }
 
-/// Refuses anything but `tcp/ADDR:PORT` (`ringswarm_rt::endpoint`): the only transport this
-/// build links, with an address some host can have.
-pub fn check_endpoint(e: &str) -> Result<(), BridgeError> {
+/// Refuses anything but `tls/ADDR:PORT` or `tcp/ADDR:PORT` (`ringswarm_rt::endpoint`): the
+/// transports this build links, with an address some host can have.
+pub fn check_endpoint(e: &str) -> Result<LinkKind, BridgeError> {
     ringswarm_rt::endpoint::check_endpoint(e)
-        .map_err(|err| BridgeError::Protocol(format!("endpoint {err}")))
+        .map_err(|err| BridgeError::Protocol(format!("endpoint {err}")))?;
+    ringswarm_rt::endpoint::link_kind(e)
+        .ok_or_else(|| BridgeError::Protocol(format!("endpoint {e:?}: no link kind")))
+}
+
+/// `tls/` needs TLS material and `tcp/` takes none: anything else is the caller's mistake.
+fn check_link(endpoint: &str, tls: Option<&TlsMaterial>) -> Result<LinkKind, BridgeError> {
+    match (check_endpoint(endpoint)?, tls) {
+        (LinkKind::Tls, None) => Err(BridgeError::Protocol(format!(
+            "{endpoint}: a tls/ endpoint needs the run's certificates"
+        ))),
+        (LinkKind::Tcp, Some(_)) => Err(BridgeError::Protocol(format!(
+            "{endpoint}: certificates given for a plain tcp/ endpoint (use tls/)"
+        ))),
+        (k, _) => Ok(k),
+    }
 }
 
 fn common(c: &mut Config) -> Result<(), BridgeError> {
@@ -29,31 +49,62 @@ fn common(c: &mut Config) -> Result<(), BridgeError> {
     Ok(())
 }
 
-/// The hub: a router listening on `listen` only, accepting the users of `dictionary`.
-pub fn hub(listen: &str, creds: &Credentials, dictionary: &Path) -> Result<Config, BridgeError> {
-    check_endpoint(listen)?;
+fn b64(pem: &str) -> String {
+    quoted(&base64::engine::general_purpose::STANDARD.encode(pem.as_bytes()))
+}
+
+/// The TLS keys common to both sides: the CA the other side is verified against, mutual
+/// authentication, and a link closed when the other side's certificate expires.
+fn tls_common(c: &mut Config, m: &TlsMaterial) -> Result<(), BridgeError> {
+    set(
+        c,
+        "transport/link/tls/root_ca_certificate_base64",
+        &b64(&m.ca),
+    )?;
+    // a client without a certificate offers none (and is refused by the hub)
+    let mtls = if m.cert.is_some() { "true" } else { "false" };
+    set(c, "transport/link/tls/enable_mtls", mtls)?;
+    set(c, "transport/link/tls/close_link_on_expiration", "true")?;
+    Ok(())
+}
+
+/// The hub: a router listening on `listen` only, for one session at a time (one remote host
+/// per hub); on `tls/` with `tls` as its server certificate and key, accepting only clients
+/// whose certificate the CA in `tls` signed.
+pub fn hub(listen: &str, tls: Option<&TlsMaterial>) -> Result<Config, BridgeError> {
+    check_link(listen, tls)?;
     let mut c = Config::default();
     set(&mut c, "mode", "\"router\"")?;
     set(&mut c, "listen/endpoints", &format!("[{}]", quoted(listen)))?;
     set(&mut c, "connect/endpoints", "[]")?;
+    set(&mut c, "transport/unicast/max_sessions", "1")?;
     common(&mut c)?;
-    set(
-        &mut c,
-        "transport/auth/usrpwd",
-        &format!(
-            "{{user: {}, password: {}, dictionary_file: {}}}",
-            quoted(&creds.user),
-            quoted(&creds.password),
-            quoted(&dictionary.display().to_string())
-        ),
-    )?;
+    if let Some(m) = tls {
+        let (Some(cert), Some(key)) = (&m.cert, &m.key) else {
+            return Err(BridgeError::Protocol(
+                "the hub needs its server certificate and key".into(),
+            ));
+        };
+        tls_common(&mut c, m)?;
+        set(
+            &mut c,
+            "transport/link/tls/listen_certificate_base64",
+            &b64(cert),
+        )?;
+        set(
+            &mut c,
+            "transport/link/tls/listen_private_key_base64",
+            &b64(key),
+        )?;
+    }
     Ok(c)
 }
 
-/// A remote bridge: a client of `connect`, listening nowhere; `creds` may be absent (then the
-/// hub refuses it: the test of a client without credentials).
-pub fn remote(connect: &str, creds: Option<&Credentials>) -> Result<Config, BridgeError> {
-    check_endpoint(connect)?;
+/// A remote bridge: a client of `connect`, listening nowhere; on `tls/` it presents the
+/// certificate in `tls` (absent: the hub refuses it, the test of a client without one) and
+/// verifies the hub against the CA in `tls`.
+pub fn remote(connect: &str, tls: Option<&TlsMaterial>) -> Result<Config, BridgeError> {
+    check_link(connect, tls)?;
     let mut c = Config::default();
     set(&mut c, "mode", "\"client\"")?;
     set(
@@ -63,16 +114,21 @@ pub fn remote(connect: &str, creds: Option<&Credentials>) -> Result<Config, Brid
     )?;
     set(&mut c, "listen/endpoints", "[]")?;
     common(&mut c)?;
-    if let Some(creds) = creds {
-        set(
-            &mut c,
-            "transport/auth/usrpwd",
-            &format!(
-                "{{user: {}, password: {}}}",
-                quoted(&creds.user),
-                quoted(&creds.password)
-            ),
-        )?;
+    if let Some(m) = tls {
+        tls_common(&mut c, m)?;
+        set(&mut c, "transport/link/tls/verify_name_on_connect", "true")?;
+        if let (Some(cert), Some(key)) = (&m.cert, &m.key) {
+            set(
+                &mut c,
+                "transport/link/tls/connect_certificate_base64",
+                &b64(cert),
+            )?;
+            set(
+                &mut c,
+                "transport/link/tls/connect_private_key_base64",
+                &b64(key),
+            )?;
+        }
     }
     Ok(c)
 }
@@ -99,23 +155,33 @@ mod tests {
     use super::*;
 
     #[test]
-    fn endpoints_are_tcp_with_a_port() {
-        assert!(check_endpoint("tcp/10.77.0.1:7447").is_ok());
-        assert!(check_endpoint("tcp/[::1]:7447").is_ok());
+    fn endpoints_are_tls_or_tcp_with_a_port() {
+        assert_eq!(
+            check_endpoint("tls/10.77.0.1:7447").ok(),
+            Some(LinkKind::Tls)
+        );
+        assert_eq!(check_endpoint("tcp/[::1]:7447").ok(), Some(LinkKind::Tcp));
         for bad in [
             "udp/1.2.3.4:1",
             "tcp/1.2.3.4",
-            "tcp/:1",
+            "tls/:1",
             "tcp/h:99999",
-            "tcp/999.1.1.1:7447",
+            "tls/999.1.1.1:7447",
         ] {
             assert!(check_endpoint(bad).is_err(), "{bad}");
         }
-        let creds = Credentials {
-            user: "u".into(),
-            password: "p\"q".into(),
-        };
-        assert!(hub("tcp/127.0.0.1:7447", &creds, Path::new("/tmp/d")).is_ok());
-        assert!(remote("tcp/127.0.0.1:7447", Some(&creds)).is_ok());
+        let ca = crate::pki::RunCa::new("t").expect("ca");
+        let server = ca.server("127.0.0.1").expect("server");
+        let client = ca
+            .client("h", crate::pki::Validity::Default)
+            .expect("client");
+        assert!(hub("tls/127.0.0.1:7447", Some(&server)).is_ok());
+        assert!(remote("tls/127.0.0.1:7447", Some(&client)).is_ok());
+        assert!(hub("tcp/127.0.0.1:7447", None).is_ok());
+        assert!(
+            hub("tls/127.0.0.1:7447", None).is_err(),
+            "tls without certificates"
+        );
+        assert!(remote("tcp/127.0.0.1:7447", Some(&client)).is_err());
     }
 }

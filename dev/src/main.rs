@@ -2,7 +2,7 @@
 //! Not a user's tool: every subcommand is started by `ringswarm bench …` or a test.
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use ringswarm_dev::{engine_case, floor, latency, probe, rogue};
+use ringswarm_dev::{engine_case, floor, latency, pki, probe, rogue};
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -26,6 +26,9 @@ enum Tool {
     FloorAgent(floor::AgentArgs),
     /// One peer process of a `ringswarm bench latency` row.
     LatencyPeer(latency::peer::PeerArgs),
+    /// Certificates for the tests and benches: a CA, a hub's server certificate, a client
+    /// certificate, an expired one and one of another CA, as files and bundles in a folder.
+    Pki(pki::PkiArgs),
     /// The one-hop latency probe over the bridge between hosts.
     #[command(subcommand)]
     Probe(probe::Role),
@@ -33,8 +36,17 @@ enum Tool {
     Rogue {
         #[arg(long)]
         connect: String,
+        /// A (stolen) bundle.
         #[arg(long)]
         credentials: Option<PathBuf>,
+        /// Or: the CA to check the hub against (PEM) …
+        #[arg(long)]
+        tls_ca: Option<PathBuf>,
+        /// … and, optionally, a certificate and key to offer.
+        #[arg(long, requires = "tls_key")]
+        tls_cert: Option<PathBuf>,
+        #[arg(long, requires = "tls_cert")]
+        tls_key: Option<PathBuf>,
         /// Seconds to keep publishing, in [0, 1e6].
         #[arg(long, default_value_t = 3.0, value_parser = ringswarm_rt::clock::parse_seconds)]
         seconds: f64,
@@ -57,9 +69,13 @@ fn main() -> Result<()> {
             ringswarm_rt::guard::arm(Duration::from_millis(200));
             probe::main(&role).context("probe")
         }
+        Tool::Pki(a) => pki::write(&a).context("pki"),
         Tool::Rogue {
             connect,
             credentials,
+            tls_ca,
+            tls_cert,
+            tls_key,
             seconds,
             ids,
         } => {
@@ -67,6 +83,9 @@ fn main() -> Result<()> {
             let r = rogue::run(&rogue::RogueOptions {
                 connect,
                 credentials,
+                tls_ca,
+                tls_cert,
+                tls_key,
                 duration: Duration::from_secs_f64(seconds),
                 ids,
             })

@@ -11,16 +11,16 @@
 //!
 //! - **`iox`**: originator and peer on one host, iceoryx2 only (no bridge);
 //! - **`zenoh`**: originator and peer each holding a Zenoh session (the run's configurations,
-//!   [`ringswarm_bridge::zconf`], with the run's user/password), the message as raw bytes: what Zenoh
-//!   over the wire costs, without our relay or sealing;
-//! - **`bridge`**: the run's path. Host a: originator → iceoryx2 → hub relay → Zenoh/TCP;
+//!   [`ringswarm_bridge::zconf`], over the endpoint's link: `tls/` with the bundles given, or
+//!   plain `tcp/`), the message as raw bytes: what Zenoh over the wire costs, without our relay;
+//! - **`bridge`**: the run's path. Host a: originator → iceoryx2 → hub relay → Zenoh;
 //!   host b: → remote relay → iceoryx2 → peer, and the echo back the same way. The relays
-//!   ([`relay`]) join as a run's bridges do (one `hello`, a [`ringswarm_bridge::wire::Welcome`] with a
-//!   fresh key), use the run's keys ([`ringswarm_bridge::keys`]) under the probe's own run id, encode
-//!   each message as a [`ringswarm_bridge::wire::SectorSnap`] with [`ringswarm_bridge::wire::encode`] and seal it
-//!   with [`ringswarm_bridge::seal::Seal`] both ways, with the same threads and wake-ups as
-//!   [`ringswarm_bridge::hub`] and [`ringswarm_bridge::replay`]. A frame that does not open is refused and counted,
-//!   never echoed.
+//!   ([`relay`]) join as a run's bridges do (one `hello`, a [`ringswarm_bridge::wire::Welcome`]),
+//!   use the run's keys ([`ringswarm_bridge::keys`]) under the probe's own run id, encode
+//!   each message as a [`ringswarm_bridge::wire::SectorSnap`] with [`ringswarm_bridge::wire::encode`],
+//!   with the same threads and wake-ups as [`ringswarm_bridge::hub`] and
+//!   [`ringswarm_bridge::replay`]. A frame that does not decode is refused and counted, never
+//!   echoed.
 //!
 //! Payloads ([`Payload`]): `state` is one 32-byte entry (an `AgentState`'s size), `sector-1000`
 //! a 1000-entry sector snapshot (32 kB). Waits are blocking (iceoryx2 listeners, Zenoh
@@ -147,11 +147,11 @@ pub struct PingArgs {
     /// previous echo came later); 0 sends each message as soon as the last echo is in.
     #[arg(long, default_value_t = 1.0, value_parser = parse_period_ms)]
     pub period_ms: f64,
-    /// `zenoh`, `bridge`: the one endpoint to listen on, tcp/ADDR:PORT.
+    /// `zenoh`, `bridge`: the one endpoint to listen on, tls/ADDR:PORT or tcp/ADDR:PORT.
     #[arg(long, value_parser = parse_endpoint, required_if_eq_any = [("mode", "zenoh"), ("mode", "bridge")])]
     pub listen: Option<String>,
-    /// `zenoh`, `bridge`: the `user:password` file (0600), also the accepted users.
-    #[arg(long, required_if_eq_any = [("mode", "zenoh"), ("mode", "bridge")])]
+    /// On tls/: the listening side's bundle (CA, server certificate and key).
+    #[arg(long)]
     pub credentials: Option<PathBuf>,
 }
 
@@ -162,11 +162,11 @@ pub struct PongArgs {
     pub mode: Mode,
     #[command(flatten)]
     pub common: Common,
-    /// `zenoh`, `bridge`: the originator's endpoint, tcp/ADDR:PORT.
+    /// `zenoh`, `bridge`: the originator's endpoint, tls/ADDR:PORT or tcp/ADDR:PORT.
     #[arg(long, value_parser = parse_endpoint, required_if_eq_any = [("mode", "zenoh"), ("mode", "bridge")])]
     pub connect: Option<String>,
-    /// `zenoh`, `bridge`: the `user:password` file.
-    #[arg(long, required_if_eq_any = [("mode", "zenoh"), ("mode", "bridge")])]
+    /// On tls/: the connecting side's bundle (CA, client certificate and key).
+    #[arg(long)]
     pub credentials: Option<PathBuf>,
 }
 
@@ -178,7 +178,20 @@ pub struct RelayArgs {
     #[arg(long, value_parser = parse_endpoint)]
     pub endpoint: String,
     #[arg(long)]
-    pub credentials: PathBuf,
+    pub credentials: Option<PathBuf>,
+}
+
+/// The TLS material for `endpoint`: the bundle at `bundle` on `tls/`, none on `tcp/`.
+pub fn tls_of(
+    endpoint: &str,
+    bundle: Option<&std::path::Path>,
+) -> Result<Option<ringswarm_bridge::creds::TlsMaterial>, ringswarm_bridge::BridgeError> {
+    let kind = ringswarm_bridge::zconf::check_endpoint(endpoint)?;
+    ringswarm_bridge::creds::TlsSource {
+        bundle: bundle.map(Into::into),
+        ..Default::default()
+    }
+    .resolve(kind)
 }
 
 fn parse_run(s: &str) -> Result<String, String> {
@@ -209,7 +222,7 @@ fn parse_period_ms(s: &str) -> Result<f64, String> {
 
 fn parse_endpoint(s: &str) -> Result<String, String> {
     ringswarm_bridge::zconf::check_endpoint(s)
-        .map(|()| s.to_string())
+        .map(|_| s.to_string())
         .map_err(|e| e.to_string())
 }
 

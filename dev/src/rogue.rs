@@ -1,20 +1,19 @@
 //! A rogue Zenoh client, for the security tests (`ringswarm-dev rogue`, never part of the
 //! shipped binaries). It does what a foreign session on the run's network would try: connect
-//! (with or without a copy of the run's credentials file), sniff `ringswarm/**` to learn the
-//! run and its current tick, ask to join, and then, for a while, publish on the run's keys:
+//! (on `tls/` with no certificate, one of another CA, an expired one, or a copy of the run's
+//! bundle), sniff `ringswarm/**` to learn the run and its current tick, ask to join, and then,
+//! for a while, publish on the run's keys:
 //!
-//! - on `up`: forged [`Up::States`] for the remote agents at the current tick, unsealed and
-//!   with a forged seal, sniffed `up` frames replayed, garbage;
-//! - on `down`: forged next and stop [`Down::Tick`]s, unsealed and with a forged seal, sniffed
-//!   `down` frames replayed, garbage;
+//! - on `up`: forged [`Up::States`] for the remote agents at the current tick, sniffed `up`
+//!   frames replayed, garbage;
+//! - on `down`: forged next and stop [`Down::Tick`]s, sniffed `down` frames replayed, garbage;
 //! - on `alive`: a liveliness token of its own, declared and withdrawn over and over, so the
 //!   hub sees withdrawals on the key the real bridge's token lives on ([`ringswarm_bridge::watch`]).
 //!
-//! It prints one JSON line saying what it managed ([`RogueReport`]). None of it may move an
-//! agent: the hub and the remote bridge open only frames sealed with the key of the one join
-//! ([`ringswarm_bridge::seal`]).
-use ringswarm_bridge::creds::Credentials;
-use ringswarm_bridge::seal::HEADER;
+//! It prints one JSON line saying what it managed ([`RogueReport`]). On `tls/` none of it may
+//! even start: the hub takes only a certificate its run's CA signed, valid now, and one session
+//! at a time.
+use ringswarm_bridge::creds::TlsMaterial;
 use ringswarm_bridge::wire::{self, Down, Hello, Up, BRIDGE_PROTO};
 use ringswarm_bridge::{zconf, BridgeError};
 use ringswarm_proto::msg::{AgentState, Tick};
@@ -23,11 +22,16 @@ use std::time::{Duration, Instant};
 use zenoh::sample::Locality;
 use zenoh::Wait;
 
-/// What `ringswarm-bridge rogue` is told.
+/// What `ringswarm-dev rogue` is told.
 #[derive(Debug, Clone)]
 pub struct RogueOptions {
     pub connect: String,
+    /// A bundle (CA, certificate, key), read as it is: validity is the hub's to judge.
     pub credentials: Option<PathBuf>,
+    /// Or the CA to check the hub against, with an optional certificate and key.
+    pub tls_ca: Option<PathBuf>,
+    pub tls_cert: Option<PathBuf>,
+    pub tls_key: Option<PathBuf>,
     /// How long to keep publishing once the run is found.
     pub duration: Duration,
     /// The agent ids to forge states for.
@@ -53,13 +57,6 @@ pub struct RogueReport {
     pub tokens_dropped: u64,
 }
 
-fn forged_seal(payload: &[u8]) -> Vec<u8> {
-    let mut out = vec![0xA5u8; HEADER];
-    out[..8].copy_from_slice(&(u64::MAX / 2).to_le_bytes());
-    out.extend_from_slice(payload);
-    out
-}
-
 /// What sniffing taught it: the newest frames on `up` and `down`, the current tick.
 #[derive(Default)]
 struct Sniffed {
@@ -81,10 +78,7 @@ impl Sniffed {
         rep.run = Some(run.to_string());
         match kind {
             "down" => {
-                // the seal is not secret-shaped: the payload behind it is plain
-                if let Some(Ok(Down::Tick { tick, .. })) =
-                    bytes.get(HEADER..).map(|p| wire::decode::<Down>("down", p))
-                {
+                if let Ok(Down::Tick { tick, .. }) = wire::decode::<Down>("down", &bytes) {
                     self.tick = tick;
                 }
                 self.last_down = Some(bytes);
@@ -95,18 +89,43 @@ impl Sniffed {
     }
 }
 
+fn read(p: &std::path::Path) -> Result<String, BridgeError> {
+    std::fs::read_to_string(p).map_err(|e| BridgeError::Credentials {
+        path: p.display().to_string(),
+        reason: e.to_string(),
+    })
+}
+
+/// The rogue's TLS material, unchecked (on `tcp/` none).
+fn material(o: &RogueOptions) -> Result<Option<TlsMaterial>, BridgeError> {
+    if zconf::check_endpoint(&o.connect)? == ringswarm_rt::endpoint::LinkKind::Tcp {
+        return Ok(None);
+    }
+    if let Some(b) = &o.credentials {
+        return TlsMaterial::parse_bundle(&read(b)?, "--credentials").map(Some);
+    }
+    let ca = o
+        .tls_ca
+        .as_deref()
+        .ok_or_else(|| BridgeError::Credentials {
+            path: "--tls-ca".into(),
+            reason: "a tls/ rogue needs the CA to check the hub against".into(),
+        })?;
+    Ok(Some(TlsMaterial {
+        ca: read(ca)?,
+        cert: o.tls_cert.as_deref().map(read).transpose()?,
+        key: o.tls_key.as_deref().map(read).transpose()?,
+    }))
+}
+
 /// Runs the rogue; a refused session is a report, not an error.
 pub fn run(o: &RogueOptions) -> Result<RogueReport, BridgeError> {
     let mut rep = RogueReport {
         join: "none".into(),
         ..RogueReport::default()
     };
-    let creds = o
-        .credentials
-        .as_deref()
-        .map(Credentials::load)
-        .transpose()?;
-    let session = match zenoh::open(zconf::remote(&o.connect, creds.as_ref())?).wait() {
+    let tls = material(o)?;
+    let session = match zenoh::open(zconf::remote(&o.connect, tls.as_ref())?).wait() {
         Ok(s) => s,
         Err(e) => {
             rep.error = Some(e.to_string());
@@ -195,7 +214,6 @@ pub fn run(o: &RogueOptions) -> Result<RogueReport, BridgeError> {
         stop.stop = 1;
         let mut msgs: Vec<(&str, Vec<u8>)> = vec![
             (&up, forged_up.clone()),
-            (&up, forged_seal(&forged_up)),
             (&up, b"\xffgarbage".to_vec()),
             (&down, b"\x00\x01garbage".to_vec()),
         ];
@@ -208,7 +226,6 @@ pub fn run(o: &RogueOptions) -> Result<RogueReport, BridgeError> {
                     sectors: Vec::new(),
                 },
             )?;
-            msgs.push((&down, forged_seal(&d)));
             msgs.push((&down, d));
         }
         if let Some(f) = &seen.last_up {

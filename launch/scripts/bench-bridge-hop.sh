@@ -1,16 +1,20 @@
 #!/usr/bin/env bash
-# One-hop latency over the bridge, with its two baselines, in one invocation, on two
+# One-hop latency over the bridge, with its baselines, in one invocation, on two
 # namespaced hosts (two-hosts.sh: host a = 10.77.0.1, host b = 10.77.0.2, each its own
 # /dev/shm). A ping-pong timed by the originator on host a with its one clock
 # (one-hop = round trip / 2, so no clock skew between the hosts enters), per payload:
-#   iox     originator and peer on host a, iceoryx2 only (no bridge)
-#   zenoh   raw Zenoh between the hosts: the run's Zenoh config and credentials, no relay,
-#           no iceoryx2, no seal
-#   bridge  originator -> iceoryx2 -> hub relay -> Zenoh/TCP -> remote relay -> iceoryx2 ->
-#           peer on host b, and back: the run's join, sealing, keys and Zenoh config
-# Prints a markdown table (p50/p99/p99.9/max, µs) and the ratios bridge / iox and
-# bridge / zenoh; the raw result lines stay in $OUT (KEEP=1 keeps it). Needs root and a
-# release build; everything is torn down on exit, also on failure.
+#   iox         originator and peer on host a, iceoryx2 only (no bridge)
+#   zenoh-tcp   raw Zenoh between the hosts over plain TCP: the run's Zenoh config, no relay,
+#               no iceoryx2
+#   zenoh-tls   the same over mutual TLS (certificates from `ringswarm-dev pki`)
+#   bridge-tcp  originator -> iceoryx2 -> hub relay -> Zenoh -> remote relay -> iceoryx2 ->
+#               peer on host b, and back: the run's join, codec, keys and Zenoh config, over
+#               plain TCP (what `--insecure` runs)
+#   bridge-tls  the same over mutual TLS (what a run's `tls/` link does)
+# Prints a markdown table (p50/p99/p99.9/max, µs) and the ratios of each bridge row to raw
+# Zenoh over TCP and to raw Zenoh over the same link; the raw result lines stay in $OUT
+# (KEEP=1 keeps it). Needs root and a release build; everything is torn down on exit, also
+# on failure.
 #   usage: bench-bridge-hop.sh [COUNT] [PERIOD_MS] [PAYLOADS] [WARMUP]
 #   e.g.   bench-bridge-hop.sh 10000 1 "state sector-1000" 1000
 set -euo pipefail
@@ -35,28 +39,33 @@ trap cleanup EXIT
 trap 'exit 1' INT TERM
 T=$("$S" up)
 umask 077
-printf 'probe:%s\n' "$(od -An -tx1 -N16 /dev/urandom | tr -d ' \n')" >"$O/credentials"
+"$B" pki --out "$O/pki" --addr 10.77.0.1
 PORT=7450
 LOAD0=$(cut -d' ' -f1-3 /proc/loadavg)
 T0=$(date +%s)
 
-row() { # MODE PAYLOAD
-    local mode=$1 payload=$2 f="$O/$1-$2"
+row() { # ROW PAYLOAD   (ROW = iox | MODE-LINK, MODE zenoh|bridge, LINK tcp|tls)
+    local name=$1 payload=$2 f="$O/$1-$2"
+    local mode=${name%-*} link=${name#*-}
     local flags=(--payload "$payload" --count "$COUNT" --warmup "$WARMUP" --period-ms "$PERIOD")
     PORT=$((PORT + 1))
-    local ep="tcp/10.77.0.1:$PORT"
+    local ep="$link/10.77.0.1:$PORT" hub=() host=()
+    if [ "$link" = tls ]; then
+        hub=(--credentials "$O/pki/hub.bundle")
+        host=(--credentials "$O/pki/host.bundle")
+    fi
     # (set -e does not reach into a function called from `||`: every step says its status)
     local rc=0
-    case "$mode" in
+    case "$name" in
     iox)
         "$S" exec "$T" a "$B" probe ping --mode iox "${flags[@]}" >"$f.a" 2>"$f.a.err" || rc=1
         ;;
-    zenoh | bridge)
+    *)
         "$S" exec "$T" b "$B" probe pong --mode "$mode" --payload "$payload" \
-            --connect "$ep" --credentials "$O/credentials" >"$f.b" 2>"$f.b.err" &
+            --connect "$ep" "${host[@]}" >"$f.b" 2>"$f.b.err" &
         PIDS+=($!)
         "$S" exec "$T" a "$B" probe ping --mode "$mode" "${flags[@]}" \
-            --listen "$ep" --credentials "$O/credentials" >"$f.a" 2>"$f.a.err" || rc=1
+            --listen "$ep" "${hub[@]}" >"$f.a" 2>"$f.a.err" || rc=1
         [ $rc -eq 0 ] || kill "${PIDS[-1]}" 2>/dev/null || true
         wait "${PIDS[-1]}" || rc=1
         unset 'PIDS[-1]'
@@ -66,7 +75,7 @@ row() { # MODE PAYLOAD
 }
 
 for p in $PAYLOADS; do
-    for m in iox zenoh bridge; do
+    for m in iox zenoh-tcp zenoh-tls bridge-tcp bridge-tls; do
         echo "running $m $p ..." >&2
         row "$m" "$p" || { cat "$O/$m-$p".* >&2; exit 1; }
     done
@@ -83,13 +92,16 @@ def result(mode, p):
             if v.get("event") == "result":
                 return v
     raise SystemExit(f"no result line for {mode} {p}")
-names = {"iox": "iceoryx2, one host", "zenoh": "raw Zenoh over the veth", "bridge": "our bridge"}
+names = {"iox": "iceoryx2, one host", "zenoh-tcp": "raw Zenoh, TCP",
+         "zenoh-tls": "raw Zenoh, mutual TLS", "bridge-tcp": "our bridge, TCP (--insecure)",
+         "bridge-tls": "our bridge, mutual TLS"}
+rows_all = ("iox", "zenoh-tcp", "zenoh-tls", "bridge-tcp", "bridge-tls")
 qs = ("p50", "p99", "p999", "max")
 print("| payload | path | round trips | one-hop p50 µs | p99 µs | p99.9 µs | max µs |")
 print("|---|---|---:|---:|---:|---:|---:|")
 rows = {}
 for p in payloads:
-    for m in ("iox", "zenoh", "bridge"):
+    for m in rows_all:
         r = result(m, p)
         h = r["one_hop_us"]
         rows[(m, p)] = h
@@ -99,12 +111,15 @@ print()
 print("| payload | ratio | p50 | p99 | p99.9 |")
 print("|---|---|---:|---:|---:|")
 for p in payloads:
-    for base in ("iox", "zenoh"):
-        b, x = rows[("bridge", p)], rows[(base, p)]
-        print(f"| {p} | bridge / {names[base]} | "
+    for top, base in (("bridge-tls", "zenoh-tcp"), ("bridge-tls", "zenoh-tls"),
+                      ("bridge-tcp", "zenoh-tcp"), ("zenoh-tls", "zenoh-tcp"),
+                      ("bridge-tls", "bridge-tcp")):
+        b, x = rows[(top, p)], rows[(base, p)]
+        print(f"| {p} | {names[top]} / {names[base]} | "
               + " | ".join(f"{b[q] / x[q]:.2f}" for q in qs[:3]) + " |")
 print()
 for p in payloads:
-    r = result("bridge", p)
-    print(f"{p}: bridge connect {r['connect_ms']:.0f} ms, stray {r['stray']}, late {r['late']}, hub relay {json.dumps(r['peer'])}")
+    for m in ("bridge-tcp", "bridge-tls"):
+        r = result(m, p)
+        print(f"{p}: {m} connect {r['connect_ms']:.0f} ms, stray {r['stray']}, late {r['late']}, hub relay {json.dumps(r['peer'])}")
 PY

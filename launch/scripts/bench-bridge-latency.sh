@@ -2,7 +2,7 @@
 # The bridge's one-hop cost, measured in one free-running run: N agents, half on each of two
 # namespaced hosts (two-hosts.sh). Every agent stamps how old the world's tick is when it uses
 # it (publish → use, µs): the coordinator's host's agents get it over iceoryx2 only, the other
-# host's through hub bridge → Zenoh/TCP → remote bridge → iceoryx2. Prints both percentile
+# host's through hub bridge → Zenoh/TLS → remote bridge → iceoryx2. Prints both percentile
 # rows (200 samples per agent) and their ratio. Needs root and a release build.
 #   usage: bench-bridge-latency.sh [N] [T_FINAL] [RATE_HZ]
 set -euo pipefail
@@ -17,10 +17,10 @@ T=$($S up)
 trap '$S down $T; [ -n "${KEEP:-}" ] || rm -rf $O' EXIT
 $S exec "$T" a "$B/ringswarm" run --quiet --agents "$N" --sync free \
     --set "plant.t_final=$TF" --set "runtime.rate_hz=$HZ" \
-    --listen tcp/10.77.0.1:7447 --remote-agents "$((N / 2))..$N" --out "$O/a" >"$O/a.log" 2>&1 &
+    --listen tls/10.77.0.1:7447 --remote-agents "$((N / 2))..$N" --out "$O/a" >"$O/a.log" 2>&1 &
 AP=$!
 for _ in $(seq 1 200); do [ -f "$O/a/credentials" ] && break; sleep 0.1; done
-$S exec "$T" b "$B/ringswarm" host --connect tcp/10.77.0.1:7447 \
+$S exec "$T" b "$B/ringswarm" host --connect tls/10.77.0.1:7447 \
     --credentials "$O/a/credentials" --out "$O/b" >"$O/b.log" 2>&1
 wait $AP || { cat "$O/a.log" "$O/b.log" >&2; exit 1; }
 python3 - "$O" <<'PY'

@@ -42,13 +42,27 @@ enum Command {
 
 #[derive(clap::Args, Debug)]
 struct HostArgs {
-    /// The coordinator host's endpoint, tcp/ADDR:PORT (its `run --listen`).
-    #[arg(long, value_name = "tcp/ADDR:PORT", value_parser = ringswarm_rt::endpoint::parse_endpoint)]
+    /// The coordinator host's endpoint, tls/ADDR:PORT (its `run --listen`; tcp/ADDR:PORT only
+    /// with --insecure).
+    #[arg(long, value_name = "tls/ADDR:PORT", value_parser = ringswarm_rt::endpoint::parse_endpoint)]
     connect: String,
-    /// The run's `user:password` file for this host (written by `run --listen` as
-    /// OUT/credentials, or OUT/credentials-A-B for each of several remote hosts).
+    /// This host's bundle (the run's CA certificate, this host's certificate and key; written
+    /// by `run --listen` as OUT/credentials, or OUT/credentials-A-B for each of several remote
+    /// hosts).
     #[arg(long)]
     credentials: Option<PathBuf>,
+    /// With your own CA instead of a bundle: the CA certificate the hub must be signed by (PEM).
+    #[arg(long, requires_all = ["tls_cert", "tls_key"], conflicts_with = "credentials")]
+    tls_ca: Option<PathBuf>,
+    /// This host's client certificate, signed by the CA the hub trusts (PEM).
+    #[arg(long, requires_all = ["tls_ca", "tls_key"])]
+    tls_cert: Option<PathBuf>,
+    /// This host's private key (PEM).
+    #[arg(long, requires_all = ["tls_ca", "tls_cert"])]
+    tls_key: Option<PathBuf>,
+    /// Allow a plain tcp/ endpoint: nothing authenticated, nothing encrypted.
+    #[arg(long)]
+    insecure: bool,
     /// Output directory for this host's record (default runs/<timestamp>-host).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -118,11 +132,12 @@ struct RunArgs {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-    /// Listen for a remote host on this endpoint, tcp/ADDR:PORT: one per --remote-agents range,
-    /// in the same order (repeatable or comma-separated).
+    /// Listen for a remote host on this endpoint, tls/ADDR:PORT (mutual TLS; tcp/ADDR:PORT only
+    /// with --insecure): one per --remote-agents range, in the same order (repeatable or
+    /// comma-separated).
     #[arg(
         long,
-        value_name = "tcp/ADDR:PORT",
+        value_name = "tls/ADDR:PORT",
         value_delimiter = ',',
         requires = "remote_agents",
         value_parser = ringswarm_rt::endpoint::parse_endpoint
@@ -137,6 +152,20 @@ struct RunArgs {
     /// the run, in [1, 9] (default 3); a shorter partition only makes them stragglers.
     #[arg(long, requires = "listen", value_parser = ringswarm_launch::hosts::parse_host_timeout)]
     host_timeout: Option<f64>,
+    /// Allow plain tcp/ endpoints in --listen: nothing authenticated, nothing encrypted
+    /// (hosts.json records it).
+    #[arg(long, requires = "listen")]
+    insecure: bool,
+    /// Your own CA instead of the run's: the CA certificate (PEM) every remote host's client
+    /// certificate must be signed by.
+    #[arg(long, requires_all = ["listen", "tls_cert", "tls_key"])]
+    tls_ca: Option<PathBuf>,
+    /// With --tls-ca: the hubs' server certificate (PEM), naming every --listen address.
+    #[arg(long, requires_all = ["tls_ca", "tls_key"])]
+    tls_cert: Option<PathBuf>,
+    /// With --tls-ca: the hubs' private key (PEM).
+    #[arg(long, requires_all = ["tls_ca", "tls_cert"])]
+    tls_key: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -410,6 +439,17 @@ fn remotes_of(
         return Err(usage("swarm.late_join is not supported across hosts yet").into());
     }
     ringswarm_launch::hosts::check_faults(faults)?;
+    let brought = match (&args.tls_ca, &args.tls_cert, &args.tls_key) {
+        (Some(ca), Some(cert), Some(key)) => Some(
+            ringswarm_bridge::creds::TlsMaterial::load_files(ca, cert, key).map_err(|e| {
+                ringswarm_proto::scenario::ScenarioError::Invalid {
+                    key: "--tls-ca/--tls-cert/--tls-key".into(),
+                    reason: e.to_string(),
+                }
+            })?,
+        ),
+        _ => None,
+    };
     ringswarm_launch::hosts::prepare_hosts(
         &args.remote_agents,
         &args.listen,
@@ -417,6 +457,10 @@ fn remotes_of(
         out,
         args.host_timeout
             .unwrap_or(ringswarm_launch::hosts::DEFAULT_HOST_TIMEOUT_S),
+        &ringswarm_launch::hosts::LinkSecurity {
+            insecure: args.insecure,
+            brought,
+        },
     )
 }
 
@@ -425,7 +469,13 @@ fn run_host(a: HostArgs) -> Result<()> {
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     ringswarm_launch::processes::run_host(
         &a.connect,
-        a.credentials.as_deref(),
+        &ringswarm_bridge::creds::TlsSource {
+            bundle: a.credentials.clone(),
+            ca: a.tls_ca.clone(),
+            cert: a.tls_cert.clone(),
+            key: a.tls_key.clone(),
+        },
+        a.insecure,
         a.name.as_deref(),
         &out,
         &Binaries::locate()?,

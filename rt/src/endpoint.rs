@@ -1,12 +1,57 @@
-//! The endpoints between hosts, `tcp/ADDR:PORT` (`run --listen`, `host --connect`, the
-//! bridge's): checked where they are given, before anything starts, so that an address no host
-//! can have (`tcp/999.1.1.1:7447`) is a usage error rather than a run waiting for a host that
-//! can never connect.
+//! The endpoints between hosts, `tls/ADDR:PORT` (mutual TLS) or `tcp/ADDR:PORT` (plain, only
+//! with `--insecure`) (`run --listen`, `host --connect`, the bridge's): checked where they are
+//! given, before anything starts, so that an address no host can have (`tls/999.1.1.1:7447`)
+//! is a usage error rather than a run waiting for a host that can never connect.
 use std::net::{Ipv4Addr, Ipv6Addr};
 
 /// The form every endpoint error states.
-pub const ENDPOINT_FORM: &str = "tcp/ADDR:PORT, ADDR an IPv4 address (four parts in 0..=255), \
-     an IPv6 address in brackets or a host name, PORT in 1..=65535";
+pub const ENDPOINT_FORM: &str = "tls/ADDR:PORT (or tcp/ADDR:PORT with --insecure), ADDR an IPv4 \
+     address (four parts in 0..=255), an IPv6 address in brackets or a host name, PORT in \
+     1..=65535";
+
+/// How an endpoint's link is carried.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LinkKind {
+    /// `tls/`: mutual TLS, the run's certificates on both sides.
+    Tls,
+    /// `tcp/`: plain TCP, nothing authenticated or encrypted (`--insecure` only).
+    Tcp,
+}
+
+impl LinkKind {
+    /// `tls` or `tcp`, as endpoints and `hosts.json` spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Tls => "tls",
+            Self::Tcp => "tcp",
+        }
+    }
+}
+
+/// The link kind of an endpoint (checked by [`check_endpoint`] or not: only its prefix).
+pub fn link_kind(text: &str) -> Option<LinkKind> {
+    if text.starts_with("tls/") {
+        Some(LinkKind::Tls)
+    } else if text.starts_with("tcp/") {
+        Some(LinkKind::Tcp)
+    } else {
+        None
+    }
+}
+
+/// The ADDR of `tls/ADDR:PORT` or `tcp/ADDR:PORT`, brackets of an IPv6 address removed: what
+/// a hub's certificate names.
+pub fn endpoint_addr(text: &str) -> Option<&str> {
+    let rest = text
+        .strip_prefix("tls/")
+        .or_else(|| text.strip_prefix("tcp/"))?;
+    let (host, _) = rest.rsplit_once(':')?;
+    Some(
+        host.strip_prefix('[')
+            .and_then(|h| h.strip_suffix(']'))
+            .unwrap_or(host),
+    )
+}
 
 /// What is wrong with an endpoint, and the form it must have.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -48,15 +93,16 @@ fn host_name_problem(h: &str) -> Option<String> {
     None
 }
 
-/// Checks `tcp/ADDR:PORT` (see [`ENDPOINT_FORM`]).
+/// Checks `tls/ADDR:PORT` or `tcp/ADDR:PORT` (see [`ENDPOINT_FORM`]).
 pub fn check_endpoint(text: &str) -> Result<(), EndpointError> {
     let fail = |why: String| EndpointError {
         text: text.to_string(),
         why,
     };
     let rest = text
-        .strip_prefix("tcp/")
-        .ok_or_else(|| fail("only the tcp/ transport is linked".into()))?;
+        .strip_prefix("tls/")
+        .or_else(|| text.strip_prefix("tcp/"))
+        .ok_or_else(|| fail("only the tls/ and tcp/ transports are linked".into()))?;
     let (host, port) = rest
         .rsplit_once(':')
         .ok_or_else(|| fail("no :PORT".into()))?;
@@ -79,7 +125,7 @@ pub fn check_endpoint(text: &str) -> Result<(), EndpointError> {
     }
     if host.contains(':') {
         return Err(fail(format!(
-            "{host:?}: an IPv6 address goes in brackets, e.g. tcp/[::1]:7447"
+            "{host:?}: an IPv6 address goes in brackets, e.g. tls/[::1]:7447"
         )));
     }
     if host.bytes().all(|b| b.is_ascii_digit() || b == b'.') {
@@ -116,6 +162,8 @@ mod tests {
             "tcp/[fe80::1]:7447",
             "tcp/localhost:7447",
             "tcp/hub-1.example.org:7447",
+            "tls/10.77.0.1:7447",
+            "tls/[::1]:7447",
         ] {
             assert_eq!(check_endpoint(ok), Ok(()), "{ok}");
         }
@@ -142,7 +190,8 @@ mod tests {
             ("tcp/10.77.0.1:65536", "not in 1..=65535"),
             ("tcp/10.77.0.1", "no :PORT"),
             ("tcp/:7447", "no ADDR"),
-            ("udp/10.77.0.1:7447", "only the tcp/ transport"),
+            ("udp/10.77.0.1:7447", "only the tls/ and tcp/ transports"),
+            ("tls/10.77.0.1", "no :PORT"),
         ] {
             let e = check_endpoint(bad).expect_err(bad).to_string();
             assert!(e.contains(why), "{bad}: {e}");
@@ -152,5 +201,11 @@ mod tests {
             parse_endpoint("tcp/10.77.0.1:7447").as_deref(),
             Ok("tcp/10.77.0.1:7447")
         );
+        assert_eq!(link_kind("tls/1.2.3.4:5"), Some(LinkKind::Tls));
+        assert_eq!(link_kind("tcp/1.2.3.4:5"), Some(LinkKind::Tcp));
+        assert_eq!(link_kind("udp/1.2.3.4:5"), None);
+        assert_eq!(endpoint_addr("tls/[::1]:7447"), Some("::1"));
+        assert_eq!(endpoint_addr("tls/10.77.0.1:7447"), Some("10.77.0.1"));
+        assert_eq!(endpoint_addr("tcp/hub.example:1"), Some("hub.example"));
     }
 }

@@ -311,7 +311,7 @@ fn bad_host_flags_are_usage_errors() {
                 "--agents",
                 "6",
                 "--listen",
-                "tcp/127.0.0.1:7447",
+                "tls/127.0.0.1:7447",
                 "--remote-agents",
                 "3..6",
                 "--out",

@@ -8,19 +8,15 @@ mod host_support;
 
 use host_support::*;
 use serde_json::Value;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 
-/// A `user:password` file only its owner can read.
-fn credentials(out: &Path) -> PathBuf {
-    use std::os::unix::fs::PermissionsExt;
-    let p = out.join("credentials");
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos());
-    std::fs::write(&p, format!("probe:{:x}{:x}\n", std::process::id(), t)).expect("credentials");
-    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).expect("chmod");
-    p
+/// The probe's two bundles (a CA of its own, `ringswarm-dev pki`): the listening side's and
+/// the connecting side's.
+fn bundles(out: &Path) -> (String, String) {
+    let pki = out.join("pki");
+    test_pki(&pki, "10.77.0.1");
+    (path_in(&pki, "hub.bundle"), path_in(&pki, "host.bundle"))
 }
 
 /// `args` on `host`, output to `log`, that host's /dev/shm listed into `shm` once it ended.
@@ -91,10 +87,10 @@ fn assert_shm_empty(shm: &Path, host: &str) {
     );
 }
 
-/// The bridge row: 200 round trips complete through hub relay → Zenoh → remote relay and
-/// back, with finite ordered percentiles; a rogue Zenoh session with the run's credentials
-/// publishing unsealed, forged and replayed frames on the probe's `up` and `down` keys gets
-/// every one refused and none echoed; nothing is left on either host.
+/// The bridge row over `tls/`: 200 round trips complete through hub relay → Zenoh → remote
+/// relay and back, with finite ordered percentiles; a rogue with a copy of the remote relay's
+/// bundle gets no session (the hub takes one) and nothing but the probe's frames is echoed;
+/// nothing is left on either host.
 #[test]
 fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
     let Some(h) =
@@ -103,8 +99,7 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
         return;
     };
     let out = out_dir("hop-bridge");
-    let creds = credentials(&out);
-    let creds = creds.display().to_string();
+    let (hub_bundle, host_bundle) = bundles(&out);
     let dev = bin("ringswarm-dev");
     let (run_a, run_b) = (
         format!("hopa{}", std::process::id()),
@@ -123,7 +118,7 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
             "--connect",
             HUB,
             "--credentials",
-            &creds,
+            &host_bundle,
             "--run",
             &run_b,
         ],
@@ -144,7 +139,7 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
             "--listen",
             HUB,
             "--credentials",
-            &creds,
+            &hub_bundle,
             "--run",
             &run_a,
             "--warmup",
@@ -170,7 +165,7 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
             "--connect",
             HUB,
             "--credentials",
-            &creds,
+            &host_bundle,
             "--seconds",
             "1.5",
         ],
@@ -198,7 +193,7 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
     );
     eprintln!("one-hop over the bridge: {}", r["one_hop_us"]);
 
-    // the rogue ran during the probe, and everything it sent was refused, nothing echoed
+    // the rogue tried during the probe and got no session
     let rogue: Value = serde_json::from_str(
         rogue
             .lines()
@@ -206,19 +201,15 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
             .unwrap_or_else(|| panic!("no rogue report: {rogue}")),
     )
     .expect("rogue report");
-    assert_eq!(rogue["session"], true, "{rogue}");
-    assert!(count(&rogue, "sent") > 0, "{rogue}");
-    assert_eq!(rogue["join"], "refused", "one join per run: {rogue}");
+    assert_eq!(rogue["session"], false, "one session per hub: {rogue}");
+    assert_eq!(count(&rogue, "sent"), 0, "{rogue}");
     let hub = &r["peer"];
     assert_eq!(hub["side"], "hub", "{r}");
-    assert!(count(hub, "refused_up") > 0, "the rogue's up frames: {hub}");
-    assert!(count(hub, "refused_hellos") >= 1, "{hub}");
+    assert_eq!(count(hub, "refused_up"), 0, "{hub}");
+    assert_eq!(count(hub, "refused_hellos"), 0, "{hub}");
     let pong = event(&blog, "pong").expect("a pong line");
     let remote = &pong["relay"];
-    assert!(
-        count(remote, "refused_down") > 0,
-        "the rogue's down frames: {remote}"
-    );
+    assert_eq!(count(remote, "refused_down"), 0, "{remote}");
     // the remote relay replayed only the hub's frames, the hub only the remote's echoes, and
     // the peer echoed only what the remote relay replayed
     let sent = 1 + 20 + 200 + 1;
@@ -234,15 +225,15 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
 }
 
 /// The two baselines of the same invocation: iceoryx2 on one host and raw Zenoh over the
-/// veth, 200 round trips each of a 1000-entry snapshot, with ordered percentiles.
+/// veth (plain TCP), 200 round trips each of a 1000-entry snapshot, with ordered percentiles.
 #[test]
 fn the_baselines_complete_on_the_same_hosts() {
     let Some(h) = TwoHosts::up("the_baselines_complete_on_the_same_hosts") else {
         return;
     };
     let out = out_dir("hop-base");
-    let creds = credentials(&out);
-    let creds = creds.display().to_string();
+    // the raw baseline is Zenoh over plain TCP
+    let plain = HUB.replace("tls/", "tcp/");
     let dev = bin("ringswarm-dev");
     let run = format!("hopi{}", std::process::id());
     let common = [
@@ -290,9 +281,7 @@ fn the_baselines_complete_on_the_same_hosts() {
             "--mode",
             "zenoh",
             "--connect",
-            HUB,
-            "--credentials",
-            &creds,
+            &plain,
         ],
         &blog,
         &bshm,
@@ -305,9 +294,7 @@ fn the_baselines_complete_on_the_same_hosts() {
         "--mode",
         "zenoh",
         "--listen",
-        HUB,
-        "--credentials",
-        &creds,
+        &plain,
         "--run",
         &run,
     ];

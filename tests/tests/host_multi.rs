@@ -1,8 +1,8 @@
 //! Several remote hosts in one run (`launch/scripts/hosts.sh 3`): host a runs `ringswarm run`
-//! with `--remote-agents 10..20 --listen tcp/10.77.1.1:7447 --remote-agents 20..30 --listen
-//! tcp/10.77.2.1:7447` (coordinator, agents 0..10, one hub bridge per remote host); hosts b
+//! with `--remote-agents 10..20 --listen tls/10.77.1.1:7447 --remote-agents 20..30 --listen
+//! tls/10.77.2.1:7447` (coordinator, agents 0..10, one hub bridge per remote host); hosts b
 //! and c, each in its own network namespace with its own /dev/shm and its own veth to host a,
-//! run `ringswarm host --connect …` with their own credentials file.
+//! run `ringswarm host --connect …` with their own bundle.
 //!
 //! Each namespaced test ends with "nothing left behind": no child of any launcher, nothing in
 //! any host's /dev/shm (listed by the script after its launcher ended) nor in this one's.
@@ -16,7 +16,7 @@ use std::path::Path;
 use std::process::Command;
 
 const N: usize = 30;
-/// The remote hosts, their agents and their credentials file on host a.
+/// The remote hosts, their agents and their bundle on host a.
 const REMOTES: [(&str, &str, &str); 2] = [
     ("b", "10..20", "credentials-10-20"),
     ("c", "20..30", "credentials-20-30"),
@@ -94,8 +94,8 @@ fn ids(v: &serde_json::Value) -> Vec<u64> {
 }
 
 /// Lock-step, N = 30 split 10/10/10 over three hosts, equals the in-process run to 1e-9 rad.
-/// `hosts.json` and `summary.json` record each host and its agents; each host's credentials
-/// file is its own (host c's is refused by host b's hub); nothing is left on any host.
+/// `hosts.json` and `summary.json` record each host and its agents; each host's bundle
+/// is its own (host c's is refused by host b's hub); nothing is left on any host.
 #[test]
 fn lockstep_split_over_three_hosts_equals_inprocess() {
     let Some(h) = Hosts::up(3, "lockstep_split_over_three_hosts_equals_inprocess") else {
@@ -113,8 +113,8 @@ fn lockstep_split_over_three_hosts_equals_inprocess() {
         std::fs::read_to_string(out.join("a").join(REMOTES[0].2)).expect("creds b"),
         std::fs::read_to_string(out.join("a").join(REMOTES[1].2)).expect("creds c"),
     );
-    assert_ne!(creds_b, creds_c, "each host gets credentials of its own");
-    // host c's file does not open host b's hub (each hub accepts only its own file's user)
+    assert_ne!(creds_b, creds_c, "each host gets a bundle of its own");
+    // host c's bundle does not open host b's hub (each host's link has a CA of its own)
     let bridge = bin("ringswarm-bridge");
     let wrong = out.join("a").join(REMOTES[1].2).display().to_string();
     let hub_b = h.hub("b");
@@ -278,7 +278,12 @@ fn one_lost_host_of_two_leaves_the_run_going() {
 #[test]
 fn bad_several_host_flags_are_usage_errors() {
     let ringswarm = bin("ringswarm");
-    let (l1, l2) = ("tcp/127.0.0.1:7447", "tcp/127.0.0.1:7448");
+    let (l1, l2) = ("tls/127.0.0.1:7447", "tls/127.0.0.1:7448");
+    let pki = std::env::temp_dir().join(format!("ringswarm-multiflags-pki-{}", std::process::id()));
+    test_pki(&pki, "10.77.0.1");
+    let p = |n: &str| path_in(&pki, n);
+    let (ca, hub_pem, hub_key, expired) =
+        (p("ca.pem"), p("hub.pem"), p("hub.key"), p("expired.pem"));
     let out = std::env::temp_dir().join(format!("ringswarm-multiflags-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
     for (args, needle) in [
@@ -330,6 +335,63 @@ fn bad_several_host_flags_are_usage_errors() {
         ),
         // --listen without --remote-agents
         (vec!["--listen", l1], "--remote-agents"),
+        // plain TCP without --insecure
+        (
+            vec![
+                "--remote-agents",
+                "10..20",
+                "--listen",
+                "tcp/127.0.0.1:7447",
+            ],
+            "--insecure",
+        ),
+        // a brought certificate for another address than the hub's
+        (
+            vec![
+                "--remote-agents",
+                "10..20",
+                "--listen",
+                l1,
+                "--tls-ca",
+                &ca,
+                "--tls-cert",
+                &hub_pem,
+                "--tls-key",
+                &hub_key,
+            ],
+            "does not name 127.0.0.1",
+        ),
+        // an expired brought certificate, a missing CA file
+        (
+            vec![
+                "--remote-agents",
+                "10..20",
+                "--listen",
+                l1,
+                "--tls-ca",
+                &ca,
+                "--tls-cert",
+                &expired,
+                "--tls-key",
+                &hub_key,
+            ],
+            "not valid now",
+        ),
+        (
+            vec![
+                "--remote-agents",
+                "10..20",
+                "--listen",
+                l1,
+                "--tls-ca",
+                "/nonexistent/ca.pem",
+                "--tls-cert",
+                &hub_pem,
+                "--tls-key",
+                &hub_key,
+            ],
+            "--tls-ca",
+        ),
     ] {
         let o = Command::new(&ringswarm)
             .args(["run", "--quiet", "--agents", "30", "--out"])
@@ -354,4 +416,26 @@ fn bad_several_host_flags_are_usage_errors() {
         assert!(err.contains("--name"), "--name {bad:?}: {err}");
         assert!(!out.exists(), "--name {bad:?}: something was started");
     }
+    // `ringswarm host`: plain TCP only with --insecure, tls/ only with certificates
+    for (args, needle) in [
+        (vec!["--connect", "tcp/127.0.0.1:7447"], "--insecure"),
+        (vec!["--connect", l1], "--credentials"),
+        (
+            vec!["--connect", l1, "--credentials", "/nonexistent/bundle"],
+            "/nonexistent/bundle",
+        ),
+    ] {
+        let o = Command::new(&ringswarm)
+            .arg("host")
+            .args(&args)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .expect("run ringswarm host");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_dir_all(&pki);
 }

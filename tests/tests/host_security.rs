@@ -1,9 +1,14 @@
-//! Several hosts, security (issue 12 item 5): a foreign Zenoh session on the run's network
-//! cannot move any agent. Without the run's credentials Zenoh refuses its session; with a copy
-//! of them (a stolen file) it can connect, sniff and publish on the run's keys, but the hub
-//! answers one join per run and both bridges open only frames sealed with that join's key, so
-//! everything it sends is refused, counted and logged, and lock-step still equals in-process
-//! to 1e-9 rad. Also: nothing on the coordinator's host listens beyond the `--listen` address.
+//! Several hosts, security: the link between hosts is mutual TLS.
+//!
+//! - A foreign Zenoh client on the run's network gets no session: not without a certificate,
+//!   not with one of another CA (another run's), not with an expired one signed by the run's CA,
+//!   and not with a copy of the joined host's own certificate (the hub takes one session). The
+//!   run goes on and lock-step still equals in-process to 1e-9 rad. Nothing on the coordinator's
+//!   host listens beyond the `--listen` address.
+//! - What travels on the wire during a run (captured on host a's end of the veth) holds none of
+//!   the run's scenario text, no position of a known agent and no byte of a private key; the
+//!   same capture of a plain `tcp/` run (`--insecure`) holds all three kinds, so the search
+//!   finds them where they are.
 //!
 //! Needs root (network namespaces): not root, each test prints `SKIP <test>: not root` and
 //! returns; as root a failed namespace set-up fails the test.
@@ -31,8 +36,8 @@ fn sockets(h: &TwoHosts, host: &str) -> (Vec<String>, Vec<String>) {
     (listen, udp)
 }
 
-/// The rogue client (`ringswarm-dev rogue`) on host b: its one-line report.
-fn rogue(h: &TwoHosts, out: &Path, name: &str, creds: Option<&Path>) -> serde_json::Value {
+/// The rogue client (`ringswarm-dev rogue`, a test tool) on host b with `flags`: its report.
+fn rogue(h: &TwoHosts, out: &Path, name: &str, flags: &[&str]) -> serde_json::Value {
     let dev = bin("ringswarm-dev");
     let log = out.join(format!("{name}.log"));
     let mut args = vec![
@@ -45,10 +50,7 @@ fn rogue(h: &TwoHosts, out: &Path, name: &str, creds: Option<&Path>) -> serde_js
         "--ids",
         "0,5,10,15,19",
     ];
-    let c = creds.map(|c| c.display().to_string());
-    if let Some(c) = &c {
-        args.extend(["--credentials", c]);
-    }
+    args.extend_from_slice(flags);
     let mut p = h.spawn("b", &args, &log);
     let st = finish(&mut p, 60.0, name, &log);
     assert!(st.success(), "{name} failed:\n{}", log_of(&log));
@@ -61,23 +63,44 @@ fn rogue(h: &TwoHosts, out: &Path, name: &str, creds: Option<&Path>) -> serde_js
     serde_json::from_str(line).expect("rogue report")
 }
 
-/// ARCHITECTURE.md, several hosts: a rogue client, without and with the run's credentials,
-/// publishing forged, replayed and garbage messages on the run's keys during a split lock-step
-/// run; every agent ends where the in-process run puts it.
+/// ARCHITECTURE.md, several hosts: with the user's own CA (`--tls-ca`, `--tls-cert`,
+/// `--tls-key` on both sides), four rogue clients try to join during a split lock-step run;
+/// none gets a session, and every agent ends where the in-process run puts it.
 #[test]
-fn a_rogue_client_cannot_move_any_agent() {
-    let Some(h) = TwoHosts::up("a_rogue_client_cannot_move_any_agent") else {
+fn rogue_clients_are_refused_and_the_run_goes_on() {
+    let Some(h) = TwoHosts::up("rogue_clients_are_refused_and_the_run_goes_on") else {
         return;
     };
     let out = out_dir("rogue");
-    // long enough (≈ 10 s here) for both rogues to act while it runs
+    let pki = out.join("pki");
+    test_pki(&pki, "10.77.0.1");
+    let p = |n: &str| path_in(&pki, n);
+    let (ca, hub_pem, hub_key) = (p("ca.pem"), p("hub.pem"), p("hub.key"));
+    let (host_pem, host_key) = (p("host.pem"), p("host.key"));
+    // long enough (≈ 10 s here) for the rogues to try while it runs
     let sets = [
-        "plant.t_final=6",
+        "plant.t_final=4",
         "runtime.deadline_ms=4000",
         "control.delta=0.1pi",
     ];
-    let (mut a, alog) = coordinator_host(&h, &out, 20, "10..20", &sets, &[]);
-    let (mut b, blog) = remote_host(&h, &out);
+    let brought = [
+        "--tls-ca",
+        &ca,
+        "--tls-cert",
+        &hub_pem,
+        "--tls-key",
+        &hub_key,
+    ];
+    let (mut a, alog) = coordinator_host(&h, &out, 20, "10..20", &sets, &brought);
+    let host_flags = [
+        "--tls-ca",
+        &ca,
+        "--tls-cert",
+        &host_pem,
+        "--tls-key",
+        &host_key,
+    ];
+    let (mut b, blog) = remote_host_with(&h, &out, HUB, &host_flags);
     assert!(
         wait_joined(b.id(), 60.0),
         "the remote host never joined:\n{}\n{}",
@@ -96,28 +119,54 @@ fn a_rogue_client_cannot_move_any_agent() {
     );
     assert!(udp.is_empty(), "UDP sockets on host a: {udp:?}");
 
-    let refused = rogue(&h, &out, "rogue-without", None);
-    assert_eq!(
-        refused["session"], false,
-        "no credentials, no session: {refused}"
+    let (other, other_key, expired, expired_key) = (
+        p("other.pem"),
+        p("other.key"),
+        p("expired.pem"),
+        p("expired.key"),
     );
-    assert_eq!(refused["sent"].as_u64(), Some(0));
-    let stolen = out.join("a/credentials");
-    let r = rogue(&h, &out, "rogue-stolen", Some(&stolen));
-    assert_eq!(r["session"], true, "the stolen file opens a session: {r}");
-    assert!(r["run"].is_string(), "it found the run by sniffing: {r}");
-    assert_eq!(
-        r["join"], "refused",
-        "the run's one host already joined: {r}"
-    );
-    assert!(
-        r["sniffed"].as_u64() > Some(0) && r["sent"].as_u64() > Some(100),
-        "{r}"
-    );
-    assert!(
-        r["tokens_dropped"].as_u64() > Some(3),
-        "it withdrew tokens on the alive key: {r}"
-    );
+    for (name, flags) in [
+        ("rogue-no-certificate", vec!["--tls-ca", &ca]),
+        (
+            "rogue-other-ca",
+            vec![
+                "--tls-ca",
+                &ca,
+                "--tls-cert",
+                &other,
+                "--tls-key",
+                &other_key,
+            ],
+        ),
+        (
+            "rogue-expired",
+            vec![
+                "--tls-ca",
+                &ca,
+                "--tls-cert",
+                &expired,
+                "--tls-key",
+                &expired_key,
+            ],
+        ),
+        // a copy of the joined host's own certificate: the hub takes one session
+        (
+            "rogue-stolen",
+            vec![
+                "--tls-ca",
+                &ca,
+                "--tls-cert",
+                &host_pem,
+                "--tls-key",
+                &host_key,
+            ],
+        ),
+    ] {
+        let r = rogue(&h, &out, name, &flags);
+        assert_eq!(r["session"], false, "{name} opened a session: {r}");
+        assert_eq!(r["sent"].as_u64(), Some(0), "{name}: {r}");
+        assert!(r["error"].is_string(), "{name} says why not: {r}");
+    }
 
     let sa = finish(&mut a, 180.0, "the coordinator host", &alog);
     let sb = finish(&mut b, 30.0, "the remote host", &blog);
@@ -128,30 +177,199 @@ fn a_rogue_client_cannot_move_any_agent() {
     assert_eq!(summary["agents_live"].as_u64(), Some(20), "{summary}");
     let worst = worst_gap(&summary, 20, &sets);
     assert!(worst <= 1e-9, "max |x_hosts − x_inprocess| = {worst:e}");
-    eprintln!("rogue vs in-process: max |dx| = {worst:e} rad");
+    eprintln!("rogues vs in-process: max |dx| = {worst:e} rad");
 
-    // both bridges counted and logged what they refused
     let hosts = json(&out.join("a/hosts.json"));
-    let relay = &hosts["hosts"][1]["relay"];
+    assert_eq!(hosts["insecure"], false, "{hosts}");
+    let remote = &hosts["hosts"][1];
+    assert_eq!(remote["link"], "tls", "{hosts}");
+    assert_eq!(remote["ca"], "brought", "{hosts}");
     assert!(
-        relay["refused_up"].as_u64() > Some(100),
-        "the hub refused the forged states: {relay}"
+        remote["credentials"].is_null(),
+        "no bundle written: {hosts}"
     );
-    assert_eq!(relay["refused_hellos"].as_u64(), Some(1), "{relay}");
-    // the rogue's withdrawn tokens did not make the hub give the live host up
+    assert!(!out.join("a/credentials").exists());
+    assert_eq!(remote["relay"]["refused_up"].as_u64(), Some(0), "{hosts}");
+    assert!(remote["lost"].is_null(), "{hosts}");
+    clean(&out);
+}
+
+/// Whether `needle` occurs in `hay`.
+fn holds(hay: &[u8], needle: &[u8]) -> bool {
+    !needle.is_empty() && hay.windows(needle.len()).any(|w| w == needle)
+}
+
+/// One short split run (N = 6, agents 3..6 on host b) over `hub`, host a's veth captured by
+/// tcpdump for its whole length; returns the capture and the run's output folder.
+fn captured_run(h: &TwoHosts, out: &Path, hub: &str, extra: &[&str], sets: &[&str]) -> Vec<u8> {
+    use nix::sys::signal::{kill, Signal};
+    use nix::unistd::Pid;
+    let pcap = out.join("wire.pcap");
+    let tlog = out.join("tcpdump.log");
+    let veth = format!("rsv{}a", h.tag);
+    let pcap_s = pcap.display().to_string();
+    let mut dump = h.spawn(
+        "a",
+        &[
+            "tcpdump", "-i", &veth, "-n", "-s", "0", "-U", "-Z", "root", "-w", &pcap_s,
+        ],
+        &tlog,
+    );
     assert!(
-        hosts["hosts"][1]["lost"].is_null(),
-        "the hub lost a live host to a rogue token: {hosts}"
+        wait_for(|| log_of(&tlog).contains("listening on"), 20.0),
+        "tcpdump did not start (it is installed by .ci/run):\n{}",
+        log_of(&tlog)
     );
-    let alog_text = log_of(&alog);
+    let ringswarm = bin("ringswarm");
+    let o = out.join("a").display().to_string();
+    let alog = out.join("a.log");
+    let mut args = vec![
+        ringswarm.as_str(),
+        "run",
+        "--quiet",
+        "--agents",
+        "6",
+        "--listen",
+        hub,
+        "--remote-agents",
+        "3..6",
+        "--out",
+        &o,
+    ];
+    args.extend_from_slice(extra);
+    for s in sets {
+        args.extend(["--set", s]);
+    }
+    let mut a = h.spawn("a", &args, &alog);
+    let creds = out.join("a/credentials");
+    let flags: Vec<String> = if extra.contains(&"--insecure") {
+        vec!["--insecure".into()]
+    } else {
+        assert!(
+            wait_for(|| creds.is_file(), 20.0),
+            "no credentials: {}",
+            log_of(&alog)
+        );
+        vec!["--credentials".into(), creds.display().to_string()]
+    };
+    let flags: Vec<&str> = flags.iter().map(String::as_str).collect();
+    let (mut b, blog) = remote_host_with(h, out, hub, &flags);
+    let sa = finish(&mut a, 120.0, "the coordinator host", &alog);
+    let sb = finish(&mut b, 30.0, "the remote host", &blog);
+    let _ = kill(Pid::from_raw(dump.id() as i32), Signal::SIGTERM);
+    let _ = finish(&mut dump, 10.0, "tcpdump", &tlog);
+    assert!(sa.success(), "coordinator host failed:\n{}", log_of(&alog));
+    assert!(sb.success(), "remote host failed:\n{}", log_of(&blog));
+    std::fs::read(&pcap).expect("the capture")
+}
+
+/// What must not be readable on the wire: the scenario's text (its keys and values as the
+/// hub's welcome carries them, the run id), the final position of every agent as the f64 the
+/// states and snapshots carry, and, given a bundle, its private key (PEM text and DER bytes).
+fn secrets(out: &Path, bundle: Option<&str>) -> Vec<(String, Vec<u8>)> {
+    let summary = json(&out.join("a/summary.json"));
+    let mut v: Vec<(String, Vec<u8>)> = ["t_final", "deadline_ms", "von-mises", "[control]"]
+        .iter()
+        .map(|s| (format!("scenario text {s:?}"), s.as_bytes().to_vec()))
+        .collect();
+    let run = summary["run_id"].as_str().expect("run id").to_string();
+    v.push((format!("run id {run:?}"), run.into_bytes()));
+    for p in summary["final_positions"].as_array().expect("positions") {
+        let x = p[1].as_f64().expect("x");
+        v.push((
+            format!("agent {} at x = {x}", p[0]),
+            x.to_le_bytes().to_vec(),
+        ));
+    }
+    if let Some(text) = bundle {
+        let key: String = text
+            .split("-----BEGIN PRIVATE KEY-----")
+            .nth(1)
+            .and_then(|k| k.split("-----END").next())
+            .expect("a key in the bundle")
+            .split_whitespace()
+            .collect();
+        for line in key.as_bytes().chunks(32) {
+            v.push(("the key's PEM text".into(), line.to_vec()));
+        }
+        let der = decode_base64(&key);
+        // the key's secret part sits past its fixed header; any 16 bytes of it would tell
+        for c in der[der.len() / 2..].chunks(16).filter(|c| c.len() == 16) {
+            v.push(("the key's DER bytes".into(), c.to_vec()));
+        }
+    }
+    v
+}
+
+/// Standard base64 (no line breaks) to bytes.
+fn decode_base64(s: &str) -> Vec<u8> {
+    let val = |c: u8| match c {
+        b'A'..=b'Z' => Some(c - b'A'),
+        b'a'..=b'z' => Some(c - b'a' + 26),
+        b'0'..=b'9' => Some(c - b'0' + 52),
+        b'+' => Some(62),
+        b'/' => Some(63),
+        _ => None,
+    };
+    let (mut out, mut acc, mut bits) = (Vec::new(), 0u32, 0);
+    for v in s.bytes().filter_map(val) {
+        acc = (acc << 6) | u32::from(v);
+        bits += 6;
+        if bits >= 8 {
+            bits -= 8;
+            out.push((acc >> bits) as u8);
+        }
+    }
+    out
+}
+
+/// The veth during a run over `tls/` holds none of the run's secrets; over `tcp/`
+/// (`--insecure`, recorded in hosts.json) the same search finds the scenario and the positions.
+#[test]
+fn the_wire_carries_no_scenario_position_or_key() {
+    let Some(h) = TwoHosts::up("the_wire_carries_no_scenario_position_or_key") else {
+        return;
+    };
+    let sets = [
+        "plant.t_final=0.3",
+        "runtime.deadline_ms=4000",
+        "target.kind=von-mises",
+    ];
+    let out = out_dir("wire-tls");
+    let wire = captured_run(&h, &out, HUB, &[], &sets);
     assert!(
-        alog_text.contains("refused a message on ringswarm/"),
-        "the hub logs its refusals:\n{alog_text}"
+        wire.len() > 20_000,
+        "the capture holds the run's traffic: {} bytes",
+        wire.len()
     );
-    let blog_text = log_of(&blog);
-    assert!(
-        blog_text.contains("refused a message on the down key"),
-        "the remote bridge logs its refusals:\n{blog_text}"
-    );
-    let _ = std::fs::remove_dir_all(&out);
+    // TLS 1.3 application data records (type 23, legacy version 3.3)
+    assert!(holds(&wire, &[0x17, 0x03, 0x03]), "no TLS records captured");
+    let bundle = std::fs::read_to_string(out.join("a/credentials")).expect("bundle");
+    let hosts = json(&out.join("a/hosts.json"));
+    assert_eq!(hosts["insecure"], false, "{hosts}");
+    assert_eq!(hosts["hosts"][1]["ca"], "run", "{hosts}");
+    for (what, bytes) in secrets(&out, Some(&bundle)) {
+        assert!(!holds(&wire, &bytes), "the tls/ wire shows {what}");
+    }
+    clean(&out);
+
+    // the control: in clear, the same search finds what it looks for
+    let out = out_dir("wire-tcp");
+    let plain = "tcp/10.77.0.1:7448";
+    let wire = captured_run(&h, &out, plain, &["--insecure"], &sets);
+    let hosts = json(&out.join("a/hosts.json"));
+    assert_eq!(hosts["insecure"], true, "{hosts}");
+    assert_eq!(hosts["hosts"][1]["link"], "tcp", "{hosts}");
+    let found: Vec<String> = secrets(&out, None)
+        .into_iter()
+        .filter(|(_, b)| holds(&wire, b))
+        .map(|(w, _)| w)
+        .collect();
+    for kind in ["scenario text", "run id", "agent "] {
+        assert!(
+            found.iter().any(|w| w.starts_with(kind)),
+            "the tcp/ wire should show {kind}…; found {found:?}"
+        );
+    }
+    clean(&out);
 }

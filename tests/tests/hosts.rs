@@ -12,9 +12,10 @@ use ringswarm::engine::run_inprocess;
 use ringswarm_proto::scenario::Scenario;
 use std::time::Duration;
 
-/// ARCHITECTURE.md: timing across hosts: lock-step with 10 of 20 agents on the other host equals the
-/// in-process run to 1e-9 rad; the outputs say which host ran which agent, and neither host
-/// leaves anything behind.
+/// ARCHITECTURE.md: timing across hosts: lock-step with 10 of 20 agents on the other host, over
+/// a `tls/` link with the run's own certificates, equals the in-process run to 1e-9 rad; the
+/// outputs say which host ran which agent and how the link was secured, and neither host leaves
+/// anything behind.
 #[test]
 fn lockstep_split_over_two_hosts_equals_inprocess() {
     let Some(h) = TwoHosts::up("lockstep_split_over_two_hosts_equals_inprocess") else {
@@ -59,6 +60,10 @@ fn lockstep_split_over_two_hosts_equals_inprocess() {
     let hosts = json(&out.join("a/hosts.json"));
     let remote = &hosts["hosts"][1];
     assert_eq!(remote["role"], "remote");
+    assert_eq!(hosts["insecure"], false, "{hosts}");
+    assert_eq!(remote["link"], "tls", "{hosts}");
+    assert_eq!(remote["ca"], "run", "{hosts}");
+    assert_eq!(remote["credentials"], "credentials", "{hosts}");
     assert!(
         remote["host"].is_string(),
         "the joined host is named: {hosts}"
@@ -93,11 +98,12 @@ fn lockstep_split_over_two_hosts_equals_inprocess() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-/// A bridge without the run's credentials is refused (Zenoh's user/password authentication);
-/// the run then still goes ahead with the right host.
+/// A bridge with another CA's bundle (another run's) is refused by the hub's mutual TLS, and
+/// so is one speaking plain TCP (`--insecure`) to the hub's `tls/` port; the run then still
+/// goes ahead with the right host.
 #[test]
-fn a_bridge_without_credentials_is_refused() {
-    let Some(h) = TwoHosts::up("a_bridge_without_credentials_is_refused") else {
+fn a_bridge_of_another_ca_is_refused() {
+    let Some(h) = TwoHosts::up("a_bridge_of_another_ca_is_refused") else {
         return;
     };
     let out = out_dir("refused");
@@ -109,44 +115,25 @@ fn a_bridge_without_credentials_is_refused() {
         &["plant.t_final=0.05", "runtime.deadline_ms=4000"],
         &[],
     );
-    let rlog = out.join("rogue.log");
+    let pki = out.join("pki");
+    test_pki(&pki, "10.77.0.1");
+    let other = path_in(&pki, "host.bundle");
     let bridge = bin("ringswarm-bridge");
-    let mut rogue = h.spawn(
-        "b",
-        &[&bridge, "remote", "--connect", HUB, "--join-timeout", "3"],
-        &rlog,
-    );
-    let st = finish(&mut rogue, 30.0, "the bridge without credentials", &rlog);
-    assert!(
-        !st.success(),
-        "joined without credentials:\n{}",
-        log_of(&rlog)
-    );
-    // a wrong password is refused too
-    let wrong = out.join("wrong");
-    std::fs::write(&wrong, "intruder:guess\n").expect("write");
-    let wlog = out.join("wrong.log");
-    let w = wrong.display().to_string();
-    let mut bad = h.spawn(
-        "b",
-        &[
-            &bridge,
-            "remote",
-            "--connect",
-            HUB,
-            "--credentials",
-            &w,
-            "--join-timeout",
-            "3",
-        ],
-        &wlog,
-    );
-    let st = finish(&mut bad, 30.0, "the bridge with a wrong password", &wlog);
-    assert!(
-        !st.success(),
-        "joined with a wrong password:\n{}",
-        log_of(&wlog)
-    );
+    let plain = HUB.replace("tls/", "tcp/");
+    for (name, args) in [
+        (
+            "another CA",
+            vec!["--connect", HUB, "--credentials", other.as_str()],
+        ),
+        ("plain TCP", vec!["--connect", plain.as_str(), "--insecure"]),
+    ] {
+        let log = out.join(format!("{}.log", name.replace(' ', "-")));
+        let mut full = vec![bridge.as_str(), "remote", "--join-timeout", "3"];
+        full.extend(args);
+        let mut rogue = h.spawn("b", &full, &log);
+        let st = finish(&mut rogue, 30.0, name, &log);
+        assert!(!st.success(), "joined with {name}:\n{}", log_of(&log));
+    }
 
     let (mut b, blog) = remote_host(&h, &out);
     assert!(

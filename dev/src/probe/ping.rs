@@ -269,8 +269,9 @@ fn iox_ping(a: &PingArgs) -> Result<(Measured, Option<serde_json::Value>), Bridg
         Mode::Bridge => {
             args.splice(0..0, ["relay-hub".to_string()]);
             args.extend(["--endpoint".into(), a.listen.clone().unwrap_or_default()]);
-            let creds = a.credentials.clone().unwrap_or_default();
-            args.extend(["--credentials".into(), creds.display().to_string()]);
+            if let Some(creds) = &a.credentials {
+                args.extend(["--credentials".into(), creds.display().to_string()]);
+            }
             (Kid::spawn("hub relay", &args)?, "relay")
         }
         _ => {
@@ -331,8 +332,9 @@ pub fn pong(a: &PongArgs) -> Result<(), BridgeError> {
             let mut args = a.common.child_args(&run);
             args.splice(0..0, ["relay-remote".to_string()]);
             args.extend(["--endpoint".into(), a.connect.clone().unwrap_or_default()]);
-            let creds = a.credentials.clone().unwrap_or_default();
-            args.extend(["--credentials".into(), creds.display().to_string()]);
+            if let Some(creds) = &a.credentials {
+                args.extend(["--credentials".into(), creds.display().to_string()]);
+            }
             Some(Kid::spawn("remote relay", &args)?)
         }
         _ => None,

@@ -1,15 +1,13 @@
 //! The `zenoh` row: the same ping-pong with Zenoh alone, the run's configurations and
-//! credentials ([`ringswarm_bridge::zconf`]) and the run's publisher settings (express, blocking
-//! congestion control), but no relay process, no iceoryx2, no codec and no seal: a message is
+//! certificates ([`ringswarm_bridge::zconf`]) and the run's publisher settings (express, blocking
+//! congestion control), but no relay process, no iceoryx2 and no codec: a message is
 //! `seq` (8 bytes, little-endian) followed by the payload's bytes, and the peer puts the very
 //! sample it got back. What the `bridge` row costs above this is what our bridge adds.
 //! Keys: `ringswarm/<run>/raw/ping` and `…/raw/pong`.
 use super::legs::{pattern, STOP};
 use super::ping::{measure, Echo, Hop, Measured, WAKE};
 use super::{PingArgs, PongArgs};
-use ringswarm_bridge::creds::Credentials;
 use ringswarm_bridge::{zconf, BridgeError};
-use std::path::Path;
 use std::time::{Duration, Instant};
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::{Publisher, Subscriber};
@@ -77,19 +75,11 @@ impl Hop for RawHop {
     }
 }
 
-fn load(p: &Option<std::path::PathBuf>) -> Result<(Credentials, &Path), BridgeError> {
-    let p = p.as_deref().ok_or_else(|| BridgeError::Credentials {
-        path: String::new(),
-        reason: "--credentials is required".into(),
-    })?;
-    Ok((Credentials::load(p)?, p))
-}
-
 /// The originator: a router on `--listen`, as the hub is.
 pub fn ping(a: &PingArgs) -> Result<Measured, BridgeError> {
-    let (creds, path) = load(&a.credentials)?;
     let listen = a.listen.clone().unwrap_or_default();
-    let session = zenoh::open(zconf::hub(&listen, &creds, path)?)
+    let tls = super::tls_of(&listen, a.credentials.as_deref())?;
+    let session = zenoh::open(zconf::hub(&listen, tls.as_ref())?)
         .wait()
         .map_err(|e| BridgeError::zenoh(format!("listening on {listen}"), e))?;
     let run = a.common.run_id();
@@ -118,12 +108,12 @@ pub fn ping(a: &PingArgs) -> Result<Measured, BridgeError> {
 
 /// The peer: a client of `--connect`, as a remote bridge is; echoes until the stop message.
 pub fn pong(a: &PongArgs) -> Result<(), BridgeError> {
-    let (creds, _) = load(&a.credentials)?;
     let connect = a.connect.clone().unwrap_or_default();
+    let tls = super::tls_of(&connect, a.credentials.as_deref())?;
     let timeout = a.common.timeout();
     let deadline = Instant::now() + timeout;
     let session = loop {
-        match zenoh::open(zconf::remote(&connect, Some(&creds))?).wait() {
+        match zenoh::open(zconf::remote(&connect, tls.as_ref())?).wait() {
             Ok(s) => break s,
             Err(e) if Instant::now() < deadline => {
                 tracing::debug!("connecting to {connect}: {e}");

@@ -1,29 +1,26 @@
 //! The two relays of the probe's `bridge` row, each the probe-sized twin of a run's bridge:
 //!
 //! - [`hub`] (host a), as [`ringswarm_bridge::hub`]: a Zenoh router on the one `--endpoint` with the
-//!   run's user/password ([`ringswarm_bridge::zconf::hub`]); it answers one `hello` on the run's
-//!   `welcome` key with a [`Welcome`] carrying a fresh seal key, refuses every later one; its
-//!   main thread sleeps on the `probe/ping` event, encodes each message as a [`SectorSnap`],
-//!   seals it ([`Dir::Down`]) and publishes it on `down` (express, blocking congestion
-//!   control); a thread of its own receives `up`, opens ([`Dir::Up`]) and decodes each frame
-//!   and publishes it on `probe/pong`.
+//!   run's link settings ([`ringswarm_bridge::zconf::hub`]); it answers one `hello` on the run's
+//!   `welcome` key with a [`Welcome`], refuses every later one; its main thread sleeps on the
+//!   `probe/ping` event, encodes each message as a [`SectorSnap`] and publishes it on `down`
+//!   (express, blocking congestion control); a thread of its own receives `up`, decodes each
+//!   frame and publishes it on `probe/pong`.
 //! - [`remote`] (host b), as [`ringswarm_bridge::replay`]: a Zenoh client ([`ringswarm_bridge::zconf::remote`]) that
 //!   joins, then a Zenoh thread queues every `down` frame and wakes the main thread through the
 //!   local `probe/pong` event, the one the peer's echoes also ring; the main thread sends the
-//!   echoes up (sealed, [`Dir::Up`]) and replays the opened `down` frames on `probe/ping`.
+//!   echoes up and replays the decoded `down` frames on `probe/ping`.
 //!
-//! A frame that does not open (unsealed, forged, replayed, garbage) is refused and counted,
-//! never relayed: each relay's last stdout line (`event: relay`) says how many.
+//! A frame that does not decode is refused and counted, never relayed: each relay's last
+//! stdout line (`event: relay`) says how many.
 use super::legs::{Leg, Rx, Tx, Waker, STOP};
 use super::ping::WAKE;
 use super::RelayArgs;
-use ringswarm_bridge::creds::Credentials;
-use ringswarm_bridge::seal::{Dir, Seal};
 use ringswarm_bridge::wire::{self, Hello, SectorSnap, Welcome, BRIDGE_PROTO};
 use ringswarm_bridge::{keys, zconf, BridgeError};
 use ringswarm_transport::iox::RunNamespace;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{mpsc, Arc, OnceLock};
+use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -58,15 +55,13 @@ pub fn hub(a: &RelayArgs) -> Result<(), BridgeError> {
     let timeout = a.common.timeout();
     let ns = RunNamespace::new(&a.common.run_id())?;
     let run = ns.run().to_string();
-    let creds = Credentials::load(&a.credentials)?;
+    let tls = super::tls_of(&a.endpoint, a.credentials.as_deref())?;
     let node = ns.node("probe-hub")?;
     let rx = Rx::open(&node, &ns, Leg::Ping, timeout)?;
-    let session = zenoh::open(zconf::hub(&a.endpoint, &creds, &a.credentials)?)
+    let session = zenoh::open(zconf::hub(&a.endpoint, tls.as_ref())?)
         .wait()
         .map_err(|e| BridgeError::zenoh(format!("listening on {}", a.endpoint), e))?;
-    // the join, as the hub: one hello claims the run and gets the key
-    let fresh = Seal::fresh().map_err(|e| BridgeError::Protocol(format!("/dev/urandom: {e}")))?;
-    let key_bytes = fresh.key();
+    // the join, as the hub: one hello claims the run
     let welcome = wire::encode(
         "welcome",
         &Welcome {
@@ -78,20 +73,13 @@ pub fn hub(a: &RelayArgs) -> Result<(), BridgeError> {
             params: Vec::new(),
             scenario_toml: String::new(),
             agents: Vec::new(),
-            seal_key: key_bytes,
         },
     )?;
-    let seal = Arc::new(OnceLock::<Seal>::new());
     let joined = Arc::new(AtomicBool::new(false));
     let refused_hellos = Arc::new(AtomicU64::new(0));
     let wkey = keys::welcome(&run);
     let _queryable = {
-        let (seal, joined, refused, reply_key) = (
-            seal.clone(),
-            joined.clone(),
-            refused_hellos.clone(),
-            wkey.clone(),
-        );
+        let (joined, refused, reply_key) = (joined.clone(), refused_hellos.clone(), wkey.clone());
         session
             .declare_queryable(&wkey)
             .callback(move |q| {
@@ -108,7 +96,6 @@ pub fn hub(a: &RelayArgs) -> Result<(), BridgeError> {
                     let _ = q.reply_err("refused").wait();
                     return;
                 }
-                seal.get_or_init(|| Seal::from_key(key_bytes));
                 if let Err(e) = q.reply(reply_key.as_str(), welcome.clone()).wait() {
                     tracing::warn!("welcome: {e}");
                     joined.store(false, Ordering::SeqCst);
@@ -122,11 +109,11 @@ pub fn hub(a: &RelayArgs) -> Result<(), BridgeError> {
 
     let stop = Arc::new(AtomicBool::new(false));
     let up = {
-        let (session, ns, seal, stop) = (session.clone(), ns.clone(), seal.clone(), stop.clone());
+        let (session, ns, stop) = (session.clone(), ns.clone(), stop.clone());
         let n = a.common.payload.entries();
         std::thread::Builder::new()
             .name("uplink".into())
-            .spawn(move || hub_uplink(&session, &ns, n, &seal, &stop, timeout))
+            .spawn(move || hub_uplink(&session, &ns, n, &stop, timeout))
             .map_err(|e| BridgeError::Protocol(format!("spawning the uplink thread: {e}")))?
     };
     let (mut down, mut before_join, mut bytes_down) = (0u64, 0u64, 0u64);
@@ -144,14 +131,13 @@ pub fn hub(a: &RelayArgs) -> Result<(), BridgeError> {
                     break;
                 }
             };
-            // no bridge joined yet: nobody could open it, the originator resends
-            let Some(seal) = seal.get() else {
+            // no bridge joined yet: the originator resends
+            if !joined.load(Ordering::SeqCst) {
                 before_join += 1;
                 continue;
-            };
-            let sealed = seal.seal(Dir::Down, &frame);
-            bytes_down += sealed.len() as u64;
-            if let Err(e) = publisher.put(sealed).wait() {
+            }
+            bytes_down += frame.len() as u64;
+            if let Err(e) = publisher.put(frame).wait() {
                 failed = Some(BridgeError::zenoh("sending down", e));
                 break;
             }
@@ -186,12 +172,11 @@ pub fn hub(a: &RelayArgs) -> Result<(), BridgeError> {
     Ok(())
 }
 
-/// The hub relay's up thread: `up` frames, opened and decoded, onto `probe/pong`.
+/// The hub relay's up thread: `up` frames, decoded, onto `probe/pong`.
 fn hub_uplink(
     session: &zenoh::Session,
     ns: &RunNamespace,
     n: usize,
-    seal: &OnceLock<Seal>,
     stop: &AtomicBool,
     timeout: Duration,
 ) -> Result<UpCounts, BridgeError> {
@@ -212,13 +197,7 @@ fn hub_uplink(
             Err(e) => return Err(BridgeError::zenoh("receiving up", e)),
         };
         let bytes = sample.payload().to_bytes();
-        let opened = match seal.get() {
-            Some(s) => s.open(Dir::Up, &bytes).map_err(|e| e.to_string()),
-            None => Err("before any join".into()),
-        };
-        let snap = match opened
-            .and_then(|p| wire::decode::<SectorSnap>("up", p).map_err(|e| e.to_string()))
-        {
+        let snap = match wire::decode::<SectorSnap>("up", &bytes) {
             Ok(s) => s,
             Err(e) => {
                 c.refused_up += 1;
@@ -237,10 +216,11 @@ fn hub_uplink(
 }
 
 /// Opens the client session, retrying until `timeout` (the hub may start later).
-fn connect(a: &RelayArgs, creds: &Credentials) -> Result<zenoh::Session, BridgeError> {
+fn connect(a: &RelayArgs) -> Result<zenoh::Session, BridgeError> {
     let deadline = Instant::now() + a.common.timeout();
+    let tls = super::tls_of(&a.endpoint, a.credentials.as_deref())?;
     loop {
-        match zenoh::open(zconf::remote(&a.endpoint, Some(creds))?).wait() {
+        match zenoh::open(zconf::remote(&a.endpoint, tls.as_ref())?).wait() {
             Ok(s) => return Ok(s),
             Err(e) if Instant::now() < deadline => {
                 tracing::debug!("connecting to {}: {e}", a.endpoint);
@@ -254,11 +234,9 @@ fn connect(a: &RelayArgs, creds: &Credentials) -> Result<zenoh::Session, BridgeE
 /// `probe relay-remote`.
 pub fn remote(a: &RelayArgs) -> Result<(), BridgeError> {
     let timeout = a.common.timeout();
-    let creds = Credentials::load(&a.credentials)?;
-    let session = connect(a, &creds)?;
+    let session = connect(a)?;
     // the join of a run's remote bridge, as host "probe"
     let w = ringswarm_bridge::replay::ask_welcome(&session, "probe", &a.endpoint, timeout)?;
-    let seal = Seal::from_key(w.seal_key);
     let ns = RunNamespace::new(&a.common.run_id())?;
     let n = a.common.payload.entries();
     let node = ns.node("probe-remote")?;
@@ -281,7 +259,7 @@ pub fn remote(a: &RelayArgs) -> Result<(), BridgeError> {
         let mut stopped = false;
         while let Some(frame) = rx.take(|_, seq, e| (seq, wire::encode("up", &snap(seq, e))))? {
             let (seq, frame) = (frame.0, frame.1?);
-            up.put(seal.seal(Dir::Up, &frame))
+            up.put(frame)
                 .wait()
                 .map_err(|e| BridgeError::zenoh("sending up", e))?;
             n_up += 1;
@@ -289,10 +267,7 @@ pub fn remote(a: &RelayArgs) -> Result<(), BridgeError> {
             stopped |= seq == STOP;
         }
         while let Ok(bytes) = frames.try_recv() {
-            let opened = seal.open(Dir::Down, &bytes).map_err(|e| e.to_string());
-            match opened
-                .and_then(|p| wire::decode::<SectorSnap>("down", p).map_err(|e| e.to_string()))
-            {
+            match wire::decode::<SectorSnap>("down", &bytes) {
                 Ok(s) => {
                     tx.send(s.tick, &s.entries)?;
                     n_down += 1;

@@ -5,16 +5,23 @@
 //! stays inside each host; only `ringswarm-bridge` links Zenoh, so this module only starts it
 //! and reads its JSON lines.
 //!
-//! Credentials are made per run and per remote host: a random user and password written to
-//! `<out>/credentials` (one remote host) or `<out>/credentials-A-B` (several; mode 0600) as
-//! one `user:password` line, which is also that host's hub's list of accepted users. Each
-//! remote host gets its file by whatever means the operator trusts.
+//! On `tls/` endpoints the links are mutual TLS. By default the run makes its certificates:
+//! for each remote host a fresh CA ([`ringswarm_bridge::pki::RunCa`]) that signs that host's
+//! hub's server certificate (named by the `--listen` address) and the host's client
+//! certificate. The host's bundle (the CA's certificate, the client certificate and its key)
+//! is written to `<out>/credentials` (one remote host) or `<out>/credentials-A-B` (several),
+//! mode 0600; each remote host gets its file by whatever means the operator trusts. The hub's
+//! own bundle goes to it on its standard input, and no CA key is ever written, so a bundle
+//! opens its own hub only and nobody can issue another certificate the run accepts. A user
+//! may bring a CA instead (`--tls-ca`, `--tls-cert`, `--tls-key`: the hubs' certificate and
+//! key and the CA their clients must be signed by); then no bundle is written.
+//! A plain `tcp/` endpoint is refused unless `--insecure` is given, and `hosts.json` says so.
 pub mod plan;
 
 use anyhow::{anyhow, bail, Context, Result};
-use std::io::{Read, Write};
+use ringswarm_bridge::creds::TlsMaterial;
+use ringswarm_rt::endpoint::LinkKind;
 use std::ops::Range;
-use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
@@ -23,10 +30,16 @@ use std::sync::{Arc, Mutex};
 pub struct Remote {
     /// Agent ids A..B (B exclusive).
     pub ids: Range<u32>,
-    /// The one endpoint the hub listens on, `tcp/ADDR:PORT`.
+    /// The one endpoint the hub listens on, `tls/ADDR:PORT` (or `tcp/` with `--insecure`).
     pub listen: String,
-    /// The run's `user:password` file.
-    pub credentials: PathBuf,
+    /// How the link is carried.
+    pub link: LinkKind,
+    /// The remote host's bundle the run wrote (none on `tcp/` or with a brought CA).
+    pub credentials: Option<PathBuf>,
+    /// The hub's bundle (its CA, server certificate and key), handed to it on stdin.
+    pub hub_tls: Option<String>,
+    /// Where the certificates come from: `run` (made for this run), `brought` or `none`.
+    pub ca: &'static str,
     /// What the hub reported: the joined host's name, once it joined.
     pub joined: Arc<Mutex<Option<String>>>,
     /// The hub's closing counts (ticks, sectors sent and offered, bytes), once it stopped.
@@ -39,19 +52,41 @@ pub struct Remote {
 }
 
 impl Remote {
-    /// One remote host: agents `ids`, its hub on `listen`, a fresh `user:password` written to
-    /// `credentials` (checked by [`plan::check_hosts`] before).
+    /// One remote host: agents `ids`, its hub on `listen` (checked by [`plan::check_hosts`]
+    /// before); on `tls/` its certificates, made for the run (the host's bundle written to
+    /// `credentials`) or `brought`.
     fn prepare(
         ids: Range<u32>,
         listen: &str,
         credentials: PathBuf,
         host_timeout: f64,
+        brought: Option<&TlsMaterial>,
     ) -> Result<Self> {
-        write_credentials(&credentials)?;
+        let link = ringswarm_rt::endpoint::link_kind(listen)
+            .ok_or_else(|| anyhow!("--listen {listen}: not tls/ or tcp/"))?;
+        let (credentials, hub_tls, ca) = match (link, brought) {
+            (LinkKind::Tcp, _) => (None, None, "none"),
+            (LinkKind::Tls, Some(m)) => (None, Some(m.bundle_text()), "brought"),
+            (LinkKind::Tls, None) => {
+                let addr = ringswarm_rt::endpoint::endpoint_addr(listen)
+                    .ok_or_else(|| anyhow!("--listen {listen}: no address"))?;
+                let ca = ringswarm_bridge::pki::RunCa::new(&format!("{}-{}", ids.start, ids.end))?;
+                let server = ca.server(addr)?;
+                let client = ca.client(
+                    &format!("{}-{}", ids.start, ids.end),
+                    ringswarm_bridge::pki::Validity::Default,
+                )?;
+                ringswarm_bridge::creds::write_private(&credentials, &client.bundle_text())?;
+                (Some(credentials), Some(server.bundle_text()), "run")
+            }
+        };
         Ok(Self {
             ids,
             listen: listen.to_string(),
+            link,
             credentials,
+            hub_tls,
+            ca,
             joined: Arc::new(Mutex::new(None)),
             relay: Arc::new(Mutex::new(None)),
             host_timeout,
@@ -95,18 +130,65 @@ impl Remote {
     }
 }
 
+/// How a run's links are secured: `insecure` allows plain `tcp/` endpoints; `brought` is a
+/// user's own CA and hub certificate (`--tls-ca`, `--tls-cert`, `--tls-key`), checked.
+#[derive(Debug, Clone, Default)]
+pub struct LinkSecurity {
+    pub insecure: bool,
+    pub brought: Option<TlsMaterial>,
+}
+
+/// `tcp/` endpoints only with `--insecure` (a usage error naming `--listen` otherwise), and a
+/// brought certificate must name every `tls/` address it serves.
+pub fn check_security(
+    listens: &[String],
+    sec: &LinkSecurity,
+) -> Result<(), ringswarm_proto::scenario::ScenarioError> {
+    let invalid = |key: &str, reason: String| ringswarm_proto::scenario::ScenarioError::Invalid {
+        key: key.into(),
+        reason,
+    };
+    for l in listens {
+        match ringswarm_rt::endpoint::link_kind(l) {
+            Some(LinkKind::Tcp) if !sec.insecure => {
+                return Err(invalid(
+                    "--listen",
+                    format!(
+                        "{l}: plain tcp/ authenticates nobody and encrypts nothing; use \
+                         tls/ADDR:PORT (mutual TLS, certificates made for the run), or give \
+                         --insecure"
+                    ),
+                ))
+            }
+            Some(LinkKind::Tls) => {
+                if let (Some(m), Some(addr)) =
+                    (&sec.brought, ringswarm_rt::endpoint::endpoint_addr(l))
+                {
+                    ringswarm_bridge::pki::check_names(m, addr)
+                        .map_err(|e| invalid("--tls-cert", e.to_string()))?;
+                }
+            }
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// Every remote host of a run (`ranges[i]` behind a hub on `listens[i]`), checked
-/// ([`plan::check_hosts`]: exit 2 on a bad plan) and each given credentials of its own in
-/// `out`: `credentials` when there is one remote host, `credentials-A-B` for each of several.
-/// A hub's Zenoh dictionary is its own file, so one host's file cannot join another's hub.
+/// ([`plan::check_hosts`], [`check_security`]: exit 2 on a bad plan) and, on `tls/` with the
+/// run's own certificates, each given a bundle of its own in `out`: `credentials` when there
+/// is one remote host, `credentials-A-B` for each of several. Each host's link has its own CA,
+/// so one host's bundle cannot open another's hub.
 pub fn prepare_hosts(
     ranges: &[Range<u32>],
     listens: &[String],
     n_agents: usize,
     out: &Path,
     host_timeout: f64,
+    sec: &LinkSecurity,
 ) -> Result<Vec<Remote>> {
     plan::check_hosts(ranges, listens, n_agents)?;
+    check_security(listens, sec)?;
     plan::check_can_listen(listens)?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     ranges
@@ -118,7 +200,13 @@ pub fn prepare_hosts(
             } else {
                 format!("credentials-{}-{}", ids.start, ids.end)
             };
-            Remote::prepare(ids.clone(), listen, out.join(file), host_timeout)
+            Remote::prepare(
+                ids.clone(),
+                listen,
+                out.join(file),
+                host_timeout,
+                sec.brought.as_ref(),
+            )
         })
         .collect()
 }
@@ -185,7 +273,7 @@ pub(crate) fn check_remote_ids(
     Ok(())
 }
 
-/// `tcp/ADDR:PORT`, the only transport the bridge links (`ringswarm_rt::endpoint`).
+/// `tls/ADDR:PORT` or `tcp/ADDR:PORT`, the transports the bridge links (`ringswarm_rt::endpoint`).
 pub fn check_endpoint(e: &str) -> Result<(), ringswarm_proto::scenario::ScenarioError> {
     ringswarm_rt::endpoint::check_endpoint(e).map_err(|err| {
         ringswarm_proto::scenario::ScenarioError::Invalid {
@@ -195,32 +283,11 @@ pub fn check_endpoint(e: &str) -> Result<(), ringswarm_proto::scenario::Scenario
     })
 }
 
-fn random_hex(bytes: usize) -> Result<String> {
-    let mut buf = vec![0u8; bytes];
-    std::fs::File::open("/dev/urandom")
-        .and_then(|mut f| f.read_exact(&mut buf))
-        .context("reading /dev/urandom for the run's credentials")?;
-    Ok(buf.iter().map(|b| format!("{b:02x}")).collect())
-}
-
-/// Writes a fresh `user:password` line to `path`, readable by its owner only (0600).
-pub fn write_credentials(path: &Path) -> Result<()> {
-    let line = format!("rs{}:{}\n", random_hex(4)?, random_hex(16)?);
-    let _ = std::fs::remove_file(path);
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o600)
-        .open(path)
-        .with_context(|| format!("creating {}", path.display()))?;
-    f.write_all(line.as_bytes())
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
-}
-
 /// Which host ran which agent: `hosts.json` in the run's output directory. The coordinator's
 /// host first, then one entry per remote host in the order of `--remote-agents`, each with its
-/// `status`: `ran`, `lost` (its `lost` report says why and when) or `never joined`.
+/// `status`: `ran`, `lost` (its `lost` report says why and when) or `never joined`, its `link`
+/// (`tls` or `tcp`) and `ca` (`run`, `brought` or `none`); `insecure` at the top says whether
+/// any link was plain TCP (`--insecure`).
 pub fn write_hosts(out: &Path, n_agents: usize, remotes: &[Remote]) -> Result<()> {
     let local: Vec<u32> = (0..n_agents as u32)
         .filter(|&i| !remotes.iter().any(|r| r.contains(i)))
@@ -234,14 +301,17 @@ pub fn write_hosts(out: &Path, n_agents: usize, remotes: &[Remote]) -> Result<()
             "role": "remote",
             "status": r.status(),
             "endpoint": r.listen,
-            "credentials": r.credentials.file_name().map(|f| f.to_string_lossy()),
+            "link": r.link.name(),
+            "ca": r.ca,
+            "credentials": r.credentials.as_ref().and_then(|c| c.file_name()).map(|f| f.to_string_lossy()),
             "agents": r.ids.clone().collect::<Vec<u32>>(),
             "relay": r.relay.lock().ok().and_then(|g| g.clone()),
             "host_timeout_s": r.host_timeout,
             "lost": r.lost_report(),
         })
     }));
-    let v = serde_json::json!({ "hosts": hosts });
+    let insecure = remotes.iter().any(|r| r.link == LinkKind::Tcp);
+    let v = serde_json::json!({ "insecure": insecure, "hosts": hosts });
     let path = out.join("hosts.json");
     let text = serde_json::to_string_pretty(&v).map_err(|e| anyhow!("hosts.json: {e}"))?;
     std::fs::write(&path, text).with_context(|| format!("writing {}", path.display()))
@@ -333,20 +403,39 @@ mod tests {
     }
 
     #[test]
-    fn credentials_are_private_and_fresh() {
+    fn plain_tcp_needs_insecure_and_bundles_are_private_and_fresh() {
         use std::os::unix::fs::PermissionsExt;
+        let tcp = vec!["tcp/10.77.0.1:7447".to_string()];
+        let e = check_security(&tcp, &LinkSecurity::default()).expect_err("tcp without --insecure");
+        assert!(e.to_string().contains("--insecure"), "{e}");
+        let insecure = LinkSecurity {
+            insecure: true,
+            brought: None,
+        };
+        assert!(check_security(&tcp, &insecure).is_ok());
         let d = std::env::temp_dir().join(format!("rs-creds-{}", std::process::id()));
         std::fs::create_dir_all(&d).expect("dir");
         let p = d.join("credentials");
-        write_credentials(&p).expect("written");
-        let a = std::fs::read_to_string(&p).expect("read");
+        let bundle = |p: &Path| {
+            let r = Remote::prepare(0..2, "tls/127.0.0.1:7447", p.to_path_buf(), 3.0, None)
+                .expect("prepared");
+            assert_eq!(r.ca, "run");
+            assert!(r
+                .hub_tls
+                .as_deref()
+                .is_some_and(|t| t.contains("PRIVATE KEY")));
+            std::fs::read_to_string(p).expect("read")
+        };
+        let a = bundle(&p);
         let mode = std::fs::metadata(&p).expect("meta").permissions().mode();
         assert_eq!(mode & 0o777, 0o600);
-        write_credentials(&p).expect("rewritten");
-        let b = std::fs::read_to_string(&p).expect("read");
-        assert_ne!(a, b, "a new run gets new credentials");
-        let (user, pass) = a.trim().split_once(':').expect("user:password");
-        assert!(user.len() == 10 && pass.len() == 32);
+        let b = bundle(&p);
+        assert_ne!(a, b, "a new run gets new certificates");
+        TlsMaterial::load_bundle(&p, "--credentials").expect("a valid bundle");
+        let plain =
+            Remote::prepare(0..2, "tcp/127.0.0.1:7447", d.join("x"), 3.0, None).expect("prepared");
+        assert!(plain.credentials.is_none() && plain.hub_tls.is_none());
+        assert!(!d.join("x").exists(), "no bundle for a plain link");
         let _ = std::fs::remove_dir_all(&d);
     }
 }

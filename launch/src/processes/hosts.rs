@@ -9,7 +9,9 @@ use crate::hosts::parse_joined;
 use anyhow::{bail, Context, Result};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
+use ringswarm_bridge::creds::TlsSource;
 use ringswarm_proto::scenario::Scenario;
+use ringswarm_rt::endpoint::LinkKind;
 use ringswarm_rt::guard::PARENT_ENV;
 use ringswarm_transport::iox::RunNamespace;
 use std::path::{Path, PathBuf};
@@ -54,8 +56,13 @@ impl Supervisor<'_> {
     /// lines are recorded in `r`.
     fn spawn_bridge(&self, bin: &Path, r: crate::hosts::Remote) -> Result<BridgeProc> {
         let ids: Vec<String> = r.ids.clone().map(|i| i.to_string()).collect();
-        let mut child = Command::new(bin)
-            .arg("hub")
+        let mut cmd = Command::new(bin);
+        match &r.hub_tls {
+            // its bundle (with its server key) on stdin: in no file
+            Some(_) => cmd.arg("hub").arg("--credentials").arg("-"),
+            None => cmd.arg("hub").arg("--insecure"),
+        };
+        let mut child = cmd
             .arg("--run")
             .arg(self.ns.run())
             .arg("--agents")
@@ -66,20 +73,41 @@ impl Supervisor<'_> {
             .arg(&r.listen)
             .arg("--scenario")
             .arg(&self.scenario_file)
-            .arg("--credentials")
-            .arg(&r.credentials)
             .arg("--host-timeout")
             .arg(r.host_timeout.to_string())
             .env(PARENT_ENV, &self.me)
             .process_group(0)
-            .stdin(Stdio::null())
+            .stdin(if r.hub_tls.is_some() {
+                Stdio::piped()
+            } else {
+                Stdio::null()
+            })
             .stdout(Stdio::piped())
             .kill_on_drop(true)
             .spawn()
             .with_context(|| format!("spawning {}", bin.display()))?;
+        if let (Some(text), Some(stdin)) = (&r.hub_tls, child.stdin.take()) {
+            // a pipe's buffer (64 kB) holds a bundle (≈ 2 kB): one write, no wait for the
+            // reader; then both ends of ours are closed, so the hub reads to EOF
+            use std::io::Write;
+            use std::os::fd::AsFd;
+            let fd = stdin
+                .as_fd()
+                .try_clone_to_owned()
+                .context("the hub bridge's stdin")?;
+            drop(stdin);
+            std::fs::File::from(fd)
+                .write_all(text.as_bytes())
+                .context("handing the hub bridge its certificates")?;
+        }
         let stdout = child.stdout.take().context("bridge stdout")?;
         let (joined, relay, lost) = (r.joined.clone(), r.relay.clone(), r.lost.clone());
-        let (listen, creds) = (r.listen.clone(), r.credentials.clone());
+        let listen = r.listen.clone();
+        let how = match (&r.credentials, r.link) {
+            (Some(c), _) => format!("--credentials {}", c.display()),
+            (None, ringswarm_rt::endpoint::LinkKind::Tcp) => "--insecure".to_string(),
+            (None, _) => "--tls-ca CA.pem --tls-cert HOST.pem --tls-key HOST.key".to_string(),
+        };
         let lines = tokio::spawn(async move {
             let mut lines = BufReader::new(stdout).lines();
             while let Ok(Some(line)) = lines.next_line().await {
@@ -88,10 +116,9 @@ impl Supervisor<'_> {
                 };
                 match v["event"].as_str() {
                     Some("listening") => eprintln!(
-                        "waiting for agents {}..{} (up to 60 s): on their host run\n  ringswarm host --connect {listen} --credentials {}",
+                        "waiting for agents {}..{} (up to 60 s): on their host run\n  ringswarm host --connect {listen} {how}",
                         r.ids.start,
                         r.ids.end,
-                        creds.display()
                     ),
                     Some("joined") => {
                         let host = v["host"].as_str().unwrap_or("?").to_string();
@@ -140,24 +167,61 @@ impl Supervisor<'_> {
 
 /// `ringswarm host --connect ENDPOINT --credentials FILE [--name NAME]`: joins the run, runs
 /// the agents the hub hands out until they end, then removes this host's part of the run.
+/// `tls` is where this host's certificates come from (checked here, a usage error naming the
+/// flag); a plain `tcp/` endpoint needs `insecure`.
 pub fn run_host(
     connect: &str,
-    credentials: Option<&Path>,
+    tls: &TlsSource,
+    insecure: bool,
     name: Option<&str>,
     out: &Path,
     bins: &Binaries,
 ) -> Result<()> {
     crate::hosts::check_endpoint(connect)?;
+    let usage = |reason: String| ringswarm_proto::scenario::ScenarioError::Invalid {
+        key: "--connect".into(),
+        reason,
+    };
+    let kind = ringswarm_rt::endpoint::link_kind(connect)
+        .ok_or_else(|| usage(format!("{connect}: not tls/ or tcp/")))?;
+    if kind == LinkKind::Tcp && !insecure {
+        return Err(usage(format!(
+            "{connect}: plain tcp/ authenticates nobody and encrypts nothing; use \
+             tls/ADDR:PORT with this host's bundle (--credentials FILE), or give --insecure"
+        ))
+        .into());
+    }
+    if let Err(e) = tls.resolve(kind) {
+        return Err(ringswarm_proto::scenario::ScenarioError::Invalid {
+            key: "--credentials".into(),
+            reason: e.to_string(),
+        }
+        .into());
+    }
+    let mut flags: Vec<std::ffi::OsString> = Vec::new();
+    let mut flag = |f: &str, p: &Option<PathBuf>| {
+        if let Some(p) = p {
+            flags.push(f.into());
+            flags.push(p.into());
+        }
+    };
+    flag("--credentials", &tls.bundle);
+    flag("--tls-ca", &tls.ca);
+    flag("--tls-cert", &tls.cert);
+    flag("--tls-key", &tls.key);
+    if insecure {
+        flags.push("--insecure".into());
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("starting the supervisor runtime")?;
-    rt.block_on(host_async(connect, credentials, name, out, bins))
+    rt.block_on(host_async(connect, &flags, name, out, bins))
 }
 
 async fn host_async(
     connect: &str,
-    credentials: Option<&Path>,
+    tls_flags: &[std::ffi::OsString],
     name: Option<&str>,
     out: &Path,
     bins: &Binaries,
@@ -166,9 +230,7 @@ async fn host_async(
     let me = std::process::id().to_string();
     let mut cmd = Command::new(&bin);
     cmd.arg("remote").arg("--connect").arg(connect);
-    if let Some(c) = credentials {
-        cmd.arg("--credentials").arg(c);
-    }
+    cmd.args(tls_flags);
     if let Some(n) = name {
         cmd.arg("--host").arg(n);
     }
@@ -234,6 +296,7 @@ async fn host_async(
         "run": j.run,
         "host": crate::hosts::local_host_name(),
         "connect": connect,
+        "insecure": insecure_link(connect),
         "agents": j.agents,
     });
     std::fs::write(out.join("host.json"), host.to_string())
@@ -248,6 +311,11 @@ async fn host_async(
         )
     }
     sv.result
+}
+
+/// Whether `connect` is a plain `tcp/` link (`host.json` says so).
+fn insecure_link(connect: &str) -> bool {
+    ringswarm_rt::endpoint::link_kind(connect) == Some(LinkKind::Tcp)
 }
 
 /// The agents of this host under the local launcher's supervision, until all have ended.

@@ -10,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
-pub const HUB: &str = "tcp/10.77.0.1:7447";
+pub const HUB: &str = "tls/10.77.0.1:7447";
 
 /// Effective uid 0 (geteuid() == 0, read from /proc/self/status): what making network
 /// namespaces needs.
@@ -260,36 +260,55 @@ pub fn coordinator_host(
         args.extend(["--set", s]);
     }
     let c = h.spawn("a", &args, &log);
-    let creds = out.join("a/credentials");
-    assert!(
-        wait_for(|| creds.is_file(), 20.0),
-        "no credentials: {}",
-        log_of(&log)
-    );
+    // the run's own certificates: the host's bundle is written before the hub listens
+    if !extra.iter().any(|e| *e == "--tls-ca" || *e == "--insecure") {
+        let creds = out.join("a/credentials");
+        assert!(
+            wait_for(|| creds.is_file(), 20.0),
+            "no credentials: {}",
+            log_of(&log)
+        );
+    }
     (c, log)
 }
 
-/// `ringswarm host` on host b with the run's credentials.
+/// `ringswarm host` on host b with the run's bundle.
 pub fn remote_host(h: &TwoHosts, out: &Path) -> (Child, PathBuf) {
-    let log = out.join("b.log");
     let creds = out.join("a/credentials").display().to_string();
+    remote_host_with(h, out, HUB, &["--credentials", &creds])
+}
+
+/// `ringswarm host --connect HUB` on host b with `flags` (its certificates, or --insecure).
+pub fn remote_host_with(h: &TwoHosts, out: &Path, hub: &str, flags: &[&str]) -> (Child, PathBuf) {
+    let log = out.join("b.log");
     let o = out.join("b").display().to_string();
     let ringswarm = bin("ringswarm");
-    let c = h.spawn(
-        "b",
-        &[
-            &ringswarm,
-            "host",
-            "--connect",
-            HUB,
-            "--credentials",
-            &creds,
-            "--out",
-            &o,
-        ],
-        &log,
-    );
+    let mut args = vec![ringswarm.as_str(), "host", "--connect", hub, "--out", &o];
+    args.extend_from_slice(flags);
+    let c = h.spawn("b", &args, &log);
     (c, log)
+}
+
+/// A CA of the test's own, written by `ringswarm-dev pki` into `dir` for a hub on `addr`
+/// (`ca.pem`, `hub.*`, `host.*`, `expired.*`, `other-ca.pem`, `other.*`, the bundles
+/// `hub.bundle` and `host.bundle`).
+pub fn test_pki(dir: &Path, addr: &str) {
+    let o = Command::new(bin("ringswarm-dev"))
+        .args(["pki", "--out"])
+        .arg(dir)
+        .args(["--addr", addr])
+        .output()
+        .expect("ringswarm-dev pki");
+    assert!(
+        o.status.success(),
+        "ringswarm-dev pki: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// `dir/name` as a string, for command lines.
+pub fn path_in(dir: &Path, name: &str) -> String {
+    dir.join(name).display().to_string()
 }
 
 /// Children of process `pid` (they carry RINGSWARM_PARENT_PID=pid).
@@ -384,7 +403,7 @@ impl Hosts {
             .output()
             .expect("hosts.sh addr");
         assert!(o.status.success(), "hosts.sh addr {host}");
-        format!("tcp/{}:7447", String::from_utf8_lossy(&o.stdout).trim())
+        format!("tls/{}:7447", String::from_utf8_lossy(&o.stdout).trim())
     }
 
     /// `args` on `host`, output to `log`; once they ended the script lists what is left in
