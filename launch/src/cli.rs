@@ -41,13 +41,27 @@ pub enum Command {
 
 #[derive(clap::Args, Debug)]
 pub struct HostArgs {
-    /// The coordinator host's endpoint, tcp/ADDR:PORT (its `run --listen`).
-    #[arg(long, value_name = "tcp/ADDR:PORT", value_parser = ringswarm_rt::endpoint::parse_endpoint)]
+    /// The coordinator host's endpoint, tls/ADDR:PORT (its `run --listen`; tcp/ADDR:PORT only
+    /// with --insecure).
+    #[arg(long, value_name = "tls/ADDR:PORT", value_parser = ringswarm_rt::endpoint::parse_endpoint)]
     pub connect: String,
-    /// The run's `user:password` file for this host (written by `run --listen` as
-    /// OUT/credentials, or OUT/credentials-A-B for each of several remote hosts).
+    /// This host's bundle (the run's CA certificate, this host's certificate and key; written
+    /// by `run --listen` as OUT/credentials, or OUT/credentials-A-B for each of several remote
+    /// hosts).
     #[arg(long)]
     pub credentials: Option<PathBuf>,
+    /// With your own CA instead of a bundle: the CA certificate the hub must be signed by (PEM).
+    #[arg(long, requires_all = ["tls_cert", "tls_key"], conflicts_with = "credentials")]
+    pub tls_ca: Option<PathBuf>,
+    /// This host's client certificate, signed by the CA the hub trusts (PEM).
+    #[arg(long, requires_all = ["tls_ca", "tls_key"])]
+    pub tls_cert: Option<PathBuf>,
+    /// This host's private key (PEM).
+    #[arg(long, requires_all = ["tls_ca", "tls_cert"])]
+    pub tls_key: Option<PathBuf>,
+    /// Allow a plain tcp/ endpoint: nothing authenticated, nothing encrypted.
+    #[arg(long)]
+    pub insecure: bool,
     /// Output directory for this host's record (default runs/<timestamp>-host).
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -118,11 +132,12 @@ pub struct RunArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-    /// Listen for a remote host on this endpoint, tcp/ADDR:PORT: one per --remote-agents range,
-    /// in the same order (repeatable or comma-separated).
+    /// Listen for a remote host on this endpoint, tls/ADDR:PORT (mutual TLS; tcp/ADDR:PORT only
+    /// with --insecure): one per --remote-agents range, in the same order (repeatable or
+    /// comma-separated).
     #[arg(
         long,
-        value_name = "tcp/ADDR:PORT",
+        value_name = "tls/ADDR:PORT",
         value_delimiter = ',',
         requires = "remote_agents",
         value_parser = ringswarm_rt::endpoint::parse_endpoint
@@ -137,6 +152,20 @@ pub struct RunArgs {
     /// the run, in [1, 9] (default 3); a shorter partition only makes them stragglers.
     #[arg(long, requires = "listen", value_parser = crate::hosts::parse_host_timeout)]
     pub host_timeout: Option<f64>,
+    /// Allow plain tcp/ endpoints in --listen: nothing authenticated, nothing encrypted
+    /// (hosts.json records it).
+    #[arg(long, requires = "listen")]
+    pub insecure: bool,
+    /// Your own CA instead of the run's: the CA certificate (PEM) every remote host's client
+    /// certificate must be signed by.
+    #[arg(long, requires_all = ["listen", "tls_cert", "tls_key"])]
+    pub tls_ca: Option<PathBuf>,
+    /// With --tls-ca: the hubs' server certificate (PEM), naming every --listen address.
+    #[arg(long, requires_all = ["tls_ca", "tls_key"])]
+    pub tls_cert: Option<PathBuf>,
+    /// With --tls-ca: the hubs' private key (PEM).
+    #[arg(long, requires_all = ["tls_ca", "tls_cert"])]
+    pub tls_key: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]

@@ -245,6 +245,17 @@ fn remotes_of(
         return Err(usage("swarm.late_join is not supported across hosts yet").into());
     }
     ringswarm_launch::hosts::check_faults(faults)?;
+    let brought = match (&args.tls_ca, &args.tls_cert, &args.tls_key) {
+        (Some(ca), Some(cert), Some(key)) => Some(
+            ringswarm_bridge::creds::TlsMaterial::load_files(ca, cert, key).map_err(|e| {
+                ringswarm_proto::scenario::ScenarioError::Invalid {
+                    key: "--tls-ca/--tls-cert/--tls-key".into(),
+                    reason: e.to_string(),
+                }
+            })?,
+        ),
+        _ => None,
+    };
     ringswarm_launch::hosts::prepare_hosts(
         &args.remote_agents,
         &args.listen,
@@ -252,6 +263,10 @@ fn remotes_of(
         out,
         args.host_timeout
             .unwrap_or(ringswarm_launch::hosts::DEFAULT_HOST_TIMEOUT_S),
+        &ringswarm_launch::hosts::LinkSecurity {
+            insecure: args.insecure,
+            brought,
+        },
     )
 }
 
@@ -260,7 +275,13 @@ fn run_host(a: HostArgs) -> Result<()> {
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     ringswarm_launch::processes::run_host(
         &a.connect,
-        a.credentials.as_deref(),
+        &ringswarm_bridge::creds::TlsSource {
+            bundle: a.credentials.clone(),
+            ca: a.tls_ca.clone(),
+            cert: a.tls_cert.clone(),
+            key: a.tls_key.clone(),
+        },
+        a.insecure,
         a.name.as_deref(),
         &out,
         &Binaries::locate()?,
