@@ -1,9 +1,17 @@
 //! The event-only lock-step: the floor any lock-step tick over iceoryx2 stands on.
 //!
 //! A tick must wake every agent once and collect one answer from each. This probe does only
-//! that, with the runtime's own event services (`iox::services`: the `tick` event, the `ready`
-//! event with the agent id as event id), blocking waits, no data and no law. `bench scaling`
-//! reads every lock-step tick against it.
+//! that, on the runtime's own event services (`iox::services`: the `tick` event, the `ready`
+//! event with the agent id as event id) and with the runtime's own wait path, no data and no
+//! law. `bench scaling` reads every lock-step tick against it.
+//!
+//! What runs is what a lock-step run runs for its wake-ups ([`PATH`]): the world notifies
+//! `tick` and collects the answers the way `IoxWorld::collect_states` does (its `ready`
+//! listener attached once to a wait set, drained with `try_wait`, blocking in `epoll`:
+//! `iox::waitset`); each agent waits the way `IoxAgent::wait_tick` does (its `tick` listener in
+//! a wait set of its own, the same three calls) and runs at the agents' niceness
+//! (`runtime.agent_nice`, `--agent-nice`), as `ringswarm-agent` does. Each process reports
+//! its niceness and whether it holds an epoll instance, so a row shows the path it measured.
 //!
 //! Two shapes of the wake-up ([`Tree`]): the serial floor (the world's one `notify` sends one
 //! datagram per agent, serially, from its own thread), and a wake-up tree (the world notifies
@@ -17,12 +25,11 @@
 //! creates the services in a fresh run namespace, times `ticks` rounds after a warm-up, stops
 //! the agents, reaps them, removes the namespace and prints one JSON line.
 use anyhow::{bail, Context, Result};
-use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::prelude::{ipc, EventId};
 use iceoryx2::service::port_factory::event::PortFactory;
 use ringswarm_rt::guard::PARENT_ENV;
 use ringswarm_rt::stats::{DurationHist, Summary};
-use ringswarm_transport::iox::{names, EventSpec, RunNamespace, Services, SLACK};
+use ringswarm_transport::iox::{names, waitset, EventSpec, RunNamespace, Services, SLACK};
 use serde::{Deserialize, Serialize};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
@@ -37,6 +44,16 @@ const WARMUP: usize = 50;
 const PATIENCE: Duration = Duration::from_secs(60);
 /// Deepest wake-up tree `--floor-tree` accepts (`k^levels` must stay far from overflow).
 const MAX_LEVELS: usize = 4;
+
+/// The code path the floor runs, for the bench's rows and docs.
+pub const PATH: &str = "tick event → N agent processes at runtime.agent_nice, each waiting as \
+IoxAgent::wait_tick does (wait set + try_wait) → ready event, collected as \
+IoxWorld::collect_states does (wait set + try_wait); no data, no law";
+
+/// The niceness a lock-step run gives its agents (`runtime.agent_nice`'s default).
+fn default_agent_nice() -> u64 {
+    ringswarm_proto::scenario::Runtime::default().agent_nice
+}
 
 /// The shape of the wake-up: `levels = 0` is the serial floor (every agent a root, woken by
 /// the world). With `levels = L ≥ 1` and fan-out `k`, agent `i`'s level is the largest `ℓ ≤ L`
@@ -202,6 +219,12 @@ pub struct WorldArgs {
     /// How long one round may take before the probe fails, ms.
     #[arg(long, default_value_t = 60_000)]
     pub patience_ms: u64,
+    /// Niceness the agents add to the one they inherit, as `runtime.agent_nice` (0..=19).
+    #[arg(long, default_value_t = default_agent_nice())]
+    pub agent_nice: u64,
+    /// Put the world under `SCHED_FIFO`, as `runtime.world_sched = "fifo"` does.
+    #[arg(long)]
+    pub world_fifo: bool,
 }
 
 /// Flags of `ringswarm-dev floor-agent`.
@@ -217,6 +240,9 @@ pub struct AgentArgs {
     pub tree_fanout: usize,
     #[arg(long, default_value_t = 0)]
     pub tree_levels: usize,
+    /// Niceness to add first thing, as `ringswarm-agent --nice`.
+    #[arg(long, default_value_t = 0)]
+    pub nice: u64,
 }
 
 /// What `floor-world` prints.
@@ -256,22 +282,76 @@ pub struct FloorResult {
     /// the world's fan-out or after it.
     #[serde(default)]
     pub forwarders_on_other_cpu: Option<f64>,
+    /// The niceness the agents asked for (`--agent-nice`) and the lowest and highest one they
+    /// reported running at.
+    #[serde(default)]
+    pub agent_nice: Option<u64>,
+    #[serde(default)]
+    pub agents_nice_range: Option<(i32, i32)>,
+    /// Agents that reported holding an epoll instance (their wait set), and whether the world
+    /// does: every process waiting the runtime's way has one.
+    #[serde(default)]
+    pub agents_in_epoll: Option<usize>,
+    #[serde(default)]
+    pub world_in_epoll: Option<bool>,
+    /// Whether the world ran under `SCHED_FIFO`.
+    #[serde(default)]
+    pub world_fifo: Option<bool>,
 }
 
-/// What a floor agent prints when told to stop: its CPU over the timed rounds, and (agents
-/// with children only) the CPU it ran on at each timed wake-up.
+/// What a floor agent prints when told to stop: its CPU over the timed rounds, (agents with
+/// children only) the CPU it ran on at each timed wake-up, its niceness, and whether it holds
+/// an epoll instance.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct AgentReport {
     cpu_s: f64,
     #[serde(default)]
     cpus: Vec<u16>,
+    #[serde(default)]
+    nice: Option<i32>,
+    #[serde(default)]
+    epoll: bool,
 }
 
-/// Runs the probe for `agents` with wake-up `tree` in a child `floor-world` process.
-pub fn measure(agents: usize, ticks: usize, tree: Tree) -> Result<FloorResult> {
+/// How the floor's processes are scheduled: as the lock-step run they are compared with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sched {
+    /// `runtime.agent_nice`.
+    pub agent_nice: u64,
+    /// `runtime.world_sched = "fifo"`.
+    pub world_fifo: bool,
+}
+
+impl Default for Sched {
+    fn default() -> Self {
+        Self {
+            agent_nice: default_agent_nice(),
+            world_fifo: false,
+        }
+    }
+}
+
+/// This process's niceness.
+fn own_nice() -> Option<i32> {
+    rustix::process::getpriority_process(None).ok()
+}
+
+/// Whether this process holds an epoll instance (a wait set's), from its descriptors' links.
+fn holds_epoll() -> bool {
+    std::fs::read_dir("/proc/self/fd").is_ok_and(|rd| {
+        rd.flatten().any(|e| {
+            std::fs::read_link(e.path())
+                .is_ok_and(|l| l.to_string_lossy() == "anon_inode:[eventpoll]")
+        })
+    })
+}
+
+/// Runs the probe for `agents` with wake-up `tree`, scheduled as `sched`, in a child
+/// `floor-world` process.
+pub fn measure(agents: usize, ticks: usize, tree: Tree, sched: Sched) -> Result<FloorResult> {
     let exe = ringswarm_rt::run::binary("ringswarm-dev")?;
-    let out = Command::new(exe)
-        .args(["floor-world", "--agents"])
+    let mut cmd = Command::new(exe);
+    cmd.args(["floor-world", "--agents"])
         .arg(agents.to_string())
         .arg("--ticks")
         .arg(ticks.to_string())
@@ -279,6 +359,12 @@ pub fn measure(agents: usize, ticks: usize, tree: Tree) -> Result<FloorResult> {
         .arg(tree.fanout.to_string())
         .arg("--tree-levels")
         .arg(tree.levels.to_string())
+        .arg("--agent-nice")
+        .arg(sched.agent_nice.to_string());
+    if sched.world_fifo {
+        cmd.arg("--world-fifo");
+    }
+    let out = cmd
         .env(PARENT_ENV, std::process::id().to_string())
         .stdin(Stdio::null())
         .stderr(Stdio::inherit())
@@ -350,6 +436,20 @@ pub fn world(a: &WorldArgs) -> Result<()> {
         a.agents
     );
     let tree = Tree::new(a.tree_fanout, a.tree_levels)?;
+    anyhow::ensure!(
+        a.agent_nice <= 19,
+        "--agent-nice {}: allowed 0..=19",
+        a.agent_nice
+    );
+    let world_fifo = a.world_fifo && {
+        match ringswarm_rt::sched::fifo_self() {
+            Ok(()) => true,
+            Err(e) => {
+                tracing::warn!("--world-fifo: {e}; the floor's world runs at normal priority");
+                false
+            }
+        }
+    };
     let patience = Duration::from_millis(a.patience_ms.max(1));
     let run = a
         .run
@@ -385,6 +485,8 @@ pub fn world(a: &WorldArgs) -> Result<()> {
         .listener_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("ready listener: {e}"))?;
+    let ready_name = svc.ready().name(&ns.0);
+    let ready_ws = waitset::attach_once(&listener, &ready_name)?;
     // the services exist before any agent starts: N processes retrying to open them would
     // keep both cores busy
     let exe = std::env::current_exe().context("locating the ringswarm-dev binary")?;
@@ -400,6 +502,8 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             .arg(tree.fanout.to_string())
             .arg("--tree-levels")
             .arg(tree.levels.to_string())
+            .arg("--nice")
+            .arg(a.agent_nice.to_string())
             .env(PARENT_ENV, &me)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -411,11 +515,22 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     let mut seen = vec![0usize; n];
     let mut answers = 0u64;
     // one answer from every agent, or the round (and the probe) fails: a missing answer
-    // cannot pass as a slow one
+    // cannot pass as a slow one. As `IoxWorld::collect_states`: drain what is pending, block
+    // in the wait set, drain again.
     let mut collect = |round: usize, seen: &mut [usize]| -> Result<()> {
         let mut got = 0;
         let until = Instant::now() + patience;
-        while got < n {
+        loop {
+            waitset::drain(&listener, &ready_name, |id| {
+                let id = id.as_value();
+                if id < n && seen[id] != round {
+                    seen[id] = round;
+                    got += 1;
+                }
+            })?;
+            if got >= n {
+                break;
+            }
             let now = Instant::now();
             if now >= until {
                 let missing: Vec<usize> = (0..n).filter(|&i| seen[i] != round).take(8).collect();
@@ -424,19 +539,8 @@ pub fn world(a: &WorldArgs) -> Result<()> {
                      (missing e.g. {missing:?})"
                 );
             }
-            match listener.timed_wait(
-                |ev| {
-                    let id = ev.id.as_value();
-                    if id < n && seen[id] != round {
-                        seen[id] = round;
-                        got += 1;
-                    }
-                },
-                until - now,
-            ) {
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => bail!("waiting on ready: {e}"),
-            }
+            // a signal interrupting the wait is a spurious wake-up: drain and look again
+            waitset::wait_once(&ready_ws, until - now, &ready_name)?;
         }
         answers += got as u64;
         Ok(())
@@ -473,6 +577,9 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     let deadline = Instant::now() + Duration::from_secs(5);
     let mut agents_cpu = Some(0.0);
     let (mut other, mut sampled) = (0usize, 0usize);
+    let mut nice_range: Option<(i32, i32)> = None;
+    let mut in_epoll = 0usize;
+    let world_in_epoll = holds_epoll();
     for c in &mut agents.0 {
         while c.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
             std::thread::sleep(Duration::from_millis(5));
@@ -485,6 +592,10 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             .and_then(|mut so| std::io::Read::read_to_string(&mut so, &mut line).ok())
             .and_then(|_| serde_json::from_str::<AgentReport>(line.trim()).ok());
         if let Some(rep) = &report {
+            if let Some(v) = rep.nice {
+                nice_range = Some(nice_range.map_or((v, v), |(lo, hi)| (lo.min(v), hi.max(v))));
+            }
+            in_epoll += usize::from(rep.epoll);
             for (w, f) in world_cpus.iter().zip(&rep.cpus) {
                 if *w != u16::MAX && *f != u16::MAX {
                     sampled += 1;
@@ -499,7 +610,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     let world_cpu = world_to.0 - world_from.0;
     let cpu_us_per_agent_tick =
         agents_cpu.map(|a_cpu| (world_cpu + a_cpu) * 1e6 / (n as f64 * timed));
-    drop((listener, notifier, ready, groups, tick, node));
+    drop((ready_ws, listener, notifier, ready, groups, tick, node));
     println!(
         "{}",
         serde_json::to_string(&FloorResult {
@@ -515,14 +626,27 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             world_preempted_per_tick: Some((world_to.1 - world_from.1) as f64 / timed),
             notify: Some(notify_hist.summary()),
             forwarders_on_other_cpu: (sampled > 0).then(|| other as f64 / sampled as f64),
+            agent_nice: Some(a.agent_nice),
+            agents_nice_range: nice_range,
+            agents_in_epoll: Some(in_epoll),
+            world_in_epoll: Some(world_in_epoll),
+            world_fifo: Some(world_fifo),
         })?
     );
     Ok(())
 }
 
 /// `floor-agent`: wakes on its parent's event (the world's `tick` for a root), wakes its own
-/// children if it has any, answers on `ready` with its id; nothing else.
+/// children if it has any, answers on `ready` with its id; nothing else. Niced and waiting as
+/// a runtime agent is (module docs).
 pub fn agent(a: &AgentArgs) -> Result<()> {
+    // first thing, as `ringswarm-agent`: every thread created later inherits it
+    if a.nice > 0 {
+        let by = i32::try_from(a.nice.min(19)).unwrap_or(19);
+        if let Err(e) = ringswarm_rt::sched::raise_nice(by) {
+            tracing::warn!("--nice {}: {e}", a.nice);
+        }
+    }
     ringswarm_rt::guard::arm(Duration::from_millis(200));
     let tree = Tree::new(a.tree_fanout, a.tree_levels)?;
     let n = a.agents;
@@ -563,6 +687,8 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
         .listener_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("tick listener: {e}"))?;
+    let wake_name = wake_spec.name(&ns);
+    let wake_ws = waitset::attach_once(&listener, &wake_name)?;
     let notifier = ready
         .notifier_builder()
         .default_event_id(EventId::new(a.id))
@@ -583,19 +709,22 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
     let (mut gos, mut cpu_from) = (0usize, 0.0);
     let mut cpus = Vec::new();
     loop {
+        // as `IoxAgent::wait_tick`: drain what is pending, block in the wait set, drain again
         let (mut go, mut stop) = (false, false);
-        match listener.timed_wait(
-            |ev| {
-                if ev.id.as_value() == STOP {
+        let until = Instant::now() + PATIENCE;
+        loop {
+            waitset::drain(&listener, &wake_name, |id| {
+                if id.as_value() == STOP {
                     stop = true;
                 } else {
                     go = true;
                 }
-            },
-            PATIENCE,
-        ) {
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-            Err(e) => bail!("waiting on tick: {e}"),
+            })?;
+            let now = Instant::now();
+            if go || stop || now >= until {
+                break;
+            }
+            waitset::wait_once(&wake_ws, until - now, &wake_name)?;
         }
         if stop {
             if let Some(f) = &forwarder {
@@ -603,7 +732,13 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
                     .map_err(|e| anyhow::anyhow!("forwarding stop: {e}"))?;
             }
             let cpu_s = ringswarm_rt::machine::cpu_seconds()? - cpu_from;
-            println!("{}", serde_json::to_string(&AgentReport { cpu_s, cpus })?);
+            let report = AgentReport {
+                cpu_s,
+                cpus,
+                nice: own_nice(),
+                epoll: holds_epoll(),
+            };
+            println!("{}", serde_json::to_string(&report)?);
             return Ok(());
         }
         if go {

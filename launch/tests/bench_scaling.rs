@@ -1,6 +1,18 @@
-//! `ringswarm bench scaling` end to end, tiny: every kind of row is there, the ratios are
-//! taken in the same invocation, the breakdown adds up, and nothing is left behind.
+//! `ringswarm bench scaling` end to end, tiny: every kind of row is there and says which code
+//! path it ran (the event-only floor the runtime's wait path at the agents' niceness), the
+//! ratios are taken in the same invocation, the breakdown adds up, and nothing is left behind.
 use std::process::Command;
+
+/// This process's niceness (field 19 of /proc/self/stat): the bench's processes inherit it.
+fn own_nice() -> i64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").expect("/proc/self/stat");
+    let after = &stat[stat.rfind(')').expect("comm") + 2..];
+    after
+        .split_whitespace()
+        .nth(16)
+        .and_then(|v| v.parse().ok())
+        .expect("nice")
+}
 
 #[test]
 fn scaling_bench_writes_rows_ratios_breakdown_and_plot() {
@@ -40,6 +52,29 @@ fn scaling_bench_writes_rows_ratios_breakdown_and_plot() {
     let floor = row("event-floor");
     assert!(floor["tick_ms_p50"].as_f64().unwrap_or(0.0) > 0.0);
     assert_eq!(floor["ticks"].as_u64(), Some(50));
+    // the floor waits as the runtime does, its agents niced as the run's agents
+    let path = floor["path"].as_str().expect("floor path");
+    assert!(
+        path.contains("IoxAgent::wait_tick") && path.contains("IoxWorld::collect_states"),
+        "{path}"
+    );
+    let detail = &floor["floor"];
+    assert_eq!(detail["agent_nice"].as_u64(), Some(10), "{detail}");
+    let own = own_nice();
+    let want = (own + 10).min(19);
+    assert_eq!(
+        detail["agents_nice_range"],
+        serde_json::json!([want, want]),
+        "{detail}"
+    );
+    assert_eq!(detail["agents_in_epoll"].as_u64(), Some(6), "{detail}");
+    assert_eq!(detail["world_in_epoll"], true, "{detail}");
+    for r in rows {
+        assert!(
+            r["path"].as_str().is_some_and(|p| !p.is_empty()),
+            "a row without its path: {r}"
+        );
+    }
     let inproc = row("inprocess");
     let iox = row("iceoryx2");
     assert_eq!(iox["ticks"].as_u64(), Some(50));

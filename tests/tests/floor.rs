@@ -138,3 +138,43 @@ fn a_killed_group_leader_fails_the_tree_floor_and_leaves_nothing() {
     assert!(err.contains("(missing e.g. [4"), "{err}");
     assert_clean(&run);
 }
+
+/// This process's niceness (field 19 of /proc/self/stat): the probe's processes inherit it.
+fn own_nice() -> i64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").expect("/proc/self/stat");
+    let after = &stat[stat.rfind(')').expect("comm") + 2..];
+    after
+        .split_whitespace()
+        .nth(16)
+        .and_then(|v| v.parse().ok())
+        .expect("nice")
+}
+
+/// The floor waits as the runtime does and is scheduled as a run is: every agent and the
+/// world block in a wait set (an epoll instance), and the agents run `runtime.agent_nice`
+/// (10 by default, or `--agent-nice`) above the niceness they inherit, as `ringswarm-agent`.
+#[test]
+fn the_serial_floor_waits_and_is_niced_as_a_run() {
+    let own = own_nice();
+    for (extra, nice) in [(&[][..], 10), (&["--agent-nice", "3"][..], 3)] {
+        let run = run_id(&format!("n{nice}"));
+        let (status, out, err) = finish(world(&run, 3, 20, (0, 0), extra), Duration::from_secs(30));
+        assert!(status.success(), "{status}: {err}");
+        let line = out.lines().last().expect("a JSON line");
+        let r: serde_json::Value = serde_json::from_str(line).expect("JSON");
+        assert_eq!(r["agent_nice"].as_u64(), Some(nice as u64), "{r}");
+        let want = (own + nice).min(19);
+        assert_eq!(
+            r["agents_nice_range"],
+            serde_json::json!([want, want]),
+            "{r}"
+        );
+        assert_eq!(r["agents_in_epoll"].as_u64(), Some(3), "{r}");
+        assert_eq!(r["world_in_epoll"], true, "{r}");
+        assert_eq!(
+            r["answers"].as_u64(),
+            Some(3 * r["rounds"].as_u64().expect("rounds"))
+        );
+        assert_clean(&run);
+    }
+}

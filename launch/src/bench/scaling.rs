@@ -1,9 +1,10 @@
 //! `ringswarm bench scaling`: the lock-step tick over N × Δ × transport, each read against two
-//! floors measured in the same invocation: the in-process engine on the same scenario (the
-//! law and the world with no IPC) and the event-only lock-step ([`super::floor`]: the wake-ups
-//! with no data and no law). Every processes row also carries where its tick went
-//! ([`TickBreakdown`], timestamps taken inside the run), CPU per agent-tick, and the memory and
-//! descriptors of the coordinator and of one agent.
+//! baselines measured in the same invocation: the in-process engine on the same scenario (the
+//! law and the world with no IPC) and the event-only lock-step ([`floor`]: the run's wake-ups
+//! on the runtime's own event services and wait path, its agents at the run's niceness, with
+//! no data and no law). Every row says which code path it ran (`path`). Every processes row
+//! also carries where its tick went ([`TickBreakdown`], timestamps taken inside the run), CPU
+//! per agent-tick, and the memory and descriptors of the coordinator and of one agent.
 use super::{median, Machine};
 use crate::processes::run_processes;
 use anyhow::{Context, Result};
@@ -58,6 +59,8 @@ pub struct ScalingRow {
     /// `iceoryx2`, `uds`, `inprocess` (the engine with no IPC), `event-floor`, or a wake-up
     /// tree floor (`event-tree-k4`, `event-tree-sqrt`, `event-tree-k4x2`).
     pub transport: String,
+    /// The code path the row ran.
+    pub path: String,
     pub agents: usize,
     /// Δ in radians (`null` for the event-only floor: no law).
     pub delta: Option<f64>,
@@ -97,6 +100,13 @@ pub struct FloorDetail {
     pub world_preempted_per_tick: Option<f64>,
     pub notify_us_p50: Option<f64>,
     pub forwarders_on_other_cpu: Option<f64>,
+    /// The agents' niceness (`runtime.agent_nice`, as the runs' agents) and the range the
+    /// floor's agents reported running at.
+    pub agent_nice: Option<u64>,
+    pub agents_nice_range: Option<(i32, i32)>,
+    /// Floor agents that waited in a wait set (an epoll instance) of the N, and the world.
+    pub agents_in_epoll: Option<usize>,
+    pub world_in_epoll: Option<bool>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -118,6 +128,32 @@ fn scenario(a: &Args, n: usize, delta: &str, extra: &[String]) -> Result<Scenari
     sets.extend_from_slice(extra);
     sets.extend_from_slice(&a.sets);
     Ok(Scenario::from_sources(None, &sets)?)
+}
+
+/// What a processes row runs, per transport.
+fn processes_path(transport: &str) -> String {
+    let (world, agent) = match transport {
+        "uds" => ("UdsWorld (tokio)", "UdsAgent"),
+        _ => ("IoxWorld", "IoxAgent"),
+    };
+    format!(
+        "ringswarm run: the coordinator over {world} and N ringswarm-agent processes over \
+         {agent} at runtime.agent_nice"
+    )
+}
+
+/// What the in-process row runs.
+const INPROCESS_PATH: &str = "the in-process engine: the same agent and world logic over the \
+    in-memory bus, one process, no IPC";
+
+/// How the floor of `n` agents is scheduled: as the runs it is compared with (`--set` applies).
+fn floor_sched(a: &Args, n: usize) -> Result<floor::Sched> {
+    let delta = a.delta.first().map_or("pi", |d| d.as_str());
+    let s = scenario(a, n, delta, &[])?;
+    Ok(floor::Sched {
+        agent_nice: s.runtime.agent_nice,
+        world_fifo: s.runtime.world_sched == ringswarm_proto::scenario::WorldSched::Fifo,
+    })
 }
 
 /// The processes runs of one case, summarised (medians over repeats).
@@ -156,6 +192,7 @@ fn processes_row(s: &Scenario, transport: &str, repeats: usize) -> Result<Scalin
     let sim_s = |r: &RunRecord| r.summary.ticks as f64 * s.plant.dt;
     Ok(ScalingRow {
         transport: transport.to_string(),
+        path: processes_path(transport),
         agents: n,
         delta: Some(s.control.delta),
         repeats: runs.len(),
@@ -195,6 +232,7 @@ fn inprocess_row(s: &Scenario) -> Result<ScalingRow> {
     let ticks = rec.summary.ticks.max(1);
     Ok(ScalingRow {
         transport: "inprocess".into(),
+        path: INPROCESS_PATH.into(),
         agents: s.swarm.agents,
         delta: Some(s.control.delta),
         repeats: 1,
@@ -239,6 +277,13 @@ fn floor_row(
     let first = runs.first();
     ScalingRow {
         transport: tree.map_or("event-floor".into(), |t| t.label()),
+        path: match tree {
+            None => floor::PATH.to_string(),
+            Some(_) => format!(
+                "{}; an agent with children first notifies its group's event",
+                floor::PATH
+            ),
+        },
         agents: n,
         delta: None,
         repeats: runs.len(),
@@ -263,6 +308,16 @@ fn floor_row(
             world_preempted_per_tick: m(&|f| f.world_preempted_per_tick),
             notify_us_p50: m(&|f| f.notify.map(|s| s.p50_us)),
             forwarders_on_other_cpu: m(&|f| f.forwarders_on_other_cpu),
+            agent_nice: first.and_then(|f| f.agent_nice),
+            agents_nice_range: runs
+                .iter()
+                .filter_map(|f| f.agents_nice_range)
+                .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1))),
+            agents_in_epoll: runs.iter().filter_map(|f| f.agents_in_epoll).min(),
+            world_in_epoll: runs
+                .iter()
+                .filter_map(|f| f.world_in_epoll)
+                .reduce(|a, b| a && b),
         }),
     }
 }
@@ -284,12 +339,13 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
             .chain(a.floor_tree.iter().map(Some))
             .collect();
         let mut runs: Vec<Vec<floor::FloorResult>> = vec![Vec::new(); variants.len()];
+        let sched = floor_sched(a, n)?;
         for rep in 0..a.floor_repeats.max(1) {
             for (v, tree) in variants.iter().enumerate() {
                 let label = tree.map_or("serial".into(), |t| t.label());
                 eprintln!("scaling: event-only floor, N = {n}, {label}, repeat {rep}");
                 let shape = tree.map_or(Ok(floor::Tree::SERIAL), |t| t.at(n))?;
-                runs[v].push(floor::measure(n, a.floor_ticks, shape)?);
+                runs[v].push(floor::measure(n, a.floor_ticks, shape, sched)?);
             }
         }
         for (v, tree) in variants.iter().enumerate() {
@@ -405,9 +461,20 @@ pub fn table(b: &ScalingBench) -> String {
             f(r.agent_rss_mb, 1),
         ));
     }
+    // which code path each kind of row ran
+    let mut paths: Vec<(&str, &str)> = Vec::new();
+    for r in &b.scaling {
+        if !paths.iter().any(|(t, _)| *t == r.transport) {
+            paths.push((&r.transport, &r.path));
+        }
+    }
+    t.push_str("\nWhat each row runs:\n\n");
+    for (transport, path) in paths {
+        t.push_str(&format!("- `{transport}`: {path}\n"));
+    }
     if b.scaling.iter().any(|r| r.floor.is_some()) {
         let cores = b.machine.cores.max(1) as f64;
-        t.push_str("\nThe event-only floors (serial: the world wakes all N; tree: it wakes the roots, each agent with children wakes them first):\n\n| transport | N | fan-out | levels | runs | tick p50 ms | p99 | × serial | × serial (paired) | CPU µs / agent-tick | N·CPU / cores ms | world CPU µs / tick | world preempted / tick | world notify µs p50 | forwarders on other CPU |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        t.push_str("\nThe event-only floors (serial: the world wakes all N; tree: it wakes the roots, each agent with children wakes them first):\n\n| transport | N | fan-out | levels | runs | tick p50 ms | p99 | × serial | × serial (paired) | CPU µs / agent-tick | N·CPU / cores ms | world CPU µs / tick | world preempted / tick | world notify µs p50 | forwarders on other CPU | agents' nice | agents / world in a wait set |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n");
         for r in &b.scaling {
             if let Some(x) = &r.floor {
                 let (k, l) = if x.levels == 0 {
@@ -415,8 +482,21 @@ pub fn table(b: &ScalingBench) -> String {
                 } else {
                     (x.fanout.to_string(), x.levels.to_string())
                 };
+                let nice = x.agents_nice_range.map_or("–".to_string(), |(lo, hi)| {
+                    if lo == hi {
+                        lo.to_string()
+                    } else {
+                        format!("{lo}–{hi}")
+                    }
+                });
+                let epoll = format!(
+                    "{} / {}",
+                    x.agents_in_epoll.map_or("–".to_string(), |v| v.to_string()),
+                    x.world_in_epoll
+                        .map_or("–", |w| if w { "yes" } else { "no" })
+                );
                 t.push_str(&format!(
-                    "| {} | {} | {k} | {l} | {} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                    "| {} | {} | {k} | {l} | {} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {} | {nice} | {epoll} |\n",
                     r.transport,
                     r.agents,
                     r.repeats,

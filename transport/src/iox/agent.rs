@@ -25,7 +25,7 @@ use crate::iox::{self, names, IoxError, RunNamespace, RunShape, Services};
 use crate::seam::{self, AgentLink};
 use iceoryx2::node::Node;
 use iceoryx2::port::event_id::EventId;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -564,10 +564,7 @@ impl IoxAgent {
     /// Consumes the pending wake-ups of the `tick` listener without blocking (the socket
     /// stays non-blocking: no `fcntl`).
     fn drain_tick_events(&mut self) -> Result<(), IoxError> {
-        match self.tick_listener.try_wait(|_| {}) {
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
-            Err(e) => Err(IoxError::wait(&self.names.tick, e)),
-        }
+        iox::waitset::drain(&self.tick_listener, &self.names.tick, |_| {})
     }
 }
 

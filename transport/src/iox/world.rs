@@ -24,7 +24,7 @@ use crate::iox::{
 };
 use crate::seam::WorldLink;
 use iceoryx2::node::Node;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -362,16 +362,12 @@ impl IoxWorld {
             // Consume the events *before* draining, so a state published after the drain
             // leaves an event (a readable socket) that wakes the next wait.
             let dirty = &mut self.dirty;
-            let polled = self.ready_listener.try_wait(|a| {
-                let id = a.id.as_value();
+            iox::waitset::drain(&self.ready_listener, &self.names.ready, |id| {
+                let id = id.as_value();
                 if id < n {
                     dirty[iox::state_bucket(id as u32, buckets)] = true;
                 }
-            });
-            match polled {
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => return Err(IoxError::wait(&self.names.ready, e)),
-            }
+            })?;
             // Late joiners: a subscriber created after the last send gets the history only
             // when the publisher updates its connections. Cheap when nothing changed.
             self.params_pub
