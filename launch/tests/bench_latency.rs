@@ -1,5 +1,6 @@
 //! `ringswarm bench latency` end to end with a tiny count: every transport × payload row is
-//! measured and plausible, the plots are written, and nothing of the bench is left behind
+//! measured and plausible, each runs the code path it names (the runtime's own links for
+//! iceoryx2 and uds, whose counters show every message went through them), the plots are written, and nothing of the bench is left behind
 //! (no peer process, no iceoryx2 file of its namespaces, no temporary directory).
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -103,9 +104,56 @@ fn latency_bench_measures_every_row_and_leaves_nothing() {
             "{t} {w} {p}: percentiles out of order: {r}"
         );
         assert!(f("mean_us") > 0.0 && f("mean_us") <= f("max_us"));
-        assert!(r["payload_bytes"].as_u64().unwrap_or(0) >= 24);
+        assert!(r["payload_bytes"].as_u64().unwrap_or(0) >= 12);
         assert_eq!(r["load"], "idle");
         assert_eq!(r["placement"], "one-core");
+        let path = r["path"]
+            .as_str()
+            .unwrap_or_else(|| panic!("{t} {w} {p}: no path"));
+        let link = &r["link"];
+        match t {
+            "iceoryx2" | "uds" => {
+                // the runtime's own link calls, and its own counters on the receiving side
+                let (world, agent) = if t == "iceoryx2" {
+                    ("IoxWorld", "IoxAgent")
+                } else {
+                    ("UdsWorld", "UdsAgent")
+                };
+                let (side, call) = match p {
+                    "state" => (
+                        "world",
+                        format!("{agent}::publish_state → {world}::collect_states"),
+                    ),
+                    "fields" => (
+                        "agent",
+                        format!("{world}::publish_fields + publish_tick → {agent}::wait_tick"),
+                    ),
+                    _ => (
+                        "agent",
+                        format!(
+                            "{world}::publish_tick with one sector snapshot → {agent}::wait_tick"
+                        ),
+                    ),
+                };
+                assert!(path.starts_with(&call), "{t} {w} {p}: {path}");
+                assert_eq!(link["side"], side, "{t} {w} {p}: {link}");
+                let got = link["messages"].as_u64().unwrap_or(0);
+                let rounds = r["count"].as_u64().unwrap_or(0) + 100;
+                assert!(
+                    got >= rounds,
+                    "{t} {w} {p}: the link saw {got} of {rounds}: {link}"
+                );
+                let woke = link["wakeups"].as_u64().unwrap_or(0);
+                if w == "blocking" {
+                    // asleep in the link when the message came: woken by it, nearly every time
+                    assert!(woke >= rounds / 2, "{t} {w} {p}: {woke} wake-ups: {link}");
+                } else {
+                    assert!(path.contains("zero timeout"), "{path}");
+                    assert_eq!(woke, 0, "{t} {w} {p}: a polled link never sleeps: {link}");
+                }
+            }
+            _ => assert!(link.is_null()),
+        }
     }
     let ratios = b["ratios"].as_array().expect("ratios");
     assert!(ratios

@@ -1,12 +1,12 @@
 //! What a latency row is made of: the axes (transport, wait, payload, placement, load), the
-//! clock both peers read, and the messages each transport carries.
+//! clock both peers read, the data each message carries, and the code path each row runs.
 //!
 //! The clock is `CLOCK_MONOTONIC`: it is system-wide, so a timestamp taken in the sender can be
 //! subtracted from one taken in the receiver, and it is read through the vDSO (tens of ns).
 use anyhow::{Context, Result};
 use nix::time::{clock_gettime, ClockId};
-use ringswarm_proto::msg::{AgentState, FieldsHeader, SectorEntry};
-use serde::{Deserialize, Serialize};
+use ringswarm_proto::msg::{AgentState, FieldsHeader, MissionFields, SectorEntry};
+use serde::Serialize;
 use std::fmt;
 
 /// Grid size M of the mission fields the runtime publishes (the payload is 4·M values).
@@ -49,9 +49,9 @@ macro_rules! axis {
 axis!(
     /// What carries the message from one process to the other.
     Transport {
-        /// iceoryx2 publish-subscribe sample (+ an event notification when blocking).
+        /// The runtime's iceoryx2 link: `IoxWorld` and `IoxAgent`.
         Iceoryx2 = "iceoryx2",
-        /// A Unix stream socket with length-prefixed bincode frames.
+        /// The runtime's Unix-socket link: `UdsWorld` (tokio) and `UdsAgent`.
         Uds = "uds",
         /// A blocking `UnixDatagram` ping-pong of a state-sized message: the floor.
         RawDatagram = "raw-datagram",
@@ -63,7 +63,8 @@ axis!(
     Wait {
         /// Sleeps in the kernel until woken (the runtime's way).
         Blocking = "blocking",
-        /// Spins on `receive()`: burns a core, no wake-up to pay.
+        /// Calls the same link functions with a zero timeout in a loop: burns a core, no
+        /// wake-up to pay (never the runtime's way: a reference).
         BusyPoll = "busy-poll",
     }
 );
@@ -102,11 +103,89 @@ axis!(
     }
 );
 
-/// Ring role of a peer process.
+/// Role of a peer process: a world and an agent for the runtime's links (iceoryx2, uds), a
+/// sender and a receiver for the raw-datagram floor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Role {
+    World,
+    Agent,
     Sender,
     Receiver,
+}
+
+impl Role {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Role::World => "world",
+            Role::Agent => "agent",
+            Role::Sender => "sender",
+            Role::Receiver => "receiver",
+        }
+    }
+}
+
+impl Transport {
+    /// Whether the row runs one of the runtime's links (else a kernel floor).
+    pub fn is_link(self) -> bool {
+        matches!(self, Transport::Iceoryx2 | Transport::Uds)
+    }
+
+    /// The row's two processes: the one started first (it creates the services or binds the
+    /// socket), the one started second, and which of them ends the row (0 or 1).
+    pub fn roles(self) -> ([Role; 2], usize) {
+        if self.is_link() {
+            ([Role::World, Role::Agent], 0)
+        } else {
+            ([Role::Receiver, Role::Sender], 1)
+        }
+    }
+
+    /// Which of [`Transport::roles`] receives the measured message of a `payload` row and
+    /// records it: the world for `state`, the agent for the world's messages, the receiver.
+    pub fn recorder(self, payload: Payload) -> usize {
+        usize::from(self.is_link() && payload != Payload::State)
+    }
+}
+
+/// The code path a row runs, as `bench.json` and the table state it.
+pub fn path(transport: Transport, wait: Wait, payload: Payload) -> String {
+    let polled = match wait {
+        Wait::Blocking => "",
+        Wait::BusyPoll => ", called with a zero timeout in a loop",
+    };
+    let (world, agent, agent_wait, world_wait) = match transport {
+        Transport::Iceoryx2 => (
+            "IoxWorld",
+            "IoxAgent",
+            "wait set + try_wait",
+            "wait set + try_wait",
+        ),
+        Transport::Uds => (
+            "UdsWorld",
+            "UdsAgent",
+            "poll on its socket",
+            "tokio reader task → channel",
+        ),
+        Transport::RawDatagram => {
+            return "UnixDatagram send → blocking recv of a state-sized message, answered the \
+                    same way: the physical floor"
+                .into()
+        }
+    };
+    match payload {
+        Payload::State => format!(
+            "{agent}::publish_state → {world}::collect_states ({world_wait}{polled}); \
+             answered with {world}::publish_tick"
+        ),
+        Payload::Sector100 | Payload::Sector1000 => format!(
+            "{world}::publish_tick with one sector snapshot → {agent}::wait_tick \
+             ({agent_wait}{polled}) + sector_view; answered with {agent}::publish_state"
+        ),
+        Payload::Fields => format!(
+            "{world}::publish_fields + publish_tick → {agent}::wait_tick \
+             ({agent_wait}{polled}) + read_fields; answered with {agent}::publish_state"
+        ),
+    }
 }
 
 impl Payload {
@@ -131,49 +210,6 @@ impl Payload {
             }
         }
     }
-}
-
-/// An `AgentState` as a uds frame body: the same fields in the same order, so bincode writes
-/// what a serde-derived `AgentState` would.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub(crate) struct StateFrame {
-    pub id: u32,
-    pub flags: u32,
-    /// The sequence number of the round.
-    pub tick: u64,
-    pub x: f64,
-    /// The sender's `CLOCK_MONOTONIC` timestamp (ns) in the latency rows.
-    pub mass: i64,
-}
-
-/// A `SectorEntry` on the wire.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub(crate) struct EntryFrame {
-    pub id: u32,
-    pub flags: u32,
-    pub x: f64,
-    pub mass: i64,
-    pub v_world: f64,
-}
-
-/// A sector snapshot on the wire: the tick header (here the timestamp) and the entries (the
-/// first entry's `mass` carries the sequence number).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct SectorFrame {
-    pub tick: u64,
-    pub entries: Vec<EntryFrame>,
-}
-
-/// The mission fields on the wire: the `FieldsHeader` scalars (`version` = sequence number,
-/// `tick` = timestamp) and the 4·M values.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub(crate) struct FieldsFrame {
-    pub version: u64,
-    pub tick: u64,
-    pub x_c: f64,
-    pub n_live: u32,
-    pub grid: u32,
-    pub values: Vec<f64>,
 }
 
 /// Plausible values: an agent at `i` on the ring, so no field is trivially zero (bincode's
@@ -211,26 +247,22 @@ pub(crate) fn sample_fields() -> Vec<f64> {
         .collect()
 }
 
-pub(crate) fn state_frame(s: &AgentState) -> StateFrame {
-    StateFrame {
-        id: s.id,
-        flags: s.flags,
-        tick: s.tick,
-        x: s.x,
-        mass: s.mass,
+/// The mission fields the world publishes: [`sample_fields`] as the four arrays behind
+/// [`fields_header`]'s scalars (version and tick are set per round).
+pub(crate) fn sample_mission_fields() -> MissionFields {
+    let v = sample_fields();
+    let h = fields_header();
+    let m = FIELDS_GRID;
+    MissionFields {
+        version: 0,
+        tick: 0,
+        x_c: h.x_c,
+        n_live: h.n_live,
+        vd: v[..m].to_vec(),
+        fhat_rhod: v[m..2 * m].to_vec(),
+        pd: v[2 * m..3 * m].to_vec(),
+        jd: v[3 * m..].to_vec(),
     }
-}
-
-pub(crate) fn entry_frames(e: &[SectorEntry]) -> Vec<EntryFrame> {
-    e.iter()
-        .map(|e| EntryFrame {
-            id: e.id,
-            flags: e.flags,
-            x: e.x,
-            mass: e.mass,
-            v_world: e.v_world,
-        })
-        .collect()
 }
 
 /// The scalars of the fields header the sender publishes (sequence and time are set per

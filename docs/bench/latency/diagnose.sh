@@ -1,30 +1,37 @@
 #!/usr/bin/env bash
 # Syscalls and context switches per message of one `bench latency` row, measured on its two
-# peer processes (`ringswarm-dev latency-peer`), for RESULTS.md.
+# peer processes (`ringswarm-dev latency-peer`): the world and the agent of a runtime link
+# (iceoryx2, uds), or the receiver and the sender of the raw-datagram floor.
 #
-#   docs/bench/latency/diagnose.sh TRANSPORT WAIT PAYLOAD SENDER_CPU RECEIVER_CPU
+#   docs/bench/latency/diagnose.sh TRANSPORT WAIT PAYLOAD FIRST_CPU SECOND_CPU
 #   e.g. docs/bench/latency/diagnose.sh iceoryx2 blocking state 0 0
 #
-# TOOL=perf (default: context switches, migrations, CPU time), TOOL=strace (syscall
-# counts) or TOOL=record (where the CPU time goes, perf record); N recorded rounds (default 20000) after 1000 warm-up rounds; B the binary.
+# FIRST_CPU runs the process started first (world / receiver), SECOND_CPU the other (agent /
+# sender). TOOL=perf (default: context switches, migrations, CPU time), TOOL=strace (syscall
+# counts) or TOOL=record (where the CPU time goes, perf record); N recorded rounds (default
+# 20000) after 1000 warm-up rounds; B the binary; EXTRA more peer flags.
 set -euo pipefail
-transport=$1 wait=$2 payload=$3 cpu_tx=$4 cpu_rx=$5
+transport=$1 wait=$2 payload=$3 cpu_first=$4 cpu_second=$5
 B=${B:-./target/release/ringswarm-dev}
 N=${N:-20000}
 TOOL=${TOOL:-perf}
 run="latdiag$$"
 dir=$(mktemp -d /tmp/ringswarm-latdiag.XXXXXX)
+mkdir -p "/dev/shm/iox2rs/$run"
 cleanup() {
   rm -rf "$dir" "/dev/shm/iox2rs/$run"
   rm -f /dev/shm/rs"${run}"_*
 }
 trap cleanup EXIT
+case $transport in
+  iceoryx2 | uds) first=world second=agent ;;
+  *) first=receiver second=sender ;;
+esac
 common=(--transport "$transport" --wait "$wait" --payload "$payload" --warmup 1000
   --count "$N" --run "$run" --dir "$dir")
-# extra peer flags, e.g. EXTRA="--event-id-max 0"
 read -r -a extra <<< "${EXTRA:-}"
 common+=("${extra[@]}")
-if [ "$wait" = busy-poll ] && [ "$cpu_tx" = "$cpu_rx" ]; then common+=(--yield-spin); fi
+if [ "$wait" = busy-poll ] && [ "$cpu_first" = "$cpu_second" ]; then common+=(--yield-spin); fi
 wrap() {
   local role=$1
   shift
@@ -37,15 +44,16 @@ wrap() {
     *) echo "TOOL must be perf, strace or record" >&2; exit 2 ;;
   esac
 }
-RINGSWARM_LOG=info wrap receiver "$B" latency-peer --role receiver --cpu "$cpu_rx" \
-  "${common[@]}" 2> "$dir/receiver.log" &
-rx=$!
-wrap sender "$B" latency-peer --role sender --cpu "$cpu_tx" "${common[@]}"
-wait "$rx" || { cat "$dir/receiver.log" >&2; exit 1; }
+RINGSWARM_LOG=info wrap "$first" "$B" latency-peer --role "$first" --cpu "$cpu_first" \
+  "${common[@]}" 2> "$dir/$first.log" &
+pid=$!
+RINGSWARM_LOG=info wrap "$second" "$B" latency-peer --role "$second" --cpu "$cpu_second" \
+  "${common[@]}" 2> "$dir/$second.log"
+wait "$pid" || { cat "$dir/$first.log" >&2; exit 1; }
 total=$((N + 1000 + 1))
-echo "== $transport $wait $payload ${EXTRA:-}, sender CPU $cpu_tx, receiver CPU $cpu_rx: $total messages"
-grep -o 'n [0-9]* p50 .*' "$dir/receiver.log" || true
-for role in sender receiver; do
+echo "== $transport $wait $payload ${EXTRA:-}, $first CPU $cpu_first, $second CPU $cpu_second: $total messages"
+cat "$dir/$first.log" "$dir/$second.log" | grep -oE 'n [0-9]* p50 .*|link calls: .*' || true
+for role in "$first" "$second"; do
   echo "-- $role ($TOOL)"
   case $TOOL in
     perf) grep -E 'context-switches|cpu-migrations|task-clock' "$dir/$role.txt" |

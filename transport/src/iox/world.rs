@@ -110,7 +110,29 @@ impl IoxWorld {
         grid: usize,
         params_blob: &[u8],
     ) -> Result<Self, IoxError> {
-        Self::build(ns, n_agents, sectors, grid, params_blob, false)
+        Self::build(ns, n_agents, sectors, grid, n_agents, params_blob, false)
+    }
+
+    /// [`IoxWorld::create`] with sector snapshots of up to `sector_capacity` entries instead
+    /// of N: a world of few agents that publishes big sectors (`bench latency`'s one-agent
+    /// world, which measures a 1000-entry sector's hop without the services of 1000 agents).
+    pub fn create_with_sector_capacity(
+        ns: &RunNamespace,
+        n_agents: usize,
+        sectors: usize,
+        grid: usize,
+        sector_capacity: usize,
+        params_blob: &[u8],
+    ) -> Result<Self, IoxError> {
+        Self::build(
+            ns,
+            n_agents,
+            sectors,
+            grid,
+            sector_capacity.max(1),
+            params_blob,
+            false,
+        )
     }
 
     /// A restarted coordinator (ARCHITECTURE.md: faults): removes the dead nodes' ports (the previous
@@ -127,7 +149,7 @@ impl IoxWorld {
     ) -> Result<Self, IoxError> {
         let cleaned = ns.cleanup_dead_nodes()?;
         tracing::info!("resume: cleaned dead nodes {cleaned:?}");
-        Self::build(ns, n_agents, sectors, grid, params_blob, true)
+        Self::build(ns, n_agents, sectors, grid, n_agents, params_blob, true)
     }
 
     fn build(
@@ -135,6 +157,7 @@ impl IoxWorld {
         n_agents: usize,
         sectors: usize,
         grid: usize,
+        sector_capacity: usize,
         params_blob: &[u8],
         resume: bool,
     ) -> Result<Self, IoxError> {
@@ -237,7 +260,7 @@ impl IoxWorld {
             sector_pubs.push(
                 sector
                     .publisher_builder()
-                    .initial_max_slice_len(n)
+                    .initial_max_slice_len(sector_capacity)
                     .max_loaned_samples(1)
                     .create()
                     .map_err(|e| port(spec.name(ns), "publisher")(&e))?,

@@ -1,23 +1,26 @@
 //! `ringswarm bench latency`: one-hop publish→receive latency between two processes, for each
-//! message kind of the runtime (`state`, `sector-100`, `sector-1000`, `fields`) and each
-//! transport (iceoryx2 with a blocking and a busy-polling receiver, a Unix stream socket with
-//! bincode frames), against the physical floor measured in the same invocation: a blocking
-//! `UnixDatagram` ping-pong of a state-sized message.
+//! message kind of the runtime (`state`, `sector-100`, `sector-1000`, `fields`) through the
+//! runtime's own links (iceoryx2: `IoxWorld`/`IoxAgent`, blocking and busy-polled; uds:
+//! `UdsWorld`/`UdsAgent`), against the physical floor measured in the same invocation: a
+//! blocking `UnixDatagram` ping-pong of a state-sized message. Every row states the code path
+//! it ran (`path`).
 //!
-//! Every row is two fresh processes (`ringswarm-dev latency-peer`), pinned per
-//! [`Placement`], exchanging `warmup + count` acknowledged messages with a fixed pause
-//! between rounds (so nothing queues and a blocking receiver is asleep when the message
-//! comes). The receiver records `recv − sent` (both `CLOCK_MONOTONIC`) in an hdrhistogram
-//! and hands it back through a file. Rows run idle and beside a 100-agent lock-step swarm
-//! ([`Load`]). Each iceoryx2 row has its own [`RunNamespace`], removed afterwards; sockets
-//! and histograms live in a temporary directory that is removed too, on every path.
+//! Every row is two fresh processes (`ringswarm-dev latency-peer`: a world and an agent for a
+//! link, a receiver and a sender for a floor), pinned per [`Placement`], exchanging `warmup +
+//! count` answered messages with a fixed pause before each measured one (so nothing queues
+//! and a blocking receiver is asleep when the message comes). The receiving side records
+//! `recv − sent` (both `CLOCK_MONOTONIC`) in an hdrhistogram and hands it back through a file,
+//! with its link's own counters for a link row. Rows run idle and beside a 100-agent lock-step
+//! swarm ([`Load`]). Each row has its own [`RunNamespace`], removed afterwards; sockets and
+//! histograms live in a temporary directory that is removed too, on every path.
 //!
 //! Output: `bench.json` (`{name, machine, count, latency: [rows], ratios: [..]}`),
 //! `latency_cdf.{png,svg}`, and a Markdown table with the ratios on stdout.
 mod plot;
 mod swarm;
 
-use ringswarm_dev::latency::{peer, wire};
+pub use link::LinkCounters;
+use ringswarm_dev::latency::{link, peer, wire};
 pub use wire::{Load, Payload, Placement, Transport, Wait};
 
 /// The binary that runs the peers (and the other measuring processes).
@@ -103,8 +106,11 @@ pub struct Row {
     pub transport: Transport,
     pub wait: Wait,
     pub payload: Payload,
-    /// Bytes moved per message: shared memory (header + payload) for iceoryx2, the frame
-    /// (length + bincode body) for uds, the datagram for raw-datagram.
+    /// The code path the row ran.
+    pub path: String,
+    /// Bytes of the measured message: in shared memory (header + payload) for iceoryx2, the
+    /// frame (length + bincode body) for uds (for sectors and fields the tick travels beside
+    /// them), the datagram for raw-datagram.
     pub payload_bytes: usize,
     pub load: Load,
     pub placement: Placement,
@@ -114,6 +120,9 @@ pub struct Row {
     pub max_us: f64,
     pub mean_us: f64,
     pub count: u64,
+    /// What the runtime's link on the receiving side counted (link rows only): the messages
+    /// it received and how its waits ended.
+    pub link: Option<LinkCounters>,
     /// (latency µs, fraction ≤) for the CDF plot.
     #[serde(skip)]
     pub cdf: Vec<(f64, f64)>,
@@ -278,7 +287,7 @@ pub(crate) fn row_specs(a: &Args, placements: &[Placement]) -> Vec<RowSpec> {
             if transports.contains(&Transport::RawDatagram) {
                 push(Transport::RawDatagram, Wait::Blocking, Payload::State);
             }
-            for &t in transports.iter().filter(|t| **t != Transport::RawDatagram) {
+            for &t in transports.iter().filter(|t| t.is_link()) {
                 let ws: Vec<Wait> = match t {
                     Transport::Iceoryx2 => waits.clone(),
                     _ => vec![Wait::Blocking],
@@ -332,7 +341,7 @@ impl Drop for TempDir {
     }
 }
 
-/// The two peers of a row and what they occupy; on drop (every path) the peers not reaped
+/// The two processes of a row and what they occupy; on drop (every path) the peers not reaped
 /// yet are killed (their pids cannot be recycled before we reap them) and the namespace and
 /// directory are removed.
 struct RowGuard {
@@ -383,15 +392,20 @@ fn run_row(
         dir,
     };
     let dir = guard.dir.path.clone();
-    let (cpu_tx, cpu_rx) = match spec.placement {
+    // the side that receives the measured message on the second CPU, the sender on the first
+    let (roles, driver) = spec.transport.roles();
+    let recorder = spec.transport.recorder(spec.payload);
+    let (rx_cpu, tx_cpu) = match spec.placement {
         Placement::OneCore => (cpus[0], cpus[0]),
-        Placement::TwoCores => (cpus[0], *cpus.get(1).unwrap_or(&cpus[0])),
+        Placement::TwoCores => (*cpus.get(1).unwrap_or(&cpus[0]), cpus[0]),
+    };
+    let (first_cpu, second_cpu) = if recorder == 0 {
+        (rx_cpu, tx_cpu)
+    } else {
+        (tx_cpu, rx_cpu)
     };
     let peer = |role: wire::Role, cpu: usize| -> Result<Child> {
-        let name = match role {
-            wire::Role::Sender => "sender",
-            wire::Role::Receiver => "receiver",
-        };
+        let name = role.as_str();
         let log = std::fs::File::create(dir.join(format!("{name}.log")))
             .with_context(|| format!("{name} log"))?;
         let mut cmd = Command::new(exe);
@@ -408,7 +422,7 @@ fn run_row(
             .args(["--pause-us", &a.pause_us.to_string()])
             .args(["--max-seconds", &a.row_seconds.to_string()])
             .args(["--timeout-s", &a.timeout_s.to_string()]);
-        if spec.wait == Wait::BusyPoll && cpu_tx == cpu_rx {
+        if spec.wait == Wait::BusyPoll && first_cpu == second_cpu {
             cmd.arg("--yield-spin");
         }
         cmd.env(PARENT_ENV, std::process::id().to_string())
@@ -419,9 +433,9 @@ fn run_row(
             .spawn()
             .with_context(|| format!("spawning the {name} ({})", exe.display()))
     };
-    // the receiver first: it creates the services / binds the sockets the sender waits for
-    guard.peers.push(peer(wire::Role::Receiver, cpu_rx)?);
-    guard.peers.push(peer(wire::Role::Sender, cpu_tx)?);
+    // the first creates the services / binds the sockets the second waits for
+    guard.peers.push(peer(roles[0], first_cpu)?);
+    guard.peers.push(peer(roles[1], second_cpu)?);
 
     let limit = Duration::from_secs_f64(
         60.0 + 3.0 * a.timeout_s
@@ -431,18 +445,26 @@ fn run_row(
                 (a.warmup + a.count) as f64 * 5e-3
             },
     );
-    let ends = wait_peers(&mut guard.peers, limit)?;
+    let ends = wait_peers(&mut guard.peers, driver, limit)?;
     if ends.iter().any(|e| *e != PeerEnd::Exited(0)) {
-        let log = |name: &str| swarm::tail(&dir.join(format!("{name}.log")));
+        let log = |role: wire::Role| swarm::tail(&dir.join(format!("{}.log", role.as_str())));
         let why = if ends.contains(&PeerEnd::TimedOut) {
             format!("did not finish within {limit:?}")
         } else {
-            format!("failed: sender {:?}, receiver {:?}", ends[1], ends[0])
+            format!(
+                "failed: {} {:?}, {} {:?}",
+                roles[0].as_str(),
+                ends[0],
+                roles[1].as_str(),
+                ends[1]
+            )
         };
         bail!(
-            "the row {why}; sender: {}; receiver: {}",
-            log("sender"),
-            log("receiver")
+            "the row {why}; {}: {}; {}: {}",
+            roles[0].as_str(),
+            log(roles[0]),
+            roles[1].as_str(),
+            log(roles[1])
         );
     }
     let hist = read_histogram(&dir.join(peer::HIST_FILE))?;
@@ -451,11 +473,23 @@ fn run_row(
     }
     let payload_bytes = match spec.transport {
         Transport::Iceoryx2 => spec.payload.shm_bytes(),
-        Transport::Uds => peer::uds_frame_bytes(spec.payload)?,
+        Transport::Uds => link::uds_frame_bytes(spec.payload)?,
         Transport::RawDatagram => wire::RAW_BYTES,
     };
+    let link = if spec.transport.is_link() {
+        let path = dir.join(peer::LINK_FILE);
+        let text = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        Some(
+            serde_json::from_slice(&text)
+                .with_context(|| format!("decoding {}", path.display()))?,
+        )
+    } else {
+        None
+    };
     drop(guard);
-    Ok(summarize(spec, payload_bytes, &hist))
+    let mut row = summarize(spec, payload_bytes, &hist);
+    row.link = link;
+    Ok(row)
 }
 
 /// How a peer ended.
@@ -466,11 +500,12 @@ enum PeerEnd {
     TimedOut,
 }
 
-/// Waits for the peers (receiver, sender) without polling: `waitid(WNOWAIT)` leaves each
-/// exited peer a zombie, so the watchdog that kills both on `limit` can never hit a recycled
-/// pid; the peers are reaped only after the watchdog is gone. A failed sender takes the
-/// receiver down at once (it would only wait for its timeout).
-fn wait_peers(peers: &mut [Child], limit: Duration) -> Result<Vec<PeerEnd>> {
+/// Waits for the two peers without polling, `driver` (the one that ends the row: the world
+/// or the sender) first: `waitid(WNOWAIT)` leaves each exited peer a zombie, so the watchdog
+/// that kills both on `limit` can never hit a recycled pid; the peers are reaped only after
+/// the watchdog is gone. A failed driver takes the other down at once (it would only wait for
+/// its timeout).
+fn wait_peers(peers: &mut [Child], driver: usize, limit: Duration) -> Result<Vec<PeerEnd>> {
     let pids: Vec<i32> = peers.iter().map(|c| c.id() as i32).collect();
     let (stop_tx, stop_rx) = mpsc::channel::<()>();
     let groups = pids.clone();
@@ -498,12 +533,12 @@ fn wait_peers(peers: &mut [Child], limit: Duration) -> Result<Vec<PeerEnd>> {
             }
         }
     };
-    // sender first (index 1): it decides when the row ends
-    let sender = wait_one(pids[1]);
-    if !matches!(sender, Ok(nix::sys::wait::WaitStatus::Exited(_, 0))) {
-        let _ = killpg(Pid::from_raw(pids[0]), Signal::SIGKILL);
+    let other = 1 - driver.min(1);
+    let first = wait_one(pids[driver.min(1)]);
+    if !matches!(first, Ok(nix::sys::wait::WaitStatus::Exited(_, 0))) {
+        let _ = killpg(Pid::from_raw(pids[other]), Signal::SIGKILL);
     }
-    let receiver = wait_one(pids[0]);
+    let second = wait_one(pids[other]);
     drop(stop_tx);
     let timed_out = watchdog
         .join()
@@ -519,8 +554,8 @@ fn wait_peers(peers: &mut [Child], limit: Duration) -> Result<Vec<PeerEnd>> {
             (None, None) => PeerEnd::Signalled(Signal::SIGKILL),
         });
     }
-    sender?;
-    receiver?;
+    first?;
+    second?;
     Ok(ends)
 }
 
@@ -544,6 +579,7 @@ fn summarize(spec: RowSpec, payload_bytes: usize, h: &Histogram<u64>) -> Row {
         transport: spec.transport,
         wait: spec.wait,
         payload: spec.payload,
+        path: wire::path(spec.transport, spec.wait, spec.payload),
         payload_bytes,
         load: spec.load,
         placement: spec.placement,
@@ -553,6 +589,7 @@ fn summarize(spec: RowSpec, payload_bytes: usize, h: &Histogram<u64>) -> Row {
         max_us: us(h.max()),
         mean_us: h.mean() / 1000.0,
         count: h.len(),
+        link: None,
         cdf: cdf_quantiles()
             .into_iter()
             .map(|q| (us(h.value_at_quantile(q)), q))
@@ -677,6 +714,17 @@ pub fn table(b: &Bench) -> String {
             r.count
         ));
     }
+    t.push_str("\nWhat each row runs:\n\n");
+    let mut seen: Vec<(Transport, Wait, Payload)> = Vec::new();
+    for r in &b.latency {
+        if !seen.contains(&(r.transport, r.wait, r.payload)) {
+            seen.push((r.transport, r.wait, r.payload));
+            t.push_str(&format!(
+                "- `{} {} {}`: {}\n",
+                r.transport, r.wait, r.payload, r.path
+            ));
+        }
+    }
     t.push_str(
         "\n| load | placement | ratio | iceoryx2 wait | payload | value | target | met |\n|---|---|---|---|---|---:|---|---|\n",
     );
@@ -709,7 +757,7 @@ fn plot_cdfs(out: &Path, b: &Bench) -> Result<()> {
         if !groups.contains(&(r.load, r.placement)) {
             groups.push((r.load, r.placement));
         }
-        if r.transport != Transport::RawDatagram && !payloads.contains(&r.payload) {
+        if r.transport.is_link() && !payloads.contains(&r.payload) {
             payloads.push(r.payload);
         }
     }
@@ -723,7 +771,7 @@ fn plot_cdfs(out: &Path, b: &Bench) -> Result<()> {
                 .latency
                 .iter()
                 .filter(|r| r.load == load && r.placement == placement)
-                .filter(|r| r.payload == payload || r.transport == Transport::RawDatagram)
+                .filter(|r| r.payload == payload || !r.transport.is_link())
                 .map(|r| plot::Cdf {
                     label: match (r.transport, r.wait) {
                         (Transport::RawDatagram, _) => "raw-datagram (32 B floor)".into(),
