@@ -1,6 +1,7 @@
 //! `ringswarm bench latency` end to end with a tiny count: every transport × payload row is
 //! measured and plausible, each runs the code path it names (the runtime's own links for
-//! iceoryx2 and uds, whose counters show every message went through them), the plots are written, and nothing of the bench is left behind
+//! iceoryx2 and uds, whose counters show every message went through them; the kernel floors,
+//! named for what they are), the plots are written, and nothing of the bench is left behind
 //! (no peer process, no iceoryx2 file of its namespaces, no temporary directory).
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -78,7 +79,10 @@ fn latency_bench_measures_every_row_and_leaves_nothing() {
         rows.iter()
             .find(|r| r["transport"] == transport && r["wait"] == wait && r["payload"] == payload)
     };
-    let mut expected = vec![("raw-datagram", "blocking", "state")];
+    let mut expected = vec![
+        ("raw-datagram", "blocking", "state"),
+        ("futex", "blocking", "state"),
+    ];
     for payload in ["state", "sector-100", "sector-1000", "fields"] {
         for (t, w) in [
             ("iceoryx2", "blocking"),
@@ -152,13 +156,31 @@ fn latency_bench_measures_every_row_and_leaves_nothing() {
                     assert_eq!(woke, 0, "{t} {w} {p}: a polled link never sleeps: {link}");
                 }
             }
-            _ => assert!(link.is_null()),
+            "raw-datagram" => {
+                assert!(
+                    path.contains("Unix datagram") && !path.contains("floor"),
+                    "{path}"
+                );
+                assert!(link.is_null());
+            }
+            _ => {
+                assert!(
+                    path.contains("FUTEX_WAKE") && path.contains("FUTEX_WAIT"),
+                    "{path}"
+                );
+                assert!(link.is_null());
+            }
         }
     }
     let ratios = b["ratios"].as_array().expect("ratios");
-    assert!(ratios
-        .iter()
-        .any(|r| r["name"] == "iceoryx2/raw-datagram p50" && r["wait"] == "blocking"));
+    for name in ["iceoryx2/raw-datagram p50", "iceoryx2/futex p50"] {
+        assert!(
+            ratios
+                .iter()
+                .any(|r| r["name"] == name && r["wait"] == "blocking"),
+            "no {name}"
+        );
+    }
     assert_eq!(
         ratios
             .iter()

@@ -1,15 +1,17 @@
 //! The processes of a `bench latency` row (`ringswarm-dev latency-peer`).
 //!
 //! iceoryx2 and uds rows run the runtime's own links, a world and an agent ([`super::link`]).
-//! The raw-datagram floor beside them is a sender that stamps each message
+//! The kernel floors beside them (raw-datagram, futex) are a sender that stamps each message
 //! with `CLOCK_MONOTONIC` just before sending it and a receiver that stamps it again as soon as
 //! it is usable and records the difference. The receiver acknowledges every message the same
 //! way and the sender sends the next one only after the ack, after a fixed pause, so messages
 //! never queue and every blocking receive starts from a receiver that is asleep.
 //!
-//! The timestamp precedes `send`; usable = `recv` returned.
-use super::link;
+//! - raw-datagram: the timestamp precedes `send`; usable = `recv` returned.
+//! - futex: the timestamp precedes the store into the shared page and `FUTEX_WAKE`; usable =
+//!   `FUTEX_WAIT` returned and the new sequence number is read.
 use super::wire::{mono_ns, Payload, Role, Transport, Wait, RAW_BYTES, STOP};
+use super::{futex, link};
 use anyhow::{anyhow, ensure, Context, Result};
 use hdrhistogram::serialization::{Serializer, V2Serializer};
 use hdrhistogram::Histogram;
@@ -117,11 +119,17 @@ pub fn run_peer(a: &PeerArgs) -> Result<()> {
         Role::World => link::run_world(a, timeout).with_context(|| what.clone()),
         Role::Agent => link::run_agent(a, timeout).with_context(|| what.clone()),
         Role::Sender => {
-            let mut end: Box<dyn SendEnd> = Box::new(RawSend::connect(a, timeout)?);
+            let mut end: Box<dyn SendEnd> = match a.transport {
+                Transport::Futex => Box::new(futex::FutexSend::open(a, timeout)?),
+                _ => Box::new(RawSend::connect(a, timeout)?),
+            };
             sender_loop(end.as_mut(), a).with_context(|| what.clone())
         }
         Role::Receiver => {
-            let mut end: Box<dyn RecvEnd> = Box::new(RawRecv::bind(a, timeout)?);
+            let mut end: Box<dyn RecvEnd> = match a.transport {
+                Transport::Futex => Box::new(futex::FutexRecv::create(a, timeout)?),
+                _ => Box::new(RawRecv::bind(a, timeout)?),
+            };
             let h = receiver_loop(end.as_mut(), a.warmup).with_context(|| what.clone())?;
             drop(end);
             tracing::info!(
@@ -241,7 +249,7 @@ pub(crate) fn retry<T>(
 }
 
 // ---------------------------------------------------------------------------------------
-// raw-datagram: the floor
+// raw-datagram: a blocking round trip on a Unix datagram socket
 
 fn raw_encode(seq: u64, sent_ns: u64) -> [u8; RAW_BYTES] {
     let mut b = [0u8; RAW_BYTES];

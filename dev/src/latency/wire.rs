@@ -13,9 +13,12 @@ use std::fmt;
 pub(crate) const FIELDS_GRID: usize = 512;
 /// Sequence number of the message that ends a row (acknowledged, never recorded).
 pub const STOP: u64 = u64::MAX;
-/// Size of the raw-datagram message: an `AgentState`, so the floor moves the same bytes as
+/// Size of the raw-datagram message: an `AgentState`, so the datagram moves the same bytes as
 /// the `state` rows.
 pub const RAW_BYTES: usize = std::mem::size_of::<AgentState>();
+/// What the futex row writes into its shared page per message: the 8-byte timestamp and the
+/// 4-byte futex word.
+pub const FUTEX_BYTES: usize = 12;
 
 /// `CLOCK_MONOTONIC` now, in ns.
 pub fn mono_ns() -> Result<u64> {
@@ -53,8 +56,12 @@ axis!(
         Iceoryx2 = "iceoryx2",
         /// The runtime's Unix-socket link: `UdsWorld` (tokio) and `UdsAgent`.
         Uds = "uds",
-        /// A blocking `UnixDatagram` ping-pong of a state-sized message: the floor.
+        /// A blocking round trip on a Unix datagram socket (`send` → `recv`) of a state-sized
+        /// message: a kernel wake-up plus a copy through the socket.
         RawDatagram = "raw-datagram",
+        /// A futex wake-up: a store into a page both processes map, `FUTEX_WAKE` →
+        /// `FUTEX_WAIT` returns. The cheapest blocking wake-up between two processes.
+        Futex = "futex",
     }
 );
 
@@ -104,7 +111,7 @@ axis!(
 );
 
 /// Role of a peer process: a world and an agent for the runtime's links (iceoryx2, uds), a
-/// sender and a receiver for the raw-datagram floor.
+/// sender and a receiver for the kernel floors (raw-datagram, futex).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Role {
     World,
@@ -167,8 +174,14 @@ pub fn path(transport: Transport, wait: Wait, payload: Payload) -> String {
             "tokio reader task → channel",
         ),
         Transport::RawDatagram => {
-            return "UnixDatagram send → blocking recv of a state-sized message, answered the \
-                    same way: the physical floor"
+            return "a blocking round trip on a Unix datagram socket: UnixDatagram send → \
+                    blocking recv, answered the same way (a kernel wake-up and a 32-byte copy)"
+                .into()
+        }
+        Transport::Futex => {
+            return "a futex wake-up: a store into a page both processes map + FUTEX_WAKE → \
+                    FUTEX_WAIT returns, answered the same way (the cheapest blocking wake-up \
+                    between two processes)"
                 .into()
         }
     };

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Syscalls and context switches per message of one `bench latency` row, measured on its two
 # peer processes (`ringswarm-dev latency-peer`): the world and the agent of a runtime link
-# (iceoryx2, uds), or the receiver and the sender of the raw-datagram floor.
+# (iceoryx2, uds), or the receiver and the sender of a kernel floor (raw-datagram, futex).
 #
 #   docs/bench/latency/diagnose.sh TRANSPORT WAIT PAYLOAD FIRST_CPU SECOND_CPU
 #   e.g. docs/bench/latency/diagnose.sh iceoryx2 blocking state 0 0

@@ -1,9 +1,10 @@
 //! `ringswarm bench latency`: one-hop publish→receive latency between two processes, for each
 //! message kind of the runtime (`state`, `sector-100`, `sector-1000`, `fields`) through the
 //! runtime's own links (iceoryx2: `IoxWorld`/`IoxAgent`, blocking and busy-polled; uds:
-//! `UdsWorld`/`UdsAgent`), against the physical floor measured in the same invocation: a
-//! blocking `UnixDatagram` ping-pong of a state-sized message. Every row states the code path
-//! it ran (`path`).
+//! `UdsWorld`/`UdsAgent`), beside two kernel floors measured in the same invocation: a
+//! blocking round trip on a Unix datagram socket of a state-sized message (`raw-datagram`) and
+//! a futex wake-up (`futex`, the cheapest blocking wake-up between two processes). Every row
+//! states the code path it ran (`path`).
 //!
 //! Every row is two fresh processes (`ringswarm-dev latency-peer`: a world and an agent for a
 //! link, a receiver and a sender for a floor), pinned per [`Placement`], exchanging `warmup +
@@ -63,7 +64,8 @@ pub struct Args {
     /// Comma-separated iceoryx2 receive modes (`busy-poll` burns a core while its rows run).
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = Wait::all())]
     pub wait: Vec<Wait>,
-    /// Comma-separated payloads (raw-datagram always moves a state-sized message).
+    /// Comma-separated payloads (the floors, raw-datagram and futex, run once per load and
+    /// placement with a state-sized message).
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = Payload::all())]
     pub payload: Vec<Payload>,
     /// Pause before each message, µs: the receiver is back asleep when the message comes.
@@ -110,7 +112,7 @@ pub struct Row {
     pub path: String,
     /// Bytes of the measured message: in shared memory (header + payload) for iceoryx2, the
     /// frame (length + bincode body) for uds (for sectors and fields the tick travels beside
-    /// them), the datagram for raw-datagram.
+    /// them), the datagram for raw-datagram, the timestamp and the futex word for futex.
     pub payload_bytes: usize,
     pub load: Load,
     pub placement: Placement,
@@ -131,7 +133,7 @@ pub struct Row {
 /// A ratio of two p50s of the same invocation, load and placement.
 #[derive(Debug, Clone, Serialize)]
 pub struct Ratio {
-    /// `iceoryx2/uds p50` or `iceoryx2/raw-datagram p50`.
+    /// `iceoryx2/uds p50`, `iceoryx2/raw-datagram p50` or `iceoryx2/futex p50`.
     pub name: String,
     pub load: Load,
     pub placement: Placement,
@@ -284,8 +286,10 @@ pub(crate) fn row_specs(a: &Args, placements: &[Placement]) -> Vec<RowSpec> {
                     placement,
                 })
             };
-            if transports.contains(&Transport::RawDatagram) {
-                push(Transport::RawDatagram, Wait::Blocking, Payload::State);
+            for floor in [Transport::RawDatagram, Transport::Futex] {
+                if transports.contains(&floor) {
+                    push(floor, Wait::Blocking, Payload::State);
+                }
             }
             for &t in transports.iter().filter(|t| t.is_link()) {
                 let ws: Vec<Wait> = match t {
@@ -475,6 +479,7 @@ fn run_row(
         Transport::Iceoryx2 => spec.payload.shm_bytes(),
         Transport::Uds => link::uds_frame_bytes(spec.payload)?,
         Transport::RawDatagram => wire::RAW_BYTES,
+        Transport::Futex => wire::FUTEX_BYTES,
     };
     let link = if spec.transport.is_link() {
         let path = dir.join(peer::LINK_FILE);
@@ -614,8 +619,9 @@ fn find(
     })
 }
 
-/// The ratios of p50s within each load × placement: iceoryx2/uds per payload and iceoryx2
-/// state / raw-datagram, for each iceoryx2 receive mode; the targets apply to blocking.
+/// The ratios of p50s within each load × placement: iceoryx2/uds per payload, iceoryx2 state
+/// / raw-datagram and iceoryx2 state / futex, for each iceoryx2 receive mode; the targets
+/// apply to blocking.
 pub fn ratios(rows: &[Row]) -> Vec<Ratio> {
     let mut out = Vec::new();
     let mut groups: Vec<(Load, Placement)> = Vec::new();
@@ -655,6 +661,35 @@ pub fn ratios(rows: &[Row]) -> Vec<Ratio> {
                     value,
                     target: blocking.then(|| format!("≤ {RAW_TARGET}")),
                     met: blocking.then_some(value <= RAW_TARGET),
+                });
+            }
+            if let (Some(i), Some(fx)) = (
+                find(
+                    rows,
+                    load,
+                    placement,
+                    Transport::Iceoryx2,
+                    wait,
+                    Payload::State,
+                ),
+                find(
+                    rows,
+                    load,
+                    placement,
+                    Transport::Futex,
+                    Wait::Blocking,
+                    Payload::State,
+                ),
+            ) {
+                out.push(Ratio {
+                    name: "iceoryx2/futex p50".into(),
+                    load,
+                    placement,
+                    payload: Payload::State,
+                    wait,
+                    value: i.p50_us / fx.p50_us,
+                    target: None,
+                    met: None,
                 });
             }
             for payload in Payload::all() {
@@ -748,8 +783,8 @@ pub fn table(b: &Bench) -> String {
     t
 }
 
-/// One panel per payload × (load, placement), one line per transport; the raw-datagram floor
-/// (state-sized) is drawn in every panel of its load and placement.
+/// One panel per payload × (load, placement), one line per transport; the kernel floors
+/// (raw-datagram, futex: state-sized) are drawn in every panel of their load and placement.
 fn plot_cdfs(out: &Path, b: &Bench) -> Result<()> {
     let mut groups: Vec<(Load, Placement)> = Vec::new();
     let mut payloads: Vec<Payload> = Vec::new();
@@ -774,7 +809,8 @@ fn plot_cdfs(out: &Path, b: &Bench) -> Result<()> {
                 .filter(|r| r.payload == payload || !r.transport.is_link())
                 .map(|r| plot::Cdf {
                     label: match (r.transport, r.wait) {
-                        (Transport::RawDatagram, _) => "raw-datagram (32 B floor)".into(),
+                        (Transport::RawDatagram, _) => "raw-datagram (32 B round trip)".into(),
+                        (Transport::Futex, _) => "futex wake-up".into(),
                         (t, Wait::Blocking) => format!("{t} blocking"),
                         (t, Wait::BusyPoll) => format!("{t} busy-poll"),
                     },

@@ -34,6 +34,8 @@ fn colour(label: &str) -> RGBColor {
         RGBColor(214, 39, 40)
     } else if label.starts_with("raw") {
         RGBColor(44, 160, 44)
+    } else if label.starts_with("futex") {
+        RGBColor(148, 103, 189)
     } else {
         RGBColor(127, 127, 127)
     }
