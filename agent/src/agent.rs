@@ -52,6 +52,7 @@ pub struct Agent {
     perception: Perception,
     mode: MassCoordinate,
     law: LocalLaw,
+    body: plant::Body,
     sectors: Sectors,
     fields: Option<Arc<MissionFields>>,
     wanted: Vec<usize>,
@@ -81,6 +82,7 @@ impl Agent {
             perception: Perception::new(&config.perception, id),
             mode: config.law.mass_coordinate,
             law: LocalLaw::new(config),
+            body: plant::Body::new(&config.plant, id, config.perception.seed, config.dt),
             sectors: Sectors::for_radius(radius),
             fields: None,
             wanted: Vec::new(),
@@ -123,6 +125,13 @@ impl Agent {
 
     pub fn mass(&self) -> i64 {
         self.mass
+    }
+
+    /// I_i, the integral of E(x_i) along the agent's path (bounded by [`Gains::integrate`]).
+    ///
+    /// [`Gains::integrate`]: crate::control::Gains::integrate
+    pub fn integral(&self) -> f64 {
+        self.integral
     }
 
     pub fn id(&self) -> u32 {
@@ -237,8 +246,8 @@ impl Agent {
         let out = self
             .law
             .compute_with(self.x, sums, fields, self.mass, self.integral);
-        self.integral += self.dt * out.e;
-        self.x = plant::step(self.x, v_world, out.u, self.dt);
+        self.integral = self.law.gains().integrate(self.integral, out.e, self.dt);
+        self.x = self.body.step(self.x, v_world, out.u, self.dt, tick.tick);
         self.tick = tick.tick.saturating_add(1);
         self.stats.ticks += 1;
         self.stats.entries_read += read;

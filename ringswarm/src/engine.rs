@@ -13,7 +13,8 @@ use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_coordinator::monitor::exact_counts;
 use ringswarm_coordinator::Coordinator;
-use ringswarm_model::ring::evenly_spaced;
+use ringswarm_model::metrics;
+use ringswarm_proto::msg::AgentState;
 use ringswarm_proto::scenario::{ControllerKind, MassCoordinate, Scenario};
 use ringswarm_transport::bus::Bus;
 use ringswarm_transport::seam::WorldLink;
@@ -32,7 +33,7 @@ pub fn record_every(s: &Scenario) -> u64 {
 
 /// Initial layout and launch ranks (mass coordinate from the initial cut).
 pub fn initial_layout(s: &Scenario) -> (Vec<f64>, Vec<i64>) {
-    let xs = evenly_spaced(s.swarm.agents);
+    let xs = s.initial_positions();
     let x_c = Mission::new(s).cut(0.0);
     let ranks = exact_counts(&xs, x_c);
     (xs, ranks)
@@ -150,6 +151,37 @@ fn run_local_on(
     Ok(rec)
 }
 
+/// The KDE of `positions` ((id, x) of the live agents; the others are not live) and the target
+/// on the grid at tick `k`, as the coordinator reports them: what a record read back from a
+/// run's files (or rebuilt after a lost coordinator) carries as `rho` and `rho_d`.
+pub fn density_of(s: &Scenario, positions: &[(u32, f64)], k: u64) -> (Vec<f64>, Vec<f64>) {
+    let mut c = Coordinator::new(s);
+    let mut have = vec![false; s.swarm.agents];
+    for &(id, x) in positions {
+        let st = AgentState {
+            id,
+            x,
+            ..AgentState::default()
+        };
+        if c.ingest(st).is_ok() {
+            if let Some(h) = have.get_mut(id as usize) {
+                *h = true;
+            }
+        }
+    }
+    for (id, h) in have.iter().enumerate() {
+        if !h {
+            c.set_live(id as u32, false);
+        }
+    }
+    c.observe(k);
+    let rho_d = c
+        .mission_state()
+        .map(|m| m.rho_d.clone())
+        .unwrap_or_default();
+    (c.density(), rho_d)
+}
+
 pub(crate) fn record(
     coord: &mut Coordinator,
     k: u64,
@@ -185,6 +217,7 @@ pub fn finish(
     rho_d: Vec<f64>,
 ) -> RunRecord {
     let last = series.last().copied();
+    let kl: Vec<[f64; 2]> = series.iter().map(|o| [o.t, o.kl]).collect();
     let local = s.control.controller == ControllerKind::Local
         && s.control.mass_coordinate == MassCoordinate::Relay;
     RunRecord {
@@ -196,10 +229,19 @@ pub fn finish(
             agents_live: last.map_or(0, |o| o.n_live),
             controller: s.control.controller.to_string(),
             scale: s.swarm.scale.to_string(),
+            model_kernel: s.model_kernel(),
             mass_coordinate: s.control.mass_coordinate.to_string(),
             local,
             final_kl: last.map_or(f64::NAN, |o| o.kl),
-            kl: series.iter().map(|o| [o.t, o.kl]).collect(),
+            kl: kl.clone(),
+            final_l2: last.map_or(f64::NAN, |o| o.l2),
+            l2: series.iter().map(|o| [o.t, o.l2]).collect(),
+            final_w1: last.map_or(f64::NAN, |o| o.w1),
+            w1: series.iter().map(|o| [o.t, o.w1]).collect(),
+            settling_time: metrics::settling_time(&kl),
+            peak_kl_after_disturbance: (s.disturbance.amplitude != 0.0)
+                .then(|| metrics::peak_after(&kl, s.disturbance.t_on))
+                .flatten(),
             final_positions,
             ticks,
             wall_s,
@@ -242,6 +284,107 @@ pub fn finish(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ringswarm_model::ring::evenly_spaced;
+
+    fn run_with(sets: &[&str]) -> RunRecord {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        let s = Scenario::from_sources(None, &sets).expect("scenario");
+        run_inprocess(&s, &mut |_| {}).expect("run")
+    }
+
+    #[test]
+    fn a_saturated_agent_never_moves_faster_than_v_max() {
+        // one agent (no interaction, no disturbance: the world velocity is 0) far from the
+        // target's centre, where the law demands more than v_max
+        let r = run_with(&[
+            "swarm.agents=1",
+            "swarm.initial=file",
+            "swarm.positions=[2.5]",
+            "plant.t_final=2",
+            "plant.v_max=0.3",
+        ]);
+        let xs: Vec<f64> = r.frames.iter().map(|f| f.xs[0]).collect();
+        let mut fastest = 0.0f64;
+        for w in xs.windows(2) {
+            fastest = fastest.max(ringswarm_model::ring::wrap(w[1] - w[0]).abs() / 0.1);
+        }
+        assert!(fastest <= 0.3 + 1e-12, "{fastest}");
+        // and it did move at the limit: the law asked for more
+        assert!(fastest > 0.299, "{fastest}");
+    }
+
+    #[test]
+    fn a_second_order_plant_approaches_the_kinematic_one_as_tau_shrinks() {
+        let base = ["swarm.agents=40", "plant.t_final=1"];
+        let kin = run_with(&base).summary.final_positions;
+        let gap = |tau: &str| {
+            let mut sets = base.to_vec();
+            let tau = format!("plant.tau={tau}");
+            sets.extend(["plant.model=second-order", tau.as_str()]);
+            let lag = run_with(&sets).summary.final_positions;
+            kin.iter()
+                .zip(&lag)
+                .map(|(a, b)| ringswarm_model::ring::wrap(a.1 - b.1).abs())
+                .fold(0.0, f64::max)
+        };
+        let (slow, fast, instant) = (gap("0.05"), gap("0.005"), gap("1e-9"));
+        assert!(fast < slow / 3.0, "τ = 0.05: {slow:e}, τ = 0.005: {fast:e}");
+        assert!(instant < 1e-12, "τ = 1e-9: {instant:e}");
+    }
+
+    #[test]
+    fn noisy_runs_are_the_seeds() {
+        let noisy = |seed: &str| {
+            run_with(&[
+                "swarm.agents=30",
+                "plant.t_final=0.5",
+                "plant.actuation_noise=0.2",
+                "plant.sensing_noise=0.01",
+                seed,
+            ])
+            .summary
+            .final_positions
+        };
+        let a = noisy("runtime.seed=1");
+        assert_eq!(a, noisy("runtime.seed=1"));
+        assert_ne!(a, noisy("runtime.seed=2"));
+        let quiet = run_with(&["swarm.agents=30", "plant.t_final=0.5"])
+            .summary
+            .final_positions;
+        assert_ne!(a, quiet);
+    }
+
+    #[test]
+    fn a_run_reports_the_fields_metrics() {
+        let sets: Vec<String> = [
+            "swarm.agents=60",
+            "plant.t_final=4",
+            "disturbance.amplitude=1.5",
+            "disturbance.t_on=2",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let s = Scenario::from_sources(None, &sets).expect("scenario");
+        let r = run_inprocess(&s, &mut |_| {}).expect("run").summary;
+        let (l2, w1) = (&r.l2, &r.w1);
+        assert_eq!(l2.len(), r.kl.len());
+        assert_eq!(w1.len(), r.kl.len());
+        // the swarm converges: both distances fall from the even start
+        assert!(l2[0][1] > 5.0 * l2[19][1], "{l2:?}");
+        assert!(w1[0][1] > 5.0 * w1[19][1], "{w1:?}");
+        assert_eq!(r.final_l2, l2[l2.len() - 1][1]);
+        assert_eq!(r.final_w1, w1[w1.len() - 1][1]);
+        // the disturbance's step shows in the peak, which is at least KL at the switch-on
+        let peak = r.peak_kl_after_disturbance.expect("a disturbance is on");
+        let at_on =
+            r.kl.iter()
+                .find(|p| (p[0] - 2.0).abs() < 1e-9)
+                .expect("t = 2")[1];
+        assert!(peak > at_on && peak >= r.final_kl, "{peak} vs {at_on}");
+        let ts = r.settling_time.expect("settles");
+        assert!((0.0..=4.0).contains(&ts), "{ts}");
+    }
 
     #[test]
     fn parallel_steps_give_the_bits_of_one_thread() {

@@ -8,7 +8,7 @@ use crate::engine::run_inprocess;
 use crate::plot::{line_plot, points_plot, Series, YScale};
 use crate::report::RunRecord;
 use anyhow::{Context, Result};
-use ringswarm_proto::scenario::{ControllerKind, Scale, Scenario};
+use ringswarm_proto::scenario::{ControllerKind, KernelParams, ModelKernel, Scale, Scenario};
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::Path;
@@ -47,6 +47,7 @@ pub struct CaseParams {
     pub ki: f64,
     pub delta: f64,
     pub d_hat: f64,
+    /// G, L of the model kernel f̃ the case ran with (the plant's unless the case sets them).
     pub g: f64,
     pub l: f64,
     pub scale: String,
@@ -64,6 +65,12 @@ pub struct CaseResult {
     pub params: CaseParams,
     pub final_kl: f64,
     pub kl_at_3: f64,
+    /// L² and W₁ to the target at t_f, the 5 % settling time of KL, the peak KL after a
+    /// disturbance's switch-on (the definitions of `summary.json`).
+    pub final_l2: f64,
+    pub final_w1: f64,
+    pub settling_time: Option<f64>,
+    pub peak_kl_after_disturbance: Option<f64>,
     pub mass_coord_error_max: i64,
     pub wall_s: f64,
     /// [t, KL] every 0.1.
@@ -194,8 +201,8 @@ pub fn cases(name: ExperimentName, scale: Scale, sets: &[String]) -> Result<Vec<
                 for gl in [0.1, 0.5, 0.9] {
                     let s = with(&b, |s| {
                         s.control.kp = 10.0;
-                        s.control.model_kernel.g = gl;
-                        s.control.model_kernel.l = gl;
+                        s.control.model_kernel =
+                            ModelKernel::explicit(KernelParams { g: gl, l: gl });
                     });
                     push_both(&mut out, "kernel", &format!("G=L={gl}"), &s);
                 }
@@ -211,8 +218,8 @@ pub fn cases(name: ExperimentName, scale: Scale, sets: &[String]) -> Result<Vec<
                     let s = with(&b, |s| {
                         s.control.kp = 10.0;
                         s.control.ki = ki;
-                        s.control.model_kernel.g = 0.9;
-                        s.control.model_kernel.l = 0.9;
+                        s.control.model_kernel =
+                            ModelKernel::explicit(KernelParams { g: 0.9, l: 0.9 });
                     });
                     push_both(&mut out, "integral", &format!("G=L=0.9 ki={ki}"), &s);
                 }
@@ -244,8 +251,8 @@ fn case_result(c: &Case, rec: &RunRecord) -> CaseResult {
             ki: s.control.ki,
             delta: s.control.delta,
             d_hat: s.disturbance.amplitude,
-            g: s.control.model_kernel.g,
-            l: s.control.model_kernel.l,
+            g: s.model_kernel().g,
+            l: s.model_kernel().l,
             scale: s.swarm.scale.to_string(),
             sensing_margin: s.control.sensing_margin,
             controller: s.control.controller.to_string(),
@@ -254,6 +261,10 @@ fn case_result(c: &Case, rec: &RunRecord) -> CaseResult {
         },
         final_kl: rec.summary.final_kl,
         kl_at_3: kl_at(rec, 3.0),
+        final_l2: rec.summary.final_l2,
+        final_w1: rec.summary.final_w1,
+        settling_time: rec.summary.settling_time,
+        peak_kl_after_disturbance: rec.summary.peak_kl_after_disturbance,
         mass_coord_error_max: rec.summary.mass_coord_error_max,
         wall_s: rec.summary.wall_s,
         kl: rec.summary.kl.clone(),
@@ -344,6 +355,11 @@ pub fn run(
         wall_s: started.elapsed().as_secs_f64(),
     };
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    // the first case's scenario stands for the experiment's (the cases differ in their keys,
+    // each of which results.json lists)
+    if let Some(c) = cases.first() {
+        crate::provenance::write(out, &c.scenario, None)?;
+    }
     let path = out.join("results.json");
     std::fs::write(&path, serde_json::to_string_pretty(&res)?)
         .with_context(|| format!("writing {}", path.display()))?;

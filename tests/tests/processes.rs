@@ -6,6 +6,20 @@ use ringswarm::report::RunRecord;
 use ringswarm_launch::processes::{run_processes, run_processes_with, Binaries};
 use ringswarm_proto::scenario::{Scenario, Transport};
 use std::path::PathBuf;
+use std::sync::{PoisonError, RwLock, RwLockReadGuard, RwLockWriteGuard};
+
+/// The two tests that load the machine most (1000 agent processes; 100 of them for 6000 ticks)
+/// take this lock for writing, every other test of this file for reading: they run alone, so
+/// neither they nor the others have their deadlines and waits measured against each other.
+static MACHINE: RwLock<()> = RwLock::new(());
+
+fn shared() -> RwLockReadGuard<'static, ()> {
+    MACHINE.read().unwrap_or_else(PoisonError::into_inner)
+}
+
+fn alone() -> RwLockWriteGuard<'static, ()> {
+    MACHINE.write().unwrap_or_else(PoisonError::into_inner)
+}
 
 fn scenario(sets: &[&str]) -> Scenario {
     let mut all = vec!["runtime.engine=processes".to_string()];
@@ -44,10 +58,107 @@ fn processes_mentioning(needle: &str) -> Vec<u32> {
     v
 }
 
+/// Every initial layout (`swarm.initial`): agents whose ids are not in ring order (random and
+/// clustered draws), a jittered one and a file of positions start, rank and relay alike as
+/// processes and in-process, to 1e-9 rad; the layout is the seed's, not the even one.
+#[test]
+fn every_initial_layout_runs_as_processes_as_in_process() {
+    let _machine = shared();
+    let dir = out_dir("layout-file");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let csv = dir.join("xs.csv");
+    let xs: Vec<String> = (0..20)
+        .map(|i| format!("{}", -3.0 + 0.05 * (i * i) as f64))
+        .collect();
+    std::fs::write(&csv, xs.join("\n")).expect("csv");
+    let file = format!("swarm.file={:?}", csv.display().to_string());
+    for layout in [
+        vec!["swarm.initial=random-uniform"],
+        vec!["swarm.initial=jittered", "swarm.jitter=1"],
+        vec![
+            "swarm.initial=clustered",
+            "swarm.cluster_mu=2",
+            "swarm.cluster_k=3",
+        ],
+        vec!["swarm.initial=file", file.as_str()],
+    ] {
+        let mut sets = vec![
+            "swarm.agents=20",
+            "plant.t_final=0.5",
+            "runtime.deadline_ms=4000",
+            "runtime.seed=5",
+        ];
+        sets.extend(layout.iter().copied());
+        let s = scenario(&sets);
+        let start = s.initial_positions();
+        assert_ne!(
+            start,
+            ringswarm_model::ring::evenly_spaced(20),
+            "{layout:?}"
+        );
+        let a = processes(&s, "layout");
+        let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
+        assert!(a.summary.complete, "{layout:?}");
+        let worst = a
+            .summary
+            .final_positions
+            .iter()
+            .zip(&b.summary.final_positions)
+            .map(|(p, q)| {
+                assert_eq!(p.0, q.0);
+                (p.1 - q.1).abs()
+            })
+            .fold(0.0, f64::max);
+        assert!(worst <= 1e-9, "{layout:?}: max |dx| = {worst:e}");
+        // the relay starts from the layout's exact ranks: no mass-coordinate error at all
+        assert_eq!(b.summary.mass_coord_error_max, 0, "{layout:?}");
+        assert_eq!(a.summary.mass_coord_error_max, 0, "{layout:?}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The robot keys of `[plant]` together (saturation, a second-order lag, actuation and
+/// sensing noise drawn from the seed): the agent processes' bodies move as the in-process
+/// engine's, to 1e-9 rad.
+#[test]
+fn robot_plants_run_as_processes_as_in_process() {
+    let _machine = shared();
+    let s = scenario(&[
+        "swarm.agents=20",
+        "plant.t_final=0.5",
+        "runtime.deadline_ms=4000",
+        "runtime.seed=3",
+        "plant.v_max=1.5",
+        "plant.model=second-order",
+        "plant.tau=0.05",
+        "plant.actuation_noise=0.1",
+        "plant.sensing_noise=0.02",
+    ]);
+    let a = processes(&s, "robot");
+    let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
+    assert!(a.summary.complete);
+    let worst = a
+        .summary
+        .final_positions
+        .iter()
+        .zip(&b.summary.final_positions)
+        .map(|(p, q)| (p.1 - q.1).abs())
+        .fold(0.0, f64::max);
+    assert!(worst <= 1e-9, "max |dx| = {worst:e}");
+    // and the keys did something
+    let plain = run_inprocess(
+        &scenario(&["swarm.agents=20", "plant.t_final=0.5", "runtime.seed=3"]),
+        &mut |_| {},
+    )
+    .expect("plain");
+    assert_ne!(plain.summary.final_positions, b.summary.final_positions);
+}
+
 /// Over every transport (iceoryx2, uds): the multi-process lock-step run equals the
 /// in-process engine (ARCHITECTURE.md: timing).
 #[test]
 fn processes_equal_inprocess_to_1e_9() {
+    let _machine = shared();
     for transport in Transport::ALL {
         // a generous deadline: equality holds as long as no agent straggles on a loaded machine
         let s = scenario(&[
@@ -91,6 +202,7 @@ fn processes_equal_inprocess_to_1e_9() {
 /// the network visibly changed the run.
 #[test]
 fn processes_equal_inprocess_with_delay_jitter_and_loss() {
+    let _machine = shared();
     let net = [
         "swarm.agents=20",
         "plant.t_final=0.5",
@@ -126,6 +238,7 @@ fn processes_equal_inprocess_with_delay_jitter_and_loss() {
 
 #[test]
 fn sector_sensing_reads_neighbours_not_n() {
+    let _machine = shared();
     let narrow = processes(
         &scenario(&[
             "swarm.agents=60",
@@ -163,6 +276,7 @@ fn sector_sensing_reads_neighbours_not_n() {
 
 #[test]
 fn a_run_leaves_no_process_and_no_iceoryx2_file() {
+    let _machine = shared();
     let s = scenario(&["swarm.agents=20", "plant.t_final=0.5"]);
     let rec = processes(&s, "clean");
     let sm = &rec.summary;
@@ -194,6 +308,7 @@ fn a_run_leaves_no_process_and_no_iceoryx2_file() {
 
 #[test]
 fn a_crashing_agent_binary_is_a_clear_error_not_a_hang() {
+    let _machine = shared();
     let dir = out_dir("fakebin");
     std::fs::create_dir_all(&dir).expect("dir");
     let fake = dir.join("ringswarm-agent");
@@ -240,6 +355,7 @@ fn a_crashing_agent_binary_is_a_clear_error_not_a_hang() {
 
 #[test]
 fn free_running_converges_and_reports_staleness() {
+    let _machine = shared();
     let s = scenario(&[
         "swarm.agents=20",
         "plant.t_final=1",
@@ -352,6 +468,7 @@ fn wait_for(mut cond: impl FnMut() -> bool, secs: f64) -> bool {
 
 #[test]
 fn ctrl_c_stops_cleanly_and_keeps_partial_results() {
+    let _machine = shared();
     let out = out_dir("ctrlc");
     let mut child = launcher(&["--agents", "10", "--set", "plant.t_final=1000"], &out);
     let pid = child.id();
@@ -383,6 +500,7 @@ fn ctrl_c_stops_cleanly_and_keeps_partial_results() {
 /// measured (`complete: false`, a note) and exits non-zero.
 #[test]
 fn a_crashed_coordinator_keeps_partial_results_and_fails_the_run() {
+    let _machine = shared();
     let out = out_dir("coordcrash");
     let mut child = launcher(
         &[
@@ -429,6 +547,7 @@ fn a_crashed_coordinator_keeps_partial_results_and_fails_the_run() {
 /// outputs hold every agent's position.
 #[test]
 fn ctrl_c_during_a_coordinator_outage_keeps_every_position() {
+    let _machine = shared();
     let out = out_dir("ctrlc-outage");
     let mut child = launcher(
         &[
@@ -489,6 +608,7 @@ fn a_sigkilled_launcher_leaves_a_record_and_nothing_else_over_uds() {
 }
 
 fn sigkill_the_launcher(name: &str, transport: &str) {
+    let _machine = shared();
     let out = out_dir(name);
     let transport = format!("runtime.transport=\"{transport}\"");
     let mut child = launcher(
@@ -557,10 +677,12 @@ fn sigkill_the_launcher(name: &str, transport: &str) {
 }
 
 /// The default scenario (N = 100, 6000 ticks) as 100 processes equals the in-process run to
-/// 1e-9 rad. Long (~25 s): `cargo test --release -p ringswarm-tests --test processes -- --ignored`.
+/// 1e-9 rad (DESIGN's timing contract on the case users run first). Runs alone (`alone`); the
+/// deadline is 4 s rather than 200 ms because the equality holds only while no agent
+/// straggles, and a straggler on a loaded machine says nothing about the engines.
 #[test]
-#[ignore]
 fn default_scenario_processes_equal_inprocess() {
+    let _machine = alone();
     let s = scenario(&["runtime.deadline_ms=4000"]);
     let a = processes(&s, "equiv-default");
     let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
@@ -590,6 +712,7 @@ fn cpu_ticks(pid: u32) -> u64 {
 
 #[test]
 fn idle_agents_do_not_spin() {
+    let _machine = shared();
     let out = out_dir("idle");
     let mut child = launcher(&["--agents", "5", "--set", "plant.t_final=1000"], &out);
     let pid = child.id();
@@ -626,11 +749,11 @@ fn idle_agents_do_not_spin() {
 }
 
 /// N = 1000 with every default starts (the coordinator grace counts from an agent's first tick,
-/// not from its launch) and runs a few ticks. Slow on 2 cores (~10 s): `--ignored`; `bench
-/// scaling` runs N = 1000 with the defaults too.
+/// not from its launch) and runs a few ticks. Runs alone (`alone`): 1000 processes starting at
+/// once would otherwise be measured against the other tests' waits and deadlines.
 #[test]
-#[ignore]
 fn a_thousand_agents_start_with_the_defaults() {
+    let _machine = alone();
     let s = scenario(&["swarm.agents=1000", "plant.t_final=0.02"]);
     let rec = processes(&s, "thousand");
     assert!(rec.summary.complete, "{:?}", rec.summary.note);
@@ -649,6 +772,7 @@ fn nice_of(pid: u32) -> Option<i32> {
 /// the launcher's priority, and summary.json says how the world was scheduled.
 #[test]
 fn agents_run_below_the_world() {
+    let _machine = shared();
     let out = out_dir("nice");
     let mut l = launcher(
         &[

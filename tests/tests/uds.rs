@@ -592,9 +592,11 @@ fn straggler_on_uds_is_reused_then_rejoins() {
     assert_eq!(e.detected_as, "straggler", "{e:?}");
     assert_eq!(e.live_after, Some(20));
     assert!(close(e.detected_at.expect("detected"), 0.3, 1e-9));
-    assert!(close(e.rejoined_at.expect("rejoined"), 0.6, 0.01), "{e:?}");
+    // SIGCONT at 0.6: the agent answers again once it has the CPU back, a few ticks later
+    // on two loaded cores (0.611 measured under a load of 12)
+    assert!(close(e.rejoined_at.expect("rejoined"), 0.6, 0.04), "{e:?}");
     assert!(
-        (250..=360).contains(&sm.stale_agent_ticks),
+        (250..=400).contains(&sm.stale_agent_ticks),
         "stale agent-ticks {}",
         sm.stale_agent_ticks
     );
@@ -686,9 +688,7 @@ fn coordinator_restart_on_uds_resumes_where_it_died() {
 }
 
 /// The fault soak of `faults.rs` over uds: 50 agents, 20 random kills, stops and restarts.
-/// Long (~15 s): `cargo test --release -p ringswarm-tests --test uds -- --ignored`.
 #[test]
-#[ignore]
 fn soak_twenty_random_faults_on_uds() {
     let s = scenario(&["swarm.agents=50", "plant.t_final=3", "runtime.seed=7"]);
     let specs = ringswarm::fault::random_specs(50, 3.0, 20, 7);

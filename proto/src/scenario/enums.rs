@@ -127,6 +127,32 @@ kebab_enum! {
 }
 
 kebab_enum! {
+    /// The agents' dynamics (`plant.model`).
+    pub enum PlantModel {
+        /// ẋ_i = u_i + world velocity (the paper's).
+        Kinematic => "kinematic",
+        /// v̇_i = (u_i − v_i)/τ, ẋ_i = v_i + world velocity (`plant.tau`).
+        SecondOrder => "second-order",
+    }
+}
+
+kebab_enum! {
+    /// Where the agents start (`swarm.initial`), drawn from `runtime.seed`.
+    pub enum InitialKind {
+        /// Evenly spaced, x_i = −π + 2π(i + ½)/N (the paper's).
+        Even => "even",
+        /// Independent and uniform on the ring.
+        RandomUniform => "random-uniform",
+        /// Even, each moved uniformly within `swarm.jitter` of its slot.
+        Jittered => "jittered",
+        /// Independent von Mises draws around `swarm.cluster_mu` with `swarm.cluster_k`.
+        Clustered => "clustered",
+        /// The positions in the CSV file `swarm.file` (read into `swarm.positions`).
+        File => "file",
+    }
+}
+
+kebab_enum! {
     /// How the world (the coordinator process) is scheduled against its agents.
     pub enum WorldSched {
         /// The default time-sharing class (agents below it by `runtime.agent_nice`).

@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 
 use super::angle;
 use super::enums::{
-    ControllerKind, CutKind, Engine, MassCoordinate, Scale, SyncMode, TargetKind, Transport,
-    WorldSched,
+    ControllerKind, CutKind, Engine, InitialKind, MassCoordinate, PlantModel, Scale, SyncMode,
+    TargetKind, Transport, WorldSched,
 };
 use super::modes;
 
@@ -28,6 +28,37 @@ impl Default for KernelParams {
     }
 }
 
+/// `control.model_kernel.{g,l}`: the controller's model kernel f̃ as given. A parameter left
+/// unset takes the plant's, so f̃ = f unless the scenario says otherwise (the kernel
+/// experiments set both): f̃ = Morse(g.unwrap_or(G), l.unwrap_or(L)) with (G, L) =
+/// `plant.kernel` ([`ModelKernel::resolve`], [`super::Scenario::model_kernel`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelKernel {
+    /// G of f̃, in [0, 10]; `None`: `plant.kernel.g`.
+    pub g: Option<f64>,
+    /// L of f̃, in (0, 10]; `None`: `plant.kernel.l`.
+    pub l: Option<f64>,
+}
+
+impl ModelKernel {
+    /// Both parameters given.
+    pub fn explicit(k: KernelParams) -> Self {
+        ModelKernel {
+            g: Some(k.g),
+            l: Some(k.l),
+        }
+    }
+
+    /// f̃'s parameters: each one given, else the plant's.
+    pub fn resolve(&self, plant: &KernelParams) -> KernelParams {
+        KernelParams {
+            g: self.g.unwrap_or(plant.g),
+            l: self.l.unwrap_or(plant.l),
+        }
+    }
+}
+
 /// `[swarm]`: the agents.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -41,6 +72,25 @@ pub struct Swarm {
     pub late_join: usize,
     /// `swarm.late_join_at`: scenario time the late agents start, in [0, t_final).
     pub late_join_at: f64,
+    /// `swarm.initial`: even | random-uniform | jittered | clustered | file, drawn from
+    /// `runtime.seed` (the same swarm in every engine and on every host).
+    pub initial: InitialKind,
+    /// `swarm.jitter`: for `jittered`, the width of each agent's uniform offset as a fraction
+    /// of the even spacing 2π/N, in [0, 1] (every agent stays in its own slot).
+    pub jitter: f64,
+    /// `swarm.cluster_mu`: for `clustered`, the centre μ of the von Mises draws (angle).
+    #[serde(deserialize_with = "angle::radians")]
+    pub cluster_mu: f64,
+    /// `swarm.cluster_k`: for `clustered`, the concentration k, in [0, 700] (0: uniform).
+    pub cluster_k: f64,
+    /// `swarm.file`: for `file`, a CSV of positions in radians, one agent per line in id order
+    /// (a first column `id` and a header line are allowed); relative to the scenario file.
+    #[serde(skip_serializing_if = "String::is_empty")]
+    pub file: String,
+    /// `swarm.positions`: for `file`, the positions read from `swarm.file` (or given inline),
+    /// one per agent; the resolved scenario carries them, so every host starts the same swarm.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub positions: Vec<f64>,
 }
 
 impl Default for Swarm {
@@ -50,6 +100,12 @@ impl Default for Swarm {
             scale: Scale::Count,
             late_join: 0,
             late_join_at: 1.0,
+            initial: InitialKind::Even,
+            jitter: 0.5,
+            cluster_mu: 0.0,
+            cluster_k: 2.0,
+            file: String::new(),
+            positions: Vec::new(),
         }
     }
 }
@@ -64,6 +120,20 @@ pub struct Plant {
     pub t_final: f64,
     /// `plant.kernel.{g,l}`: G, L of the true interaction kernel f.
     pub kernel: KernelParams,
+    /// `plant.v_max`: the commanded velocity u_i is saturated to [−v_max, v_max] (rad per time
+    /// unit, in (0, 1e6]; unset: no saturation). The world velocity is nature's and is not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub v_max: Option<f64>,
+    /// `plant.model`: kinematic (ẋ_i = u_i + v_world) | second-order (v̇_i = (u_i − v_i)/τ).
+    pub model: PlantModel,
+    /// `plant.tau`: τ of the second-order plant, in (0, 100] time units.
+    pub tau: f64,
+    /// `plant.actuation_noise`: σ_a, Euler–Maruyama noise x += σ_a √dt ξ per agent and tick,
+    /// in [0, 100] (rad per √time unit).
+    pub actuation_noise: f64,
+    /// `plant.sensing_noise`: σ_s, each perceived neighbour position x_j + σ_s ξ per observer,
+    /// observed and tick, in [0, π] rad.
+    pub sensing_noise: f64,
 }
 
 impl Default for Plant {
@@ -72,6 +142,11 @@ impl Default for Plant {
             dt: 1e-3,
             t_final: 6.0,
             kernel: KernelParams::default(),
+            v_max: None,
+            model: PlantModel::Kinematic,
+            tau: 0.1,
+            actuation_noise: 0.0,
+            sensing_noise: 0.0,
         }
     }
 }
@@ -107,6 +182,11 @@ impl Default for TargetSpec {
     }
 }
 
+/// Default of `control.integral_limit`, λ in |I_i| ≤ λ·w·N: above the largest |I_i| of the
+/// paper's integral cases (1.13·w·N, count scale, f̃ with G = L = 0.9, at t_f = 6), which
+/// therefore run as without anti-windup.
+pub const DEFAULT_INTEGRAL_LIMIT: f64 = 2.0;
+
 /// `[control]`: the control law (§2).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -115,6 +195,11 @@ pub struct Control {
     pub kp: f64,
     /// `control.ki`: K_i, integral gain on I_i = ∫ E(x_i) dt, ≥ 0.
     pub ki: f64,
+    /// `control.integral_limit`: λ, the anti-windup bound of the local law's integral state,
+    /// |I_i| ≤ λ·w·N (N = `swarm.agents`): I_i is integrated with clamping,
+    /// I_i ← min(max(I_i + dt·E(x_i), −λwN), λwN). In time units (the largest possible error,
+    /// the whole swarm's mass w·N, held for λ), in (0, inf]; inf: no anti-windup.
+    pub integral_limit: f64,
     /// `control.delta`: Δ, sensing half-width of the window f̂ = f̃·1{|z| ≤ Δ} (angle), in (0, π].
     #[serde(deserialize_with = "angle::radians")]
     pub delta: f64,
@@ -128,8 +213,9 @@ pub struct Control {
     pub sensing_margin: f64,
     /// `control.cut`: x_c, target-min (the target's minimum) | fixed (±π).
     pub cut: CutKind,
-    /// `control.model_kernel.{g,l}`: G, L of the controller's model kernel f̃.
-    pub model_kernel: KernelParams,
+    /// `control.model_kernel.{g,l}`: G, L of the controller's model kernel f̃; each one unset
+    /// follows `plant.kernel` (f̃ = f by default).
+    pub model_kernel: ModelKernel,
 }
 
 impl Default for Control {
@@ -137,13 +223,14 @@ impl Default for Control {
         Control {
             kp: 10.0,
             ki: 0.0,
+            integral_limit: DEFAULT_INTEGRAL_LIMIT,
             delta: std::f64::consts::PI,
             sigma: 0.1,
             controller: ControllerKind::Local,
             mass_coordinate: MassCoordinate::Relay,
             sensing_margin: 4.0,
             cut: CutKind::TargetMin,
-            model_kernel: KernelParams::default(),
+            model_kernel: ModelKernel::default(),
         }
     }
 }

@@ -48,12 +48,21 @@ fn defaults_validate() {
 
 #[test]
 fn every_key_is_settable_and_serialized() {
-    let text = Scenario::default().to_toml_string();
+    // the model kernel is written only where it is given (else it follows the plant's)
+    let mut s = Scenario::default();
+    s.control.model_kernel = ModelKernel::explicit(KernelParams::default());
+    let text = s.to_toml_string();
     let table: toml::Table = text.parse().expect("toml");
     let mut leaves = Vec::new();
     collect_leaves(&table, "", &mut leaves);
     let mut got = leaves;
-    let mut want: Vec<String> = Scenario::KEYS.iter().map(|s| s.to_string()).collect();
+    // written only when set: the positions file and what was read from it
+    let unset = ["swarm.file", "swarm.positions", "plant.v_max"];
+    let mut want: Vec<String> = Scenario::KEYS
+        .iter()
+        .filter(|k| !unset.contains(k))
+        .map(|s| s.to_string())
+        .collect();
     got.sort();
     want.sort();
     assert_eq!(got, want);
@@ -71,7 +80,7 @@ fn round_trip() {
     s.target.modes = vec![[-PI / 2.0, 4.0, 1.0], [0.7 * PI, 8.5, 2.0]];
     s.control.delta = 0.1 * PI;
     s.control.ki = 0.1;
-    s.control.model_kernel = KernelParams { g: 0.9, l: 0.9 };
+    s.control.model_kernel = ModelKernel::explicit(KernelParams { g: 0.9, l: 0.9 });
     s.disturbance.amplitude = 1.5 * PI;
     s.runtime.seed = 12345;
     s.runtime.sync = SyncMode::Free;
@@ -84,6 +93,82 @@ fn round_trip() {
         Scenario::from_toml_str(&d.to_toml_string()).expect("defaults"),
         d
     );
+}
+
+/// f̃ follows f (ARCHITECTURE.md: model kernel): a scenario that changes only the plant's kernel gets a
+/// controller that models that kernel; a model parameter given (`--set` or file) wins, one
+/// not given stays the plant's; the default writes nothing, so f̃ still follows f read back.
+#[test]
+fn the_model_kernel_follows_the_plant_unless_given() {
+    let plant = ["plant.kernel.g=0.3", "plant.kernel.l=0.7"];
+    let s = Scenario::from_sources(None, &sets(&plant)).expect("plant only");
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.3, l: 0.7 });
+    assert_eq!(s.control.model_kernel, ModelKernel::default());
+    // read back from its own TOML (what the coordinator and agent processes get), still f
+    let text = s.to_toml_string();
+    let back = Scenario::from_toml_str(&text).expect("round trip");
+    assert_eq!(back, s, "{text}");
+    assert_eq!(back.model_kernel(), KernelParams { g: 0.3, l: 0.7 });
+
+    // one given: that one wins, the other follows the plant
+    let mut items = plant.to_vec();
+    items.push("control.model_kernel.g=0.9");
+    let s = Scenario::from_sources(None, &sets(&items)).expect("g given");
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.9, l: 0.7 });
+    // both given (the kernel experiments): the plant does not matter
+    items.push("control.model_kernel.l=0.1");
+    let s = Scenario::from_sources(None, &sets(&items)).expect("both given");
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.9, l: 0.1 });
+    let back = Scenario::from_toml_str(&s.to_toml_string()).expect("round trip");
+    assert_eq!(back.model_kernel(), KernelParams { g: 0.9, l: 0.1 });
+
+    // the same from a file: a model kernel equal to the default is still given
+    let s = Scenario::from_toml_str(
+        "[plant.kernel]\ng = 0.9\nl = 0.9\n[control.model_kernel]\ng = 0.5\nl = 0.5\n",
+    )
+    .expect("file");
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.5, l: 0.5 });
+    assert_eq!(s.plant.kernel, KernelParams { g: 0.9, l: 0.9 });
+    let s = Scenario::from_toml_str("[plant.kernel]\ng = 0.9\n").expect("file, plant only");
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.9, l: 0.5 });
+
+    // a bad given value names the model's key, a bad plant value the plant's
+    assert_rejects(
+        &["plant.kernel.g=0.3", "control.model_kernel.l=0"],
+        "control.model_kernel.l",
+    );
+    let msg = err_with_sets(&["plant.kernel.g=11"]).to_string();
+    assert!(msg.starts_with("plant.kernel.g"), "{msg}");
+    let msg = err_with_sets(&["control.model_kernel.g=\"x\""]).to_string();
+    assert!(msg.contains("control.model_kernel.g"), "{msg}");
+}
+
+/// `control.integral_limit`: λ in (0, inf], inf (no anti-windup) accepted from `--set` and
+/// files and written back; the error names the key and the range.
+#[test]
+fn the_integral_limit_is_validated() {
+    assert_eq!(
+        Scenario::default().control.integral_limit,
+        DEFAULT_INTEGRAL_LIMIT
+    );
+    for bad in ["0", "-1", "nan", "-inf"] {
+        let set = format!("control.integral_limit={bad}");
+        let msg = err_with_sets(&[set.as_str()]).to_string();
+        assert!(
+            msg.starts_with("control.integral_limit = ") && msg.contains("allowed (0, inf]"),
+            "{bad}: {msg}"
+        );
+    }
+    let s = Scenario::from_sources(None, &sets(&["control.integral_limit=0.25"])).expect("0.25");
+    assert_eq!(s.control.integral_limit, 0.25);
+    let s = Scenario::from_sources(None, &sets(&["control.integral_limit=inf"])).expect("inf");
+    assert_eq!(s.control.integral_limit, f64::INFINITY);
+    let back = Scenario::from_toml_str(&s.to_toml_string()).expect("round trip");
+    assert_eq!(back, s);
+    let msg = Scenario::from_toml_str("[control]\nintegral_limit = \"big\"\n")
+        .expect_err("a string")
+        .to_string();
+    assert!(msg.contains("control.integral_limit"), "{msg}");
 }
 
 #[test]
@@ -163,8 +248,9 @@ fn set_overrides() {
     assert_eq!(s.swarm.scale, Scale::MeanField);
     assert_eq!(s.runtime.sync, SyncMode::Free);
     assert_eq!(s.name, "my-case");
-    assert_eq!(s.control.model_kernel.g, 0.9);
-    assert_eq!(s.control.model_kernel.l, 0.5);
+    assert_eq!(s.control.model_kernel.g, Some(0.9));
+    assert_eq!(s.control.model_kernel.l, None);
+    assert_eq!(s.model_kernel(), KernelParams { g: 0.9, l: 0.5 });
     assert!((s.w() - 1.0 / 250.0).abs() < 1e-15);
 
     let s = Scenario::from_sources(
@@ -416,4 +502,88 @@ fn scheduling_keys_are_validated() {
     let s = Scenario::from_sources(None, &sets).expect("valid");
     assert_eq!(s.runtime.agent_nice, 0);
     assert_eq!(s.runtime.world_sched, WorldSched::Fifo);
+}
+
+#[test]
+fn initial_layouts_are_keys_and_reproducible() {
+    let s = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|x| x.to_string()).collect();
+        Scenario::from_sources(None, &sets).expect("valid")
+    };
+    let even = s(&["swarm.agents=10"]);
+    assert_eq!(even.swarm.initial, InitialKind::Even);
+    assert_eq!(
+        even.initial_positions(),
+        ringswarm_model::ring::evenly_spaced(10)
+    );
+    let a = s(&[
+        "swarm.agents=10",
+        "swarm.initial=random-uniform",
+        "runtime.seed=3",
+    ]);
+    let b = s(&[
+        "swarm.agents=10",
+        "swarm.initial=random-uniform",
+        "runtime.seed=4",
+    ]);
+    assert_ne!(a.initial_positions(), b.initial_positions());
+    // the resolved scenario, written and read back, starts the same swarm
+    let back = Scenario::from_toml_str(&a.to_toml_string()).expect("round trip");
+    assert_eq!(back.initial_positions(), a.initial_positions());
+    let c = s(&[
+        "swarm.initial=clustered",
+        "swarm.cluster_mu=0.5pi",
+        "swarm.cluster_k=8",
+    ]);
+    assert_eq!(c.swarm.cluster_mu, std::f64::consts::FRAC_PI_2);
+    assert_rejects(&["swarm.jitter=1.5"], "swarm.jitter");
+    assert_rejects(&["swarm.cluster_k=-1"], "swarm.cluster_k");
+    let e = err_with_sets(&["swarm.initial=spiral"]).to_string();
+    assert!(
+        e.contains("swarm.initial") && e.contains("random-uniform"),
+        "{e}"
+    );
+    let e = err_with_sets(&["swarm.positions=[0.1, 0.2]"]).to_string();
+    assert!(
+        e.contains("swarm.positions") && e.contains("\"file\""),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_positions_file_is_read_into_the_resolved_scenario() {
+    let dir = std::env::temp_dir().join(format!("ringswarm-layout-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    std::fs::write(
+        dir.join("xs.csv"),
+        "id,x\n0,0.5\n1,-1.25\n# a comment\n\n2,3.0\n",
+    )
+    .expect("csv");
+    let file = dir.join("sc.toml");
+    std::fs::write(
+        &file,
+        "[swarm]\nagents = 3\ninitial = \"file\"\nfile = \"xs.csv\"\n",
+    )
+    .expect("toml");
+    let s = Scenario::load(&file).expect("valid");
+    assert_eq!(s.swarm.positions, vec![0.5, -1.25, 3.0]);
+    assert_eq!(s.initial_positions(), vec![0.5, -1.25, 3.0]);
+    let back = Scenario::from_toml_str(&s.to_toml_string()).expect("round trip");
+    assert_eq!(back.swarm.positions, s.swarm.positions);
+    // one short: the error names the key and the count
+    std::fs::write(dir.join("xs.csv"), "0.5\n1.0\n").expect("csv");
+    let e = Scenario::load(&file)
+        .expect_err("two for three")
+        .to_string();
+    assert!(
+        e.contains("swarm.positions") && e.contains("2 positions"),
+        "{e}"
+    );
+    std::fs::write(dir.join("xs.csv"), "0.5\nabc\n1\n").expect("csv");
+    let e = Scenario::load(&file).expect_err("garbage").to_string();
+    assert!(e.contains("swarm.file") && e.contains(":2:"), "{e}");
+    std::fs::remove_file(dir.join("xs.csv")).expect("rm");
+    let e = Scenario::load(&file).expect_err("missing").to_string();
+    assert!(e.contains("xs.csv"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

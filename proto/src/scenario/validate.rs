@@ -5,7 +5,7 @@ use std::f64::consts::PI;
 use std::fmt;
 use std::ops::{Bound, RangeBounds};
 
-use super::{KernelParams, Scenario, ScenarioError, TargetKind, MAX_TICKS};
+use super::{InitialKind, KernelParams, Scenario, ScenarioError, TargetKind, MAX_TICKS};
 use Bound::{Excluded, Included};
 
 fn out_of_range(key: &str, value: impl fmt::Display, allowed: impl Into<String>) -> ScenarioError {
@@ -88,6 +88,38 @@ impl Scenario {
             return Err(out_of_range("swarm.late_join", s.late_join, allowed));
         }
 
+        range("swarm.jitter", s.jitter, 0.0..=1.0)?;
+        finite("swarm.cluster_mu", s.cluster_mu)?;
+        range("swarm.cluster_k", s.cluster_k, 0.0..=700.0)?;
+        match (s.initial, s.positions.len()) {
+            (InitialKind::File, n) if n != s.agents => {
+                let from = if s.file.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (read from swarm.file {:?})", s.file)
+                };
+                return Err(invalid(
+                    "swarm.positions",
+                    format!(
+                        "{n} positions{from} for swarm.agents = {}: one per agent",
+                        s.agents
+                    ),
+                ));
+            }
+            (InitialKind::File, _) => {
+                for (i, &x) in s.positions.iter().enumerate() {
+                    finite(&format!("swarm.positions[{i}]"), x)?;
+                }
+            }
+            (kind, n) if n > 0 => {
+                return Err(invalid(
+                    "swarm.positions",
+                    format!("given with swarm.initial = \"{kind}\"; it is read only with \"file\""),
+                ));
+            }
+            _ => {}
+        }
+
         range("plant.dt", p.dt, (Excluded(0.0), Included(0.1)))?;
         range("plant.t_final", p.t_final, (Excluded(0.0), Included(1e5)))?;
         // The tick count sizes buffers: refuse it before anything is allocated from it.
@@ -104,6 +136,12 @@ impl Scenario {
             ));
         }
         kernel("plant.kernel", &p.kernel)?;
+        if let Some(v) = p.v_max {
+            range("plant.v_max", v, (Excluded(0.0), Included(1e6)))?;
+        }
+        range("plant.tau", p.tau, (Excluded(0.0), Included(100.0)))?;
+        range("plant.actuation_noise", p.actuation_noise, 0.0..=100.0)?;
+        range("plant.sensing_noise", p.sensing_noise, 0.0..=PI)?;
         if s.late_join > 0 {
             range("swarm.late_join_at", s.late_join_at, 0.0..p.t_final)?;
         }
@@ -148,12 +186,22 @@ impl Scenario {
             return Err(out_of_range("control.kp", c.kp, allowed));
         }
         range("control.ki", c.ki, 0.0..)?;
+        if c.integral_limit.is_nan() || c.integral_limit <= 0.0 {
+            let allowed = "(0, inf] (time units: |I_i| <= control.integral_limit * w * N; \
+                           inf: no anti-windup)";
+            return Err(out_of_range(
+                "control.integral_limit",
+                c.integral_limit,
+                allowed,
+            ));
+        }
         if !(c.delta > 0.0 && c.delta <= PI) {
             return Err(out_of_range("control.delta", c.delta, "(0, pi]"));
         }
         range("control.sigma", c.sigma, 0.02..=1.0)?;
         range("control.sensing_margin", c.sensing_margin, 0.0..=10.0)?;
-        kernel("control.model_kernel", &c.model_kernel)
+        // what is not given is the plant's, checked above
+        kernel("control.model_kernel", &self.model_kernel())
     }
 
     fn validate_runtime(&self) -> Result<(), ScenarioError> {
