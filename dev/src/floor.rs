@@ -29,7 +29,10 @@ use iceoryx2::prelude::{ipc, EventId};
 use iceoryx2::service::port_factory::event::PortFactory;
 use ringswarm_rt::guard::PARENT_ENV;
 use ringswarm_rt::stats::{DurationHist, Summary};
-use ringswarm_transport::iox::{names, waitset, EventSpec, RunNamespace, Services, SLACK};
+use ringswarm_transport::iox::wake::WakePage;
+use ringswarm_transport::iox::{
+    names, waitset, EventSpec, RunNamespace, Services, Wakeup, SLACK,
+};
 use serde::{Deserialize, Serialize};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
@@ -49,6 +52,12 @@ const MAX_LEVELS: usize = 4;
 pub const PATH: &str = "tick event → N agent processes at runtime.agent_nice, each waiting as \
 IoxAgent::wait_tick does (wait set + try_wait) → ready event, collected as \
 IoxWorld::collect_states does (wait set + try_wait); no data, no law";
+
+/// The code path of the floor with `runtime.wakeup = "shm"`.
+pub const PATH_SHM: &str = "tick word → one FUTEX_WAKE for N agent processes at \
+runtime.agent_nice, each waiting as IoxAgent::wait_tick does with runtime.wakeup = shm \
+(FUTEX_WAIT on the tick word) → ready counter, the last missing answer waking the world as \
+IoxWorld::collect_states does (FUTEX_WAIT on the counter); no data, no law";
 
 /// The niceness a lock-step run gives its agents (`runtime.agent_nice`'s default).
 fn default_agent_nice() -> u64 {
@@ -225,6 +234,10 @@ pub struct WorldArgs {
     /// Put the world under `SCHED_FIFO`, as `runtime.world_sched = "fifo"` does.
     #[arg(long)]
     pub world_fifo: bool,
+    /// How the wake-ups travel, as `runtime.wakeup`: socket (the event services) or shm
+    /// (the futex page; serial only).
+    #[arg(long, default_value = "socket")]
+    pub wakeup: Wakeup,
 }
 
 /// Flags of `ringswarm-dev floor-agent`.
@@ -243,6 +256,11 @@ pub struct AgentArgs {
     /// Niceness to add first thing, as `ringswarm-agent --nice`.
     #[arg(long, default_value_t = 0)]
     pub nice: u64,
+    #[arg(long, default_value = "socket")]
+    pub wakeup: Wakeup,
+    /// Rounds the world runs after the hello (`--wakeup shm`: the next wake-up is the stop).
+    #[arg(long, default_value_t = 0)]
+    pub rounds: usize,
 }
 
 /// What `floor-world` prints.
@@ -297,6 +315,9 @@ pub struct FloorResult {
     /// Whether the world ran under `SCHED_FIFO`.
     #[serde(default)]
     pub world_fifo: Option<bool>,
+    /// `socket` or `shm` (`runtime.wakeup`).
+    #[serde(default)]
+    pub wakeup: Option<String>,
 }
 
 /// What a floor agent prints when told to stop: its CPU over the timed rounds, (agents with
@@ -320,6 +341,8 @@ pub struct Sched {
     pub agent_nice: u64,
     /// `runtime.world_sched = "fifo"`.
     pub world_fifo: bool,
+    /// `runtime.wakeup`.
+    pub wakeup: Wakeup,
 }
 
 impl Default for Sched {
@@ -327,6 +350,7 @@ impl Default for Sched {
         Self {
             agent_nice: default_agent_nice(),
             world_fifo: false,
+            wakeup: Wakeup::Socket,
         }
     }
 }
@@ -360,7 +384,9 @@ pub fn measure(agents: usize, ticks: usize, tree: Tree, sched: Sched) -> Result<
         .arg("--tree-levels")
         .arg(tree.levels.to_string())
         .arg("--agent-nice")
-        .arg(sched.agent_nice.to_string());
+        .arg(sched.agent_nice.to_string())
+        .arg("--wakeup")
+        .arg(sched.wakeup.as_str());
     if sched.world_fifo {
         cmd.arg("--world-fifo");
     }
@@ -437,6 +463,10 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     );
     let tree = Tree::new(a.tree_fanout, a.tree_levels)?;
     anyhow::ensure!(
+        a.wakeup == Wakeup::Socket || tree.is_serial(),
+        "--wakeup shm wakes every agent at once: no wake-up tree (--tree-levels 0)"
+    );
+    anyhow::ensure!(
         a.agent_nice <= 19,
         "--agent-nice {}: allowed 0..=19",
         a.agent_nice
@@ -476,6 +506,11 @@ pub fn world(a: &WorldArgs) -> Result<()> {
         .filter(|&p| !tree.children(p, n).is_empty())
         .map(|p| create(&tree.group_spec(p, n), &node, &ns.0))
         .collect::<Result<_>>()?;
+    // as IoxWorld: the wake page exists before `ready` tells agents to open
+    let page = match a.wakeup {
+        Wakeup::Socket => None,
+        Wakeup::Shm => Some(WakePage::create(&ns.0.root(), false)?),
+    };
     let ready = svc
         .ready()
         .builder(&node, &ns.0)?
@@ -504,6 +539,10 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             .arg(tree.levels.to_string())
             .arg("--nice")
             .arg(a.agent_nice.to_string())
+            .arg("--wakeup")
+            .arg(a.wakeup.as_str())
+            .arg("--rounds")
+            .arg((WARMUP + a.ticks).to_string())
             .env(PARENT_ENV, &me)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -517,9 +556,28 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     // one answer from every agent, or the round (and the probe) fails: a missing answer
     // cannot pass as a slow one. As `IoxWorld::collect_states`: drain what is pending, block
     // in the wait set, drain again.
+    // with the wake page: the counter names no agent, so a round is N increments
+    let mut counted = 0u32;
     let mut collect = |round: usize, seen: &mut [usize]| -> Result<()> {
         let mut got = 0;
         let until = Instant::now() + patience;
+        if let Some(w) = &page {
+            loop {
+                let v = w.ready_seen();
+                got = v.wrapping_sub(counted) as usize;
+                if got >= n {
+                    break;
+                }
+                let now = Instant::now();
+                if now >= until {
+                    bail!("round {round}: {got} of {n} floor agents answered within {patience:?}");
+                }
+                w.wait_answers(v, n - got, until - now)?;
+            }
+            counted = counted.wrapping_add(n as u32);
+            answers += n as u64;
+            return Ok(());
+        }
         loop {
             waitset::drain(&listener, &ready_name, |id| {
                 let id = id.as_value();
@@ -557,9 +615,16 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             world_from = usage()?;
         }
         let t0 = Instant::now();
-        notifier
-            .notify()
-            .map_err(|e| anyhow::anyhow!("notify tick: {e}"))?;
+        match &page {
+            Some(w) => {
+                w.wake_all()?;
+            }
+            None => {
+                notifier
+                    .notify()
+                    .map_err(|e| anyhow::anyhow!("notify tick: {e}"))?;
+            }
+        }
         if r >= WARMUP {
             notify_hist.record(t0.elapsed());
             world_cpus.push(this_cpu());
@@ -571,9 +636,17 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     }
     let world_to = usage()?;
     let rounds = (WARMUP + a.ticks + 1) as u64;
-    notifier
-        .notify_with_custom_event_id(EventId::new(STOP))
-        .map_err(|e| anyhow::anyhow!("notify stop: {e}"))?;
+    match &page {
+        // the agents counted the rounds: the next wake-up is the stop
+        Some(w) => {
+            w.wake_all()?;
+        }
+        None => {
+            notifier
+                .notify_with_custom_event_id(EventId::new(STOP))
+                .map_err(|e| anyhow::anyhow!("notify stop: {e}"))?;
+        }
+    }
     let deadline = Instant::now() + Duration::from_secs(5);
     let mut agents_cpu = Some(0.0);
     let (mut other, mut sampled) = (0usize, 0usize);
@@ -610,7 +683,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     let world_cpu = world_to.0 - world_from.0;
     let cpu_us_per_agent_tick =
         agents_cpu.map(|a_cpu| (world_cpu + a_cpu) * 1e6 / (n as f64 * timed));
-    drop((ready_ws, listener, notifier, ready, groups, tick, node));
+    drop((ready_ws, listener, notifier, ready, groups, tick, page, node));
     println!(
         "{}",
         serde_json::to_string(&FloorResult {
@@ -631,6 +704,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             agents_in_epoll: Some(in_epoll),
             world_in_epoll: Some(world_in_epoll),
             world_fifo: Some(world_fifo),
+            wakeup: Some(a.wakeup.as_str().to_string()),
         })?
     );
     Ok(())
@@ -683,6 +757,10 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
             ),
         }
     };
+    if a.wakeup == Wakeup::Shm {
+        let ready = ready;
+        return agent_shm(a, &ns, ready);
+    }
     let listener = wake
         .listener_builder()
         .create()
@@ -760,6 +838,48 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
         } else {
             bail!("no tick within {PATIENCE:?}");
         }
+    }
+}
+
+/// `floor-agent --wakeup shm`: as `IoxAgent` with `runtime.wakeup = "shm"`, sleeps in
+/// `FUTEX_WAIT` on the tick word and answers on the ready counter; after `--rounds` rounds the
+/// next wake-up is the stop. `ready` is held only so the agent's node looks like a run's.
+fn agent_shm(a: &AgentArgs, ns: &RunNamespace, ready: PortFactory<ipc::Service>) -> Result<()> {
+    let page = WakePage::open(&ns.root())?;
+    // read before the hello: the world wakes the first round only after every hello
+    let mut last = page.tick_seen();
+    page.hello()?;
+    let (mut gos, mut cpu_from) = (0usize, 0.0);
+    loop {
+        let until = Instant::now() + PATIENCE;
+        loop {
+            let v = page.tick_seen();
+            if v != last {
+                last = v;
+                break;
+            }
+            let now = Instant::now();
+            if now >= until {
+                bail!("no tick within {PATIENCE:?}");
+            }
+            page.wait_tick(last, until - now)?;
+        }
+        if gos >= a.rounds {
+            let report = AgentReport {
+                cpu_s: ringswarm_rt::machine::cpu_seconds()? - cpu_from,
+                cpus: Vec::new(),
+                nice: own_nice(),
+                epoll: holds_epoll(),
+            };
+            println!("{}", serde_json::to_string(&report)?);
+            drop(ready);
+            return Ok(());
+        }
+        gos += 1;
+        if gos == WARMUP + 1 {
+            cpu_from = ringswarm_rt::machine::cpu_seconds()?;
+        }
+        page.answer()?;
     }
 }
 

@@ -409,6 +409,12 @@ fn remotes_of(
     if s.swarm.late_join > 0 {
         return Err(usage("swarm.late_join is not supported across hosts yet").into());
     }
+    if s.runtime.wakeup == ringswarm_proto::scenario::Wakeup::Shm {
+        return Err(usage(
+            "runtime.wakeup = \"shm\" wakes processes of one host only; use \"socket\" across hosts",
+        )
+        .into());
+    }
     ringswarm_launch::hosts::check_faults(faults)?;
     ringswarm_launch::hosts::prepare_hosts(
         &args.remote_agents,

@@ -27,7 +27,7 @@ fn scaling_bench_writes_rows_ratios_breakdown_and_plot() {
             "--delta",
             "pi",
             "--transport",
-            "iceoryx2",
+            "iceoryx2,iceoryx2-shm",
             "--repeats",
             "1",
             "--t-final",
@@ -69,6 +69,27 @@ fn scaling_bench_writes_rows_ratios_breakdown_and_plot() {
     );
     assert_eq!(detail["agents_in_epoll"].as_u64(), Some(6), "{detail}");
     assert_eq!(detail["world_in_epoll"], true, "{detail}");
+    // the shm floor: its wake-ups through the futex page, read against the socket floor
+    let shm_floor = row("event-floor-shm");
+    let path = shm_floor["path"].as_str().expect("shm floor path");
+    assert!(
+        path.contains("FUTEX_WAKE") && path.contains("runtime.wakeup = shm"),
+        "{path}"
+    );
+    assert_eq!(shm_floor["ticks"].as_u64(), Some(50));
+    let ratio = shm_floor["vs_floor"].as_f64().expect("shm floor × floor");
+    let want = shm_floor["tick_ms_p50"].as_f64().expect("p50")
+        / floor["tick_ms_p50"].as_f64().expect("p50");
+    assert!((ratio - want).abs() <= 1e-9 * want, "{ratio} vs {want}");
+    assert_eq!(shm_floor["floor"]["agents_in_epoll"].as_u64(), Some(0));
+    // an iceoryx2-shm run is read against the shm floor
+    let ioxs = row("iceoryx2-shm");
+    assert_eq!(ioxs["ticks"].as_u64(), Some(50));
+    assert!(ioxs["path"].as_str().is_some_and(|p| p.contains("wakeup = shm")));
+    let ratio = ioxs["vs_floor"].as_f64().expect("× floor");
+    let want = ioxs["tick_ms_p50"].as_f64().expect("p50")
+        / shm_floor["tick_ms_p50"].as_f64().expect("p50");
+    assert!((ratio - want).abs() <= 1e-9 * want, "{ratio} vs {want}");
     for r in rows {
         assert!(
             r["path"].as_str().is_some_and(|p| !p.is_empty()),

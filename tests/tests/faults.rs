@@ -207,6 +207,50 @@ fn coordinator_restart_resumes_where_it_died() {
     );
 }
 
+/// `runtime.wakeup = "shm"` (the futex page instead of the event services) keeps what
+/// lock-step needs: a SIGKILLed agent is found dead, a SIGSTOPped one is named a straggler and
+/// rejoins, and a restarted coordinator resumes on the same page to the oracle; each run leaves
+/// nothing (`run` checks).
+#[test]
+fn the_shm_wakeup_detects_death_stragglers_and_resumes() {
+    let shm = "runtime.wakeup=shm";
+    let s = scenario(&["swarm.agents=20", "plant.t_final=1.5", shm]);
+    let rec = run(&s, &["kill:agents=4@0.5"], "shm-death");
+    let e = &rec.summary.faults[0].effect;
+    assert!(rec.summary.complete);
+    assert_eq!(e.detected_as, "dead", "{e:?}");
+    assert_eq!(e.live_after, Some(16));
+    let ms = e.detection_ms.expect("ms");
+    assert!((150.0..2000.0).contains(&ms), "detection took {ms} ms");
+
+    let rec = run(&s, &["stop:agent=3@0.5..1.0"], "shm-straggler");
+    let sm = &rec.summary;
+    let e = &sm.faults[0].effect;
+    assert!(sm.complete);
+    assert_eq!(e.detected_as, "straggler", "{e:?}");
+    assert!(close(e.detected_at.expect("detected"), 0.5, 1e-9));
+    assert!(close(e.rejoined_at.expect("rejoined"), 1.0, 0.01), "{e:?}");
+    assert!(
+        (450..=560).contains(&sm.stale_agent_ticks),
+        "stale agent-ticks {}",
+        sm.stale_agent_ticks
+    );
+
+    let s = scenario(&[
+        "swarm.agents=20",
+        "plant.t_final=1.5",
+        "runtime.deadline_ms=2000",
+        shm,
+    ]);
+    let rec = run(&s, &["kill:coordinator@0.7..0.9"], "shm-coord-restart");
+    let sm = &rec.summary;
+    assert!(sm.complete, "{:?}", sm.note);
+    assert_eq!(sm.faults[0].effect.detected_as, "resumed");
+    let oracle = run_inprocess(&s, &mut |_| {}).expect("oracle");
+    let dx = max_dx(&sm.final_positions, &oracle.summary.final_positions);
+    assert!(dx < 1e-9, "max |dx| = {dx}; faults {:?}", sm.faults);
+}
+
 /// Item 5, SIGSTOP variant: nobody can notice a frozen coordinator but the agents, who hold;
 /// after SIGCONT the lock-step goes on from the same tick, so the run equals the oracle.
 #[test]

@@ -178,3 +178,69 @@ fn the_serial_floor_waits_and_is_niced_as_a_run() {
         assert_clean(&run);
     }
 }
+
+/// `--wakeup shm`: every agent answers every round through the futex page (one wake-up for
+/// all of them), none waits in a wait set, and the page goes with the run.
+#[test]
+fn the_shm_floor_collects_every_answer_and_leaves_nothing() {
+    let run = run_id("shm");
+    let (n, ticks) = (12usize, 100usize);
+    let (status, out, err) = finish(
+        world(&run, n, ticks, (0, 0), &["--wakeup", "shm"]),
+        Duration::from_secs(30),
+    );
+    assert!(status.success(), "{status}: {err}");
+    let line = out.lines().last().expect("a JSON line");
+    let r: serde_json::Value = serde_json::from_str(line).expect("JSON");
+    assert_eq!(r["wakeup"], "shm", "{r}");
+    assert_eq!(r["tick"]["count"], ticks as u64);
+    let rounds = r["rounds"].as_u64().expect("rounds");
+    assert!(rounds > ticks as u64, "{r}");
+    assert_eq!(r["answers"].as_u64(), Some(n as u64 * rounds), "{r}");
+    assert_eq!(r["agents_in_epoll"].as_u64(), Some(0), "{r}");
+    assert!(r["cpu_us_per_agent_tick"].as_f64().is_some(), "{r}");
+    assert_clean(&run);
+    // a tree cannot go with it
+    let (status, _, err) = finish(
+        world(&run_id("shmt"), 4, 10, (2, 1), &["--wakeup", "shm"]),
+        Duration::from_secs(30),
+    );
+    assert!(!status.success() && err.contains("--wakeup shm"), "{err}");
+}
+
+/// A SIGKILLed agent fails the shm floor (a missing answer cannot pass as a slow one) and
+/// leaves nothing, the wake page included.
+#[test]
+fn a_killed_agent_fails_the_shm_floor_and_leaves_nothing() {
+    let run = run_id("shk");
+    let child = world(
+        &run,
+        8,
+        1_000_000,
+        (0, 0),
+        &["--wakeup", "shm", "--patience-ms", "1500"],
+    );
+    let until = Instant::now() + Duration::from_secs(10);
+    let victim = loop {
+        let agents = agents_of(&run);
+        if agents.len() == 8 {
+            break agents
+                .into_iter()
+                .find(|(_, cmd)| cmd.contains(" --id 3 "))
+                .map(|(pid, _)| pid)
+                .expect("agent 3");
+        }
+        assert!(Instant::now() < until, "8 floor agents not up within 10 s");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    std::thread::sleep(Duration::from_millis(500));
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(victim as i32),
+        nix::sys::signal::Signal::SIGKILL,
+    )
+    .expect("kill agent 3");
+    let (status, out, err) = finish(child, Duration::from_secs(15));
+    assert!(!status.success(), "the probe passed without agent 3: {out}");
+    assert!(err.contains("answered within"), "{err}");
+    assert_clean(&run);
+}

@@ -154,22 +154,29 @@ fn robot_plants_run_as_processes_as_in_process() {
     assert_ne!(plain.summary.final_positions, b.summary.final_positions);
 }
 
-/// Over every transport (iceoryx2, uds): the multi-process lock-step run equals the
-/// in-process engine (ARCHITECTURE.md: timing).
+/// Over every transport (iceoryx2 with either wake-up, uds): the multi-process lock-step run
+/// equals the in-process engine (ARCHITECTURE.md: timing).
 #[test]
 fn processes_equal_inprocess_to_1e_9() {
     let _machine = shared();
-    for transport in Transport::ALL {
+    let cases = Transport::ALL
+        .iter()
+        .map(|t| (*t, "socket"))
+        .chain([(Transport::Iceoryx2, "shm")]);
+    for (transport, wakeup) in cases {
         // a generous deadline: equality holds as long as no agent straggles on a loaded machine
         let s = scenario(&[
             "swarm.agents=30",
             "plant.t_final=1",
             "runtime.deadline_ms=4000",
             &format!("runtime.transport={transport}"),
+            &format!("runtime.wakeup={wakeup}"),
         ]);
-        let a = processes(&s, &format!("equiv-{transport}"));
+        let a = processes(&s, &format!("equiv-{transport}-{wakeup}"));
+        assert_eq!(a.summary.params.runtime.wakeup.as_str(), wakeup);
+        let transport = &format!("{transport} ({wakeup})");
         let b = run_inprocess(&s, &mut |_| {}).expect("inprocess");
-        assert_eq!(a.summary.params.runtime.transport, *transport);
+
         assert!(a.summary.complete, "{transport}");
         assert_eq!(a.summary.ticks, b.summary.ticks, "{transport}");
         assert_eq!(a.summary.final_positions.len(), 30, "{transport}");
@@ -597,31 +604,36 @@ fn ctrl_c_during_a_coordinator_outage_keeps_every_position() {
 /// launcher, every agent's final position) beside the streamed series.
 #[test]
 fn a_sigkilled_launcher_leaves_a_record_and_nothing_else() {
-    sigkill_the_launcher("orphans", "iceoryx2");
+    sigkill_the_launcher("orphans", "iceoryx2", &[]);
 }
 
 /// The same over the uds transport: the orphaned coordinator closes its socket after the stop
 /// tick and removes the run's root with the socket file.
 #[test]
 fn a_sigkilled_launcher_leaves_a_record_and_nothing_else_over_uds() {
-    sigkill_the_launcher("orphans-uds", "uds");
+    sigkill_the_launcher("orphans-uds", "uds", &[]);
 }
 
-fn sigkill_the_launcher(name: &str, transport: &str) {
+/// The same with `runtime.wakeup = "shm"`: the wake page goes with the run's root.
+#[test]
+fn a_sigkilled_launcher_leaves_a_record_and_nothing_else_with_the_shm_wakeup() {
+    sigkill_the_launcher("orphans-shm", "iceoryx2", &["--set", "runtime.wakeup=\"shm\""]);
+}
+
+fn sigkill_the_launcher(name: &str, transport: &str, extra: &[&str]) {
     let _machine = shared();
     let out = out_dir(name);
     let transport = format!("runtime.transport=\"{transport}\"");
-    let mut child = launcher(
-        &[
-            "--agents",
-            "10",
-            "--set",
-            "plant.t_final=1000",
-            "--set",
-            &transport,
-        ],
-        &out,
-    );
+    let mut args = vec![
+        "--agents",
+        "10",
+        "--set",
+        "plant.t_final=1000",
+        "--set",
+        &transport,
+    ];
+    args.extend_from_slice(extra);
+    let mut child = launcher(&args, &out);
     let pid = child.id();
     assert!(
         wait_for(|| children_of(pid).len() >= 11, 20.0),

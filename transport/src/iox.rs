@@ -20,6 +20,7 @@ pub mod agent;
 pub mod relay;
 pub mod services;
 pub mod waitset;
+pub mod wake;
 pub mod world;
 
 pub use services::{EventSpec, PubSubSpec, Services};
@@ -34,6 +35,7 @@ use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use std::io;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime};
+pub use ringswarm_proto::scenario::Wakeup;
 
 /// Where run roots live by default: tmpfs, next to the shared-memory objects.
 pub const DEFAULT_BASE: &str = "/dev/shm/iox2rs";
@@ -88,6 +90,7 @@ pub(crate) mod attr {
     pub(crate) const N_AGENTS: &str = "n_agents";
     pub(crate) const SECTORS: &str = "sectors";
     pub(crate) const GRID: &str = "grid";
+    pub(crate) const WAKEUP: &str = "wakeup";
 }
 
 /// What the coordinator created a run's services for; stamped as attributes on the tick
@@ -97,6 +100,9 @@ pub struct RunShape {
     pub n_agents: usize,
     pub sectors: usize,
     pub grid: usize,
+    /// How the tick and ready wake-ups travel (`runtime.wakeup`); a run created without the
+    /// attribute uses the event services (`socket`).
+    pub wakeup: Wakeup,
 }
 
 impl RunShape {
@@ -108,6 +114,7 @@ impl RunShape {
             (attr::N_AGENTS, self.n_agents.to_string()),
             (attr::SECTORS, self.sectors.to_string()),
             (attr::GRID, self.grid.to_string()),
+            (attr::WAKEUP, self.wakeup.as_str().to_string()),
         ] {
             spec = spec
                 .define(&attr_key(k)?, &attr_value(&v)?)
@@ -138,10 +145,20 @@ impl RunShape {
                 .and_then(|v| v.to_string().parse().ok())
                 .ok_or_else(|| attr_err(format!("attribute {k} missing or not a number")))
         };
+        let wakeup = match attr_key(attr::WAKEUP)
+            .ok()
+            .and_then(|k| set.key_value(&k, 0).map(|v| v.to_string()))
+        {
+            None => Wakeup::Socket,
+            Some(v) => v.parse().map_err(|e| {
+                attr_err(format!("attribute {}={v}: {e}", attr::WAKEUP))
+            })?,
+        };
         Ok(Self {
             n_agents: get(attr::N_AGENTS)?,
             sectors: get(attr::SECTORS)?,
             grid: get(attr::GRID)?,
+            wakeup,
         })
     }
 }

@@ -187,7 +187,7 @@ fn run_on(
                 IoxWorld::resume(ns, n, sectors, grid, &blob)
                     .with_context(|| format!("resuming run {}", a.run))?
             } else {
-                IoxWorld::create(ns, n, sectors, grid, &blob)
+                IoxWorld::create_with_wakeup(ns, n, sectors, grid, &blob, scenario.runtime.wakeup)
                     .with_context(|| format!("creating the services of run {}", a.run))?
             };
             serve(a, scenario, stop, &mut link, em, orphaned)

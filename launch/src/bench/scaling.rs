@@ -12,7 +12,7 @@ use ringswarm::engine::run_inprocess;
 use ringswarm::plot::{loglog_plot, StyledSeries};
 use ringswarm::report::{RunRecord, TickBreakdown};
 use ringswarm_dev::floor;
-use ringswarm_proto::scenario::Scenario;
+use ringswarm_proto::scenario::{Scenario, Wakeup};
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
@@ -26,8 +26,9 @@ pub struct Args {
     /// Comma-separated sensing half-widths Δ (radians, or with `pi`: 0.1pi).
     #[arg(long, value_delimiter = ',', default_value = "0.1pi,pi")]
     pub delta: Vec<String>,
-    /// Comma-separated transports (iceoryx2, uds).
-    #[arg(long, value_delimiter = ',', default_value = "iceoryx2,uds")]
+    /// Comma-separated transports (iceoryx2, iceoryx2-shm: iceoryx2 with
+    /// `runtime.wakeup = "shm"`, uds).
+    #[arg(long, value_delimiter = ',', default_value = "iceoryx2,iceoryx2-shm,uds")]
     pub transport: Vec<String>,
     /// Scenario time per run (dt = 1e-3: ticks = 1000·T).
     #[arg(long, default_value_t = 0.2)]
@@ -56,8 +57,9 @@ pub struct Args {
 /// One row of `bench.json`'s `scaling`.
 #[derive(Debug, Clone, Serialize)]
 pub struct ScalingRow {
-    /// `iceoryx2`, `uds`, `inprocess` (the engine with no IPC), `event-floor`, or a wake-up
-    /// tree floor (`event-tree-k4`, `event-tree-sqrt`, `event-tree-k4x2`).
+    /// `iceoryx2`, `iceoryx2-shm` (`runtime.wakeup = "shm"`), `uds`, `inprocess` (the engine
+    /// with no IPC), `event-floor`, `event-floor-shm` (its wake-ups through the futex page), or
+    /// a wake-up tree floor (`event-tree-k4`, `event-tree-sqrt`, `event-tree-k4x2`).
     pub transport: String,
     /// The code path the row ran.
     pub path: String,
@@ -73,7 +75,8 @@ pub struct ScalingRow {
     pub wall_per_sim_s: f64,
     /// CPU (all processes) per agent and tick, µs.
     pub cpu_us_per_agent_tick: Option<f64>,
-    /// tick_ms_p50 over the event-only floor's p50 at the same N.
+    /// tick_ms_p50 over the event-only floor's p50 at the same N (of the same wake-up: an
+    /// `iceoryx2-shm` row over `event-floor-shm`).
     pub vs_floor: Option<f64>,
     /// tick_ms_p50 over the in-process engine's p50 on the same case.
     pub vs_inprocess: Option<f64>,
@@ -132,13 +135,18 @@ fn scenario(a: &Args, n: usize, delta: &str, extra: &[String]) -> Result<Scenari
 
 /// What a processes row runs, per transport.
 fn processes_path(transport: &str) -> String {
-    let (world, agent) = match transport {
-        "uds" => ("UdsWorld (tokio)", "UdsAgent"),
-        _ => ("IoxWorld", "IoxAgent"),
+    let (world, agent, wakeup) = match transport {
+        "uds" => ("UdsWorld (tokio)", "UdsAgent", ""),
+        "iceoryx2-shm" => (
+            "IoxWorld",
+            "IoxAgent",
+            ", runtime.wakeup = shm (futex words, one FUTEX_WAKE per tick)",
+        ),
+        _ => ("IoxWorld", "IoxAgent", ""),
     };
     format!(
         "ringswarm run: the coordinator over {world} and N ringswarm-agent processes over \
-         {agent} at runtime.agent_nice"
+         {agent} at runtime.agent_nice{wakeup}"
     )
 }
 
@@ -147,13 +155,25 @@ const INPROCESS_PATH: &str = "the in-process engine: the same agent and world lo
     in-memory bus, one process, no IPC";
 
 /// How the floor of `n` agents is scheduled: as the runs it is compared with (`--set` applies).
-fn floor_sched(a: &Args, n: usize) -> Result<floor::Sched> {
+fn floor_sched(a: &Args, n: usize, wakeup: Wakeup) -> Result<floor::Sched> {
     let delta = a.delta.first().map_or("pi", |d| d.as_str());
     let s = scenario(a, n, delta, &[])?;
     Ok(floor::Sched {
         agent_nice: s.runtime.agent_nice,
         world_fifo: s.runtime.world_sched == ringswarm_proto::scenario::WorldSched::Fifo,
+        wakeup,
     })
+}
+
+/// The scenario keys a `--transport` entry stands for.
+fn transport_sets(t: &str) -> Vec<String> {
+    match t {
+        "iceoryx2-shm" => vec![
+            "runtime.transport=iceoryx2".into(),
+            "runtime.wakeup=shm".into(),
+        ],
+        t => vec![format!("runtime.transport={t}")],
+    }
 }
 
 /// The processes runs of one case, summarised (medians over repeats).
@@ -260,10 +280,11 @@ fn inprocess_row(s: &Scenario) -> Result<ScalingRow> {
 /// index with `runs`.
 fn floor_row(
     n: usize,
-    tree: Option<&floor::TreeSpec>,
+    variant: &FloorVariant,
     runs: &[floor::FloorResult],
     serial: &[floor::FloorResult],
 ) -> ScalingRow {
+    let tree = variant.tree;
     let m = |f: &dyn Fn(&floor::FloorResult) -> Option<f64>| {
         let v: Vec<f64> = runs.iter().filter_map(f).collect();
         (!v.is_empty()).then(|| median(v))
@@ -276,8 +297,9 @@ fn floor_row(
         .collect();
     let first = runs.first();
     ScalingRow {
-        transport: tree.map_or("event-floor".into(), |t| t.label()),
+        transport: variant.label(),
         path: match tree {
+            None if variant.wakeup == Wakeup::Shm => floor::PATH_SHM.to_string(),
             None => floor::PATH.to_string(),
             Some(_) => format!(
                 "{}; an agent with children first notifies its group's event",
@@ -303,7 +325,8 @@ fn floor_row(
         floor: Some(FloorDetail {
             fanout: first.map_or(0, |f| f.fanout),
             levels: first.map_or(0, |f| f.levels),
-            vs_serial_paired: (tree.is_some() && !paired.is_empty()).then(|| median(paired)),
+            vs_serial_paired: (!variant.is_serial_socket() && !paired.is_empty())
+                .then(|| median(paired)),
             world_cpu_us_per_tick: m(&|f| f.world_cpu_us_per_tick),
             world_preempted_per_tick: m(&|f| f.world_preempted_per_tick),
             notify_us_p50: m(&|f| f.notify.map(|s| s.p50_us)),
@@ -322,34 +345,60 @@ fn floor_row(
     }
 }
 
+/// One event-only floor of an N: the serial one over either wake-up, or a tree (socket).
+struct FloorVariant<'a> {
+    tree: Option<&'a floor::TreeSpec>,
+    wakeup: Wakeup,
+}
+
+impl FloorVariant<'_> {
+    fn label(&self) -> String {
+        match (self.tree, self.wakeup) {
+            (Some(t), _) => t.label(),
+            (None, Wakeup::Shm) => "event-floor-shm".into(),
+            (None, Wakeup::Socket) => "event-floor".into(),
+        }
+    }
+
+    fn is_serial_socket(&self) -> bool {
+        self.tree.is_none() && self.wakeup == Wakeup::Socket
+    }
+}
+
 /// Runs the benchmark into `out`, prints its table.
 pub fn run(a: &Args, out: &Path) -> Result<()> {
     let started = Instant::now();
     for t in &a.transport {
         anyhow::ensure!(
-            ["iceoryx2", "uds"].contains(&t.as_str()),
-            "--transport {t}: allowed iceoryx2, uds"
+            ["iceoryx2", "iceoryx2-shm", "uds"].contains(&t.as_str()),
+            "--transport {t}: allowed iceoryx2, iceoryx2-shm, uds"
         );
     }
     let mut rows = Vec::new();
     for &n in &a.agents {
         // the serial floor and the trees of one N take turns, `floor_repeats` rounds of them:
         // on a shared machine each ratio then compares runs seconds apart
-        let variants: Vec<Option<&floor::TreeSpec>> = std::iter::once(None)
-            .chain(a.floor_tree.iter().map(Some))
+        // (the serial socket floor first: the others are paired with it)
+        let variants: Vec<FloorVariant> = [Wakeup::Socket, Wakeup::Shm]
+            .into_iter()
+            .map(|wakeup| FloorVariant { tree: None, wakeup })
+            .chain(a.floor_tree.iter().map(|t| FloorVariant {
+                tree: Some(t),
+                wakeup: Wakeup::Socket,
+            }))
             .collect();
         let mut runs: Vec<Vec<floor::FloorResult>> = vec![Vec::new(); variants.len()];
-        let sched = floor_sched(a, n)?;
         for rep in 0..a.floor_repeats.max(1) {
-            for (v, tree) in variants.iter().enumerate() {
-                let label = tree.map_or("serial".into(), |t| t.label());
+            for (v, variant) in variants.iter().enumerate() {
+                let label = variant.label();
                 eprintln!("scaling: event-only floor, N = {n}, {label}, repeat {rep}");
-                let shape = tree.map_or(Ok(floor::Tree::SERIAL), |t| t.at(n))?;
+                let shape = variant.tree.map_or(Ok(floor::Tree::SERIAL), |t| t.at(n))?;
+                let sched = floor_sched(a, n, variant.wakeup)?;
                 runs[v].push(floor::measure(n, a.floor_ticks, shape, sched)?);
             }
         }
-        for (v, tree) in variants.iter().enumerate() {
-            rows.push(floor_row(n, *tree, &runs[v], &runs[0]));
+        for (v, variant) in variants.iter().enumerate() {
+            rows.push(floor_row(n, variant, &runs[v], &runs[0]));
         }
     }
     let cases = if a.only_floor { &[][..] } else { &a.delta[..] };
@@ -360,15 +409,21 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
             rows.push(inprocess_row(&s)?);
             for t in &a.transport {
                 eprintln!("scaling: {t}, N = {n}, delta = {delta}");
-                let s = scenario(a, n, delta, &[format!("runtime.transport={t}")])?;
+                let s = scenario(a, n, delta, &transport_sets(t))?;
                 rows.push(processes_row(&s, t, a.repeats)?);
             }
         }
     }
     // ratios within this invocation
-    let floor_of = |n: usize, rows: &[ScalingRow]| {
+    let floor_of = |n: usize, transport: &str, rows: &[ScalingRow]| {
+        // the shm floor itself is read against the socket floor: what the wake-up saves
+        let floor = if transport.ends_with("-shm") && transport != "event-floor-shm" {
+            "event-floor-shm"
+        } else {
+            "event-floor"
+        };
         rows.iter()
-            .find(|r| r.transport == "event-floor" && r.agents == n)
+            .find(|r| r.transport == floor && r.agents == n)
             .map(|r| r.tick_ms_p50)
     };
     let inproc_of = |n: usize, d: Option<f64>, rows: &[ScalingRow]| {
@@ -378,7 +433,7 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
     };
     let snapshot = rows.clone();
     for r in rows.iter_mut().filter(|r| r.transport != "event-floor") {
-        r.vs_floor = floor_of(r.agents, &snapshot).map(|f| r.tick_ms_p50 / f);
+        r.vs_floor = floor_of(r.agents, &r.transport, &snapshot).map(|f| r.tick_ms_p50 / f);
         if r.transport != "inprocess" {
             r.vs_inprocess = inproc_of(r.agents, r.delta, &snapshot).map(|i| r.tick_ms_p50 / i);
         }
@@ -415,6 +470,7 @@ fn plot(b: &ScalingBench, out: &Path) -> Result<()> {
             label: match d {
                 Some(_) => format!("{t}, Δ = {}", delta_label(*d)),
                 None if t == "event-floor" => "event-only floor".to_string(),
+                None if t == "event-floor-shm" => "event-only floor (shm wake-up)".to_string(),
                 None => t.clone(),
             },
             points: b
@@ -542,5 +598,5 @@ pub fn table(b: &ScalingBench) -> String {
 
 /// The serial event-only floor or a wake-up tree floor.
 fn is_floor(transport: &str) -> bool {
-    transport == "event-floor" || transport.starts_with("event-tree-")
+    transport.starts_with("event-floor") || transport.starts_with("event-tree-")
 }

@@ -163,6 +163,18 @@ kebab_enum! {
 }
 
 kebab_enum! {
+    /// How the lock-step's wake-ups travel between the world and its agents over iceoryx2.
+    pub enum Wakeup {
+        /// iceoryx2 event services: one Unix datagram per listener (the world's `tick` notify
+        /// is N `sendto`), waited for in an epoll wait set.
+        Socket => "socket",
+        /// Futex words in one page of the run's root: one `FUTEX_WAKE` wakes all N agents,
+        /// and only the last missing answer wakes the world (one host only).
+        Shm => "shm",
+    }
+}
+
+kebab_enum! {
     /// Timing of agent updates (ARCHITECTURE.md: timing).
     pub enum SyncMode {
         /// Barrier per tick; equals the in-process run.

@@ -59,6 +59,7 @@ impl Scenario {
         "runtime.max_staleness",
         "runtime.agent_nice",
         "runtime.world_sched",
+        "runtime.wakeup",
         "network.delay",
         "network.jitter",
         "network.loss",

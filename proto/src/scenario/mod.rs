@@ -28,7 +28,7 @@ use serde::{Deserialize, Serialize};
 pub use angle::{parse_angle, Angle};
 pub use enums::{
     ControllerKind, CutKind, Engine, InitialKind, MassCoordinate, PlantModel, Scale, SyncMode,
-    TargetKind, Transport, WorldSched,
+    TargetKind, Transport, Wakeup, WorldSched,
 };
 pub use sections::{
     Control, Disturbance, KernelParams, ModelKernel, Network, Plant, Runtime, Swarm, TargetSpec,

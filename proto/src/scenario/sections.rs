@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use super::angle;
 use super::enums::{
     ControllerKind, CutKind, Engine, InitialKind, MassCoordinate, PlantModel, Scale, SyncMode,
-    TargetKind, Transport, WorldSched,
+    TargetKind, Transport, Wakeup, WorldSched,
 };
 use super::modes;
 
@@ -289,6 +289,9 @@ pub struct Runtime {
     /// `runtime.world_sched`: normal | fifo (the coordinator under `SCHED_FIFO`; if the machine
     /// refuses, the run goes on at normal priority and summary.json says so).
     pub world_sched: WorldSched,
+    /// `runtime.wakeup`: socket | shm, how the lock-step's tick and ready wake-ups travel
+    /// over iceoryx2 (`shm`: futex words in shared memory; iceoryx2 transport, one host).
+    pub wakeup: Wakeup,
 }
 
 impl Default for Runtime {
@@ -305,6 +308,7 @@ impl Default for Runtime {
             max_staleness: 200,
             agent_nice: 10,
             world_sched: WorldSched::Normal,
+            wakeup: Wakeup::Socket,
         }
     }
 }

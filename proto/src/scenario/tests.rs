@@ -490,6 +490,16 @@ fn enums_display_kebab_case() {
 #[test]
 fn scheduling_keys_are_validated() {
     assert_rejects(&["runtime.agent_nice=20"], "runtime.agent_nice");
+    let msg = err_with_sets(&["runtime.wakeup=futex"]).to_string();
+    assert!(
+        msg.contains("runtime.wakeup") && msg.contains("`shm`"),
+        "{msg}"
+    );
+    let msg = err_with_sets(&["runtime.wakeup=shm", "runtime.transport=uds"]).to_string();
+    assert!(
+        msg.contains("runtime.wakeup") && msg.contains("uds"),
+        "{msg}"
+    );
     let msg = err_with_sets(&["runtime.world_sched=rt"]).to_string();
     assert!(
         msg.contains("runtime.world_sched") && msg.contains("`fifo`"),
@@ -502,6 +512,7 @@ fn scheduling_keys_are_validated() {
     let s = Scenario::from_sources(None, &sets).expect("valid");
     assert_eq!(s.runtime.agent_nice, 0);
     assert_eq!(s.runtime.world_sched, WorldSched::Fifo);
+    assert_eq!(s.runtime.wakeup, Wakeup::Socket);
 }
 
 #[test]

@@ -5,7 +5,9 @@ use std::f64::consts::PI;
 use std::fmt;
 use std::ops::{Bound, RangeBounds};
 
-use super::{InitialKind, KernelParams, Scenario, ScenarioError, TargetKind, MAX_TICKS};
+use super::{
+    InitialKind, KernelParams, Scenario, ScenarioError, TargetKind, Transport, Wakeup, MAX_TICKS,
+};
 use Bound::{Excluded, Included};
 
 fn out_of_range(key: &str, value: impl fmt::Display, allowed: impl Into<String>) -> ScenarioError {
@@ -233,6 +235,16 @@ impl Scenario {
         }
         int_range("runtime.max_staleness", r.max_staleness, 1, 1_000_000, "")?;
         int_range("runtime.agent_nice", r.agent_nice, 0, 19, "")?;
+        if r.wakeup == Wakeup::Shm && r.transport != Transport::Iceoryx2 {
+            return Err(invalid(
+                "runtime.wakeup",
+                format!(
+                    "`shm` wakes iceoryx2 agents through shared memory; with runtime.transport \
+                     = {} use `socket`",
+                    r.transport.as_str()
+                ),
+            ));
+        }
         int_range("network.delay", n.delay, 0, 10_000, " (ticks)")?;
         int_range("network.jitter", n.jitter, 0, 1_000, " (ticks)")?;
         range("network.loss", n.loss, (Included(0.0), Excluded(1.0)))?;

@@ -21,7 +21,8 @@
 //! when the coordinator has not yet drained an earlier one).
 //!
 //! iceoryx2 ports are not `Send`: open an [`IoxAgent`] on the thread that uses it.
-use crate::iox::{self, names, IoxError, RunNamespace, RunShape, Services};
+use crate::iox::wake::WakePage;
+use crate::iox::{self, names, IoxError, RunNamespace, RunShape, Services, Wakeup};
 use crate::seam::{self, AgentLink};
 use iceoryx2::node::Node;
 use iceoryx2::port::event_id::EventId;
@@ -125,6 +126,9 @@ pub struct IoxAgent {
     newest_tick: Option<Tick>,
     calls: u64,
     stats: LinkStats,
+    /// `runtime.wakeup = "shm"` (the run's tick service says): the futex page that replaces
+    /// the `tick` listener and the `ready` notify (`iox::wake`).
+    wake: Option<WakePage>,
 }
 
 /// Factories kept only so the services stay open for the agent's lifetime.
@@ -343,6 +347,11 @@ impl IoxAgent {
         };
         let t_open = t0.elapsed();
         let sectors = opened.shape.sectors;
+        // created by the world before `ready`, which this agent could open: it exists
+        let wake = match opened.shape.wakeup {
+            Wakeup::Socket => None,
+            Wakeup::Shm => Some(WakePage::open(&ns.root())?),
+        };
         let waitset =
             iox::waitset::attach_once(&opened.tick_listener, &ns.service_name(names::TICK))?;
         // start-up breakdown (RINGSWARM_LOG=crate::iox::agent=debug)
@@ -381,6 +390,7 @@ impl IoxAgent {
             newest_tick: None,
             calls: 0,
             stats: LinkStats::default(),
+            wake,
         })
     }
 
@@ -435,9 +445,14 @@ impl IoxAgent {
                 ));
             }
             if last_hello.is_none_or(|t| now.duration_since(t) >= HELLO_EVERY) {
-                self.ready
-                    .notify()
-                    .map_err(|e| IoxError::publish(&ready_name, e))?;
+                match &self.wake {
+                    Some(w) => w.hello()?,
+                    None => {
+                        self.ready
+                            .notify()
+                            .map_err(|e| IoxError::publish(&ready_name, e))?;
+                    }
+                }
                 last_hello = Some(now);
             }
             std::thread::sleep(PARAMS_POLL.min(deadline - now));
@@ -561,6 +576,42 @@ impl IoxAgent {
         Ok(())
     }
 
+    /// [`AgentLink::wait_tick`] on the wake page: the tick word is read before the tick
+    /// sample, so a tick published after the look changes the word and `FUTEX_WAIT` returns at
+    /// once; otherwise the agent sleeps until the world's one `FUTEX_WAKE` or the timeout.
+    fn wait_tick_shm(
+        &mut self,
+        after: Option<u64>,
+        timeout: Duration,
+    ) -> Result<Option<Tick>, IoxError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let seen = match &self.wake {
+                Some(w) => w.tick_seen(),
+                None => return Ok(None),
+            };
+            self.receive_ticks()?;
+            if let Some(t) = self.newest_tick {
+                if after.is_none_or(|a| t.tick > a) {
+                    return Ok(Some(t));
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(None);
+            }
+            let moved = match &self.wake {
+                Some(w) => w.wait_tick(seen, deadline - now)?,
+                None => false,
+            };
+            if moved {
+                self.stats.wakeups += 1;
+            } else {
+                self.stats.timeouts += 1;
+            }
+        }
+    }
+
     /// Consumes the pending wake-ups of the `tick` listener without blocking (the socket
     /// stays non-blocking: no `fcntl`).
     fn drain_tick_events(&mut self) -> Result<(), IoxError> {
@@ -604,6 +655,9 @@ impl AgentLink for IoxAgent {
         after: Option<u64>,
         timeout: Duration,
     ) -> Result<Option<Tick>, IoxError> {
+        if self.wake.is_some() {
+            return self.wait_tick_shm(after, timeout);
+        }
         let deadline = Instant::now() + timeout;
         let mut drained = false;
         loop {
@@ -701,9 +755,14 @@ impl AgentLink for IoxAgent {
         self.state_pub
             .send_copy(*state)
             .map_err(|e| IoxError::publish(&self.names.states, e))?;
-        self.ready
-            .notify()
-            .map_err(|e| IoxError::publish(&self.names.ready, e))?;
+        match &self.wake {
+            Some(w) => w.answer()?,
+            None => {
+                self.ready
+                    .notify()
+                    .map_err(|e| IoxError::publish(&self.names.ready, e))?;
+            }
+        }
         Ok(())
     }
 }

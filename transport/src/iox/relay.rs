@@ -493,7 +493,8 @@ mod tests {
             RunShape {
                 n_agents: n,
                 sectors,
-                grid
+                grid,
+                wakeup: crate::iox::Wakeup::Socket,
             }
         );
         // the world hands the history to late subscribers when it updates its connections,

@@ -18,9 +18,10 @@
 //! most: iceoryx2 sends none while an earlier one is still undrained.
 //!
 //! iceoryx2 ports are not `Send`: build an [`IoxWorld`] on the thread that uses it.
+use crate::iox::wake::WakePage;
 use crate::iox::{
-    self, names, AgentLiveness, IoxError, RunNamespace, RunShape, Services, COORDINATOR_NODE,
-    MAX_PARAMS,
+    self, names, AgentLiveness, IoxError, RunNamespace, RunShape, Services, Wakeup,
+    COORDINATOR_NODE, MAX_PARAMS,
 };
 use crate::seam::WorldLink;
 use iceoryx2::node::Node;
@@ -29,7 +30,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
-use iceoryx2::prelude::ipc;
+use iceoryx2::prelude::{ipc, PortFactory as _};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::waitset::WaitSet;
 use ringswarm_proto::msg::{
@@ -39,6 +40,16 @@ use std::sync::Arc;
 use std::time::Instant;
 
 type PubSub<T, H = ()> = publish_subscribe::PortFactory<ipc::Service, T, H>;
+
+/// What the services are sized for and how wake-ups travel.
+#[derive(Debug, Clone, Copy)]
+struct Layout {
+    n_agents: usize,
+    sectors: usize,
+    grid: usize,
+    sector_capacity: usize,
+    wakeup: Wakeup,
+}
 
 /// Counters of the world's side, for reports and tests.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -92,6 +103,9 @@ pub struct IoxWorld {
     ns: RunNamespace,
     names: Names,
     shape: RunShape,
+    /// `runtime.wakeup = "shm"`: the futex page that replaces the `tick` notify and the
+    /// `ready` listener (`iox::wake`).
+    wake: Option<WakePage>,
     /// `seen[id] == round` ⇔ agent `id` already answered the current `collect_states` call.
     seen: Vec<u64>,
     round: u64,
@@ -110,7 +124,27 @@ impl IoxWorld {
         grid: usize,
         params_blob: &[u8],
     ) -> Result<Self, IoxError> {
-        Self::build(ns, n_agents, sectors, grid, n_agents, params_blob, false)
+        Self::create_with_wakeup(ns, n_agents, sectors, grid, params_blob, Wakeup::Socket)
+    }
+
+    /// [`IoxWorld::create`] with the run's wake-ups travelling as `wakeup` says
+    /// (`runtime.wakeup`; stamped on the tick service, so agents follow it).
+    pub fn create_with_wakeup(
+        ns: &RunNamespace,
+        n_agents: usize,
+        sectors: usize,
+        grid: usize,
+        params_blob: &[u8],
+        wakeup: Wakeup,
+    ) -> Result<Self, IoxError> {
+        let layout = Layout {
+            n_agents,
+            sectors,
+            grid,
+            sector_capacity: n_agents,
+            wakeup,
+        };
+        Self::build(ns, layout, params_blob, false)
     }
 
     /// [`IoxWorld::create`] with sector snapshots of up to `sector_capacity` entries instead
@@ -124,15 +158,14 @@ impl IoxWorld {
         sector_capacity: usize,
         params_blob: &[u8],
     ) -> Result<Self, IoxError> {
-        Self::build(
-            ns,
+        let layout = Layout {
             n_agents,
             sectors,
             grid,
-            sector_capacity.max(1),
-            params_blob,
-            false,
-        )
+            sector_capacity: sector_capacity.max(1),
+            wakeup: Wakeup::Socket,
+        };
+        Self::build(ns, layout, params_blob, false)
     }
 
     /// A restarted coordinator (ARCHITECTURE.md: faults): removes the dead nodes' ports (the previous
@@ -149,22 +182,35 @@ impl IoxWorld {
     ) -> Result<Self, IoxError> {
         let cleaned = ns.cleanup_dead_nodes()?;
         tracing::info!("resume: cleaned dead nodes {cleaned:?}");
-        Self::build(ns, n_agents, sectors, grid, n_agents, params_blob, true)
+        let layout = Layout {
+            n_agents,
+            sectors,
+            grid,
+            sector_capacity: n_agents,
+            // the run's own, read from its tick service
+            wakeup: Wakeup::Socket,
+        };
+        Self::build(ns, layout, params_blob, true)
     }
 
     fn build(
         ns: &RunNamespace,
-        n_agents: usize,
-        sectors: usize,
-        grid: usize,
-        sector_capacity: usize,
+        layout: Layout,
         params_blob: &[u8],
         resume: bool,
     ) -> Result<Self, IoxError> {
-        let shape = RunShape {
+        let Layout {
             n_agents,
             sectors,
             grid,
+            sector_capacity,
+            wakeup,
+        } = layout;
+        let mut shape = RunShape {
+            n_agents,
+            sectors,
+            grid,
+            wakeup,
         };
         if n_agents == 0 || sectors == 0 || grid == 0 {
             return Err(IoxError::create(
@@ -216,6 +262,10 @@ impl IoxWorld {
                 .create_with_attributes(&shape.specifier()?)
                 .map_err(|e| IoxError::create(&name, e))?
         };
+        if resume {
+            // a resumed world wakes its agents the way the run was created to
+            shape.wakeup = RunShape::from_attributes(tick_svc.attributes())?.wakeup;
+        }
         let tick_pub = tick_svc
             .publisher_builder()
             .max_loaned_samples(1)
@@ -285,6 +335,11 @@ impl IoxWorld {
         }
 
         let t_states = t0.elapsed();
+        // The wake page, if the run uses it, exists before `ready` tells agents to open.
+        let wake = match shape.wakeup {
+            Wakeup::Socket => None,
+            Wakeup::Shm => Some(WakePage::create(&ns.root(), resume)?),
+        };
         // The ready event comes last: an agent that can open it knows every other service
         // exists.
         let ready_ev = make!(svc.ready())?;
@@ -335,6 +390,7 @@ impl IoxWorld {
             ns: ns.clone(),
             names,
             shape,
+            wake,
             seen: vec![0; n],
             round: 0,
             dirty: vec![false; buckets],
@@ -383,14 +439,25 @@ impl IoxWorld {
         self.dirty.iter_mut().for_each(|d| *d = true);
         loop {
             // Consume the events *before* draining, so a state published after the drain
-            // leaves an event (a readable socket) that wakes the next wait.
-            let dirty = &mut self.dirty;
-            iox::waitset::drain(&self.ready_listener, &self.names.ready, |id| {
-                let id = id.as_value();
-                if id < n {
-                    dirty[iox::state_bucket(id as u32, buckets)] = true;
+            // leaves an event (a readable socket) that wakes the next wait. With the wake
+            // page, its counter is read before the drain for the same reason, and every bucket
+            // is drained (the counter names no agent).
+            let ready_seen = match &self.wake {
+                Some(w) => {
+                    self.dirty.iter_mut().for_each(|d| *d = true);
+                    w.ready_seen()
                 }
-            })?;
+                None => {
+                    let dirty = &mut self.dirty;
+                    iox::waitset::drain(&self.ready_listener, &self.names.ready, |id| {
+                        let id = id.as_value();
+                        if id < n {
+                            dirty[iox::state_bucket(id as u32, buckets)] = true;
+                        }
+                    })?;
+                    0
+                }
+            };
             // Late joiners: a subscriber created after the last send gets the history only
             // when the publisher updates its connections. Cheap when nothing changed.
             self.params_pub
@@ -437,7 +504,11 @@ impl IoxWorld {
             // Block in the wait set until the `ready` socket is readable; the drain at the top
             // of the loop then marks the buckets of the ids it delivers.
             // a signal interrupting the wait is a spurious wake-up (`fired` false)
-            let fired = iox::waitset::wait_once(&self.waitset, deadline - now, &self.names.ready)?;
+            let fired = match &self.wake {
+                // only the answer that completes the round wakes the world
+                Some(w) => w.wait_answers(ready_seen, expect - got, deadline - now)?,
+                None => iox::waitset::wait_once(&self.waitset, deadline - now, &self.names.ready)?,
+            };
             if fired {
                 self.stats.wakeups += 1;
             } else {
@@ -514,9 +585,17 @@ impl WorldLink for IoxWorld {
         self.tick_pub
             .send_copy(*tick)
             .map_err(|e| IoxError::publish(&self.names.tick, e))?;
-        self.tick_notifier
-            .notify()
-            .map_err(|e| IoxError::publish(&self.names.tick_event, e))?;
+        match &self.wake {
+            // one FUTEX_WAKE for all N agents
+            Some(w) => {
+                w.wake_all()?;
+            }
+            None => {
+                self.tick_notifier
+                    .notify()
+                    .map_err(|e| IoxError::publish(&self.names.tick_event, e))?;
+            }
+        }
         Ok(())
     }
 

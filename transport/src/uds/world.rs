@@ -301,6 +301,7 @@ impl UdsWorld {
             n_agents,
             sectors,
             grid,
+            wakeup: crate::iox::Wakeup::Socket,
         };
         if n_agents == 0 || sectors == 0 || grid == 0 || sectors > MAX_SECTORS {
             return Err(UdsError::setup(
