@@ -30,9 +30,7 @@ use iceoryx2::service::port_factory::event::PortFactory;
 use ringswarm_rt::guard::PARENT_ENV;
 use ringswarm_rt::stats::{DurationHist, Summary};
 use ringswarm_transport::iox::wake::WakePage;
-use ringswarm_transport::iox::{
-    names, waitset, EventSpec, RunNamespace, Services, Wakeup, SLACK,
-};
+use ringswarm_transport::iox::{names, waitset, EventSpec, RunNamespace, Services, Wakeup, SLACK};
 use serde::{Deserialize, Serialize};
 use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
@@ -683,7 +681,9 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     let world_cpu = world_to.0 - world_from.0;
     let cpu_us_per_agent_tick =
         agents_cpu.map(|a_cpu| (world_cpu + a_cpu) * 1e6 / (n as f64 * timed));
-    drop((ready_ws, listener, notifier, ready, groups, tick, page, node));
+    drop((
+        ready_ws, listener, notifier, ready, groups, tick, page, node,
+    ));
     println!(
         "{}",
         serde_json::to_string(&FloorResult {
@@ -758,7 +758,6 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
         }
     };
     if a.wakeup == Wakeup::Shm {
-        let ready = ready;
         return agent_shm(a, &ns, ready);
     }
     let listener = wake

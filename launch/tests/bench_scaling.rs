@@ -85,7 +85,9 @@ fn scaling_bench_writes_rows_ratios_breakdown_and_plot() {
     // an iceoryx2-shm run is read against the shm floor
     let ioxs = row("iceoryx2-shm");
     assert_eq!(ioxs["ticks"].as_u64(), Some(50));
-    assert!(ioxs["path"].as_str().is_some_and(|p| p.contains("wakeup = shm")));
+    assert!(ioxs["path"]
+        .as_str()
+        .is_some_and(|p| p.contains("wakeup = shm")));
     let ratio = ioxs["vs_floor"].as_f64().expect("× floor");
     let want = ioxs["tick_ms_p50"].as_f64().expect("p50")
         / shm_floor["tick_ms_p50"].as_f64().expect("p50");

@@ -617,7 +617,11 @@ fn a_sigkilled_launcher_leaves_a_record_and_nothing_else_over_uds() {
 /// The same with `runtime.wakeup = "shm"`: the wake page goes with the run's root.
 #[test]
 fn a_sigkilled_launcher_leaves_a_record_and_nothing_else_with_the_shm_wakeup() {
-    sigkill_the_launcher("orphans-shm", "iceoryx2", &["--set", "runtime.wakeup=\"shm\""]);
+    sigkill_the_launcher(
+        "orphans-shm",
+        "iceoryx2",
+        &["--set", "runtime.wakeup=\"shm\""],
+    );
 }
 
 fn sigkill_the_launcher(name: &str, transport: &str, extra: &[&str]) {

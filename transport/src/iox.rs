@@ -32,10 +32,10 @@ use iceoryx2::prelude::{
     NodeName, SemanticString, ServiceName, SignalHandlingMode, WaitSet, WaitSetBuilder,
 };
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
+pub use ringswarm_proto::scenario::Wakeup;
 use std::io;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime};
-pub use ringswarm_proto::scenario::Wakeup;
 
 /// Where run roots live by default: tmpfs, next to the shared-memory objects.
 pub const DEFAULT_BASE: &str = "/dev/shm/iox2rs";
@@ -150,9 +150,9 @@ impl RunShape {
             .and_then(|k| set.key_value(&k, 0).map(|v| v.to_string()))
         {
             None => Wakeup::Socket,
-            Some(v) => v.parse().map_err(|e| {
-                attr_err(format!("attribute {}={v}: {e}", attr::WAKEUP))
-            })?,
+            Some(v) => v
+                .parse()
+                .map_err(|e| attr_err(format!("attribute {}={v}: {e}", attr::WAKEUP)))?,
         };
         Ok(Self {
             n_agents: get(attr::N_AGENTS)?,

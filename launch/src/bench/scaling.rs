@@ -28,7 +28,11 @@ pub struct Args {
     pub delta: Vec<String>,
     /// Comma-separated transports (iceoryx2, iceoryx2-shm: iceoryx2 with
     /// `runtime.wakeup = "shm"`, uds).
-    #[arg(long, value_delimiter = ',', default_value = "iceoryx2,iceoryx2-shm,uds")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "iceoryx2,iceoryx2-shm,uds"
+    )]
     pub transport: Vec<String>,
     /// Scenario time per run (dt = 1e-3: ticks = 1000·T).
     #[arg(long, default_value_t = 0.2)]

@@ -51,7 +51,9 @@ pub struct WakePage {
 
 impl std::fmt::Debug for WakePage {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("WakePage").field("path", &self.path).finish()
+        f.debug_struct("WakePage")
+            .field("path", &self.path)
+            .finish()
     }
 }
 
@@ -173,7 +175,10 @@ impl WakePage {
 
     /// An agent's answer: counts it, and wakes the world if it is the one it waits for.
     pub fn answer(&self) -> Result<(), IoxError> {
-        let v = self.word(READY).fetch_add(1, Ordering::SeqCst).wrapping_add(1);
+        let v = self
+            .word(READY)
+            .fetch_add(1, Ordering::SeqCst)
+            .wrapping_add(1);
         if v == self.word(WANT).load(Ordering::SeqCst) {
             self.wake_world()?;
         }
@@ -200,7 +205,12 @@ impl WakePage {
 
     /// Sleeps until `missing` more answers than `seen` were counted or `timeout` passes (the
     /// world, after draining the states counted up to `seen`); `true` if the counter moved.
-    pub fn wait_answers(&self, seen: u32, missing: usize, timeout: Duration) -> Result<bool, IoxError> {
+    pub fn wait_answers(
+        &self,
+        seen: u32,
+        missing: usize,
+        timeout: Duration,
+    ) -> Result<bool, IoxError> {
         let want = seen.wrapping_add(missing.min(u32::MAX as usize) as u32);
         self.word(WANT).store(want, Ordering::SeqCst);
         let r = self.word(READY);
@@ -245,7 +255,9 @@ mod tests {
         let seen = agent.tick_seen();
         let t = std::thread::spawn(move || {
             let t0 = Instant::now();
-            let woke = agent.wait_tick(seen, Duration::from_secs(10)).expect("wait");
+            let woke = agent
+                .wait_tick(seen, Duration::from_secs(10))
+                .expect("wait");
             (woke, t0.elapsed())
         });
         std::thread::sleep(Duration::from_millis(50));
@@ -254,11 +266,15 @@ mod tests {
         assert!(woke && took < Duration::from_secs(5), "{woke} {took:?}");
         // the word moved on: waiting on the old value returns at once
         let t0 = Instant::now();
-        assert!(world.wait_tick(seen, Duration::from_secs(10)).expect("wait"));
+        assert!(world
+            .wait_tick(seen, Duration::from_secs(10))
+            .expect("wait"));
         assert!(t0.elapsed() < Duration::from_secs(1));
         // nothing happens: the wait times out, reporting no change
         let now = world.tick_seen();
-        assert!(!world.wait_tick(now, Duration::from_millis(20)).expect("wait"));
+        assert!(!world
+            .wait_tick(now, Duration::from_millis(20))
+            .expect("wait"));
         std::fs::remove_dir_all(&dir).expect("cleanup");
     }
 
@@ -276,8 +292,7 @@ mod tests {
         });
         let t0 = Instant::now();
         let mut moved = false;
-        while world.ready_seen().wrapping_sub(seen) < 3 && t0.elapsed() < Duration::from_secs(5)
-        {
+        while world.ready_seen().wrapping_sub(seen) < 3 && t0.elapsed() < Duration::from_secs(5) {
             let now = world.ready_seen();
             let missing = 3 - now.wrapping_sub(seen) as usize;
             moved |= world
