@@ -244,6 +244,12 @@ fn remotes_of(
     if s.swarm.late_join > 0 {
         return Err(usage("swarm.late_join is not supported across hosts yet").into());
     }
+    if s.runtime.wakeup == ringswarm_proto::scenario::Wakeup::Shm {
+        return Err(usage(
+            "runtime.wakeup = \"shm\" wakes processes of one host only; use \"socket\" across hosts",
+        )
+        .into());
+    }
     ringswarm_launch::hosts::check_faults(faults)?;
     let brought = match (&args.tls_ca, &args.tls_cert, &args.tls_key) {
         (Some(ca), Some(cert), Some(key)) => Some(

@@ -1,9 +1,10 @@
 //! `ringswarm bench scaling`: the lock-step tick over N × Δ × transport, each read against two
-//! floors measured in the same invocation: the in-process engine on the same scenario (the
-//! law and the world with no IPC) and the event-only lock-step ([`super::floor`]: the wake-ups
-//! with no data and no law). Every processes row also carries where its tick went
-//! ([`TickBreakdown`], timestamps taken inside the run), CPU per agent-tick, and the memory and
-//! descriptors of the coordinator and of one agent.
+//! baselines measured in the same invocation: the in-process engine on the same scenario (the
+//! law and the world with no IPC) and the event-only lock-step ([`floor`]: the run's wake-ups
+//! on the runtime's own event services and wait path, its agents at the run's niceness, with
+//! no data and no law). Every row says which code path it ran (`path`). Every processes row
+//! also carries where its tick went ([`TickBreakdown`], timestamps taken inside the run), CPU
+//! per agent-tick, and the memory and descriptors of the coordinator and of one agent.
 use super::{median, Machine};
 use crate::processes::run_processes;
 use anyhow::{Context, Result};
@@ -11,7 +12,7 @@ use ringswarm::engine::run_inprocess;
 use ringswarm::plot::{loglog_plot, StyledSeries};
 use ringswarm::report::{RunRecord, TickBreakdown};
 use ringswarm_dev::floor;
-use ringswarm_proto::scenario::Scenario;
+use ringswarm_proto::scenario::{Scenario, Wakeup};
 use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
@@ -25,8 +26,13 @@ pub struct Args {
     /// Comma-separated sensing half-widths Δ (radians, or with `pi`: 0.1pi).
     #[arg(long, value_delimiter = ',', default_value = "0.1pi,pi")]
     pub delta: Vec<String>,
-    /// Comma-separated transports (iceoryx2, uds).
-    #[arg(long, value_delimiter = ',', default_value = "iceoryx2,uds")]
+    /// Comma-separated transports (iceoryx2, iceoryx2-shm: iceoryx2 with
+    /// `runtime.wakeup = "shm"`, uds).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "iceoryx2,iceoryx2-shm,uds"
+    )]
     pub transport: Vec<String>,
     /// Scenario time per run (dt = 1e-3: ticks = 1000·T).
     #[arg(long, default_value_t = 0.2)]
@@ -55,9 +61,12 @@ pub struct Args {
 /// One row of `bench.json`'s `scaling`.
 #[derive(Debug, Clone, Serialize)]
 pub struct ScalingRow {
-    /// `iceoryx2`, `uds`, `inprocess` (the engine with no IPC), `event-floor`, or a wake-up
-    /// tree floor (`event-tree-k4`, `event-tree-sqrt`, `event-tree-k4x2`).
+    /// `iceoryx2`, `iceoryx2-shm` (`runtime.wakeup = "shm"`), `uds`, `inprocess` (the engine
+    /// with no IPC), `event-floor`, `event-floor-shm` (its wake-ups through the futex page), or
+    /// a wake-up tree floor (`event-tree-k4`, `event-tree-sqrt`, `event-tree-k4x2`).
     pub transport: String,
+    /// The code path the row ran.
+    pub path: String,
     pub agents: usize,
     /// Δ in radians (`null` for the event-only floor: no law).
     pub delta: Option<f64>,
@@ -70,7 +79,8 @@ pub struct ScalingRow {
     pub wall_per_sim_s: f64,
     /// CPU (all processes) per agent and tick, µs.
     pub cpu_us_per_agent_tick: Option<f64>,
-    /// tick_ms_p50 over the event-only floor's p50 at the same N.
+    /// tick_ms_p50 over the event-only floor's p50 at the same N (of the same wake-up: an
+    /// `iceoryx2-shm` row over `event-floor-shm`).
     pub vs_floor: Option<f64>,
     /// tick_ms_p50 over the in-process engine's p50 on the same case.
     pub vs_inprocess: Option<f64>,
@@ -97,6 +107,13 @@ pub struct FloorDetail {
     pub world_preempted_per_tick: Option<f64>,
     pub notify_us_p50: Option<f64>,
     pub forwarders_on_other_cpu: Option<f64>,
+    /// The agents' niceness (`runtime.agent_nice`, as the runs' agents) and the range the
+    /// floor's agents reported running at.
+    pub agent_nice: Option<u64>,
+    pub agents_nice_range: Option<(i32, i32)>,
+    /// Floor agents that waited in a wait set (an epoll instance) of the N, and the world.
+    pub agents_in_epoll: Option<usize>,
+    pub world_in_epoll: Option<bool>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -118,6 +135,49 @@ fn scenario(a: &Args, n: usize, delta: &str, extra: &[String]) -> Result<Scenari
     sets.extend_from_slice(extra);
     sets.extend_from_slice(&a.sets);
     Ok(Scenario::from_sources(None, &sets)?)
+}
+
+/// What a processes row runs, per transport.
+fn processes_path(transport: &str) -> String {
+    let (world, agent, wakeup) = match transport {
+        "uds" => ("UdsWorld (tokio)", "UdsAgent", ""),
+        "iceoryx2-shm" => (
+            "IoxWorld",
+            "IoxAgent",
+            ", runtime.wakeup = shm (futex words, one FUTEX_WAKE per tick)",
+        ),
+        _ => ("IoxWorld", "IoxAgent", ""),
+    };
+    format!(
+        "ringswarm run: the coordinator over {world} and N ringswarm-agent processes over \
+         {agent} at runtime.agent_nice{wakeup}"
+    )
+}
+
+/// What the in-process row runs.
+const INPROCESS_PATH: &str = "the in-process engine: the same agent and world logic over the \
+    in-memory bus, one process, no IPC";
+
+/// How the floor of `n` agents is scheduled: as the runs it is compared with (`--set` applies).
+fn floor_sched(a: &Args, n: usize, wakeup: Wakeup) -> Result<floor::Sched> {
+    let delta = a.delta.first().map_or("pi", |d| d.as_str());
+    let s = scenario(a, n, delta, &[])?;
+    Ok(floor::Sched {
+        agent_nice: s.runtime.agent_nice,
+        world_fifo: s.runtime.world_sched == ringswarm_proto::scenario::WorldSched::Fifo,
+        wakeup,
+    })
+}
+
+/// The scenario keys a `--transport` entry stands for.
+fn transport_sets(t: &str) -> Vec<String> {
+    match t {
+        "iceoryx2-shm" => vec![
+            "runtime.transport=iceoryx2".into(),
+            "runtime.wakeup=shm".into(),
+        ],
+        t => vec![format!("runtime.transport={t}")],
+    }
 }
 
 /// The processes runs of one case, summarised (medians over repeats).
@@ -156,6 +216,7 @@ fn processes_row(s: &Scenario, transport: &str, repeats: usize) -> Result<Scalin
     let sim_s = |r: &RunRecord| r.summary.ticks as f64 * s.plant.dt;
     Ok(ScalingRow {
         transport: transport.to_string(),
+        path: processes_path(transport),
         agents: n,
         delta: Some(s.control.delta),
         repeats: runs.len(),
@@ -195,6 +256,7 @@ fn inprocess_row(s: &Scenario) -> Result<ScalingRow> {
     let ticks = rec.summary.ticks.max(1);
     Ok(ScalingRow {
         transport: "inprocess".into(),
+        path: INPROCESS_PATH.into(),
         agents: s.swarm.agents,
         delta: Some(s.control.delta),
         repeats: 1,
@@ -222,10 +284,11 @@ fn inprocess_row(s: &Scenario) -> Result<ScalingRow> {
 /// index with `runs`.
 fn floor_row(
     n: usize,
-    tree: Option<&floor::TreeSpec>,
+    variant: &FloorVariant,
     runs: &[floor::FloorResult],
     serial: &[floor::FloorResult],
 ) -> ScalingRow {
+    let tree = variant.tree;
     let m = |f: &dyn Fn(&floor::FloorResult) -> Option<f64>| {
         let v: Vec<f64> = runs.iter().filter_map(f).collect();
         (!v.is_empty()).then(|| median(v))
@@ -238,7 +301,15 @@ fn floor_row(
         .collect();
     let first = runs.first();
     ScalingRow {
-        transport: tree.map_or("event-floor".into(), |t| t.label()),
+        transport: variant.label(),
+        path: match tree {
+            None if variant.wakeup == Wakeup::Shm => floor::PATH_SHM.to_string(),
+            None => floor::PATH.to_string(),
+            Some(_) => format!(
+                "{}; an agent with children first notifies its group's event",
+                floor::PATH
+            ),
+        },
         agents: n,
         delta: None,
         repeats: runs.len(),
@@ -258,12 +329,43 @@ fn floor_row(
         floor: Some(FloorDetail {
             fanout: first.map_or(0, |f| f.fanout),
             levels: first.map_or(0, |f| f.levels),
-            vs_serial_paired: (tree.is_some() && !paired.is_empty()).then(|| median(paired)),
+            vs_serial_paired: (!variant.is_serial_socket() && !paired.is_empty())
+                .then(|| median(paired)),
             world_cpu_us_per_tick: m(&|f| f.world_cpu_us_per_tick),
             world_preempted_per_tick: m(&|f| f.world_preempted_per_tick),
             notify_us_p50: m(&|f| f.notify.map(|s| s.p50_us)),
             forwarders_on_other_cpu: m(&|f| f.forwarders_on_other_cpu),
+            agent_nice: first.and_then(|f| f.agent_nice),
+            agents_nice_range: runs
+                .iter()
+                .filter_map(|f| f.agents_nice_range)
+                .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1))),
+            agents_in_epoll: runs.iter().filter_map(|f| f.agents_in_epoll).min(),
+            world_in_epoll: runs
+                .iter()
+                .filter_map(|f| f.world_in_epoll)
+                .reduce(|a, b| a && b),
         }),
+    }
+}
+
+/// One event-only floor of an N: the serial one over either wake-up, or a tree (socket).
+struct FloorVariant<'a> {
+    tree: Option<&'a floor::TreeSpec>,
+    wakeup: Wakeup,
+}
+
+impl FloorVariant<'_> {
+    fn label(&self) -> String {
+        match (self.tree, self.wakeup) {
+            (Some(t), _) => t.label(),
+            (None, Wakeup::Shm) => "event-floor-shm".into(),
+            (None, Wakeup::Socket) => "event-floor".into(),
+        }
+    }
+
+    fn is_serial_socket(&self) -> bool {
+        self.tree.is_none() && self.wakeup == Wakeup::Socket
     }
 }
 
@@ -272,28 +374,35 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
     let started = Instant::now();
     for t in &a.transport {
         anyhow::ensure!(
-            ["iceoryx2", "uds"].contains(&t.as_str()),
-            "--transport {t}: allowed iceoryx2, uds"
+            ["iceoryx2", "iceoryx2-shm", "uds"].contains(&t.as_str()),
+            "--transport {t}: allowed iceoryx2, iceoryx2-shm, uds"
         );
     }
     let mut rows = Vec::new();
     for &n in &a.agents {
         // the serial floor and the trees of one N take turns, `floor_repeats` rounds of them:
         // on a shared machine each ratio then compares runs seconds apart
-        let variants: Vec<Option<&floor::TreeSpec>> = std::iter::once(None)
-            .chain(a.floor_tree.iter().map(Some))
+        // (the serial socket floor first: the others are paired with it)
+        let variants: Vec<FloorVariant> = [Wakeup::Socket, Wakeup::Shm]
+            .into_iter()
+            .map(|wakeup| FloorVariant { tree: None, wakeup })
+            .chain(a.floor_tree.iter().map(|t| FloorVariant {
+                tree: Some(t),
+                wakeup: Wakeup::Socket,
+            }))
             .collect();
         let mut runs: Vec<Vec<floor::FloorResult>> = vec![Vec::new(); variants.len()];
         for rep in 0..a.floor_repeats.max(1) {
-            for (v, tree) in variants.iter().enumerate() {
-                let label = tree.map_or("serial".into(), |t| t.label());
+            for (v, variant) in variants.iter().enumerate() {
+                let label = variant.label();
                 eprintln!("scaling: event-only floor, N = {n}, {label}, repeat {rep}");
-                let shape = tree.map_or(Ok(floor::Tree::SERIAL), |t| t.at(n))?;
-                runs[v].push(floor::measure(n, a.floor_ticks, shape)?);
+                let shape = variant.tree.map_or(Ok(floor::Tree::SERIAL), |t| t.at(n))?;
+                let sched = floor_sched(a, n, variant.wakeup)?;
+                runs[v].push(floor::measure(n, a.floor_ticks, shape, sched)?);
             }
         }
-        for (v, tree) in variants.iter().enumerate() {
-            rows.push(floor_row(n, *tree, &runs[v], &runs[0]));
+        for (v, variant) in variants.iter().enumerate() {
+            rows.push(floor_row(n, variant, &runs[v], &runs[0]));
         }
     }
     let cases = if a.only_floor { &[][..] } else { &a.delta[..] };
@@ -304,15 +413,21 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
             rows.push(inprocess_row(&s)?);
             for t in &a.transport {
                 eprintln!("scaling: {t}, N = {n}, delta = {delta}");
-                let s = scenario(a, n, delta, &[format!("runtime.transport={t}")])?;
+                let s = scenario(a, n, delta, &transport_sets(t))?;
                 rows.push(processes_row(&s, t, a.repeats)?);
             }
         }
     }
     // ratios within this invocation
-    let floor_of = |n: usize, rows: &[ScalingRow]| {
+    let floor_of = |n: usize, transport: &str, rows: &[ScalingRow]| {
+        // the shm floor itself is read against the socket floor: what the wake-up saves
+        let floor = if transport.ends_with("-shm") && transport != "event-floor-shm" {
+            "event-floor-shm"
+        } else {
+            "event-floor"
+        };
         rows.iter()
-            .find(|r| r.transport == "event-floor" && r.agents == n)
+            .find(|r| r.transport == floor && r.agents == n)
             .map(|r| r.tick_ms_p50)
     };
     let inproc_of = |n: usize, d: Option<f64>, rows: &[ScalingRow]| {
@@ -322,7 +437,7 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
     };
     let snapshot = rows.clone();
     for r in rows.iter_mut().filter(|r| r.transport != "event-floor") {
-        r.vs_floor = floor_of(r.agents, &snapshot).map(|f| r.tick_ms_p50 / f);
+        r.vs_floor = floor_of(r.agents, &r.transport, &snapshot).map(|f| r.tick_ms_p50 / f);
         if r.transport != "inprocess" {
             r.vs_inprocess = inproc_of(r.agents, r.delta, &snapshot).map(|i| r.tick_ms_p50 / i);
         }
@@ -359,6 +474,7 @@ fn plot(b: &ScalingBench, out: &Path) -> Result<()> {
             label: match d {
                 Some(_) => format!("{t}, Δ = {}", delta_label(*d)),
                 None if t == "event-floor" => "event-only floor".to_string(),
+                None if t == "event-floor-shm" => "event-only floor (shm wake-up)".to_string(),
                 None => t.clone(),
             },
             points: b
@@ -405,9 +521,20 @@ pub fn table(b: &ScalingBench) -> String {
             f(r.agent_rss_mb, 1),
         ));
     }
+    // which code path each kind of row ran
+    let mut paths: Vec<(&str, &str)> = Vec::new();
+    for r in &b.scaling {
+        if !paths.iter().any(|(t, _)| *t == r.transport) {
+            paths.push((&r.transport, &r.path));
+        }
+    }
+    t.push_str("\nWhat each row runs:\n\n");
+    for (transport, path) in paths {
+        t.push_str(&format!("- `{transport}`: {path}\n"));
+    }
     if b.scaling.iter().any(|r| r.floor.is_some()) {
         let cores = b.machine.cores.max(1) as f64;
-        t.push_str("\nThe event-only floors (serial: the world wakes all N; tree: it wakes the roots, each agent with children wakes them first):\n\n| transport | N | fan-out | levels | runs | tick p50 ms | p99 | × serial | × serial (paired) | CPU µs / agent-tick | N·CPU / cores ms | world CPU µs / tick | world preempted / tick | world notify µs p50 | forwarders on other CPU |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n");
+        t.push_str("\nThe event-only floors (serial: the world wakes all N; tree: it wakes the roots, each agent with children wakes them first):\n\n| transport | N | fan-out | levels | runs | tick p50 ms | p99 | × serial | × serial (paired) | CPU µs / agent-tick | N·CPU / cores ms | world CPU µs / tick | world preempted / tick | world notify µs p50 | forwarders on other CPU | agents' nice | agents / world in a wait set |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|\n");
         for r in &b.scaling {
             if let Some(x) = &r.floor {
                 let (k, l) = if x.levels == 0 {
@@ -415,8 +542,21 @@ pub fn table(b: &ScalingBench) -> String {
                 } else {
                     (x.fanout.to_string(), x.levels.to_string())
                 };
+                let nice = x.agents_nice_range.map_or("–".to_string(), |(lo, hi)| {
+                    if lo == hi {
+                        lo.to_string()
+                    } else {
+                        format!("{lo}–{hi}")
+                    }
+                });
+                let epoll = format!(
+                    "{} / {}",
+                    x.agents_in_epoll.map_or("–".to_string(), |v| v.to_string()),
+                    x.world_in_epoll
+                        .map_or("–", |w| if w { "yes" } else { "no" })
+                );
                 t.push_str(&format!(
-                    "| {} | {} | {k} | {l} | {} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+                    "| {} | {} | {k} | {l} | {} | {:.3} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {} | {nice} | {epoll} |\n",
                     r.transport,
                     r.agents,
                     r.repeats,
@@ -462,5 +602,5 @@ pub fn table(b: &ScalingBench) -> String {
 
 /// The serial event-only floor or a wake-up tree floor.
 fn is_floor(transport: &str) -> bool {
-    transport == "event-floor" || transport.starts_with("event-tree-")
+    transport.starts_with("event-floor") || transport.starts_with("event-tree-")
 }
