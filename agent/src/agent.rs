@@ -153,6 +153,14 @@ impl Agent {
     pub fn last_output(&self) -> Option<ControlOutput> {
         self.last
     }
+    /// What its body was commanded so far (steps, saturated steps, the largest |u_i|).
+    pub fn actuation(&self) -> plant::Actuation {
+        self.body.actuation()
+    }
+    /// Its last step's motion (world velocity, command before and after saturation).
+    pub fn last_motion(&self) -> plant::Motion {
+        self.body.last_motion()
+    }
     /// How long the last [`Agent::serve_tick`] spent publishing its state.
     pub(crate) fn last_publish(&self) -> std::time::Duration {
         self.last_publish

@@ -28,8 +28,55 @@ pub struct Body {
     /// σ_a √dt.
     noise: f64,
     v: f64,
-    /// Ticks the command was saturated.
-    saturated: u64,
+    /// What the body was asked and did, so far.
+    actuation: Actuation,
+    /// The last step's motion.
+    last: Motion,
+}
+
+/// What a body was commanded over its steps.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Actuation {
+    /// Steps taken.
+    pub steps: u64,
+    /// Steps whose command |u_i| exceeded v_max (and was clamped).
+    pub saturated: u64,
+    /// The largest |u_i| the law demanded, before saturation.
+    pub max_command: f64,
+}
+
+impl Actuation {
+    /// The actuation of two bodies (or two stretches of one) together.
+    pub fn merge(self, o: Actuation) -> Actuation {
+        Actuation {
+            steps: self.steps + o.steps,
+            saturated: self.saturated + o.saturated,
+            max_command: self.max_command.max(o.max_command),
+        }
+    }
+
+    /// The fraction of steps whose command was saturated (0 with no steps).
+    pub fn saturated_fraction(&self) -> f64 {
+        if self.steps == 0 {
+            0.0
+        } else {
+            self.saturated as f64 / self.steps as f64
+        }
+    }
+}
+
+/// One step's motion: x(k+1) = wrap(x(k) + dt·(v_world + velocity) + noise).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Motion {
+    /// The world velocity (nature's, never clamped).
+    pub v_world: f64,
+    /// The law's command u_i, before saturation.
+    pub demanded: f64,
+    /// The command after saturation.
+    pub applied: f64,
+    /// The velocity the body moved with (`applied` for a kinematic plant, the lagged v_i for
+    /// a second-order one).
+    pub velocity: f64,
 }
 
 impl Body {
@@ -41,16 +88,22 @@ impl Body {
             lag: c.tau.map(|tau| (-dt / tau).exp()),
             noise: c.actuation_noise * dt.sqrt(),
             v: 0.0,
-            saturated: 0,
+            actuation: Actuation::default(),
+            last: Motion::default(),
         }
     }
 
     /// x(k+1) from x(k) = `x` at `tick` under `v_world` and the command `u`.
     #[inline]
     pub fn step(&mut self, x: f64, v_world: f64, u: f64, dt: f64, tick: u64) -> f64 {
+        let demanded = u;
+        self.actuation.steps += 1;
+        if u.abs() > self.actuation.max_command {
+            self.actuation.max_command = u.abs();
+        }
         let u = match self.v_max {
             Some(m) if u.abs() > m => {
-                self.saturated += 1;
+                self.actuation.saturated += 1;
                 u.clamp(-m, m)
             }
             _ => u,
@@ -61,6 +114,12 @@ impl Body {
                 self.v
             }
             None => u,
+        };
+        self.last = Motion {
+            v_world,
+            demanded,
+            applied: u,
+            velocity: v,
         };
         let mut next = x + dt * (v_world + v);
         if self.noise > 0.0 {
@@ -76,7 +135,17 @@ impl Body {
 
     /// Ticks whose command exceeded v_max.
     pub fn saturated(&self) -> u64 {
-        self.saturated
+        self.actuation.saturated
+    }
+
+    /// What the body was commanded so far.
+    pub fn actuation(&self) -> Actuation {
+        self.actuation
+    }
+
+    /// The last step's motion.
+    pub fn last_motion(&self) -> Motion {
+        self.last
     }
 }
 
@@ -109,8 +178,20 @@ mod tests {
         let x = b.step(0.0, 5.0, -30.0, 0.01, 0);
         assert!((x - 0.01 * (5.0 - 1.0)).abs() < 1e-15, "{x}");
         assert_eq!(b.saturated(), 1);
+        assert_eq!(
+            b.last_motion(),
+            Motion {
+                v_world: 5.0,
+                demanded: -30.0,
+                applied: -1.0,
+                velocity: -1.0
+            }
+        );
         b.step(0.0, 0.0, 0.5, 0.01, 1);
         assert_eq!(b.saturated(), 1);
+        let a = b.actuation();
+        assert_eq!((a.steps, a.saturated, a.max_command), (2, 1, 30.0));
+        assert_eq!(a.saturated_fraction(), 0.5);
     }
 
     #[test]

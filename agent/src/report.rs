@@ -68,6 +68,14 @@ pub struct ExitReport {
     pub latency_us: Vec<f64>,
     #[serde(default)]
     pub timing: Option<AgentTiming>,
+    /// Steps its body took, steps whose command was saturated, and the largest |u_i| the law
+    /// demanded before saturation.
+    #[serde(default)]
+    pub body_steps: u64,
+    #[serde(default)]
+    pub saturated_steps: u64,
+    #[serde(default)]
+    pub max_command: f64,
     /// The law read the run's shared kernel tables (the launcher's sealed copy), not its own.
     #[serde(default)]
     pub tables_shared: bool,

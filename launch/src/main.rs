@@ -142,6 +142,7 @@ struct RunArgs {
 #[derive(clap::Args, Debug)]
 struct ExperimentArgs {
     /// limited-sensing | disturbance | kernel | integral | all (the paper's set) | delay | loss
+    /// | robustness
     name: ExperimentName,
     /// Interaction scale: count (w = 1, the paper's) or mean-field (w = 1/N).
     #[arg(long, default_value = "count")]
@@ -159,6 +160,15 @@ struct ExperimentArgs {
     #[arg(long, value_name = "HZ,…|none", default_value = experiment::network::free::DEFAULT_RATES,
           value_parser = experiment::network::free::parse_rates)]
     free_rates: experiment::network::free::FreeRates,
+    /// `robustness`: runs per point, seeds 0..K, in [1, 1000] (default 5).
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..=1000))]
+    seeds: Option<u64>,
+    /// `robustness`: runs at once, in [1, 256] (default: the cores).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=256))]
+    jobs: Option<u64>,
+    /// `robustness`: the test-size experiment (30 agents, t_f = 1, two values per key).
+    #[arg(long)]
+    quick: bool,
 }
 
 #[derive(clap::Args, Debug)]
@@ -443,6 +453,23 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| default_out_dir(&format!("experiment-{}", args.name)));
+    if args.name == ExperimentName::Robustness {
+        let opts = experiment::robustness::Options {
+            seeds: args.seeds.unwrap_or(experiment::robustness::DEFAULT_SEEDS),
+            jobs: args.jobs.map_or_else(
+                || std::thread::available_parallelism().map_or(1, |n| n.get()),
+                |j| j as usize,
+            ),
+            quick: args.quick,
+        };
+        return experiment::robustness::run(args.scale, &args.sets, &out, args.quiet, opts);
+    }
+    if args.seeds.is_some() || args.jobs.is_some() || args.quick {
+        anyhow::bail!(
+            "--seeds, --jobs and --quick apply to `experiment robustness` only, not `{}`",
+            args.name
+        );
+    }
     experiment::run(
         args.name,
         args.scale,

@@ -8,6 +8,7 @@ use crate::plot::spacetime::Frame;
 use crate::reference;
 use crate::report::{Percentiles, Progress, RunRecord, Summary};
 use anyhow::{Context, Result};
+use ringswarm_agent::plant::Actuation;
 use ringswarm_agent::Agent;
 use ringswarm_coordinator::coordinator::Observation;
 use ringswarm_coordinator::mission::Mission;
@@ -57,13 +58,33 @@ pub fn worker_threads(s: &Scenario) -> usize {
 }
 
 fn run_local(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result<RunRecord> {
-    run_local_on(s, progress, parallel::Stepper::new(s.swarm.agents))
+    run_local_on(s, progress, parallel::Stepper::new(s.swarm.agents), None)
+}
+
+/// What a traced run hands its observer after every tick k: the agents after their step (each
+/// [`Agent::x`] is x(k+1), its [`Agent::last_motion`] the step's world velocity and command).
+pub type TickObserver<'a> = &'a mut dyn FnMut(u64, &[Agent]);
+
+/// [`run_inprocess`] of the local law, handing `observe` every agent after every tick (the
+/// per-tick record a test checks the plant against; the paper-grid reference has no agents).
+pub fn run_inprocess_traced(s: &Scenario, observe: TickObserver<'_>) -> Result<RunRecord> {
+    anyhow::ensure!(
+        s.control.controller == ControllerKind::Local,
+        "a traced run needs control.controller = local"
+    );
+    run_local_on(
+        s,
+        &mut |_| {},
+        parallel::Stepper::new(s.swarm.agents),
+        Some(observe),
+    )
 }
 
 fn run_local_on(
     s: &Scenario,
     progress: &mut dyn FnMut(Progress),
     mut stepper: parallel::Stepper,
+    mut observe: Option<TickObserver<'_>>,
 ) -> Result<RunRecord> {
     let started = Instant::now();
     let (xs, ranks) = initial_layout(s);
@@ -103,6 +124,9 @@ fn run_local_on(
         }
         bus.publish_tick(&tick, out.sectors)?;
         stepper.step(&mut agents, &bus, &tick, &mut states)?;
+        if let Some(o) = observe.as_mut() {
+            o(k, &agents);
+        }
         for st in states.drain(..) {
             coord.ingest(st).context("agent state")?;
         }
@@ -147,8 +171,18 @@ fn run_local_on(
     rec.summary.mass_coord_error_max = rec.summary.mass_coord_error_max.max(mass_err_max);
     rec.summary.entries_rejected = agents.iter().map(|a| a.stats().entries_rejected).sum();
     rec.summary.fields_behind = agents.iter().map(|a| a.stats().fields_behind).sum();
+    set_actuation(
+        &mut rec.summary,
+        agents.iter().map(Agent::actuation).fold(Default::default(), Actuation::merge),
+    );
     rec.frames = frames;
     Ok(rec)
+}
+
+/// `max_command` and `saturated_fraction` of a summary from the bodies' actuation.
+pub fn set_actuation(summary: &mut Summary, a: Actuation) {
+    summary.max_command = a.max_command;
+    summary.saturated_fraction = a.saturated_fraction();
 }
 
 /// The KDE of `positions` ((id, x) of the live agents; the others are not live) and the target
@@ -253,6 +287,8 @@ pub fn finish(
                 .iter()
                 .map(|o| o.min_gap)
                 .fold(f64::INFINITY, f64::min),
+            max_command: 0.0,
+            saturated_fraction: 0.0,
             faults: Vec::new(),
             complete: true,
             note: None,
@@ -400,8 +436,8 @@ mod tests {
         )
         .expect("test scenario");
         let one =
-            run_local_on(&s, &mut |_| {}, parallel::Stepper::with_threads(1)).expect("one thread");
-        let three = run_local_on(&s, &mut |_| {}, parallel::Stepper::with_threads(3))
+            run_local_on(&s, &mut |_| {}, parallel::Stepper::with_threads(1), None).expect("one thread");
+        let three = run_local_on(&s, &mut |_| {}, parallel::Stepper::with_threads(3), None)
             .expect("three threads");
         assert_eq!(one.summary.ticks, 150);
         let bits = |r: &RunRecord| -> Vec<(u32, u64)> {

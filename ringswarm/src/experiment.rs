@@ -2,6 +2,7 @@
 //! with the local law and, beside it, the paper-grid reference; and the network experiments
 //! (`delay`, `loss`: [`network`]), local law only.
 pub mod network;
+pub mod robustness;
 pub mod schedule;
 
 use crate::engine::run_inprocess;
@@ -24,6 +25,8 @@ pub enum ExperimentName {
     Delay,
     /// Entry-loss sweep (not in `all`).
     Loss,
+    /// Robot-like plants: saturation, second-order lag, actuation noise (not in `all`).
+    Robustness,
 }
 
 impl std::fmt::Display for ExperimentName {
@@ -36,6 +39,7 @@ impl std::fmt::Display for ExperimentName {
             Self::All => "all",
             Self::Delay => "delay",
             Self::Loss => "loss",
+            Self::Robustness => "robustness",
         })
     }
 }
@@ -226,7 +230,8 @@ pub fn cases(name: ExperimentName, scale: Scale, sets: &[String]) -> Result<Vec<
             }
             ExperimentName::Delay => out.extend(network::delay_cases(&b)),
             ExperimentName::Loss => out.extend(network::loss_cases(&b)),
-            ExperimentName::All => {}
+            // its own runner ([`robustness::run`]): sweeps over seeds
+            ExperimentName::All | ExperimentName::Robustness => {}
         }
     }
     Ok(out)
@@ -234,11 +239,31 @@ pub fn cases(name: ExperimentName, scale: Scale, sets: &[String]) -> Result<Vec<
 
 /// KL at time t (the sample nearest to it).
 fn kl_at(rec: &RunRecord, t: f64) -> f64 {
-    rec.summary
-        .kl
-        .iter()
+    kl_series_at(&rec.summary.kl, t)
+}
+
+/// KL at time t of a [t, KL] series (the sample nearest to it).
+pub(crate) fn kl_series_at(kl: &[[f64; 2]], t: f64) -> f64 {
+    kl.iter()
         .min_by(|a, b| (a[0] - t).abs().total_cmp(&(b[0] - t).abs()))
         .map_or(f64::NAN, |p| p[1])
+}
+
+/// The `params` of a case run with scenario `s`.
+pub(crate) fn case_params(s: &Scenario) -> CaseParams {
+    CaseParams {
+        kp: s.control.kp,
+        ki: s.control.ki,
+        delta: s.control.delta,
+        d_hat: s.disturbance.amplitude,
+        g: s.model_kernel().g,
+        l: s.model_kernel().l,
+        scale: s.swarm.scale.to_string(),
+        sensing_margin: s.control.sensing_margin,
+        controller: s.control.controller.to_string(),
+        mass_coordinate: s.control.mass_coordinate.to_string(),
+        grid: s.runtime.grid,
+    }
 }
 
 fn case_result(c: &Case, rec: &RunRecord) -> CaseResult {
@@ -246,19 +271,7 @@ fn case_result(c: &Case, rec: &RunRecord) -> CaseResult {
     CaseResult {
         experiment: c.experiment.to_string(),
         name: c.name.clone(),
-        params: CaseParams {
-            kp: s.control.kp,
-            ki: s.control.ki,
-            delta: s.control.delta,
-            d_hat: s.disturbance.amplitude,
-            g: s.model_kernel().g,
-            l: s.model_kernel().l,
-            scale: s.swarm.scale.to_string(),
-            sensing_margin: s.control.sensing_margin,
-            controller: s.control.controller.to_string(),
-            mass_coordinate: s.control.mass_coordinate.to_string(),
-            grid: s.runtime.grid,
-        },
+        params: case_params(s),
         final_kl: rec.summary.final_kl,
         kl_at_3: kl_at(rec, 3.0),
         final_l2: rec.summary.final_l2,
@@ -329,6 +342,15 @@ pub fn run(
     free_rates: &[f64],
     processes: ProcessRunner<'_>,
 ) -> Result<()> {
+    if name == ExperimentName::Robustness {
+        let jobs = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let opts = robustness::Options {
+            seeds: robustness::DEFAULT_SEEDS,
+            jobs,
+            quick: false,
+        };
+        return robustness::run(scale, sets, out, quiet, opts);
+    }
     let started = std::time::Instant::now();
     let cases = cases(name, scale, sets)?;
     let pb = if quiet {

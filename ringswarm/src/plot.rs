@@ -5,6 +5,7 @@
 //! the `sans-serif` family through plotters' `ab_glyph` backend), so plots look
 //! the same on any machine, without system fontconfig.
 
+pub mod band;
 pub mod delay;
 pub mod spacetime;
 

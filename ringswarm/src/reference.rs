@@ -272,7 +272,11 @@ pub fn run_paper_grid_with(
         .map(|m| m.rho_d.clone())
         .unwrap_or_default();
     let final_positions = xs.iter().enumerate().map(|(i, &x)| (i as u32, x)).collect();
-    Ok(finish(
+    let actuation = bodies
+        .iter()
+        .map(ringswarm_agent::plant::Body::actuation)
+        .fold(Default::default(), ringswarm_agent::plant::Actuation::merge);
+    let mut rec = finish(
         s,
         "inprocess",
         series,
@@ -283,5 +287,7 @@ pub fn run_paper_grid_with(
         (xs.len() as f64, xs.len() as f64),
         rho,
         rho_d,
-    ))
+    );
+    crate::engine::set_actuation(&mut rec.summary, actuation);
+    Ok(rec)
 }

@@ -221,6 +221,12 @@ pub struct Summary {
     pub neighbours_per_agent_tick: f64,
     pub mass_coord_error_max: i64,
     pub min_gap_min: f64,
+    /// The largest |u_i| the law demanded of any agent at any tick, before `plant.v_max`
+    /// saturated it (the speed an unsaturated robot would need).
+    pub max_command: f64,
+    /// The fraction of agent-ticks whose command exceeded `plant.v_max` and was clamped (0
+    /// without saturation).
+    pub saturated_fraction: f64,
     pub faults: Vec<FaultRecord>,
     pub complete: bool,
     /// Why the run did not complete, when it did not (e.g. the coordinator was lost).

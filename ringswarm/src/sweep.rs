@@ -47,6 +47,12 @@ pub struct RunRow {
     pub settling_time: Option<f64>,
     pub peak_kl_after_disturbance: Option<f64>,
     pub wall_s: f64,
+    /// The largest |u_i| demanded before saturation, and the saturated fraction of
+    /// agent-ticks (`summary.json`'s).
+    #[serde(default)]
+    pub max_command: f64,
+    #[serde(default)]
+    pub saturated_fraction: f64,
     /// [t, KL] every 0.1.
     pub kl: Vec<[f64; 2]>,
 }
@@ -65,6 +71,8 @@ impl RunRow {
             settling_time: s.settling_time,
             peak_kl_after_disturbance: s.peak_kl_after_disturbance,
             wall_s: s.wall_s,
+            max_command: s.max_command,
+            saturated_fraction: s.saturated_fraction,
             kl: s.kl.clone(),
         }
     }

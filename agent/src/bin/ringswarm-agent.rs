@@ -223,6 +223,12 @@ fn serve<L: WaitParams>(
         latency_us: stale.age_us_sketch(),
         timing: (!timing.answer.is_empty()).then(|| timing.report()),
         tables_shared: agent.tables_mapped(),
+        body_steps: agent.actuation().steps,
+        saturated_steps: agent.actuation().saturated,
+        // a line carries finite numbers only
+        max_command: Some(agent.actuation().max_command)
+            .filter(|u| u.is_finite())
+            .unwrap_or(f64::MAX),
     };
     println!("{}", report.line());
     Ok(exit)

@@ -149,6 +149,17 @@ impl Supervisor<'_> {
         rec.summary.fields_behind = lines.iter().map(|v| v.fields_behind).sum();
         rec.summary.sectors_missing = lines.iter().map(|v| v.sectors_missing).sum();
         rec.summary.agents_shared_tables = lines.iter().filter(|v| v.tables_shared).count() as u64;
+        ringswarm::engine::set_actuation(
+            &mut rec.summary,
+            lines
+                .iter()
+                .map(|v| ringswarm_agent::plant::Actuation {
+                    steps: v.body_steps,
+                    saturated: v.saturated_steps,
+                    max_command: v.max_command,
+                })
+                .fold(Default::default(), ringswarm_agent::plant::Actuation::merge),
+        );
         if let Some((c, loop_s)) = coord_timing {
             rec.summary.timing = Some(breakdown(&c, loop_s, &lines, rec.summary.ticks));
         }

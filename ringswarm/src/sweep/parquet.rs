@@ -118,6 +118,8 @@ mod tests {
             settling_time: Some(1.5),
             peak_kl_after_disturbance: peak,
             wall_s: 0.2,
+            max_command: 0.0,
+            saturated_fraction: 0.0,
             kl: Vec::new(),
         };
         let rows = [row(0, 1, None), row(1, 2, Some(0.7))];
