@@ -465,10 +465,17 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
         return experiment::robustness::run(args.scale, &args.sets, &out, args.quiet, opts);
     }
     if args.seeds.is_some() || args.jobs.is_some() || args.quick {
-        anyhow::bail!(
-            "--seeds, --jobs and --quick apply to `experiment robustness` only, not `{}`",
-            args.name
-        );
+        // a usage error, like clap's own: exit 2, nothing started
+        use clap::CommandFactory;
+        Cli::command()
+            .error(
+                clap::error::ErrorKind::ArgumentConflict,
+                format!(
+                    "--seeds, --jobs and --quick apply to `experiment robustness` only, not `{}`",
+                    args.name
+                ),
+            )
+            .exit();
     }
     experiment::run(
         args.name,

@@ -173,7 +173,10 @@ fn run_local_on(
     rec.summary.fields_behind = agents.iter().map(|a| a.stats().fields_behind).sum();
     set_actuation(
         &mut rec.summary,
-        agents.iter().map(Agent::actuation).fold(Default::default(), Actuation::merge),
+        agents
+            .iter()
+            .map(Agent::actuation)
+            .fold(Default::default(), Actuation::merge),
     );
     rec.frames = frames;
     Ok(rec)
@@ -435,8 +438,8 @@ mod tests {
             ],
         )
         .expect("test scenario");
-        let one =
-            run_local_on(&s, &mut |_| {}, parallel::Stepper::with_threads(1), None).expect("one thread");
+        let one = run_local_on(&s, &mut |_| {}, parallel::Stepper::with_threads(1), None)
+            .expect("one thread");
         let three = run_local_on(&s, &mut |_| {}, parallel::Stepper::with_threads(3), None)
             .expect("three threads");
         assert_eq!(one.summary.ticks, 150);

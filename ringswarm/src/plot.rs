@@ -5,8 +5,8 @@
 //! the `sans-serif` family through plotters' `ab_glyph` backend), so plots look
 //! the same on any machine, without system fontconfig.
 
-pub mod band;
 pub mod delay;
+pub mod panels;
 pub mod spacetime;
 
 use std::ffi::OsString;
@@ -545,17 +545,7 @@ where
         .light_line_style(BLACK.mix(0.04))
         .draw()?;
 
-    for (i, band) in spec.bands.iter().enumerate() {
-        let fill = colour(i).mix(0.2).filled();
-        for run in band_runs(band, spec.y_scale) {
-            let outline: Vec<(f64, f64)> = run
-                .iter()
-                .map(|&(x, _, hi)| (x, hi))
-                .chain(run.iter().rev().map(|&(x, lo, _)| (x, lo)))
-                .collect();
-            chart.draw_series(std::iter::once(Polygon::new(outline, fill)))?;
-        }
-    }
+    fill_bands(&mut chart, spec.bands, spec.y_scale)?;
 
     for (i, s) in spec.series.iter().enumerate() {
         let c = colour(i);
@@ -607,6 +597,33 @@ where
             (w as i32 / 2, h as i32 / 2),
             style,
         ))?;
+    }
+    Ok(())
+}
+
+/// Fills `bands[i]` (`(x, low, high)`) in the colour of the i-th curve, lighter: one polygon
+/// per run of drawable points ([`band_runs`]), drawn before the curves so they lie on top.
+fn fill_bands<'a, DB, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    bands: &[Band],
+    y: YScale,
+) -> Result<()>
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    for (i, band) in bands.iter().enumerate() {
+        let fill = colour(i).mix(0.2).filled();
+        for run in band_runs(band, y) {
+            let outline: Vec<(f64, f64)> = run
+                .iter()
+                .map(|&(x, _, hi)| (x, hi))
+                .chain(run.iter().rev().map(|&(x, lo, _)| (x, lo)))
+                .collect();
+            chart.draw_series(std::iter::once(Polygon::new(outline, fill)))?;
+        }
     }
     Ok(())
 }

@@ -79,7 +79,11 @@ fn saturation_holds_for_every_agent_at_every_tick() {
     let sm = &rec.summary;
     assert!(sm.max_command > v_max, "{}", sm.max_command);
     let frac = clamped as f64 / (ticks * 40) as f64;
-    assert!((sm.saturated_fraction - frac).abs() < 1e-12, "{} vs {frac}", sm.saturated_fraction);
+    assert!(
+        (sm.saturated_fraction - frac).abs() < 1e-12,
+        "{} vs {frac}",
+        sm.saturated_fraction
+    );
     // and the same run unsaturated demands that speed and is not clamped
     let free = run(&[
         "swarm.agents=40",
@@ -108,7 +112,7 @@ fn the_second_order_plant_approaches_the_kinematic_run_as_tau_shrinks() {
     let base = ["swarm.agents=40", "control.kp=10", "plant.t_final=1"];
     let kin = run(&base);
     let mut gaps = Vec::new();
-    for tau in ["0.1", "0.03", "0.01", "0.003", "0.001"] {
+    for tau in ["0.1", "0.03", "0.01", "0.003", "0.001", "0.0001"] {
         let t = format!("plant.tau={tau}");
         let mut sets = base.to_vec();
         sets.extend(["plant.model=second-order", t.as_str()]);
@@ -123,9 +127,11 @@ fn the_second_order_plant_approaches_the_kinematic_run_as_tau_shrinks() {
         assert!(w[1].1 < w[0].1, "positions: {gaps:?}");
         assert!(w[1].2 < w[0].2, "final KL: {gaps:?}");
     }
-    // τ = 0.1 is a visible lag at K_p = 10; τ = dt is within a small fraction of it
+    // τ = 0.1 is a visible lag at K_p = 10; τ = dt is within a small fraction of it, and
+    // τ = dt/10 (e^{−dt/τ} = e^{−10}) is the kinematic run up to rounding's growth
     assert!(gaps[0].1 > 1e-3, "{gaps:?}");
     assert!(gaps[4].1 < gaps[0].1 / 20.0, "{gaps:?}");
+    assert!(gaps[5].1 < 1e-3 * gaps[0].1, "{gaps:?}");
 }
 
 #[test]
@@ -179,7 +185,13 @@ fn experiment_robustness_quick_writes_its_bands_plots_and_thresholds() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let table = String::from_utf8_lossy(&o.stdout);
-    for h in ["plant.v_max", "plant.tau", "plant.actuation_noise", "K_p·τ", "rejected"] {
+    for h in [
+        "plant.v_max",
+        "plant.tau",
+        "plant.actuation_noise",
+        "K_p·τ",
+        "rejected",
+    ] {
         assert!(table.contains(h), "{h} missing from\n{table}");
     }
     let text = std::fs::read_to_string(out.join("results.json")).expect("results.json");
@@ -190,7 +202,17 @@ fn experiment_robustness_quick_writes_its_bands_plots_and_thresholds() {
     // baseline 4 points, each key 4 × 2 values
     assert_eq!(cases.len(), 4 + 3 * 8);
     for c in cases {
-        for p in ["kp", "ki", "delta", "d_hat", "g", "l", "scale", "sensing_margin", "controller"] {
+        for p in [
+            "kp",
+            "ki",
+            "delta",
+            "d_hat",
+            "g",
+            "l",
+            "scale",
+            "sensing_margin",
+            "controller",
+        ] {
             assert!(!c["params"][p].is_null(), "params.{p}: {c}");
         }
         assert!(c["final_kl"].as_f64().is_some_and(f64::is_finite), "{c}");
@@ -210,7 +232,12 @@ fn experiment_robustness_quick_writes_its_bands_plots_and_thresholds() {
     }
     let section = |s: &str| cases.iter().filter(|c| c["section"] == s).count();
     assert_eq!(
-        [section("baseline"), section("v_max"), section("tau"), section("actuation_noise")],
+        [
+            section("baseline"),
+            section("v_max"),
+            section("tau"),
+            section("actuation_noise")
+        ],
         [4, 8, 8, 8]
     );
     // saturation is reported where it is on, the lag's K_p·τ where it is
@@ -225,14 +252,18 @@ fn experiment_robustness_quick_writes_its_bands_plots_and_thresholds() {
     }
     for c in cases.iter().filter(|c| c["section"] == "tau") {
         let kt = c["kp_tau"].as_f64().expect("kp_tau");
-        let want = c["params"]["kp"].as_f64().expect("kp") * c["plant"]["tau"].as_f64().expect("tau");
+        let want =
+            c["params"]["kp"].as_f64().expect("kp") * c["plant"]["tau"].as_f64().expect("tau");
         assert!((kt - want).abs() < 1e-12, "{c}");
     }
     let sat = r["saturation"].as_array().expect("saturation");
     assert_eq!(sat.len(), 2 * 2 * 3);
     assert_eq!(r["thresholds"].as_array().expect("thresholds").len(), 4);
     for c in sat {
-        assert!(c["max_command_after_on"].as_f64().is_some_and(|u| u > 0.0), "{c}");
+        assert!(
+            c["max_command_after_on"].as_f64().is_some_and(|u| u > 0.0),
+            "{c}"
+        );
         assert!(c["rejected"].is_boolean(), "{c}");
     }
     for p in [
@@ -247,8 +278,14 @@ fn experiment_robustness_quick_writes_its_bands_plots_and_thresholds() {
     }
     // the sweeps are the library's: their run files and summaries are there
     for s in ["baseline", "v_max", "tau", "actuation_noise"] {
-        assert!(out.join("sweeps").join(s).join("summary.csv").exists(), "{s}");
-        assert!(out.join("sweeps").join(s).join("runs.parquet").exists(), "{s}");
+        assert!(
+            out.join("sweeps").join(s).join("summary.csv").exists(),
+            "{s}"
+        );
+        assert!(
+            out.join("sweeps").join(s).join("runs.parquet").exists(),
+            "{s}"
+        );
     }
     let _ = std::fs::remove_dir_all(&out);
 }
@@ -259,7 +296,10 @@ fn robustness_flags_are_checked_and_refused_elsewhere() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--seeds"));
     let o = ringswarm(&["experiment", "delay", "--seeds", "3"]);
-    assert!(!o.status.success());
+    assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("--seeds") && err.contains("robustness"), "{err}");
+    assert!(
+        err.contains("--seeds") && err.contains("robustness"),
+        "{err}"
+    );
 }

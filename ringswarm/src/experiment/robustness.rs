@@ -22,10 +22,11 @@
 //! command −d̂: the threshold is expected at r = 1.
 use super::{case_params, kl_series_at, CaseParams};
 use crate::engine::run_inprocess_traced;
-use crate::plot::band::{band_plot, Band, Panel};
+use crate::plot::panels::{loglog_panels, Panel};
+use crate::plot::StyledSeries;
 use crate::sweep::{self, spec::Axis, spec::Spec, stats, RunRow, Runner};
 use anyhow::{Context, Result};
-use ringswarm_proto::scenario::{Scale, Scenario};
+use ringswarm_proto::scenario::{PlantModel, Scale, Scenario};
 use serde::Serialize;
 use std::f64::consts::PI;
 use std::path::Path;
@@ -90,7 +91,7 @@ const KEYS: [Key; 3] = [
 ];
 
 /// v_max / d̂ of `disturbance-v_max` (unset: no saturation, the reference).
-const RATIOS: [f64; 10] = [0.5, 0.75, 0.9, 0.95, 1.0, 1.05, 1.1, 1.25, 1.5, 2.0];
+const RATIOS: [f64; 10] = [0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 3.0, 5.0];
 const RATIOS_QUICK: [f64; 2] = [0.5, 2.0];
 const D_HATS: [f64; 2] = [0.5 * PI, 1.5 * PI];
 
@@ -187,7 +188,7 @@ pub struct RobustnessResults {
 }
 
 fn plant_params(s: &Scenario) -> PlantParams {
-    let second = s.plant.model.to_string() == "second-order";
+    let second = s.plant.model == PlantModel::SecondOrder;
     PlantParams {
         v_max: s.plant.v_max,
         model: s.plant.model.to_string(),
@@ -214,12 +215,7 @@ fn num(v: f64) -> String {
 }
 
 /// The sweep of one section: K_p × Δ × (the key's values, if any).
-fn section_spec(
-    name: &str,
-    common: &[String],
-    key: Option<&Key>,
-    opts: &Options,
-) -> Result<Spec> {
+fn section_spec(name: &str, common: &[String], key: Option<&Key>, opts: &Options) -> Result<Spec> {
     let mut set = common.to_vec();
     set.push("swarm.initial=random-uniform".into());
     let mut grid = vec![
@@ -240,30 +236,34 @@ fn section_spec(
             values: values.iter().map(|v| num(*v)).collect(),
         });
     }
+    // the sweep file the outputs keep (`sweep.toml`), parsed back: what ran is what it says,
+    // and `ringswarm sweep sweeps/<section>/sweep.toml` runs the section again
     let mut text = format!(
         "name = \"robustness-{name}\"\nseeds = {}\n[set]\n",
         opts.seeds
     );
-    for s in &set {
-        if let Some((k, v)) = s.split_once('=') {
-            text.push_str(&format!("\"{k}\" = {:?}\n", v));
-        }
+    let mut last: Vec<(&str, &str)> = Vec::new();
+    for (k, v) in set.iter().filter_map(|s| s.split_once('=')) {
+        last.retain(|(k2, _)| *k2 != k);
+        last.push((k, v));
+    }
+    for (k, v) in last {
+        text.push_str(&format!("{k:?} = {}\n", toml_value(v)));
     }
     text.push_str("[grid]\n");
     for a in &grid {
-        text.push_str(&format!("\"{}\" = [{}]\n", a.key, a.values.join(", ")));
+        text.push_str(&format!("{:?} = [{}]\n", a.key, a.values.join(", ")));
     }
-    let spec = Spec {
-        name: format!("robustness-{name}"),
-        base: None,
-        seeds: opts.seeds,
-        first_seed: 0,
-        set,
-        grid,
-        text,
-    };
-    spec.cases()?;
-    Ok(spec)
+    Spec::parse(&text, None).with_context(|| format!("the {name} sweep:\n{text}"))
+}
+
+/// A `--set` value as TOML: as given when it is a TOML value (a number, an array), else quoted.
+fn toml_value(v: &str) -> String {
+    if format!("x = {v}").parse::<toml::Table>().is_ok() {
+        v.to_string()
+    } else {
+        format!("{v:?}")
+    }
 }
 
 fn case_name(kp: f64, delta: f64, key: Option<(&str, f64)>) -> String {
@@ -315,9 +315,7 @@ fn robust_cases(
             final_w1: mean(&w1),
             final_kl_band: stats::stats(&kl, c.index as u64),
             final_w1_band: stats::stats(&w1, c.index as u64),
-            max_command: vals(&|r| r.max_command)
-                .into_iter()
-                .fold(0.0, f64::max),
+            max_command: vals(&|r| r.max_command).into_iter().fold(0.0, f64::max),
             saturated_fraction: mean(&vals(&|r| r.saturated_fraction)),
             kp_tau: (section == "tau").then(|| s.control.kp * s.plant.tau),
         });
@@ -378,7 +376,10 @@ fn saturation_case(ratio: Option<f64>, s: &Scenario) -> Result<SaturationCase> {
     Ok(SaturationCase {
         experiment: "robustness".into(),
         section: "disturbance-v_max".into(),
-        name: s.name.trim_start_matches("robustness disturbance-v_max ").into(),
+        name: s
+            .name
+            .trim_start_matches("robustness disturbance-v_max ")
+            .into(),
         params: case_params(s),
         plant: plant_params(s),
         ratio,
@@ -465,8 +466,12 @@ fn thresholds(cases: &[SaturationCase]) -> Vec<Threshold> {
             let Some(free) = mine.iter().find(|c| c.ratio.is_none()) else {
                 continue;
             };
-            let mut sat: Vec<&&SaturationCase> = mine.iter().filter(|c| c.ratio.is_some()).collect();
-            sat.sort_by(|a, b| a.plant.v_max.total_cmp(&b.plant.v_max));
+            let mut sat: Vec<&&SaturationCase> =
+                mine.iter().filter(|c| c.ratio.is_some()).collect();
+            sat.sort_by(|a, b| {
+                let v = |c: &SaturationCase| c.plant.v_max.unwrap_or(f64::INFINITY);
+                v(a).total_cmp(&v(b))
+            });
             // the smallest v_max from which on every larger one rejects
             let first_ok = (0..sat.len())
                 .find(|&i| sat[i..].iter().all(|c| c.rejected))
@@ -493,10 +498,17 @@ fn thresholds(cases: &[SaturationCase]) -> Vec<Threshold> {
 pub fn run(scale: Scale, sets: &[String], out: &Path, quiet: bool, opts: Options) -> Result<()> {
     let started = std::time::Instant::now();
     let common = common(scale, sets, opts.quick);
-    let mut specs: Vec<(&str, Option<&Key>, Spec)> =
-        vec![("baseline", None, section_spec("baseline", &common, None, &opts)?)];
+    let mut specs: Vec<(&str, Option<&Key>, Spec)> = vec![(
+        "baseline",
+        None,
+        section_spec("baseline", &common, None, &opts)?,
+    )];
     for k in &KEYS {
-        specs.push((k.section, Some(k), section_spec(k.section, &common, Some(k), &opts)?));
+        specs.push((
+            k.section,
+            Some(k),
+            section_spec(k.section, &common, Some(k), &opts)?,
+        ));
     }
     let mut even = common.clone();
     even.push("swarm.initial=even".into());
@@ -565,61 +577,79 @@ pub fn run(scale: Scale, sets: &[String], out: &Path, quiet: bool, opts: Options
 }
 
 fn group_label(kp: f64, delta: f64) -> String {
-    format!("K_p = {kp}, Δ = {}", super::pi_label(delta).replace("pi", "π"))
+    format!(
+        "K_p = {kp}, Δ = {}",
+        super::pi_label(delta).replace("pi", "π")
+    )
+}
+
+/// A group's curve (the means) and band (the 95 % intervals) from `(x, stats)` points.
+fn curve(label: String, pts: &[(f64, stats::Stats)]) -> (StyledSeries, crate::plot::Band) {
+    (
+        StyledSeries {
+            label,
+            points: pts.iter().map(|(x, s)| (*x, s.mean)).collect(),
+            dashed: false,
+        },
+        pts.iter().map(|(x, s)| (*x, s.ci_lo, s.ci_hi)).collect(),
+    )
 }
 
 fn plots(res: &RobustnessResults, out: &Path) -> Result<()> {
+    type Metric = fn(&RobustCase) -> Option<stats::Stats>;
+    let metrics: [(&str, Metric); 2] = [
+        ("final D_KL", |c| c.final_kl_band),
+        ("final W₁", |c| c.final_w1_band),
+    ];
     for k in &KEYS {
-        let mut kl = Vec::new();
-        let mut w1 = Vec::new();
+        let mut panels: Vec<Panel> = metrics
+            .iter()
+            .map(|(y, _)| Panel {
+                y_label: (*y).into(),
+                ..Panel::default()
+            })
+            .collect();
         for kp in KPS {
             for delta in DELTAS {
-                let of = |section: &str| {
+                let of = |section: &str| -> Vec<&RobustCase> {
                     res.cases
                         .iter()
-                        .filter(move |c| {
+                        .filter(|c| {
                             c.section == section && c.params.kp == kp && c.params.delta == delta
                         })
-                        .collect::<Vec<_>>()
+                        .collect()
                 };
                 let base = of("baseline");
                 let mine = of(k.section);
-                let band = |f: &dyn Fn(&RobustCase) -> Option<stats::Stats>| Band {
-                    label: group_label(kp, delta),
-                    points: mine
+                for (panel, (_, f)) in panels.iter_mut().zip(&metrics) {
+                    let pts: Vec<(f64, stats::Stats)> = mine
                         .iter()
-                        .filter_map(|c| {
-                            let s = f(c)?;
-                            Some((c.value?, s.mean, s.ci_lo, s.ci_hi))
-                        })
-                        .collect(),
-                    baseline: base.first().and_then(|c| f(c)).map(|s| s.mean),
-                };
-                kl.push(band(&|c| c.final_kl_band));
-                w1.push(band(&|c| c.final_w1_band));
+                        .filter_map(|c| Some((c.value?, f(c)?)))
+                        .collect();
+                    let (series, band) = curve(group_label(kp, delta), &pts);
+                    panel.series.push(series);
+                    panel.bands.push(band);
+                    panel
+                        .baselines
+                        .push(base.first().and_then(|c| f(c)).map(|s| s.mean));
+                }
             }
         }
-        band_plot(
+        loglog_panels(
             &out.join(format!("robustness-{}", k.section)),
             &format!(
                 "final KL and W₁ against {} (mean over {} seeds, 95 % bootstrap band; dashed: key off)",
                 k.key, res.seeds
             ),
             k.label,
-            &[
-                Panel {
-                    y_label: "final D_KL".into(),
-                    bands: kl,
-                },
-                Panel {
-                    y_label: "final W₁".into(),
-                    bands: w1,
-                },
-            ],
+            &panels,
         )?;
     }
-    // the disturbance under saturation: final KL against v_max / d̂
-    let mut bands = Vec::new();
+    // the disturbance under saturation: final KL against v_max / d̂ (one run per point)
+    let mut panel = Panel {
+        y_label: "final D_KL".into(),
+        ..Panel::default()
+    };
     for kp in KPS {
         for d in D_HATS {
             let mine: Vec<&SaturationCase> = res
@@ -627,24 +657,25 @@ fn plots(res: &RobustnessResults, out: &Path) -> Result<()> {
                 .iter()
                 .filter(|c| c.params.kp == kp && c.params.d_hat == d)
                 .collect();
-            bands.push(Band {
+            panel.series.push(StyledSeries {
                 label: format!("K_p = {kp}, d̂ = {}", super::pi_label(d).replace("pi", "π")),
                 points: mine
                     .iter()
-                    .filter_map(|c| Some((c.ratio?, c.final_kl, c.final_kl, c.final_kl)))
+                    .filter_map(|c| Some((c.ratio?, c.final_kl)))
                     .collect(),
-                baseline: mine.iter().find(|c| c.ratio.is_none()).map(|c| c.final_kl),
+                dashed: false,
             });
+            panel.bands.push(Vec::new());
+            panel
+                .baselines
+                .push(mine.iter().find(|c| c.ratio.is_none()).map(|c| c.final_kl));
         }
     }
-    band_plot(
+    loglog_panels(
         &out.join("robustness-disturbance-v_max"),
-        "disturbance d̂ from t = 3 under saturation (Δ = π; dashed: unsaturated)",
+        "disturbance d̂ switched on under saturation (Δ = π, even start; dashed: unsaturated)",
         "v_max / d̂",
-        &[Panel {
-            y_label: "final D_KL".into(),
-            bands,
-        }],
+        &[panel],
     )
 }
 
@@ -681,11 +712,7 @@ pub fn table(res: &RobustnessResults) -> String {
         let cols = 5 + usize::from(section != "baseline") + usize::from(kp_tau) + usize::from(sat);
         t.push_str(&format!("|{}\n", "---:|".repeat(cols)));
         for c in res.cases.iter().filter(|c| c.section == section) {
-            let mut row = format!(
-                "| {} | {} |",
-                c.params.kp,
-                super::pi_label(c.params.delta)
-            );
+            let mut row = format!("| {} | {} |", c.params.kp, super::pi_label(c.params.delta));
             if let Some(v) = c.value {
                 row.push_str(&format!(" {v} |"));
             }
