@@ -16,10 +16,11 @@
 //!
 //! And `disturbance-v_max`: the disturbance of `experiment disturbance` (d̂ ∈ {π/2, 3π/2},
 //! uniform in x, switched on at t = 3; K_p ∈ {10, 100}, Δ = π, the even start of the paper,
-//! deterministic: one run per point) under saturation levels v_max = r·d̂. Each run is traced
-//! tick by tick for the largest |u_i| the law demands after the switch-on and how often the
-//! command is clamped then. A uniform disturbance d̂ is rejected only if every agent can
-//! command −d̂: the threshold is expected at r = 1.
+//! deterministic: one run per point). The unsaturated run of each (K_p, d̂) is traced tick by
+//! tick for u*, the largest |u_i| the law demands from the switch-on on (it must cancel the
+//! interaction V^d as well as d̂, so u* exceeds d̂); then v_max = r·u* for r below and at 1,
+//! each run traced for its own demand and how often the command is clamped after the
+//! switch-on. Rejected: the final KL within [`REJECTED_FACTOR`] of the unsaturated run's.
 use super::{case_params, kl_series_at, CaseParams};
 use crate::engine::run_inprocess_traced;
 use crate::plot::panels::{loglog_panels, Panel};
@@ -90,8 +91,9 @@ const KEYS: [Key; 3] = [
     },
 ];
 
-/// v_max / d̂ of `disturbance-v_max` (unset: no saturation, the reference).
-const RATIOS: [f64; 10] = [0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 3.0, 5.0];
+/// v_max / u* of `disturbance-v_max` (u*: the unsaturated run's demanded peak after the
+/// switch-on).
+const RATIOS: [f64; 10] = [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.25];
 const RATIOS_QUICK: [f64; 2] = [0.5, 2.0];
 const D_HATS: [f64; 2] = [0.5 * PI, 1.5 * PI];
 
@@ -144,7 +146,7 @@ pub struct SaturationCase {
     pub name: String,
     pub params: CaseParams,
     pub plant: PlantParams,
-    /// v_max / d̂ (None: unsaturated).
+    /// v_max / u* (None: unsaturated, the reference that measured u*).
     pub ratio: Option<f64>,
     pub final_kl: f64,
     pub kl_at_3: f64,
@@ -323,30 +325,45 @@ fn robust_cases(
     Ok(out)
 }
 
-/// The scenarios of `disturbance-v_max`: K_p × d̂ × (unsaturated, then r·d̂ for each ratio).
-fn saturation_scenarios(common: &[String], quick: bool) -> Result<Vec<(Option<f64>, Scenario)>> {
+/// The scenarios of `disturbance-v_max` for K_p × d̂: with `demand` None the unsaturated
+/// references; else, for each (K_p, d̂, u*) of `demand` (u* the reference's largest |u_i|
+/// after the switch-on), v_max = r·u* for each ratio r.
+fn saturation_scenarios(
+    common: &[String],
+    quick: bool,
+    demand: Option<&[(f64, f64, f64)]>,
+) -> Result<Vec<(Option<f64>, Scenario)>> {
     let ratios: &[f64] = if quick { &RATIOS_QUICK } else { &RATIOS };
     let t_on = if quick { 0.5 } else { 3.0 };
     let mut out = Vec::new();
     for kp in KPS {
         for d in D_HATS {
-            for r in std::iter::once(None).chain(ratios.iter().copied().map(Some)) {
+            let sat: Vec<Option<(f64, f64)>> = match demand {
+                None => vec![None],
+                Some(refs) => {
+                    let Some(&(_, _, u)) = refs.iter().find(|r| r.0 == kp && r.1 == d) else {
+                        continue;
+                    };
+                    ratios.iter().map(|&r| Some((r, r * u))).collect()
+                }
+            };
+            for rv in sat {
                 let mut sets = common.to_vec();
                 sets.extend([
                     format!("control.kp={kp}"),
                     format!("disturbance.amplitude={d}"),
                     format!("disturbance.t_on={t_on}"),
                 ]);
-                if let Some(r) = r {
-                    sets.push(format!("plant.v_max={}", r * d));
+                if let Some((_, v)) = rv {
+                    sets.push(format!("plant.v_max={v}"));
                 }
                 let mut s = Scenario::from_sources(None, &sets)?;
                 s.name = format!(
                     "robustness disturbance-v_max kp={kp} d={}{}",
                     super::pi_label(d),
-                    r.map_or(String::new(), |r| format!(" v_max={r}d"))
+                    rv.map_or(String::new(), |(r, _)| format!(" v_max={r}u*"))
                 );
-                out.push((r, s));
+                out.push((rv.map(|(r, _)| r), s));
             }
         }
     }
@@ -430,7 +447,7 @@ fn run_saturation(
             });
         }
     });
-    let mut out: Vec<SaturationCase> = slots
+    let out: Vec<SaturationCase> = slots
         .into_iter()
         .map(|m| {
             m.into_inner()
@@ -438,6 +455,11 @@ fn run_saturation(
                 .unwrap_or_else(|| Err(anyhow::anyhow!("a case did not run")))
         })
         .collect::<Result<_>>()?;
+    Ok(out)
+}
+
+/// Marks each saturated run rejected or not against the unsaturated run of its (K_p, d̂).
+fn mark_rejected(mut out: Vec<SaturationCase>) -> Vec<SaturationCase> {
     // rejected: against the unsaturated run of the same (K_p, d̂)
     let reference: Vec<(f64, f64, f64)> = out
         .iter()
@@ -452,7 +474,7 @@ fn run_saturation(
             c.rejected = c.final_kl <= REJECTED_FACTOR * kl;
         }
     }
-    Ok(out)
+    out
 }
 
 fn thresholds(cases: &[SaturationCase]) -> Vec<Threshold> {
@@ -512,12 +534,17 @@ pub fn run(scale: Scale, sets: &[String], out: &Path, quiet: bool, opts: Options
     }
     let mut even = common.clone();
     even.push("swarm.initial=even".into());
-    let sat = saturation_scenarios(&even, opts.quick)?;
+    let refs = saturation_scenarios(&even, opts.quick, None)?;
+    let ratios = if opts.quick {
+        RATIOS_QUICK.len()
+    } else {
+        RATIOS.len()
+    };
     let total: u64 = specs
         .iter()
         .map(|(_, _, s)| s.cases().map_or(0, |c| c.len() as u64) * s.seeds)
         .sum::<u64>()
-        + sat.len() as u64;
+        + (refs.len() * (1 + ratios)) as u64;
     let pb = if quiet {
         indicatif::ProgressBar::hidden()
     } else {
@@ -542,7 +569,15 @@ pub fn run(scale: Scale, sets: &[String], out: &Path, quiet: bool, opts: Options
         cases.extend(robust_cases(spec, &dir, section, *key)?);
     }
     pb.set_message("disturbance-v_max");
-    let saturation = run_saturation(&sat, opts.jobs, &|| pb.inc(1))?;
+    // first the unsaturated references, whose demanded speed u* sets the saturation levels
+    let mut saturation = run_saturation(&refs, opts.jobs, &|| pb.inc(1))?;
+    let demand: Vec<(f64, f64, f64)> = saturation
+        .iter()
+        .map(|c| (c.params.kp, c.params.d_hat, c.max_command_after_on))
+        .collect();
+    let sat = saturation_scenarios(&even, opts.quick, Some(&demand))?;
+    saturation.extend(run_saturation(&sat, opts.jobs, &|| pb.inc(1))?);
+    let saturation = mark_rejected(saturation);
     pb.finish_and_clear();
     let res = RobustnessResults {
         experiment: "robustness".into(),
@@ -645,7 +680,7 @@ fn plots(res: &RobustnessResults, out: &Path) -> Result<()> {
             &panels,
         )?;
     }
-    // the disturbance under saturation: final KL against v_max / d̂ (one run per point)
+    // the disturbance under saturation: final KL against v_max / u* (one run per point)
     let mut panel = Panel {
         y_label: "final D_KL".into(),
         ..Panel::default()
@@ -674,7 +709,7 @@ fn plots(res: &RobustnessResults, out: &Path) -> Result<()> {
     loglog_panels(
         &out.join("robustness-disturbance-v_max"),
         "disturbance d̂ switched on under saturation (Δ = π, even start; dashed: unsaturated)",
-        "v_max / d̂",
+        "v_max / u* (u*: the unsaturated run's largest abs(u_i) after the switch-on)",
         &[panel],
     )
 }
@@ -740,7 +775,7 @@ pub fn table(res: &RobustnessResults) -> String {
 pub fn saturation_table(res: &RobustnessResults) -> String {
     let mut t = format!(
         "\n### robustness: disturbance under saturation ({} scale, Δ = π, even start)\n\n\
-         | K_p | d̂ | v_max/d̂ | v_max | final KL | peak KL after on | max abs(u) after on | saturated after on | rejected |\n\
+         | K_p | d̂ | v_max/u* | v_max | final KL | peak KL after on | max abs(u) after on | saturated after on | rejected |\n\
          |---:|---:|---:|---:|---:|---:|---:|---:|:---:|\n",
         res.scale
     );
@@ -766,11 +801,12 @@ pub fn saturation_table(res: &RobustnessResults) -> String {
         ));
     }
     t.push_str(
-        "\n| K_p | d̂ | d̂ (rad/time) | demanded max abs(u) after on, unsaturated | over the run | largest v_max failing | smallest v_max rejecting |\n\
+        "\n| K_p | d̂ | d̂ (rad/time) | u*: max abs(u) after on, unsaturated | over the run | largest v_max failing | smallest v_max rejecting |\n\
          |---:|---:|---:|---:|---:|---:|---:|\n",
     );
     for h in &res.thresholds {
-        let v = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.3}"));
+        let u = h.demanded_after_on;
+        let v = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.3} ({:.2} u*)", x / u));
         t.push_str(&format!(
             "| {} | {} | {:.3} | {:.3} | {:.3} | {} | {} |\n",
             h.kp,
