@@ -319,7 +319,7 @@ fn robust_cases(
             final_w1_band: stats::stats(&w1, c.index as u64),
             max_command: vals(&|r| r.max_command).into_iter().fold(0.0, f64::max),
             saturated_fraction: mean(&vals(&|r| r.saturated_fraction)),
-            kp_tau: (section == "tau").then(|| s.control.kp * s.plant.tau),
+            kp_tau: (section == "tau").then_some(s.control.kp * s.plant.tau),
         });
     }
     Ok(out)
