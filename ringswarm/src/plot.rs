@@ -961,7 +961,7 @@ mod tests {
             "x",
             "y",
             &series,
-            &[band.clone()],
+            std::slice::from_ref(&band),
             YScale::Linear,
             false,
         )
