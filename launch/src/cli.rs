@@ -171,6 +171,7 @@ pub struct RunArgs {
 #[derive(clap::Args, Debug)]
 pub struct ExperimentArgs {
     /// limited-sensing | disturbance | kernel | integral | all (the paper's set) | delay | loss
+    /// | robustness
     pub name: ExperimentName,
     /// Interaction scale: count (w = 1, the paper's) or mean-field (w = 1/N).
     #[arg(long, default_value = "count")]
@@ -189,6 +190,15 @@ pub struct ExperimentArgs {
     #[arg(long, value_name = "HZ,…|none", default_value = experiment::network::free::DEFAULT_RATES,
           value_parser = experiment::network::free::parse_rates)]
     pub free_rates: experiment::network::free::FreeRates,
+    /// `robustness`: runs per point, seeds 0..K, in [1, 1000] (default 5).
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub seeds: Option<u64>,
+    /// `robustness`: runs at once, in [1, 256] (default: the cores).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub jobs: Option<u64>,
+    /// `robustness`: the test-size experiment (30 agents, t_f = 1, two values per key).
+    #[arg(long)]
+    pub quick: bool,
 }
 
 #[derive(clap::Args, Debug)]

@@ -305,6 +305,30 @@ fn run_experiment(args: ExperimentArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| default_out_dir(&format!("experiment-{}", args.name)));
+    if args.name == ExperimentName::Robustness {
+        let opts = experiment::robustness::Options {
+            seeds: args.seeds.unwrap_or(experiment::robustness::DEFAULT_SEEDS),
+            jobs: args.jobs.map_or_else(
+                || std::thread::available_parallelism().map_or(1, |n| n.get()),
+                |j| j as usize,
+            ),
+            quick: args.quick,
+        };
+        return experiment::robustness::run(args.scale, &args.sets, &out, args.quiet, opts);
+    }
+    if args.seeds.is_some() || args.jobs.is_some() || args.quick {
+        // a usage error, like clap's own: exit 2, nothing started
+        use clap::CommandFactory;
+        Cli::command()
+            .error(
+                clap::error::ErrorKind::ArgumentConflict,
+                format!(
+                    "--seeds, --jobs and --quick apply to `experiment robustness` only, not `{}`",
+                    args.name
+                ),
+            )
+            .exit();
+    }
     experiment::run(
         args.name,
         args.scale,
