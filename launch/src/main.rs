@@ -3,7 +3,7 @@ use anyhow::{Context, Result};
 use clap::Parser;
 use indicatif::{ProgressBar, ProgressStyle};
 use ringswarm::engine::run_inprocess;
-use ringswarm::experiment;
+use ringswarm::experiment::{self, ExperimentName};
 use ringswarm::fault::{FaultSpec, Target};
 use ringswarm::output::{default_out_dir, write_run};
 use ringswarm::report::Progress;
