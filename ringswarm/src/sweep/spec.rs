@@ -283,7 +283,7 @@ mod tests {
     fn dotted_leaves_flatten_nested_and_dotted_keys_alike() {
         let t: toml::Table = "a = 1\n[control]\nkp = 10\n[x.y]\nz = \"w\"\n"
             .parse()
-            .unwrap();
+            .expect("the test's TOML");
         let got: Vec<String> = dotted_leaves(&t)
             .into_iter()
             .map(|(k, v)| format!("{k}={v}"))
