@@ -1,5 +1,9 @@
 //! The `ringswarm` command line: clap's command tree, the single source of the CLI reference
 //! (`docs/guide/cli.md` is rendered from [`command`] by `launch/tests/docs.rs`).
+//!
+//! The doc comments below are the terminal's `--help` text (clap reads them), so they are
+//! written as plain text: `runs/<timestamp>` and `[set]` are words there, not HTML or links.
+#![allow(rustdoc::invalid_html_tags, rustdoc::broken_intra_doc_links)]
 use crate::bench;
 use clap::{Parser, Subcommand};
 use ringswarm::experiment::{self, ExperimentName};

@@ -48,7 +48,7 @@ pub fn run_inprocess(s: &Scenario, progress: &mut dyn FnMut(Progress)) -> Result
     }
 }
 
-/// The threads that step the agents of `s` in-process: the local law's [`parallel::Stepper`]
+/// The threads that step the agents of `s` in-process: the local law's `parallel::Stepper`
 /// (cores, but ≥ 256 agents each); the paper-grid reference runs on the calling thread.
 pub fn worker_threads(s: &Scenario) -> usize {
     match s.control.controller {

@@ -6,7 +6,7 @@
 //!
 //! - [`engine`]: the in-process engine (`--engine inprocess`): the agents' and the world's own
 //!   logic over the in-memory bus, deterministic, the oracle of every equivalence test;
-//! - [`reference`]: the centralised paper-grid controller (`controller = "paper-grid"`);
+//! - [`mod@reference`]: the centralised paper-grid controller (`controller = "paper-grid"`);
 //! - [`experiment`]: the paper's experiments and the network ones, their tables and plots;
 //! - [`fault`]: the `--fault` grammar and the planner of a run's timed signals;
 //! - [`effects`]: what each injected fault did, read from the run's monitor series;

@@ -662,7 +662,7 @@ pub(crate) fn line_plot(
 }
 
 /// A line plot with a filled band under each curve: `bands[i]` (`(x, low, high)`, e.g. a 95 %
-/// confidence interval) in the colour of `series[i]`, lighter. Otherwise as [`line_plot`];
+/// confidence interval) in the colour of `series[i]`, lighter. Otherwise as `line_plot`;
 /// `markers` also marks each point (for a few categorical x values, as [`points_plot`]).
 #[allow(clippy::too_many_arguments)]
 pub fn band_plot(

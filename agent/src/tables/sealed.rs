@@ -12,7 +12,7 @@
 //! that holds it, so a SIGKILL of anyone leaves nothing behind. It is sealed against writing,
 //! shrinking and growing before any agent is started, so the agents' shared references can
 //! never change under them. Layout (native endianness: the file never leaves the host):
-//! one header page ([`Header`]), then the M cells (64 B each, page-aligned), then the CDF
+//! one header page (`Header`), then the M cells (64 B each, page-aligned), then the CDF
 //! nodes of the kernel ([`VonMises::cdf_nodes`]). An agent refuses a file that is not sealed,
 //! not of this layout, or whose checksum does not match, and then builds its own tables.
 use super::{cache, Cell, Cells, KernelTables, Key, TABLE_CELLS};

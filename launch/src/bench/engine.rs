@@ -1,5 +1,5 @@
 //! `ringswarm bench engine`: ticks per second of the in-process engine (`--engine inprocess`,
-//! [`run_inprocess`]) over N × Δ × controller, up to N = 10⁴.
+//! [`ringswarm::engine::run_inprocess`]) over N × Δ × controller, up to N = 10⁴.
 //!
 //! Every case runs in its own child process (`ringswarm-dev engine-case`), so the
 //! peak resident memory it reports (`VmHWM`, read by the child from `/proc/self/status` when the
