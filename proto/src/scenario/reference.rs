@@ -73,6 +73,7 @@ pub const MEANINGS: &[(&str, &str)] = &[
     ("runtime.engine", "`processes`: one OS process per agent and a coordinator; `inprocess`: one deterministic process"),
     ("runtime.sync", "`lockstep`: the world waits for every agent each tick; `free`: everyone on their own timer (processes only)"),
     ("runtime.transport", "between processes: iceoryx2 shared memory, or Unix-domain sockets (the baseline); ignored in-process"),
+    ("runtime.wakeup", "lock-step wake-ups over iceoryx2: `socket` (iceoryx2 events, one datagram per listener) or `shm` (futex words in one shared page: one wake for all N agents; one host, iceoryx2 only)"),
     ("runtime.grid", "M, the grid of the mission fields and of the metrics"),
     ("runtime.rate_hz", "the world's and the agents' rate in `free` mode"),
     ("runtime.seed", "the seed of every random draw (layouts, noise, network effects, the victims of `agents=COUNT` faults)"),
