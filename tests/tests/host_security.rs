@@ -281,6 +281,20 @@ fn secrets(out: &Path, bundle: Option<&str>) -> Vec<(String, Vec<u8>)> {
             x.to_le_bytes().to_vec(),
         ));
     }
+    // every sampled position (the states the agents published for those ticks, which the
+    // remote agents' cross the link; the final positions are one step past the last state sent)
+    let csv = std::fs::read_to_string(out.join("a/positions.csv")).expect("positions.csv");
+    for line in csv.lines().skip(1) {
+        let cells: Vec<&str> = line.split(',').collect();
+        for (j, cell) in cells.iter().enumerate().skip(2) {
+            if let Ok(x) = cell.parse::<f64>() {
+                v.push((
+                    format!("agent {} at tick {} x = {x}", j - 2, cells[0]),
+                    x.to_le_bytes().to_vec(),
+                ));
+            }
+        }
+    }
     if let Some(text) = bundle {
         let key: String = text
             .split("-----BEGIN PRIVATE KEY-----")
