@@ -94,6 +94,9 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "ringswarm-transport",
             "ringswarm-agent",
             "ringswarm-coordinator",
+            // the run's certificates: the launcher makes each remote host's CA and bundle
+            // with the bridge's own `pki` and `creds` (one implementation of the link's TLS)
+            "ringswarm-bridge",
         ],
     ),
     (
