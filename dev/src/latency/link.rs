@@ -91,26 +91,28 @@ trait Counted {
     fn counts(&self) -> Counts;
 }
 
-impl Counted for IoxWorld {
-    fn counts(&self) -> Counts {
-        let s = self.stats();
-        Counts {
-            messages: s.states_collected,
-            wakeups: s.wakeups,
-            timeouts: s.timeouts,
+/// `Counted` from a link's `stats()`: the messages it counts (states collected by a world,
+/// ticks received by an agent), its wake-ups and its timeouts.
+macro_rules! counted {
+    ($($link:ty => $messages:ident),+ $(,)?) => {$(
+        impl Counted for $link {
+            fn counts(&self) -> Counts {
+                let s = self.stats();
+                Counts {
+                    messages: s.$messages,
+                    wakeups: s.wakeups,
+                    timeouts: s.timeouts,
+                }
+            }
         }
-    }
+    )+};
 }
 
-impl Counted for UdsWorld {
-    fn counts(&self) -> Counts {
-        let s = self.stats();
-        Counts {
-            messages: s.states_collected,
-            wakeups: s.wakeups,
-            timeouts: s.timeouts,
-        }
-    }
+counted! {
+    IoxWorld => states_collected,
+    UdsWorld => states_collected,
+    IoxAgent => ticks_received,
+    UdsAgent => ticks_received,
 }
 
 /// The agent's link as `ringswarm-agent` uses it: the seam, and the wait for the parameters.
@@ -118,31 +120,9 @@ trait BenchAgent: AgentLink + Counted {
     fn wait_params(&mut self, timeout: Duration) -> Result<Vec<u8>, Self::Error>;
 }
 
-impl Counted for IoxAgent {
-    fn counts(&self) -> Counts {
-        let s = self.stats();
-        Counts {
-            messages: s.ticks_received,
-            wakeups: s.wakeups,
-            timeouts: s.timeouts,
-        }
-    }
-}
-
 impl BenchAgent for IoxAgent {
     fn wait_params(&mut self, timeout: Duration) -> Result<Vec<u8>, Self::Error> {
         self.params(timeout)
-    }
-}
-
-impl Counted for UdsAgent {
-    fn counts(&self) -> Counts {
-        let s = self.stats();
-        Counts {
-            messages: s.ticks_received,
-            wakeups: s.wakeups,
-            timeouts: s.timeouts,
-        }
     }
 }
 
