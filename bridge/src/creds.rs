@@ -2,7 +2,7 @@
 //! certificate and private key, all PEM.
 //!
 //! A remote host's **bundle** is one file (mode 0600) holding the run's CA certificate, that
-//! host's client certificate and its private key, in this order; `ringswarm run --listen tls/…`
+//! host's client certificate and its private key, in this order; `ringswarm run --listen quic/…`
 //! writes one per remote host. A user who brings their own CA gives the three files instead
 //! (`--tls-ca`, `--tls-cert`, `--tls-key`); both are checked here before any link is opened:
 //! every file exists, every certificate parses as X.509 and is valid now, the key is a PEM
@@ -230,7 +230,7 @@ impl TlsSource {
         self.bundle.is_some() || self.ca.is_some() || self.cert.is_some() || self.key.is_some()
     }
 
-    /// The material for an endpoint of link kind `kind`: read and checked on `tls/`, none on
+    /// The material for an endpoint of link kind `kind`: read and checked on `quic/`, none on
     /// `tcp/`; an error names the flag that is missing, extra or bad.
     pub fn resolve(
         &self,
@@ -244,10 +244,10 @@ impl TlsSource {
         match kind {
             LinkKind::Tcp if self.is_given() => Err(bad(
                 "--credentials/--tls-*",
-                "a plain tcp/ endpoint takes no certificates (use tls/ADDR:PORT)",
+                "a plain tcp/ endpoint takes no certificates (use quic/ADDR:PORT)",
             )),
             LinkKind::Tcp => Ok(None),
-            LinkKind::Tls => match (&self.bundle, &self.ca, &self.cert, &self.key) {
+            LinkKind::Quic => match (&self.bundle, &self.ca, &self.cert, &self.key) {
                 (Some(b), None, None, None) => {
                     Ok(Some(TlsMaterial::load_bundle(b, "--credentials")?))
                 }
@@ -256,7 +256,7 @@ impl TlsSource {
                 }
                 (None, None, None, None) => Err(bad(
                     "--credentials",
-                    "a tls/ endpoint needs the host's bundle (--credentials FILE) or \
+                    "a quic/ endpoint needs the host's bundle (--credentials FILE) or \
                      --tls-ca, --tls-cert and --tls-key",
                 )),
                 (Some(_), ..) => Err(bad(

@@ -63,7 +63,7 @@ pub struct HubOptions {
     pub listen: String,
     /// The run's scenario file (for the remote host's launcher).
     pub scenario: PathBuf,
-    /// On `tls/`: the CA its clients must be signed by and its own server certificate and
+    /// On `quic/`: the CA its clients must be signed by and its own server certificate and
     /// key; `None` on `tcp/` (`--insecure`).
     pub tls: Option<TlsMaterial>,
     /// How long to wait for the run's services and parameters.

@@ -31,17 +31,17 @@ enum Side {
         /// Agent ids run by the remote host (comma-separated).
         #[arg(long, value_delimiter = ',', required = true)]
         remote: Vec<u32>,
-        /// The one endpoint to listen on, tls/ADDR:PORT (tcp/ADDR:PORT: no security).
+        /// The one endpoint to listen on, quic/ADDR:PORT (tcp/ADDR:PORT: no security).
         #[arg(long)]
         listen: String,
         /// The run's scenario file, handed to the remote host's launcher.
         #[arg(long)]
         scenario: PathBuf,
-        /// On tls/: the hub's bundle (the CA every client certificate must be signed by, the
+        /// On quic/: the hub's bundle (the CA every client certificate must be signed by, the
         /// hub's server certificate and key, PEM); `-` reads it from standard input.
         #[arg(long)]
         credentials: Option<PathBuf>,
-        /// On tls/: the same as three files instead of a bundle.
+        /// On quic/: the same as three files instead of a bundle.
         #[command(flatten)]
         tls: TlsArgs,
         /// Allow a plain tcp/ endpoint: nothing authenticated, nothing encrypted.
@@ -57,7 +57,7 @@ enum Side {
     },
     /// On another host: replays the run's services to this host's agents.
     Remote {
-        /// The hub's endpoint, tls/ADDR:PORT (tcp/ADDR:PORT: no security).
+        /// The hub's endpoint, quic/ADDR:PORT (tcp/ADDR:PORT: no security).
         #[arg(long)]
         connect: String,
         /// The host's bundle (the run's CA, this host's certificate and key) handed out by
@@ -109,7 +109,7 @@ fn tls_for(endpoint: &str, source: &TlsSource, insecure: bool) -> Result<Option<
     if kind == ringswarm_rt::endpoint::LinkKind::Tcp && !insecure {
         anyhow::bail!(
             "{endpoint}: plain tcp/ authenticates nobody and encrypts nothing; use \
-             tls/ADDR:PORT, or give --insecure"
+             quic/ADDR:PORT, or give --insecure"
         );
     }
     Ok(source.resolve(kind)?)

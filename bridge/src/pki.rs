@@ -1,4 +1,4 @@
-//! A run's own certificate authority (`ringswarm run --listen tls/…`): a fresh CA per run, a
+//! A run's own certificate authority (`ringswarm run --listen quic/…`): a fresh CA per run, a
 //! server certificate per hub (its subject alternative name is the hub's listen address) and
 //! a client certificate per remote host. The CA's private key lives only in the launcher's
 //! memory while it issues them: no file holds it, so nobody (the holder of a stolen bundle

@@ -1,4 +1,4 @@
-//! A remote host's side. The bridge joins the hub (mutual TLS on `tls/`), learns the run's shape,
+//! A remote host's side. The bridge joins the hub (mutual TLS on `quic/`), learns the run's shape,
 //! parameters and the agents its host runs, creates the run's iceoryx2 services exactly as the
 //! coordinator does (`IoxWorld::create`, sized for N) and replays:
 //!
@@ -59,7 +59,7 @@ const EXITS_RESEND: Duration = Duration::from_millis(250);
 #[derive(Debug, Clone)]
 pub struct RemoteOptions {
     pub connect: String,
-    /// On `tls/`: the run's CA and this host's certificate and key (its bundle); `None` on
+    /// On `quic/`: the run's CA and this host's certificate and key (its bundle); `None` on
     /// `tcp/` (`--insecure`).
     pub tls: Option<TlsMaterial>,
     pub join_timeout: Duration,

@@ -3,13 +3,15 @@
 //!
 //! - **withdrawn**: the remote bridge holds a Zenoh liveliness token ([`crate::keys::alive`]);
 //!   Zenoh withdraws it the moment that bridge's session ends — at once when its process dies
-//!   (the kernel closes its TCP connection), after Zenoh's 10 s lease on a silent link;
+//!   on `tcp/` (the kernel closes its TCP connection), after Zenoh's 10 s lease on a silent
+//!   link, which is also how a dead process looks on `quic/` (UDP: nothing is closed), so
+//!   there the silence below comes first;
 //! - **silent**: the remote bridge sends something up at least every [`BEAT`] (its agents'
 //!   states, or an empty batch as a heartbeat), so nothing heard for the host timeout `T`
 //!   means the link is cut: a partition shorter than `T` only makes the host's agents
 //!   stragglers, a longer one loses the host.
 //!
-//! Nobody but the joined host can give either sign: on `tls/` the hub takes one session at a
+//! Nobody but the joined host can give either sign: on `quic/` the hub takes one session at a
 //! time, that of a client certificate signed by the run's CA. A withdrawn token is still
 //! believed only if no token is left on the key when the hub asks (a liveliness query), so a
 //! token of another session (on `tcp/`, `--insecure`) cannot make the hub give up a live host.

@@ -1,5 +1,5 @@
 //! The Zenoh configurations of the two sides: one endpoint, no scouting (nothing is announced
-//! or listened for beyond it), no admin space. On `tls/` both sides authenticate: the hub
+//! or listened for beyond it), no admin space. On `quic/` both sides authenticate: the hub
 //! presents its server certificate and requires a client certificate signed by the run's CA
 //! (mutual TLS); the remote bridge presents its certificate and verifies the hub's against the
 //! same CA and the address it connects to. `tcp/` (`--insecure`) carries everything in clear
@@ -19,7 +19,7 @@ fn quoted(s: &str) -> String {
     serde_json::Value::String(s.to_string()).to_string()
 }
 
-/// Refuses anything but `tls/ADDR:PORT` or `tcp/ADDR:PORT` (`ringswarm_rt::endpoint`): the
+/// Refuses anything but `quic/ADDR:PORT` or `tcp/ADDR:PORT` (`ringswarm_rt::endpoint`): the
 /// transports this build links, with an address some host can have.
 pub fn check_endpoint(e: &str) -> Result<LinkKind, BridgeError> {
     ringswarm_rt::endpoint::check_endpoint(e)
@@ -28,14 +28,14 @@ pub fn check_endpoint(e: &str) -> Result<LinkKind, BridgeError> {
         .ok_or_else(|| BridgeError::Protocol(format!("endpoint {e:?}: no link kind")))
 }
 
-/// `tls/` needs TLS material and `tcp/` takes none: anything else is the caller's mistake.
+/// `quic/` needs TLS material and `tcp/` takes none: anything else is the caller's mistake.
 fn check_link(endpoint: &str, tls: Option<&TlsMaterial>) -> Result<LinkKind, BridgeError> {
     match (check_endpoint(endpoint)?, tls) {
-        (LinkKind::Tls, None) => Err(BridgeError::Protocol(format!(
-            "{endpoint}: a tls/ endpoint needs the run's certificates"
+        (LinkKind::Quic, None) => Err(BridgeError::Protocol(format!(
+            "{endpoint}: a quic/ endpoint needs the run's certificates"
         ))),
         (LinkKind::Tcp, Some(_)) => Err(BridgeError::Protocol(format!(
-            "{endpoint}: certificates given for a plain tcp/ endpoint (use tls/)"
+            "{endpoint}: certificates given for a plain tcp/ endpoint (use quic/)"
         ))),
         (k, _) => Ok(k),
     }
@@ -69,7 +69,7 @@ fn tls_common(c: &mut Config, m: &TlsMaterial) -> Result<(), BridgeError> {
 }
 
 /// The hub: a router listening on `listen` only, for one session at a time (one remote host
-/// per hub); on `tls/` with `tls` as its server certificate and key, accepting only clients
+/// per hub); on `quic/` with `tls` as its server certificate and key, accepting only clients
 /// whose certificate the CA in `tls` signed.
 pub fn hub(listen: &str, tls: Option<&TlsMaterial>) -> Result<Config, BridgeError> {
     check_link(listen, tls)?;
@@ -100,7 +100,7 @@ pub fn hub(listen: &str, tls: Option<&TlsMaterial>) -> Result<Config, BridgeErro
     Ok(c)
 }
 
-/// A remote bridge: a client of `connect`, listening nowhere; on `tls/` it presents the
+/// A remote bridge: a client of `connect`, listening nowhere; on `quic/` it presents the
 /// certificate in `tls` (absent: the hub refuses it, the test of a client without one) and
 /// verifies the hub against the CA in `tls`.
 pub fn remote(connect: &str, tls: Option<&TlsMaterial>) -> Result<Config, BridgeError> {
@@ -113,6 +113,9 @@ pub fn remote(connect: &str, tls: Option<&TlsMaterial>) -> Result<Config, Bridge
         &format!("[{}]", quoted(connect)),
     )?;
     set(&mut c, "listen/endpoints", "[]")?;
+    // a QUIC handshake sent before the hub listens gets no answer (UDP: nothing refuses it);
+    // without this the first try would wait Zenoh's 10 s before the next one
+    set(&mut c, "transport/unicast/open_timeout", "2000")?;
     common(&mut c)?;
     if let Some(m) = tls {
         tls_common(&mut c, m)?;
@@ -157,16 +160,16 @@ mod tests {
     #[test]
     fn endpoints_are_tls_or_tcp_with_a_port() {
         assert_eq!(
-            check_endpoint("tls/10.77.0.1:7447").ok(),
-            Some(LinkKind::Tls)
+            check_endpoint("quic/10.77.0.1:7447").ok(),
+            Some(LinkKind::Quic)
         );
         assert_eq!(check_endpoint("tcp/[::1]:7447").ok(), Some(LinkKind::Tcp));
         for bad in [
             "udp/1.2.3.4:1",
             "tcp/1.2.3.4",
-            "tls/:1",
+            "quic/:1",
             "tcp/h:99999",
-            "tls/999.1.1.1:7447",
+            "quic/999.1.1.1:7447",
         ] {
             assert!(check_endpoint(bad).is_err(), "{bad}");
         }
@@ -175,11 +178,11 @@ mod tests {
         let client = ca
             .client("h", crate::pki::Validity::Default)
             .expect("client");
-        assert!(hub("tls/127.0.0.1:7447", Some(&server)).is_ok());
-        assert!(remote("tls/127.0.0.1:7447", Some(&client)).is_ok());
+        assert!(hub("quic/127.0.0.1:7447", Some(&server)).is_ok());
+        assert!(remote("quic/127.0.0.1:7447", Some(&client)).is_ok());
         assert!(hub("tcp/127.0.0.1:7447", None).is_ok());
         assert!(
-            hub("tls/127.0.0.1:7447", None).is_err(),
+            hub("quic/127.0.0.1:7447", None).is_err(),
             "tls without certificates"
         );
         assert!(remote("tcp/127.0.0.1:7447", Some(&client)).is_err());

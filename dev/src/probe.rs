@@ -11,7 +11,7 @@
 //!
 //! - **`iox`**: originator and peer on one host, iceoryx2 only (no bridge);
 //! - **`zenoh`**: originator and peer each holding a Zenoh session (the run's configurations,
-//!   [`ringswarm_bridge::zconf`], over the endpoint's link: `tls/` with the bundles given, or
+//!   [`ringswarm_bridge::zconf`], over the endpoint's link: `quic/` with the bundles given, or
 //!   plain `tcp/`), the message as raw bytes: what Zenoh over the wire costs, without our relay;
 //! - **`bridge`**: the run's path. Host a: originator → iceoryx2 → hub relay → Zenoh;
 //!   host b: → remote relay → iceoryx2 → peer, and the echo back the same way. The relays
@@ -147,10 +147,10 @@ pub struct PingArgs {
     /// previous echo came later); 0 sends each message as soon as the last echo is in.
     #[arg(long, default_value_t = 1.0, value_parser = parse_period_ms)]
     pub period_ms: f64,
-    /// `zenoh`, `bridge`: the one endpoint to listen on, tls/ADDR:PORT or tcp/ADDR:PORT.
+    /// `zenoh`, `bridge`: the one endpoint to listen on, quic/ADDR:PORT or tcp/ADDR:PORT.
     #[arg(long, value_parser = parse_endpoint, required_if_eq_any = [("mode", "zenoh"), ("mode", "bridge")])]
     pub listen: Option<String>,
-    /// On tls/: the listening side's bundle (CA, server certificate and key).
+    /// On quic/: the listening side's bundle (CA, server certificate and key).
     #[arg(long)]
     pub credentials: Option<PathBuf>,
 }
@@ -162,10 +162,10 @@ pub struct PongArgs {
     pub mode: Mode,
     #[command(flatten)]
     pub common: Common,
-    /// `zenoh`, `bridge`: the originator's endpoint, tls/ADDR:PORT or tcp/ADDR:PORT.
+    /// `zenoh`, `bridge`: the originator's endpoint, quic/ADDR:PORT or tcp/ADDR:PORT.
     #[arg(long, value_parser = parse_endpoint, required_if_eq_any = [("mode", "zenoh"), ("mode", "bridge")])]
     pub connect: Option<String>,
-    /// On tls/: the connecting side's bundle (CA, client certificate and key).
+    /// On quic/: the connecting side's bundle (CA, client certificate and key).
     #[arg(long)]
     pub credentials: Option<PathBuf>,
 }
@@ -181,7 +181,7 @@ pub struct RelayArgs {
     pub credentials: Option<PathBuf>,
 }
 
-/// The TLS material for `endpoint`: the bundle at `bundle` on `tls/`, none on `tcp/`.
+/// The TLS material for `endpoint`: the bundle at `bundle` on `quic/`, none on `tcp/`.
 pub fn tls_of(
     endpoint: &str,
     bundle: Option<&std::path::Path>,
@@ -224,6 +224,26 @@ fn parse_endpoint(s: &str) -> Result<String, String> {
     ringswarm_bridge::zconf::check_endpoint(s)
         .map(|_| s.to_string())
         .map_err(|e| e.to_string())
+}
+
+/// Ends a probe's Zenoh session, waiting at most `CLOSE_WAIT` for it. Over `quic/` a peer that
+/// has already exited sends nothing back (UDP: no connection the kernel closes), and Zenoh's
+/// close then waits for its own 10 s timeout; the probe has reported by now, so it does not.
+pub fn end_session(session: zenoh::Session) {
+    use zenoh::Wait;
+    const CLOSE_WAIT: Duration = Duration::from_secs(1);
+    let (done_tx, done) = std::sync::mpsc::channel();
+    let closing = std::thread::Builder::new()
+        .name("close".into())
+        .spawn(move || {
+            if let Err(e) = session.close().wait() {
+                tracing::debug!("closing the session: {e}");
+            }
+            let _ = done_tx.send(());
+        });
+    if closing.is_ok() && done.recv_timeout(CLOSE_WAIT).is_err() {
+        tracing::debug!("the session did not close within {CLOSE_WAIT:?}; exiting");
+    }
 }
 
 /// Runs one role.

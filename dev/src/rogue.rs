@@ -1,6 +1,6 @@
 //! A rogue Zenoh client, for the security tests (`ringswarm-dev rogue`, never part of the
 //! shipped binaries). It does what a foreign session on the run's network would try: connect
-//! (on `tls/` with no certificate, one of another CA, an expired one, or a copy of the run's
+//! (on `quic/` with no certificate, one of another CA, an expired one, or a copy of the run's
 //! bundle), sniff `ringswarm/**` to learn the run and its current tick, ask to join, and then,
 //! for a while, publish on the run's keys:
 //!
@@ -10,7 +10,7 @@
 //! - on `alive`: a liveliness token of its own, declared and withdrawn over and over, so the
 //!   hub sees withdrawals on the key the real bridge's token lives on ([`ringswarm_bridge::watch`]).
 //!
-//! It prints one JSON line saying what it managed ([`RogueReport`]). On `tls/` none of it may
+//! It prints one JSON line saying what it managed ([`RogueReport`]). On `quic/` none of it may
 //! even start: the hub takes only a certificate its run's CA signed, valid now, and one session
 //! at a time.
 use ringswarm_bridge::creds::TlsMaterial;
@@ -109,7 +109,7 @@ fn material(o: &RogueOptions) -> Result<Option<TlsMaterial>, BridgeError> {
         .as_deref()
         .ok_or_else(|| BridgeError::Credentials {
             path: "--tls-ca".into(),
-            reason: "a tls/ rogue needs the CA to check the hub against".into(),
+            reason: "a quic/ rogue needs the CA to check the hub against".into(),
         })?;
     Ok(Some(TlsMaterial {
         ca: read(ca)?,

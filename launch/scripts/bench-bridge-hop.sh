@@ -6,11 +6,11 @@
 #   iox         originator and peer on host a, iceoryx2 only (no bridge)
 #   zenoh-tcp   raw Zenoh between the hosts over plain TCP: the run's Zenoh config, no relay,
 #               no iceoryx2
-#   zenoh-tls   the same over mutual TLS (certificates from `ringswarm-dev pki`)
+#   zenoh-quic  the same over QUIC, mutual TLS (certificates from `ringswarm-dev pki`)
 #   bridge-tcp  originator -> iceoryx2 -> hub relay -> Zenoh -> remote relay -> iceoryx2 ->
 #               peer on host b, and back: the run's join, codec, keys and Zenoh config, over
 #               plain TCP (what `--insecure` runs)
-#   bridge-tls  the same over mutual TLS (what a run's `tls/` link does)
+#   bridge-quic the same over QUIC, mutual TLS (what a run's `quic/` link does)
 # Prints a markdown table (p50/p99/p99.9/max, µs) and the ratios of each bridge row to raw
 # Zenoh over TCP and to raw Zenoh over the same link; the raw result lines stay in $OUT
 # (KEEP=1 keeps it). Needs root and a release build; everything is torn down on exit, also
@@ -44,13 +44,13 @@ PORT=7450
 LOAD0=$(cut -d' ' -f1-3 /proc/loadavg)
 T0=$(date +%s)
 
-row() { # ROW PAYLOAD   (ROW = iox | MODE-LINK, MODE zenoh|bridge, LINK tcp|tls)
+row() { # ROW PAYLOAD   (ROW = iox | MODE-LINK, MODE zenoh|bridge, LINK tcp|quic)
     local name=$1 payload=$2 f="$O/$1-$2"
     local mode=${name%-*} link=${name#*-}
     local flags=(--payload "$payload" --count "$COUNT" --warmup "$WARMUP" --period-ms "$PERIOD")
     PORT=$((PORT + 1))
     local ep="$link/10.77.0.1:$PORT" hub=() host=()
-    if [ "$link" = tls ]; then
+    if [ "$link" = quic ]; then
         hub=(--credentials "$O/pki/hub.bundle")
         host=(--credentials "$O/pki/host.bundle")
     fi
@@ -75,7 +75,7 @@ row() { # ROW PAYLOAD   (ROW = iox | MODE-LINK, MODE zenoh|bridge, LINK tcp|tls)
 }
 
 for p in $PAYLOADS; do
-    for m in iox zenoh-tcp zenoh-tls bridge-tcp bridge-tls; do
+    for m in iox zenoh-tcp zenoh-quic bridge-tcp bridge-quic; do
         echo "running $m $p ..." >&2
         row "$m" "$p" || { cat "$O/$m-$p".* >&2; exit 1; }
     done
@@ -93,9 +93,9 @@ def result(mode, p):
                 return v
     raise SystemExit(f"no result line for {mode} {p}")
 names = {"iox": "iceoryx2, one host", "zenoh-tcp": "raw Zenoh, TCP",
-         "zenoh-tls": "raw Zenoh, mutual TLS", "bridge-tcp": "our bridge, TCP (--insecure)",
-         "bridge-tls": "our bridge, mutual TLS"}
-rows_all = ("iox", "zenoh-tcp", "zenoh-tls", "bridge-tcp", "bridge-tls")
+         "zenoh-quic": "raw Zenoh, QUIC (mutual TLS)", "bridge-tcp": "our bridge, TCP (--insecure)",
+         "bridge-quic": "our bridge, QUIC (mutual TLS)"}
+rows_all = ("iox", "zenoh-tcp", "zenoh-quic", "bridge-tcp", "bridge-quic")
 qs = ("p50", "p99", "p999", "max")
 print("| payload | path | round trips | one-hop p50 µs | p99 µs | p99.9 µs | max µs |")
 print("|---|---|---:|---:|---:|---:|---:|")
@@ -111,15 +111,15 @@ print()
 print("| payload | ratio | p50 | p99 | p99.9 |")
 print("|---|---|---:|---:|---:|")
 for p in payloads:
-    for top, base in (("bridge-tls", "zenoh-tcp"), ("bridge-tls", "zenoh-tls"),
-                      ("bridge-tcp", "zenoh-tcp"), ("zenoh-tls", "zenoh-tcp"),
-                      ("bridge-tls", "bridge-tcp")):
+    for top, base in (("bridge-quic", "zenoh-tcp"), ("bridge-quic", "zenoh-quic"),
+                      ("bridge-tcp", "zenoh-tcp"), ("zenoh-quic", "zenoh-tcp"),
+                      ("bridge-quic", "bridge-tcp")):
         b, x = rows[(top, p)], rows[(base, p)]
         print(f"| {p} | {names[top]} / {names[base]} | "
               + " | ".join(f"{b[q] / x[q]:.2f}" for q in qs[:3]) + " |")
 print()
 for p in payloads:
-    for m in ("bridge-tcp", "bridge-tls"):
+    for m in ("bridge-tcp", "bridge-quic"):
         r = result(m, p)
         print(f"{p}: {m} connect {r['connect_ms']:.0f} ms, stray {r['stray']}, late {r['late']}, hub relay {json.dumps(r['peer'])}")
 PY

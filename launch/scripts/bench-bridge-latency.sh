@@ -17,10 +17,10 @@ T=$($S up)
 trap '$S down $T; [ -n "${KEEP:-}" ] || rm -rf $O' EXIT
 $S exec "$T" a "$B/ringswarm" run --quiet --agents "$N" --sync free \
     --set "plant.t_final=$TF" --set "runtime.rate_hz=$HZ" \
-    --listen tls/10.77.0.1:7447 --remote-agents "$((N / 2))..$N" --out "$O/a" >"$O/a.log" 2>&1 &
+    --listen quic/10.77.0.1:7447 --remote-agents "$((N / 2))..$N" --out "$O/a" >"$O/a.log" 2>&1 &
 AP=$!
 for _ in $(seq 1 200); do [ -f "$O/a/credentials" ] && break; sleep 0.1; done
-$S exec "$T" b "$B/ringswarm" host --connect tls/10.77.0.1:7447 \
+$S exec "$T" b "$B/ringswarm" host --connect quic/10.77.0.1:7447 \
     --credentials "$O/a/credentials" --out "$O/b" >"$O/b.log" 2>&1
 wait $AP || { cat "$O/a.log" "$O/b.log" >&2; exit 1; }
 python3 - "$O" <<'PY'

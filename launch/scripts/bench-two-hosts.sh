@@ -15,10 +15,10 @@ trap '$S down $T; rm -rf $O' EXIT
 SETS=(--set "plant.t_final=$TF" --set runtime.deadline_ms=4000)
 $S exec "$T" a "$B/ringswarm" run --quiet --agents "$N" "${SETS[@]}" --out "$O/one" >"$O/one.log" 2>&1
 $S exec "$T" a "$B/ringswarm" run --quiet --agents "$N" "${SETS[@]}" \
-    --listen tls/10.77.0.1:7447 --remote-agents "$((N / 2))..$N" --out "$O/split/a" >"$O/a.log" 2>&1 &
+    --listen quic/10.77.0.1:7447 --remote-agents "$((N / 2))..$N" --out "$O/split/a" >"$O/a.log" 2>&1 &
 AP=$!
 for _ in $(seq 1 200); do [ -f "$O/split/a/credentials" ] && break; sleep 0.1; done
-$S exec "$T" b "$B/ringswarm" host --connect tls/10.77.0.1:7447 \
+$S exec "$T" b "$B/ringswarm" host --connect quic/10.77.0.1:7447 \
     --credentials "$O/split/a/credentials" --out "$O/split/b" >"$O/b.log" 2>&1
 wait $AP
 python3 - "$O" <<'PY'

@@ -45,9 +45,9 @@ pub enum Command {
 
 #[derive(clap::Args, Debug)]
 pub struct HostArgs {
-    /// The coordinator host's endpoint, tls/ADDR:PORT (its `run --listen`; tcp/ADDR:PORT only
+    /// The coordinator host's endpoint, quic/ADDR:PORT (its `run --listen`; tcp/ADDR:PORT only
     /// with --insecure).
-    #[arg(long, value_name = "tls/ADDR:PORT", value_parser = ringswarm_rt::endpoint::parse_endpoint)]
+    #[arg(long, value_name = "quic/ADDR:PORT", value_parser = ringswarm_rt::endpoint::parse_endpoint)]
     pub connect: String,
     /// This host's bundle (the run's CA certificate, this host's certificate and key; written
     /// by `run --listen` as OUT/credentials, or OUT/credentials-A-B for each of several remote
@@ -136,12 +136,12 @@ pub struct RunArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-    /// Listen for a remote host on this endpoint, tls/ADDR:PORT (mutual TLS; tcp/ADDR:PORT only
+    /// Listen for a remote host on this endpoint, quic/ADDR:PORT (mutual TLS; tcp/ADDR:PORT only
     /// with --insecure): one per --remote-agents range, in the same order (repeatable or
     /// comma-separated).
     #[arg(
         long,
-        value_name = "tls/ADDR:PORT",
+        value_name = "quic/ADDR:PORT",
         value_delimiter = ',',
         requires = "remote_agents",
         value_parser = ringswarm_rt::endpoint::parse_endpoint

@@ -292,7 +292,7 @@ fn the_shipped_binaries_carry_no_test_tools() {
     }
 }
 
-/// `run --listen` and `host --connect` take `tls/ADDR:PORT` with an address some host can have,
+/// `run --listen` and `host --connect` take `quic/ADDR:PORT` with an address some host can have,
 /// and `--listen` one of this host's: anything else exits 2 at once, naming the flag and what
 /// is expected, with nothing started (no output directory, no credentials), rather than a run
 /// waiting 60 s for a host that can never join.
@@ -308,15 +308,15 @@ fn an_endpoint_no_host_can_have_exits_2_naming_the_flag_before_anything_starts()
         "--listen",
     ];
     let host = ["host", "--connect"];
-    let form = "expected tls/ADDR:PORT";
+    let form = "expected quic/ADDR:PORT";
     // an address of no interface here (TEST-NET-1, RFC 5737): the hub could never listen on it
     let elsewhere = "expected an address of this host";
     let cases: [(&[&str], &str, &str, &str); 5] = [
-        (&run, "tls/999.1.1.1:7447", "--listen", form),
-        (&run, "tls/[::g]:7447", "--listen", form),
-        (&run, "tls/192.0.2.1:7447", "--listen", elsewhere),
-        (&host, "tls/999.1.1.1:7447", "--connect", form),
-        (&host, "tls/hub_1:7447", "--connect", form),
+        (&run, "quic/999.1.1.1:7447", "--listen", form),
+        (&run, "quic/[::g]:7447", "--listen", form),
+        (&run, "quic/192.0.2.1:7447", "--listen", elsewhere),
+        (&host, "quic/999.1.1.1:7447", "--connect", form),
+        (&host, "quic/hub_1:7447", "--connect", form),
     ];
     for (args, endpoint, flag, expected) in cases {
         let out = tmp("bad-endpoint");

@@ -1,28 +1,34 @@
-//! The endpoints between hosts, `tls/ADDR:PORT` (mutual TLS) or `tcp/ADDR:PORT` (plain, only
-//! with `--insecure`) (`run --listen`, `host --connect`, the bridge's): checked where they are
-//! given, before anything starts, so that an address no host can have (`tls/999.1.1.1:7447`)
+//! The endpoints between hosts, `quic/ADDR:PORT` (mutual TLS 1.3 over QUIC) or `tcp/ADDR:PORT`
+//! (plain, only with `--insecure`) (`run --listen`, `host --connect`, the bridge's): checked where they are
+//! given, before anything starts, so that an address no host can have (`quic/999.1.1.1:7447`)
 //! is a usage error rather than a run waiting for a host that can never connect.
 use std::net::{Ipv4Addr, Ipv6Addr};
 
 /// The form every endpoint error states.
-pub const ENDPOINT_FORM: &str = "tls/ADDR:PORT (or tcp/ADDR:PORT with --insecure), ADDR an IPv4 \
+pub const ENDPOINT_FORM: &str = "quic/ADDR:PORT (or tcp/ADDR:PORT with --insecure), ADDR an IPv4 \
      address (four parts in 0..=255), an IPv6 address in brackets or a host name, PORT in \
      1..=65535";
 
 /// How an endpoint's link is carried.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum LinkKind {
-    /// `tls/`: mutual TLS, the run's certificates on both sides.
-    Tls,
+    /// `quic/`: mutual TLS 1.3 over QUIC, the run's certificates on both sides.
+    ///
+    /// Zenoh's `tls/` link (TLS over TCP) is not offered: in Zenoh 1.10 it reads and writes one
+    /// rustls connection from two tasks at once through an `UnsafeCell` (eclipse-zenoh/zenoh
+    /// issue 2557), which corrupted a bridge's heap under two-way traffic (a free-mode run
+    /// aborted in `rustls::Error::clone`). Zenoh's QUIC link keeps the two directions in
+    /// separate quinn streams and takes the same certificates.
+    Quic,
     /// `tcp/`: plain TCP, nothing authenticated or encrypted (`--insecure` only).
     Tcp,
 }
 
 impl LinkKind {
-    /// `tls` or `tcp`, as endpoints and `hosts.json` spell it.
+    /// `quic` or `tcp`, as endpoints and `hosts.json` spell it.
     pub fn name(self) -> &'static str {
         match self {
-            Self::Tls => "tls",
+            Self::Quic => "quic",
             Self::Tcp => "tcp",
         }
     }
@@ -30,8 +36,8 @@ impl LinkKind {
 
 /// The link kind of an endpoint (checked by [`check_endpoint`] or not: only its prefix).
 pub fn link_kind(text: &str) -> Option<LinkKind> {
-    if text.starts_with("tls/") {
-        Some(LinkKind::Tls)
+    if text.starts_with("quic/") {
+        Some(LinkKind::Quic)
     } else if text.starts_with("tcp/") {
         Some(LinkKind::Tcp)
     } else {
@@ -39,11 +45,11 @@ pub fn link_kind(text: &str) -> Option<LinkKind> {
     }
 }
 
-/// The ADDR of `tls/ADDR:PORT` or `tcp/ADDR:PORT`, brackets of an IPv6 address removed: what
+/// The ADDR of `quic/ADDR:PORT` or `tcp/ADDR:PORT`, brackets of an IPv6 address removed: what
 /// a hub's certificate names.
 pub fn endpoint_addr(text: &str) -> Option<&str> {
     let rest = text
-        .strip_prefix("tls/")
+        .strip_prefix("quic/")
         .or_else(|| text.strip_prefix("tcp/"))?;
     let (host, _) = rest.rsplit_once(':')?;
     Some(
@@ -93,16 +99,27 @@ fn host_name_problem(h: &str) -> Option<String> {
     None
 }
 
-/// Checks `tls/ADDR:PORT` or `tcp/ADDR:PORT` (see [`ENDPOINT_FORM`]).
+/// Checks `quic/ADDR:PORT` or `tcp/ADDR:PORT` (see [`ENDPOINT_FORM`]).
 pub fn check_endpoint(text: &str) -> Result<(), EndpointError> {
     let fail = |why: String| EndpointError {
         text: text.to_string(),
         why,
     };
     let rest = text
-        .strip_prefix("tls/")
+        .strip_prefix("quic/")
         .or_else(|| text.strip_prefix("tcp/"))
-        .ok_or_else(|| fail("only the tls/ and tcp/ transports are linked".into()))?;
+        .ok_or_else(|| {
+            if text.starts_with("tls/") {
+                fail(
+                    "tls/ (TLS over TCP) is not offered: Zenoh 1.10's TLS link uses one rustls \
+                     connection from two tasks at once (eclipse-zenoh/zenoh issue 2557); quic/ \
+                     gives the same mutual TLS 1.3"
+                        .into(),
+                )
+            } else {
+                fail("only the quic/ and tcp/ transports are linked".into())
+            }
+        })?;
     let (host, port) = rest
         .rsplit_once(':')
         .ok_or_else(|| fail("no :PORT".into()))?;
@@ -125,7 +142,7 @@ pub fn check_endpoint(text: &str) -> Result<(), EndpointError> {
     }
     if host.contains(':') {
         return Err(fail(format!(
-            "{host:?}: an IPv6 address goes in brackets, e.g. tls/[::1]:7447"
+            "{host:?}: an IPv6 address goes in brackets, e.g. quic/[::1]:7447"
         )));
     }
     if host.bytes().all(|b| b.is_ascii_digit() || b == b'.') {
@@ -162,8 +179,8 @@ mod tests {
             "tcp/[fe80::1]:7447",
             "tcp/localhost:7447",
             "tcp/hub-1.example.org:7447",
-            "tls/10.77.0.1:7447",
-            "tls/[::1]:7447",
+            "quic/10.77.0.1:7447",
+            "quic/[::1]:7447",
         ] {
             assert_eq!(check_endpoint(ok), Ok(()), "{ok}");
         }
@@ -190,8 +207,9 @@ mod tests {
             ("tcp/10.77.0.1:65536", "not in 1..=65535"),
             ("tcp/10.77.0.1", "no :PORT"),
             ("tcp/:7447", "no ADDR"),
-            ("udp/10.77.0.1:7447", "only the tls/ and tcp/ transports"),
-            ("tls/10.77.0.1", "no :PORT"),
+            ("udp/10.77.0.1:7447", "only the quic/ and tcp/ transports"),
+            ("tls/10.77.0.1:7447", "tls/ (TLS over TCP) is not offered"),
+            ("quic/10.77.0.1", "no :PORT"),
         ] {
             let e = check_endpoint(bad).expect_err(bad).to_string();
             assert!(e.contains(why), "{bad}: {e}");
@@ -201,11 +219,11 @@ mod tests {
             parse_endpoint("tcp/10.77.0.1:7447").as_deref(),
             Ok("tcp/10.77.0.1:7447")
         );
-        assert_eq!(link_kind("tls/1.2.3.4:5"), Some(LinkKind::Tls));
+        assert_eq!(link_kind("quic/1.2.3.4:5"), Some(LinkKind::Quic));
         assert_eq!(link_kind("tcp/1.2.3.4:5"), Some(LinkKind::Tcp));
         assert_eq!(link_kind("udp/1.2.3.4:5"), None);
-        assert_eq!(endpoint_addr("tls/[::1]:7447"), Some("::1"));
-        assert_eq!(endpoint_addr("tls/10.77.0.1:7447"), Some("10.77.0.1"));
+        assert_eq!(endpoint_addr("quic/[::1]:7447"), Some("::1"));
+        assert_eq!(endpoint_addr("quic/10.77.0.1:7447"), Some("10.77.0.1"));
         assert_eq!(endpoint_addr("tcp/hub.example:1"), Some("hub.example"));
     }
 }

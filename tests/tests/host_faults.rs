@@ -134,10 +134,11 @@ fn assert_host_lost_the_run(b: &mut HostRun, secs: f64) {
     assert!(log.contains("held and stopped by themselves"), "{log}");
 }
 
-/// SIGKILL of the remote host's bridge mid-run. Its liveliness token goes with its Zenoh
-/// session at once, so the hub drops the 4 nodes it stood in for within a fraction of a
-/// second: the coordinator finds those agents dead and the run completes with the 16 local
-/// ones. On host b the agents, without their world, hold and stop by themselves after
+/// SIGKILL of the remote host's bridge mid-run. A QUIC link has no connection the kernel
+/// closes for a dead process, so the hub hears nothing from it and gives the host up after the
+/// host timeout (3 s by default; Zenoh's 10 s lease would withdraw its liveliness token later),
+/// then drops the 4 nodes it stood in for: the coordinator finds those agents dead and the run
+/// completes with the 16 local ones. On host b the agents, without their world, hold and stop by themselves after
 /// `runtime.coordinator_grace` (exit 4), and `ringswarm host` exits non-zero saying the host
 /// lost the run.
 #[test]
@@ -164,11 +165,13 @@ fn a_sigkilled_remote_bridge_loses_its_host_and_the_run_goes_on() {
 
     let lost = assert_went_on_without_the_host(&out, &a);
     let reason = lost["reason"].as_str().unwrap_or_default();
-    assert!(reason.contains("liveliness"), "{lost}");
+    assert!(reason.contains("nothing heard from it for 3"), "{lost}");
     let noticed_ms = lost["unix_ms"].as_u64().expect("when") as i64 - killed_ms as i64;
     eprintln!("remote bridge SIGKILL: host lost after {noticed_ms} ms");
+    // the host timeout counts from the last batch heard (a heartbeat at most 0.25 s before
+    // the kill), plus the hub's polling and scheduling
     assert!(
-        (0..2000).contains(&noticed_ms),
+        (2500..4500).contains(&noticed_ms),
         "the hub noticed after {noticed_ms} ms"
     );
     // the agents were dropped from the first 0.1-unit sample after the loss on
@@ -311,7 +314,7 @@ fn bad_host_flags_are_usage_errors() {
                 "--agents",
                 "6",
                 "--listen",
-                "tls/127.0.0.1:7447",
+                "quic/127.0.0.1:7447",
                 "--remote-agents",
                 "3..6",
                 "--out",

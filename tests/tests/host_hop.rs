@@ -87,7 +87,7 @@ fn assert_shm_empty(shm: &Path, host: &str) {
     );
 }
 
-/// The bridge row over `tls/`: 200 round trips complete through hub relay → Zenoh → remote
+/// The bridge row over `quic/`: 200 round trips complete through hub relay → Zenoh → remote
 /// relay and back, with finite ordered percentiles; a rogue with a copy of the remote relay's
 /// bundle gets no session (the hub takes one) and nothing but the probe's frames is echoed;
 /// nothing is left on either host.
@@ -156,6 +156,12 @@ fn one_hop_over_the_bridge_completes_and_forged_frames_are_not_echoed() {
         wait_for(|| event(&alog, "listening").is_some(), 30.0),
         "the hub relay never listened:\n{}",
         log_of(&alog)
+    );
+    // the copy of the host's bundle tries once the host holds the hub's one session
+    assert!(
+        wait_for(|| event(&blog, "joined").is_some(), 30.0),
+        "the remote relay never joined:\n{}",
+        log_of(&blog)
     );
     let rogue = h.output(
         "b",
@@ -233,7 +239,7 @@ fn the_baselines_complete_on_the_same_hosts() {
     };
     let out = out_dir("hop-base");
     // the raw baseline is Zenoh over plain TCP
-    let plain = HUB.replace("tls/", "tcp/");
+    let plain = HUB.replace("quic/", "tcp/");
     let dev = bin("ringswarm-dev");
     let run = format!("hopi{}", std::process::id());
     let common = [

@@ -1,6 +1,6 @@
 //! Several remote hosts in one run (`launch/scripts/hosts.sh 3`): host a runs `ringswarm run`
-//! with `--remote-agents 10..20 --listen tls/10.77.1.1:7447 --remote-agents 20..30 --listen
-//! tls/10.77.2.1:7447` (coordinator, agents 0..10, one hub bridge per remote host); hosts b
+//! with `--remote-agents 10..20 --listen quic/10.77.1.1:7447 --remote-agents 20..30 --listen
+//! quic/10.77.2.1:7447` (coordinator, agents 0..10, one hub bridge per remote host); hosts b
 //! and c, each in its own network namespace with its own /dev/shm and its own veth to host a,
 //! run `ringswarm host --connect …` with their own bundle.
 //!
@@ -213,7 +213,10 @@ fn one_lost_host_of_two_leaves_the_run_going() {
         return;
     };
     let out = out_dir("multi-lost");
-    let sets = ["plant.t_final=12", "runtime.coordinator_grace=2"];
+    // a killed bridge on quic/ is heard of no more and given up after the host timeout (3 s);
+    // until then the lock-step waits for its agents, so host b's agents must hold longer than
+    // that without a tick (the default grace, 5 s)
+    let sets = ["plant.t_final=12", "runtime.coordinator_grace=5"];
     let mut a = coordinator_host(&h, &out, &sets);
     let mut b = remote_host(&h, &out, "b");
     let mut c = remote_host(&h, &out, "c");
@@ -258,7 +261,7 @@ fn one_lost_host_of_two_leaves_the_run_going() {
     assert_eq!(hc["status"], "lost", "{hosts}");
     assert_eq!(ids(&hc["lost"]["agents"]), (20..30).collect::<Vec<u64>>());
     let reason = hc["lost"]["reason"].as_str().unwrap_or_default();
-    assert!(reason.contains("liveliness"), "{hosts}");
+    assert!(reason.contains("nothing heard from it"), "{hosts}");
     let per_host = &summary["remote_agents"]["hosts"];
     assert_eq!(per_host[0]["status"], "ran", "{per_host}");
     assert_eq!(per_host[0]["reported"].as_u64(), Some(10), "{per_host}");
@@ -278,7 +281,7 @@ fn one_lost_host_of_two_leaves_the_run_going() {
 #[test]
 fn bad_several_host_flags_are_usage_errors() {
     let ringswarm = bin("ringswarm");
-    let (l1, l2) = ("tls/127.0.0.1:7447", "tls/127.0.0.1:7448");
+    let (l1, l2) = ("quic/127.0.0.1:7447", "quic/127.0.0.1:7448");
     let pki = std::env::temp_dir().join(format!("ringswarm-multiflags-pki-{}", std::process::id()));
     test_pki(&pki, "10.77.0.1");
     let p = |n: &str| path_in(&pki, n);
@@ -416,7 +419,7 @@ fn bad_several_host_flags_are_usage_errors() {
         assert!(err.contains("--name"), "--name {bad:?}: {err}");
         assert!(!out.exists(), "--name {bad:?}: something was started");
     }
-    // `ringswarm host`: plain TCP only with --insecure, tls/ only with certificates
+    // `ringswarm host`: plain TCP only with --insecure, quic/ only with certificates
     for (args, needle) in [
         (vec!["--connect", "tcp/127.0.0.1:7447"], "--insecure"),
         (vec!["--connect", l1], "--credentials"),

@@ -1,4 +1,4 @@
-//! Several hosts, security: the link between hosts is mutual TLS.
+//! Several hosts, security: the link between hosts is mutual TLS (over QUIC).
 //!
 //! - A foreign Zenoh client on the run's network gets no session: not without a certificate,
 //!   not with one of another CA (another run's), not with an expired one signed by the run's CA,
@@ -16,7 +16,8 @@ mod host_support;
 use host_support::*;
 use std::path::Path;
 
-/// The listening TCP sockets and all UDP sockets of the host `host`, from /proc/net.
+/// The listening TCP sockets and the local addresses of all UDP sockets of the host `host`,
+/// from /proc/net (`ADDR:PORT` in hex, as the kernel spells them).
 fn sockets(h: &TwoHosts, host: &str) -> (Vec<String>, Vec<String>) {
     let listen = h
         .output(host, &["cat", "/proc/net/tcp", "/proc/net/tcp6"])
@@ -30,8 +31,10 @@ fn sockets(h: &TwoHosts, host: &str) -> (Vec<String>, Vec<String>) {
     let udp = h
         .output(host, &["cat", "/proc/net/udp", "/proc/net/udp6"])
         .lines()
-        .filter(|l| !l.trim_start().starts_with("sl") && !l.trim().is_empty())
-        .map(str::to_string)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            (f.len() > 1 && f[0] != "sl").then(|| f[1].to_string())
+        })
         .collect();
     (listen, udp)
 }
@@ -108,16 +111,16 @@ fn rogue_clients_are_refused_and_the_run_goes_on() {
         log_of(&blog)
     );
 
-    // nothing listens on the coordinator's host but the one --listen endpoint, and no UDP
-    // socket exists (Zenoh's scouting is off)
+    // nothing listens on the coordinator's host but the one --listen endpoint (QUIC: one UDP
+    // socket), no TCP port listens, and no other UDP socket exists (Zenoh's scouting is off)
     let (listen, udp) = sockets(&h, "a");
-    // 10.77.0.1:7447 as /proc/net/tcp spells it (address little-endian, port big-endian)
+    assert!(listen.is_empty(), "TCP listeners on host a: {listen:?}");
+    // 10.77.0.1:7447 as /proc/net/udp spells it (address little-endian, port big-endian)
     assert_eq!(
-        listen,
+        udp,
         vec!["01004D0A:1D17".to_string()],
-        "listeners on host a"
+        "UDP sockets on host a"
     );
-    assert!(udp.is_empty(), "UDP sockets on host a: {udp:?}");
 
     let (other, other_key, expired, expired_key) = (
         p("other.pem"),
@@ -182,7 +185,7 @@ fn rogue_clients_are_refused_and_the_run_goes_on() {
     let hosts = json(&out.join("a/hosts.json"));
     assert_eq!(hosts["insecure"], false, "{hosts}");
     let remote = &hosts["hosts"][1];
-    assert_eq!(remote["link"], "tls", "{hosts}");
+    assert_eq!(remote["link"], "quic", "{hosts}");
     assert_eq!(remote["ca"], "brought", "{hosts}");
     assert!(
         remote["credentials"].is_null(),
@@ -337,7 +340,7 @@ fn decode_base64(s: &str) -> Vec<u8> {
     out
 }
 
-/// The veth during a run over `tls/` holds none of the run's secrets; over `tcp/`
+/// The veth during a run over `quic/` holds none of the run's secrets; over `tcp/`
 /// (`--insecure`, recorded in hosts.json) the same search finds the scenario and the positions.
 #[test]
 fn the_wire_carries_no_scenario_position_or_key() {
@@ -349,21 +352,26 @@ fn the_wire_carries_no_scenario_position_or_key() {
         "runtime.deadline_ms=4000",
         "target.kind=von-mises",
     ];
-    let out = out_dir("wire-tls");
+    let out = out_dir("wire-quic");
     let wire = captured_run(&h, &out, HUB, &[], &sets);
     assert!(
         wire.len() > 20_000,
         "the capture holds the run's traffic: {} bytes",
         wire.len()
     );
-    // TLS 1.3 application data records (type 23, legacy version 3.3)
-    assert!(holds(&wire, &[0x17, 0x03, 0x03]), "no TLS records captured");
+    // QUIC v1 long-header packets (the TLS 1.3 handshake): a first byte with the header-form
+    // and fixed bits set, then the version 0x00000001
+    assert!(
+        wire.windows(5)
+            .any(|w| w[0] & 0xC0 == 0xC0 && w[1..] == [0, 0, 0, 1]),
+        "no QUIC handshake captured"
+    );
     let bundle = std::fs::read_to_string(out.join("a/credentials")).expect("bundle");
     let hosts = json(&out.join("a/hosts.json"));
     assert_eq!(hosts["insecure"], false, "{hosts}");
     assert_eq!(hosts["hosts"][1]["ca"], "run", "{hosts}");
     for (what, bytes) in secrets(&out, Some(&bundle)) {
-        assert!(!holds(&wire, &bytes), "the tls/ wire shows {what}");
+        assert!(!holds(&wire, &bytes), "the quic/ wire shows {what}");
     }
     clean(&out);
 

@@ -13,7 +13,7 @@ use ringswarm_proto::scenario::Scenario;
 use std::time::Duration;
 
 /// ARCHITECTURE.md, "Several hosts": lock-step with 10 of 20 agents on the other host, over
-/// a `tls/` link with the run's own certificates, equals the in-process run to 1e-9 rad; the
+/// a `quic/` link with the run's own certificates, equals the in-process run to 1e-9 rad; the
 /// outputs say which host ran which agent and how the link was secured, and neither host leaves
 /// anything behind.
 #[test]
@@ -61,7 +61,7 @@ fn lockstep_split_over_two_hosts_equals_inprocess() {
     let remote = &hosts["hosts"][1];
     assert_eq!(remote["role"], "remote");
     assert_eq!(hosts["insecure"], false, "{hosts}");
-    assert_eq!(remote["link"], "tls", "{hosts}");
+    assert_eq!(remote["link"], "quic", "{hosts}");
     assert_eq!(remote["ca"], "run", "{hosts}");
     assert_eq!(remote["credentials"], "credentials", "{hosts}");
     assert!(
@@ -99,7 +99,7 @@ fn lockstep_split_over_two_hosts_equals_inprocess() {
 }
 
 /// A bridge with another CA's bundle (another run's) is refused by the hub's mutual TLS, and
-/// so is one speaking plain TCP (`--insecure`) to the hub's `tls/` port; the run then still
+/// so is one speaking plain TCP (`--insecure`) to the hub's `quic/` port; the run then still
 /// goes ahead with the right host.
 #[test]
 fn a_bridge_of_another_ca_is_refused() {
@@ -119,7 +119,7 @@ fn a_bridge_of_another_ca_is_refused() {
     test_pki(&pki, "10.77.0.1");
     let other = path_in(&pki, "host.bundle");
     let bridge = bin("ringswarm-bridge");
-    let plain = HUB.replace("tls/", "tcp/");
+    let plain = HUB.replace("quic/", "tcp/");
     for (name, args) in [
         (
             "another CA",

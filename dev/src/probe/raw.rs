@@ -168,9 +168,7 @@ pub fn pong(a: &PongArgs) -> Result<(), BridgeError> {
         serde_json::json!({"event": "pong", "mode": "zenoh", "echoed": echoed})
     );
     std::thread::sleep(LINGER);
-    if let Err(e) = session.close().wait() {
-        tracing::debug!("closing the session: {e}");
-    }
+    super::end_session(session);
     Ok(())
 }
 

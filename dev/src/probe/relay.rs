@@ -237,6 +237,7 @@ pub fn remote(a: &RelayArgs) -> Result<(), BridgeError> {
     let session = connect(a)?;
     // the join of a run's remote bridge, as host "probe"
     let w = ringswarm_bridge::replay::ask_welcome(&session, "probe", &a.endpoint, timeout)?;
+    report(serde_json::json!({"event": "joined", "run": w.run}));
     let ns = RunNamespace::new(&a.common.run_id())?;
     let n = a.common.payload.entries();
     let node = ns.node("probe-remote")?;
@@ -297,9 +298,7 @@ pub fn remote(a: &RelayArgs) -> Result<(), BridgeError> {
         "refused_down": refused_down,
     }));
     std::thread::sleep(LINGER);
-    if let Err(e) = session.close().wait() {
-        tracing::debug!("closing the session: {e}");
-    }
+    super::end_session(session);
     Ok(())
 }
 

@@ -5,7 +5,7 @@
 //! stays inside each host; only `ringswarm-bridge` links Zenoh, so this module only starts it
 //! and reads its JSON lines.
 //!
-//! On `tls/` endpoints the links are mutual TLS. By default the run makes its certificates:
+//! On `quic/` endpoints the links are mutual TLS. By default the run makes its certificates:
 //! for each remote host a fresh CA ([`ringswarm_bridge::pki::RunCa`]) that signs that host's
 //! hub's server certificate (named by the `--listen` address) and the host's client
 //! certificate. The host's bundle (the CA's certificate, the client certificate and its key)
@@ -30,7 +30,7 @@ use std::sync::{Arc, Mutex};
 pub struct Remote {
     /// Agent ids A..B (B exclusive).
     pub ids: Range<u32>,
-    /// The one endpoint the hub listens on, `tls/ADDR:PORT` (or `tcp/` with `--insecure`).
+    /// The one endpoint the hub listens on, `quic/ADDR:PORT` (or `tcp/` with `--insecure`).
     pub listen: String,
     /// How the link is carried.
     pub link: LinkKind,
@@ -53,7 +53,7 @@ pub struct Remote {
 
 impl Remote {
     /// One remote host: agents `ids`, its hub on `listen` (checked by [`plan::check_hosts`]
-    /// before); on `tls/` its certificates, made for the run (the host's bundle written to
+    /// before); on `quic/` its certificates, made for the run (the host's bundle written to
     /// `credentials`) or `brought`.
     fn prepare(
         ids: Range<u32>,
@@ -63,11 +63,11 @@ impl Remote {
         brought: Option<&TlsMaterial>,
     ) -> Result<Self> {
         let link = ringswarm_rt::endpoint::link_kind(listen)
-            .ok_or_else(|| anyhow!("--listen {listen}: not tls/ or tcp/"))?;
+            .ok_or_else(|| anyhow!("--listen {listen}: not quic/ or tcp/"))?;
         let (credentials, hub_tls, ca) = match (link, brought) {
             (LinkKind::Tcp, _) => (None, None, "none"),
-            (LinkKind::Tls, Some(m)) => (None, Some(m.bundle_text()), "brought"),
-            (LinkKind::Tls, None) => {
+            (LinkKind::Quic, Some(m)) => (None, Some(m.bundle_text()), "brought"),
+            (LinkKind::Quic, None) => {
                 let addr = ringswarm_rt::endpoint::endpoint_addr(listen)
                     .ok_or_else(|| anyhow!("--listen {listen}: no address"))?;
                 let ca = ringswarm_bridge::pki::RunCa::new(&format!("{}-{}", ids.start, ids.end))?;
@@ -139,7 +139,7 @@ pub struct LinkSecurity {
 }
 
 /// `tcp/` endpoints only with `--insecure` (a usage error naming `--listen` otherwise), and a
-/// brought certificate must name every `tls/` address it serves.
+/// brought certificate must name every `quic/` address it serves.
 pub fn check_security(
     listens: &[String],
     sec: &LinkSecurity,
@@ -155,12 +155,12 @@ pub fn check_security(
                     "--listen",
                     format!(
                         "{l}: plain tcp/ authenticates nobody and encrypts nothing; use \
-                         tls/ADDR:PORT (mutual TLS, certificates made for the run), or give \
+                         quic/ADDR:PORT (mutual TLS, certificates made for the run), or give \
                          --insecure"
                     ),
                 ))
             }
-            Some(LinkKind::Tls) => {
+            Some(LinkKind::Quic) => {
                 if let (Some(m), Some(addr)) =
                     (&sec.brought, ringswarm_rt::endpoint::endpoint_addr(l))
                 {
@@ -175,7 +175,7 @@ pub fn check_security(
 }
 
 /// Every remote host of a run (`ranges[i]` behind a hub on `listens[i]`), checked
-/// ([`plan::check_hosts`], [`check_security`]: exit 2 on a bad plan) and, on `tls/` with the
+/// ([`plan::check_hosts`], [`check_security`]: exit 2 on a bad plan) and, on `quic/` with the
 /// run's own certificates, each given a bundle of its own in `out`: `credentials` when there
 /// is one remote host, `credentials-A-B` for each of several. Each host's link has its own CA,
 /// so one host's bundle cannot open another's hub.
@@ -273,7 +273,7 @@ pub(crate) fn check_remote_ids(
     Ok(())
 }
 
-/// `tls/ADDR:PORT` or `tcp/ADDR:PORT`, the transports the bridge links (`ringswarm_rt::endpoint`).
+/// `quic/ADDR:PORT` or `tcp/ADDR:PORT`, the transports the bridge links (`ringswarm_rt::endpoint`).
 pub fn check_endpoint(e: &str) -> Result<(), ringswarm_proto::scenario::ScenarioError> {
     ringswarm_rt::endpoint::check_endpoint(e).map_err(|err| {
         ringswarm_proto::scenario::ScenarioError::Invalid {
@@ -417,7 +417,7 @@ mod tests {
         std::fs::create_dir_all(&d).expect("dir");
         let p = d.join("credentials");
         let bundle = |p: &Path| {
-            let r = Remote::prepare(0..2, "tls/127.0.0.1:7447", p.to_path_buf(), 3.0, None)
+            let r = Remote::prepare(0..2, "quic/127.0.0.1:7447", p.to_path_buf(), 3.0, None)
                 .expect("prepared");
             assert_eq!(r.ca, "run");
             assert!(r

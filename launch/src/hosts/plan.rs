@@ -1,5 +1,5 @@
 //! Several remote hosts on one command line: `--remote-agents A..B` once per remote host, each
-//! paired, in order, with its own `--listen tls/ADDR:PORT` (both repeatable or
+//! paired, in order, with its own `--listen quic/ADDR:PORT` (both repeatable or
 //! comma-separated). One endpoint per host, rather than one address whose port is counted up,
 //! because the hosts are often on different links (each hub then listens on the address
 //! facing its host) and because the pairing is written out where a user reads it.
@@ -107,11 +107,11 @@ pub fn check_can_listen(listens: &[String]) -> Result<(), ScenarioError> {
     Ok(())
 }
 
-/// `tls/ADDR:PORT` or `tcp/ADDR:PORT` split into address and port (already checked by
+/// `quic/ADDR:PORT` or `tcp/ADDR:PORT` split into address and port (already checked by
 /// [`check_endpoint`]).
 fn addr_port(e: &str) -> Option<(&str, u16)> {
     let (h, p) = e
-        .strip_prefix("tls/")
+        .strip_prefix("quic/")
         .or_else(|| e.strip_prefix("tcp/"))?
         .rsplit_once(':')?;
     Some((

@@ -183,11 +183,11 @@ pub fn run_host(
         reason,
     };
     let kind = ringswarm_rt::endpoint::link_kind(connect)
-        .ok_or_else(|| usage(format!("{connect}: not tls/ or tcp/")))?;
+        .ok_or_else(|| usage(format!("{connect}: not quic/ or tcp/")))?;
     if kind == LinkKind::Tcp && !insecure {
         return Err(usage(format!(
             "{connect}: plain tcp/ authenticates nobody and encrypts nothing; use \
-             tls/ADDR:PORT with this host's bundle (--credentials FILE), or give --insecure"
+             quic/ADDR:PORT with this host's bundle (--credentials FILE), or give --insecure"
         ))
         .into());
     }

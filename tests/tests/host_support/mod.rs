@@ -10,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
-pub const HUB: &str = "tls/10.77.0.1:7447";
+pub const HUB: &str = "quic/10.77.0.1:7447";
 
 /// Effective uid 0 (geteuid() == 0, read from /proc/self/status): what making network
 /// namespaces needs.
@@ -403,7 +403,7 @@ impl Hosts {
             .output()
             .expect("hosts.sh addr");
         assert!(o.status.success(), "hosts.sh addr {host}");
-        format!("tls/{}:7447", String::from_utf8_lossy(&o.stdout).trim())
+        format!("quic/{}:7447", String::from_utf8_lossy(&o.stdout).trim())
     }
 
     /// `args` on `host`, output to `log`; once they ended the script lists what is left in
