@@ -158,6 +158,44 @@ pub fn margin_kp_tau(own_share: f64) -> f64 {
     (-r).acos() / (1.0 - r * r).sqrt() / (1.0 - own_share)
 }
 
+/// The delay margin at one offset from the target's centre.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarginPoint {
+    /// |x − μ| (rad).
+    pub offset: f64,
+    /// ρ^d(μ + offset).
+    pub rho_d: f64,
+    /// The agent's own share of the KDE there, wK(0)/ρ^d.
+    pub own_share: f64,
+    /// [`margin_kp_tau`] of that share.
+    pub kp_tau: f64,
+}
+
+/// [`margin_kp_tau`] at each of `offsets` from the von Mises target's centre of `s`: the own
+/// share wK(0)/ρ^d with ρ^d = w·N·f^d (the KDE's kernel K of bandwidth `control.sigma`), so the
+/// linearisation's margin is read where the swarm is dense and where it is thin.
+pub fn margins(s: &Scenario, offsets: &[f64]) -> Vec<MarginPoint> {
+    let own = s.w() * ringswarm_model::kde::VonMises::new(s.kappa()).peak();
+    let mass = s.w() * s.swarm.agents as f64;
+    offsets
+        .iter()
+        .map(|&offset| {
+            let rho_d = mass
+                * ringswarm_model::kde::VonMises::density(
+                    s.target.mu + offset,
+                    s.target.mu,
+                    s.target.k,
+                );
+            MarginPoint {
+                offset,
+                rho_d,
+                own_share: own / rho_d,
+                kp_tau: margin_kp_tau(own / rho_d),
+            }
+        })
+        .collect()
+}
+
 /// Cases drawn as space-time pictures: K_p = 100, Δ = π, the settings below.
 const PICTURED: [&str; 5] = ["delay=0", "delay=20", "delay=50", "loss=0.3", "loss=0.8"];
 
@@ -331,5 +369,22 @@ mod tests {
         assert!(margin_kp_tau(0.05) > PI / 2.0);
         assert!(margin_kp_tau(0.2) > margin_kp_tau(0.05));
         assert_eq!(margin_kp_tau(0.5), f64::INFINITY);
+    }
+
+    /// The margin table of the results document (delay section), from the default scenario
+    /// (count scale, N = 100, σ = 0.1, von Mises target k = 4): printed with `--nocapture`,
+    /// and each documented figure checked against the code.
+    #[test]
+    fn the_documented_margins_are_the_default_scenarios() {
+        let m = margins(&Scenario::default(), &[0.0, 0.5, 1.0]);
+        for p in &m {
+            eprintln!(
+                "| {:.1} | {:.1} | {:.4} | {:.2} |",
+                p.offset, p.rho_d, p.own_share, p.kp_tau
+            );
+        }
+        let shown: Vec<String> = m.iter().map(|p| format!("{:.2}", p.kp_tau)).collect();
+        assert_eq!(shown, ["1.72", "1.82", "3.52"], "{m:?}");
+        assert_eq!(format!("{:.1}", m[0].rho_d), "76.9", "{m:?}");
     }
 }
