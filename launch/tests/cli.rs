@@ -292,7 +292,8 @@ fn the_shipped_binaries_carry_no_test_tools() {
     }
 }
 
-/// `run --listen` and `host --connect` take `quic/ADDR:PORT` with an address some host can have,
+/// `run --listen` and `host --connect` take `quic/ADDR:PORT` (or `tcp/` with `--insecure`, not
+/// `tls/`) with an address some host can have,
 /// and `--listen` one of this host's: anything else exits 2 at once, naming the flag and what
 /// is expected, with nothing started (no output directory, no credentials), rather than a run
 /// waiting 60 s for a host that can never join.
@@ -311,7 +312,11 @@ fn an_endpoint_no_host_can_have_exits_2_naming_the_flag_before_anything_starts()
     let form = "expected quic/ADDR:PORT";
     // an address of no interface here (TEST-NET-1, RFC 5737): the hub could never listen on it
     let elsewhere = "expected an address of this host";
-    let cases: [(&[&str], &str, &str, &str); 5] = [
+    // Zenoh's TLS-over-TCP link is refused with its reason (it is not sound in Zenoh 1.10)
+    let tls = "tls/ (TLS over TCP) is not offered";
+    let cases: [(&[&str], &str, &str, &str); 7] = [
+        (&run, "tls/127.0.0.1:7447", "--listen", tls),
+        (&host, "tls/127.0.0.1:7447", "--connect", tls),
         (&run, "quic/999.1.1.1:7447", "--listen", form),
         (&run, "quic/[::g]:7447", "--listen", form),
         (&run, "quic/192.0.2.1:7447", "--listen", elsewhere),

@@ -241,7 +241,7 @@ fn the_mass_coordinate_misses_only_the_spill_of_agents_not_sensed() {
 /// |P − P*| per case. `cargo test --release -p ringswarm-tests --test mass_coordinate --
 /// --ignored --nocapture` gives the numbers of docs/guide/model.md.
 #[test]
-#[ignore]
+#[ignore = "a measurement, not a check: prints the table of docs/guide/model.md (--ignored --nocapture)"]
 fn measure_the_mass_coordinate_on_the_papers_cases() {
     for scale in [Scale::Count, Scale::MeanField] {
         let local: Vec<_> = cases(ExperimentName::All, scale, &[])
