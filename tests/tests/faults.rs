@@ -15,9 +15,7 @@ fn scenario(sets: &[&str]) -> Scenario {
 }
 
 fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ringswarm-faults-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    ringswarm_tests::fresh_dir("faults", name)
 }
 
 fn run(s: &Scenario, faults: &[&str], name: &str) -> RunRecord {

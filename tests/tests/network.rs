@@ -14,9 +14,7 @@ fn ringswarm(args: &[&str]) -> Output {
 }
 
 fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ringswarm-net-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    ringswarm_tests::fresh_dir("net", name)
 }
 
 fn results(dir: &Path) -> serde_json::Value {

@@ -26,9 +26,7 @@ fn ringswarm(args: &[&str]) -> Output {
 }
 
 fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ringswarm-plants-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    ringswarm_tests::fresh_dir("plants", name)
 }
 
 /// Every agent at every tick: x(k+1) − x(k) − dt·v_world is the applied command's step and

@@ -28,9 +28,7 @@ fn scenario(sets: &[&str]) -> Scenario {
 }
 
 fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ringswarm-proc-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    ringswarm_tests::fresh_dir("proc", name)
 }
 
 fn processes(s: &Scenario, name: &str) -> RunRecord {

@@ -418,9 +418,7 @@ fn scenario(sets: &[&str]) -> Scenario {
 }
 
 fn out_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("ringswarm-uds-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+    ringswarm_tests::fresh_dir("uds", name)
 }
 
 /// Runs `s` as processes with `faults`, writes the outputs, and checks that nothing of the
