@@ -153,7 +153,8 @@ pub struct RunArgs {
           value_parser = crate::hosts::parse_range)]
     pub remote_agents: Vec<std::ops::Range<u32>>,
     /// Seconds without a word from a remote host before it is given up, its agents dead to
-    /// the run, in [1, 9] (default 3); a shorter partition only makes them stragglers.
+    /// the run, in [1, 9] (default 3), and shorter than runtime.coordinator_grace; a shorter
+    /// partition only makes them stragglers.
     #[arg(long, requires = "listen", value_parser = crate::hosts::parse_host_timeout)]
     pub host_timeout: Option<f64>,
     /// Allow plain tcp/ endpoints in --listen: nothing authenticated, nothing encrypted

@@ -251,6 +251,23 @@ fn remotes_of(
         .into());
     }
     ringswarm_launch::hosts::check_faults(faults)?;
+    let host_timeout = args
+        .host_timeout
+        .unwrap_or(ringswarm_launch::hosts::DEFAULT_HOST_TIMEOUT_S);
+    if host_timeout >= s.runtime.coordinator_grace {
+        // until a silent host is given up the lock-step may wait for its agents (a dead bridge
+        // on quic/ sends nothing): the other agents must hold longer than that
+        return Err(ringswarm_proto::scenario::ScenarioError::Invalid {
+            key: "--host-timeout".into(),
+            reason: format!(
+                "{host_timeout} s must be shorter than runtime.coordinator_grace = {} s: a \
+                 silent host is given up only after the host timeout, the tick may wait for \
+                 its agents until then, and every other agent stops by itself after the grace",
+                s.runtime.coordinator_grace
+            ),
+        }
+        .into());
+    }
     let brought = match (&args.tls_ca, &args.tls_cert, &args.tls_key) {
         (Some(ca), Some(cert), Some(key)) => Some(
             ringswarm_bridge::creds::TlsMaterial::load_files(ca, cert, key).map_err(|e| {
@@ -267,8 +284,7 @@ fn remotes_of(
         &args.listen,
         s.swarm.agents,
         out,
-        args.host_timeout
-            .unwrap_or(ringswarm_launch::hosts::DEFAULT_HOST_TIMEOUT_S),
+        host_timeout,
         &ringswarm_launch::hosts::LinkSecurity {
             insecure: args.insecure,
             brought,

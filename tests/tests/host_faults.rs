@@ -148,7 +148,8 @@ fn a_sigkilled_remote_bridge_loses_its_host_and_the_run_goes_on() {
         return;
     };
     let out = out_dir("bridge-kill");
-    let sets = ["plant.t_final=12", "runtime.coordinator_grace=2"];
+    // the grace must exceed the host timeout (3 s): the run refuses it otherwise
+    let sets = ["plant.t_final=12", "runtime.coordinator_grace=3.5"];
     let mut a = coordinator_host(&h, &out, &[], &sets);
     let mut b = remote_host(&h, &out);
     wait_for_remote_agents(&b);
@@ -306,6 +307,16 @@ fn bad_host_flags_are_usage_errors() {
         (vec!["--host-timeout", "0.1"], "--host-timeout"),
         (vec!["--host-timeout", "60"], "--host-timeout"),
         (vec!["--fault", "kill:agent=3@0.5"], "--fault"),
+        // the host timeout must be shorter than the agents' grace (both seconds)
+        (
+            vec![
+                "--host-timeout",
+                "5",
+                "--set",
+                "runtime.coordinator_grace=5",
+            ],
+            "must be shorter than runtime.coordinator_grace",
+        ),
     ] {
         let o = Command::new(&ringswarm)
             .args([
