@@ -15,9 +15,9 @@ pub enum LinkKind {
     /// `quic/`: mutual TLS 1.3 over QUIC, the run's certificates on both sides.
     ///
     /// Zenoh's `tls/` link (TLS over TCP) is not offered: in Zenoh 1.10 it reads and writes one
-    /// rustls connection from two tasks at once through an `UnsafeCell` (eclipse-zenoh/zenoh
-    /// issue 2557), which corrupted a bridge's heap under two-way traffic (a free-mode run
-    /// aborted in `rustls::Error::clone`). Zenoh's QUIC link keeps the two directions in
+    /// rustls connection from two tasks at once through an `UnsafeCell`
+    /// (<https://github.com/eclipse-zenoh/zenoh/issues/2557>), which corrupted a bridge's heap
+    /// under two-way traffic (a free-mode run aborted in `rustls::Error::clone`). Zenoh's QUIC link keeps the two directions in
     /// separate quinn streams and takes the same certificates.
     Quic,
     /// `tcp/`: plain TCP, nothing authenticated or encrypted (`--insecure` only).
@@ -112,8 +112,9 @@ pub fn check_endpoint(text: &str) -> Result<(), EndpointError> {
             if text.starts_with("tls/") {
                 fail(
                     "tls/ (TLS over TCP) is not offered: Zenoh 1.10's TLS link uses one rustls \
-                     connection from two tasks at once (eclipse-zenoh/zenoh issue 2557); quic/ \
-                     gives the same mutual TLS 1.3"
+                     connection from two tasks at once \
+                     (https://github.com/eclipse-zenoh/zenoh/issues/2557); quic/ gives the same \
+                     mutual TLS 1.3"
                         .into(),
                 )
             } else {
