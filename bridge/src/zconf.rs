@@ -158,7 +158,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn endpoints_are_tls_or_tcp_with_a_port() {
+    fn endpoints_are_quic_or_tcp_with_a_port() {
         assert_eq!(
             check_endpoint("quic/10.77.0.1:7447").ok(),
             Some(LinkKind::Quic)
@@ -183,7 +183,7 @@ mod tests {
         assert!(hub("tcp/127.0.0.1:7447", None).is_ok());
         assert!(
             hub("quic/127.0.0.1:7447", None).is_err(),
-            "tls without certificates"
+            "quic without certificates"
         );
         assert!(remote("tcp/127.0.0.1:7447", Some(&client)).is_err());
     }
