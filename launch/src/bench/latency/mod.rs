@@ -632,65 +632,41 @@ pub fn ratios(rows: &[Row]) -> Vec<Ratio> {
     }
     for (load, placement) in groups {
         for wait in Wait::all() {
-            if let (Some(i), Some(raw)) = (
-                find(
-                    rows,
-                    load,
-                    placement,
-                    Transport::Iceoryx2,
-                    wait,
-                    Payload::State,
-                ),
-                find(
-                    rows,
-                    load,
-                    placement,
+            // iceoryx2's state hop against each floor; a target applies to blocking only
+            let floors = [
+                (
                     Transport::RawDatagram,
-                    Wait::Blocking,
-                    Payload::State,
+                    "iceoryx2/raw-datagram p50",
+                    Some(RAW_TARGET),
                 ),
-            ) {
-                let value = i.p50_us / raw.p50_us;
-                let blocking = wait == Wait::Blocking;
-                out.push(Ratio {
-                    name: "iceoryx2/raw-datagram p50".into(),
-                    load,
-                    placement,
-                    payload: Payload::State,
-                    wait,
-                    value,
-                    target: blocking.then(|| format!("≤ {RAW_TARGET}")),
-                    met: blocking.then_some(value <= RAW_TARGET),
-                });
-            }
-            if let (Some(i), Some(fx)) = (
-                find(
-                    rows,
-                    load,
-                    placement,
-                    Transport::Iceoryx2,
-                    wait,
-                    Payload::State,
-                ),
-                find(
-                    rows,
-                    load,
-                    placement,
-                    Transport::Futex,
-                    Wait::Blocking,
-                    Payload::State,
-                ),
-            ) {
-                out.push(Ratio {
-                    name: "iceoryx2/futex p50".into(),
-                    load,
-                    placement,
-                    payload: Payload::State,
-                    wait,
-                    value: i.p50_us / fx.p50_us,
-                    target: None,
-                    met: None,
-                });
+                (Transport::Futex, "iceoryx2/futex p50", None),
+            ];
+            for (floor, name, target) in floors {
+                let pair = (
+                    find(
+                        rows,
+                        load,
+                        placement,
+                        Transport::Iceoryx2,
+                        wait,
+                        Payload::State,
+                    ),
+                    find(rows, load, placement, floor, Wait::Blocking, Payload::State),
+                );
+                if let (Some(i), Some(f)) = pair {
+                    let value = i.p50_us / f.p50_us;
+                    let target = target.filter(|_| wait == Wait::Blocking);
+                    out.push(Ratio {
+                        name: name.into(),
+                        load,
+                        placement,
+                        payload: Payload::State,
+                        wait,
+                        value,
+                        target: target.map(|t| format!("≤ {t}")),
+                        met: target.map(|t| value <= t),
+                    });
+                }
             }
             for payload in Payload::all() {
                 if let (Some(i), Some(u)) = (
