@@ -577,7 +577,7 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             return Ok(());
         }
         loop {
-            waitset::drain(&listener, &ready_name, |id| {
+            let delivered = waitset::drain(&listener, &ready_name, |id| {
                 let id = id.as_value();
                 if id < n && seen[id] != round {
                     seen[id] = round;
@@ -586,6 +586,10 @@ pub fn world(a: &WorldArgs) -> Result<()> {
             })?;
             if got >= n {
                 break;
+            }
+            // as the world: block only after a drain that delivered nothing (`iox::waitset`)
+            if delivered > 0 {
+                continue;
             }
             let now = Instant::now();
             if now >= until {
@@ -654,6 +658,11 @@ pub fn world(a: &WorldArgs) -> Result<()> {
     for c in &mut agents.0 {
         while c.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
             std::thread::sleep(Duration::from_millis(5));
+        }
+        // one that has not exited by now will not report: reading its pipe would wait for it
+        if c.try_wait().ok().flatten().is_none() {
+            let _ = c.kill();
+            let _ = c.wait();
         }
         // an agent that printed nothing leaves the CPU column empty rather than low
         let mut line = String::new();
@@ -789,6 +798,8 @@ pub fn agent(a: &AgentArgs) -> Result<()> {
         // as `IoxAgent::wait_tick`: drain what is pending, block in the wait set, drain again
         let (mut go, mut stop) = (false, false);
         let until = Instant::now() + PATIENCE;
+        // every drain that delivers an event ends the wait (go or stop), so this blocks only
+        // after a drain that delivered nothing (`iox::waitset`)
         loop {
             waitset::drain(&listener, &wake_name, |id| {
                 if id.as_value() == STOP {

@@ -50,27 +50,74 @@ fn agents_of(run: &str) -> Vec<(u32, String)> {
     v
 }
 
-/// Waits for `child` at most `limit`, polling; kills it if it is still running.
-fn finish(mut child: Child, limit: Duration) -> (std::process::ExitStatus, String, String) {
+/// Where `pid` is: its state and kernel wait channel, for a probe that did not finish.
+fn whereabouts(pid: u32) -> String {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    let state = stat
+        .rfind(')')
+        .and_then(|i| stat[i + 2..].split_whitespace().next())
+        .unwrap_or("?")
+        .to_string();
+    let wchan = std::fs::read_to_string(format!("/proc/{pid}/wchan")).unwrap_or_default();
+    format!("{pid} {state} {wchan}")
+}
+
+/// Waits for `child` at most `limit`, polling, with its output read as it comes (a full pipe
+/// cannot stall it). If it is still running then, the panic says where the world and each
+/// agent of `run` are and what the world printed, then kills it.
+fn finish(
+    mut child: Child,
+    run: &str,
+    limit: Duration,
+) -> (std::process::ExitStatus, String, String) {
+    let pipe = |p: Option<Box<dyn Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut s = String::new();
+            if let Some(mut p) = p {
+                let _ = p.read_to_string(&mut s);
+            }
+            s
+        })
+    };
+    let out = pipe(
+        child
+            .stdout
+            .take()
+            .map(|p| Box::new(p) as Box<dyn Read + Send>),
+    );
+    let err = pipe(
+        child
+            .stderr
+            .take()
+            .map(|p| Box::new(p) as Box<dyn Read + Send>),
+    );
     let until = Instant::now() + limit;
     let status = loop {
         if let Some(s) = child.try_wait().expect("try_wait") {
             break s;
         }
         if Instant::now() >= until {
+            let world = whereabouts(child.id());
+            let agents: Vec<String> = agents_of(run)
+                .into_iter()
+                .map(|(pid, cmd)| {
+                    let id = cmd.split(" --id ").nth(1).unwrap_or("?");
+                    let id = id.split(' ').next().unwrap_or("?");
+                    format!("agent {id}: {}", whereabouts(pid))
+                })
+                .collect();
             let _ = child.kill();
             let _ = child.wait();
-            panic!("floor-world still running after {limit:?}");
+            let err = err.join().unwrap_or_default();
+            panic!(
+                "floor-world still running after {limit:?}\nworld: {world}\n{}\nstderr: {err}",
+                agents.join("\n")
+            );
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    let (mut out, mut err) = (String::new(), String::new());
-    if let Some(mut o) = child.stdout.take() {
-        let _ = o.read_to_string(&mut out);
-    }
-    if let Some(mut e) = child.stderr.take() {
-        let _ = e.read_to_string(&mut err);
-    }
+    let out = out.join().expect("stdout reader");
+    let err = err.join().expect("stderr reader");
     (status, out, err)
 }
 
@@ -86,8 +133,10 @@ fn the_tree_floor_collects_every_answer_of_every_round_and_leaves_nothing() {
     let (n, ticks) = (30usize, 100usize);
     for (k, levels) in [(4, 1), (3, 2)] {
         let run = run_id(&format!("{k}x{levels}"));
+        // a missing answer fails the probe (naming the agents) before the test gives up
         let (status, out, err) = finish(
-            world(&run, n, ticks, (k, levels), &[]),
+            world(&run, n, ticks, (k, levels), &["--patience-ms", "10000"]),
+            &run,
             Duration::from_secs(30),
         );
         assert!(status.success(), "k {k} L {levels}: {status}: {err}");
@@ -129,7 +178,7 @@ fn a_killed_group_leader_fails_the_tree_floor_and_leaves_nothing() {
         nix::sys::signal::Signal::SIGKILL,
     )
     .expect("kill agent 4");
-    let (status, out, err) = finish(child, Duration::from_secs(15));
+    let (status, out, err) = finish(child, &run, Duration::from_secs(15));
     assert!(!status.success(), "the probe passed without agent 4: {out}");
     assert!(out.trim().is_empty(), "a result without agent 4: {out}");
     assert!(err.contains("answered within"), "{err}");
@@ -158,7 +207,11 @@ fn the_serial_floor_waits_and_is_niced_as_a_run() {
     let own = own_nice();
     for (extra, nice) in [(&[][..], 10), (&["--agent-nice", "3"][..], 3)] {
         let run = run_id(&format!("n{nice}"));
-        let (status, out, err) = finish(world(&run, 3, 20, (0, 0), extra), Duration::from_secs(30));
+        let (status, out, err) = finish(
+            world(&run, 3, 20, (0, 0), extra),
+            &run,
+            Duration::from_secs(30),
+        );
         assert!(status.success(), "{status}: {err}");
         let line = out.lines().last().expect("a JSON line");
         let r: serde_json::Value = serde_json::from_str(line).expect("JSON");
@@ -187,6 +240,7 @@ fn the_shm_floor_collects_every_answer_and_leaves_nothing() {
     let (n, ticks) = (12usize, 100usize);
     let (status, out, err) = finish(
         world(&run, n, ticks, (0, 0), &["--wakeup", "shm"]),
+        &run,
         Duration::from_secs(30),
     );
     assert!(status.success(), "{status}: {err}");
@@ -201,8 +255,10 @@ fn the_shm_floor_collects_every_answer_and_leaves_nothing() {
     assert!(r["cpu_us_per_agent_tick"].as_f64().is_some(), "{r}");
     assert_clean(&run);
     // a tree cannot go with it
+    let shmt = run_id("shmt");
     let (status, _, err) = finish(
-        world(&run_id("shmt"), 4, 10, (2, 1), &["--wakeup", "shm"]),
+        world(&shmt, 4, 10, (2, 1), &["--wakeup", "shm"]),
+        &shmt,
         Duration::from_secs(30),
     );
     assert!(!status.success() && err.contains("--wakeup shm"), "{err}");
@@ -239,7 +295,7 @@ fn a_killed_agent_fails_the_shm_floor_and_leaves_nothing() {
         nix::sys::signal::Signal::SIGKILL,
     )
     .expect("kill agent 3");
-    let (status, out, err) = finish(child, Duration::from_secs(15));
+    let (status, out, err) = finish(child, &run, Duration::from_secs(15));
     assert!(!status.success(), "the probe passed without agent 3: {out}");
     assert!(err.contains("answered within"), "{err}");
     assert_clean(&run);

@@ -614,7 +614,7 @@ impl IoxAgent {
 
     /// Consumes the pending wake-ups of the `tick` listener without blocking (the socket
     /// stays non-blocking: no `fcntl`).
-    fn drain_tick_events(&mut self) -> Result<(), IoxError> {
+    fn drain_tick_events(&mut self) -> Result<usize, IoxError> {
         iox::waitset::drain(&self.tick_listener, &self.names.tick, |_| {})
     }
 }
@@ -648,8 +648,9 @@ impl AgentLink for IoxAgent {
     /// The tick sample is read first (shared memory, no system call); only if it is not new
     /// does the agent block. The wait set reports the listener readable while a wake-up
     /// datagram is pending (level-triggered), so a tick published between the read and the
-    /// wait still wakes it; each wake-up is drained with `try_wait` before the sample is read
-    /// again, so a consumed event never hides a tick.
+    /// wait still wakes it. Wake-ups are drained with `try_wait` before the sample is read
+    /// again or the agent blocks, and it blocks only after a drain that delivered nothing
+    /// (`iox::waitset`), so a consumed event never hides a tick.
     fn wait_tick(
         &mut self,
         after: Option<u64>,
@@ -659,14 +660,15 @@ impl AgentLink for IoxAgent {
             return self.wait_tick_shm(after, timeout);
         }
         let deadline = Instant::now() + timeout;
-        let mut drained = false;
+        // what the last drain delivered; None: a wake-up fired (or none was looked for) since
+        let mut last_drain: Option<usize> = None;
         loop {
             self.receive_ticks()?;
             if let Some(t) = self.newest_tick {
                 if after.is_none_or(|a| t.tick > a) {
-                    if !drained {
-                        // found without waiting: consume its wake-up now, or it would wake
-                        // the next wait for nothing
+                    if last_drain.is_none() {
+                        // found without consuming its wake-up: consume it now, or it would
+                        // wake the next wait for nothing
                         self.drain_tick_events()?;
                     }
                     return Ok(Some(t));
@@ -676,15 +678,24 @@ impl AgentLink for IoxAgent {
             if now >= deadline {
                 return Ok(None);
             }
+            // block only after a drain that delivered nothing (`iox::waitset`): one that
+            // delivered events may have left the next tick's wake-up unsent, and the tick it
+            // announced is read first
+            if last_drain != Some(0) {
+                let delivered = self.drain_tick_events()?;
+                last_drain = Some(delivered);
+                if delivered > 0 {
+                    continue;
+                }
+            }
             // a signal interrupting the wait is a spurious wake-up (`fired` false)
             let fired = iox::waitset::wait_once(&self.waitset, deadline - now, &self.names.tick)?;
             if fired {
                 self.stats.wakeups += 1;
-                self.drain_tick_events()?;
-                drained = true;
             } else {
                 self.stats.timeouts += 1;
             }
+            last_drain = None;
         }
     }
 

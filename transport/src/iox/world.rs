@@ -442,20 +442,21 @@ impl IoxWorld {
             // leaves an event (a readable socket) that wakes the next wait. With the wake
             // page, its counter is read before the drain for the same reason, and every bucket
             // is drained (the counter names no agent).
-            let ready_seen = match &self.wake {
+            let (ready_seen, delivered) = match &self.wake {
                 Some(w) => {
                     self.dirty.iter_mut().for_each(|d| *d = true);
-                    w.ready_seen()
+                    (w.ready_seen(), 0)
                 }
                 None => {
                     let dirty = &mut self.dirty;
-                    iox::waitset::drain(&self.ready_listener, &self.names.ready, |id| {
-                        let id = id.as_value();
-                        if id < n {
-                            dirty[iox::state_bucket(id as u32, buckets)] = true;
-                        }
-                    })?;
-                    0
+                    let delivered =
+                        iox::waitset::drain(&self.ready_listener, &self.names.ready, |id| {
+                            let id = id.as_value();
+                            if id < n {
+                                dirty[iox::state_bucket(id as u32, buckets)] = true;
+                            }
+                        })?;
+                    (0, delivered)
                 }
             };
             // Late joiners: a subscriber created after the last send gets the history only
@@ -500,6 +501,11 @@ impl IoxWorld {
             let now = Instant::now();
             if now >= deadline {
                 return Ok(());
+            }
+            // A drain that delivered events may have left the next answer's wake-up unsent
+            // (`iox::waitset`): drain again before blocking.
+            if delivered > 0 {
+                continue;
             }
             // Block in the wait set until the `ready` socket is readable; the drain at the top
             // of the loop then marks the buckets of the ids it delivers.
