@@ -62,6 +62,17 @@ fn whereabouts(pid: u32) -> String {
     format!("{pid} {state} {wchan}")
 }
 
+/// Reads `pipe` to its end on a thread of its own.
+fn reader<R: Read + Send + 'static>(pipe: Option<R>) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut s = String::new();
+        if let Some(mut p) = pipe {
+            let _ = p.read_to_string(&mut s);
+        }
+        s
+    })
+}
+
 /// Waits for `child` at most `limit`, polling, with its output read as it comes (a full pipe
 /// cannot stall it). If it is still running then, the panic says where the world and each
 /// agent of `run` are and what the world printed, then kills it.
@@ -70,27 +81,8 @@ fn finish(
     run: &str,
     limit: Duration,
 ) -> (std::process::ExitStatus, String, String) {
-    let pipe = |p: Option<Box<dyn Read + Send>>| {
-        std::thread::spawn(move || {
-            let mut s = String::new();
-            if let Some(mut p) = p {
-                let _ = p.read_to_string(&mut s);
-            }
-            s
-        })
-    };
-    let out = pipe(
-        child
-            .stdout
-            .take()
-            .map(|p| Box::new(p) as Box<dyn Read + Send>),
-    );
-    let err = pipe(
-        child
-            .stderr
-            .take()
-            .map(|p| Box::new(p) as Box<dyn Read + Send>),
-    );
+    let out = reader(child.stdout.take());
+    let err = reader(child.stderr.take());
     let until = Instant::now() + limit;
     let status = loop {
         if let Some(s) = child.try_wait().expect("try_wait") {
