@@ -12,7 +12,8 @@
 //! while the state says "notified". A drain resets the state, then empties the socket, then
 //! reads the event bits; a notification that lands between the reset and the emptying leaves
 //! the state "notified" with an empty socket, so the *next* notifier sends nothing and a wait
-//! would sleep through it (until its deadline). That notification's bit is set before its
+//! in the wait set, which polls the socket and not the state, would sleep through it (until its
+//! deadline; `Listener::timed_wait` looks at the state first and returns). That notification's bit is set before its
 //! datagram is sent and read after the socket is emptied, so such a drain always delivers at
 //! least one event: after a drain that delivered events, drain again (which resets the state)
 //! instead of blocking; after one that delivered nothing, blocking is safe.
