@@ -36,7 +36,6 @@ use ringswarm_coordinator::monitor::exact_counts;
 use ringswarm_model::kde::VonMises;
 use ringswarm_model::kernel::Morse;
 use ringswarm_model::ring::{evenly_spaced, TAU};
-use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::msg::{MissionFields, SectorEntry, Tick};
 use ringswarm_proto::scenario::Scenario;
 use std::f64::consts::PI;
@@ -102,7 +101,7 @@ impl Case {
             .min_by(|&a, &b| xs[a].abs().total_cmp(&xs[b].abs()))
             .unwrap_or(0);
         let r_s = scenario.sensing_radius();
-        let sectors = Sectors::for_radius(r_s);
+        let sectors = scenario.sectors();
         let mut snapshots = vec![Vec::new(); sectors.count()];
         for (i, &x) in xs.iter().enumerate() {
             snapshots[sectors.of(x)].push(SectorEntry {

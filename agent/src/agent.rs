@@ -83,7 +83,7 @@ impl Agent {
             mode: config.law.mass_coordinate,
             law: LocalLaw::new(config),
             body: plant::Body::new(&config.plant, id, config.perception.seed, config.dt),
-            sectors: Sectors::for_radius(radius),
+            sectors: Sectors::with_count(config.sectors),
             fields: None,
             wanted: Vec::new(),
             entries: Vec::new(),

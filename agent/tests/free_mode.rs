@@ -8,7 +8,6 @@ use ringswarm_agent::process::{self, Exit, Options, Staleness};
 use ringswarm_agent::Agent;
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_model::ring::evenly_spaced;
-use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::msg::{now_ns, AgentState, MissionFields, SectorEntry, Tick};
 use ringswarm_proto::scenario::Scenario;
 use ringswarm_transport::seam::AgentLink;
@@ -105,7 +104,7 @@ fn a_free_agent_four_times_faster_than_a_lagging_world() {
     let mut mission = Mission::new(&s);
     let fields = Arc::new(mission.compute(0.0, 0, n as u32).fields);
     let ranks = ringswarm_coordinator::monitor::exact_counts(&xs, fields.x_c);
-    let sectors = Sectors::for_radius(s.sensing_radius());
+    let sectors = s.sectors();
     let mut snaps = vec![Vec::new(); sectors.count()];
     for (i, &x) in xs.iter().enumerate() {
         snaps[sectors.of(x)].push(SectorEntry {

@@ -8,7 +8,6 @@ use ringswarm_agent::process::{self, Exit, Options, Timing};
 use ringswarm_agent::Agent;
 use ringswarm_coordinator::mission::Mission;
 use ringswarm_model::ring::evenly_spaced;
-use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::msg::{AgentState, MissionFields, SectorEntry, Tick};
 use ringswarm_proto::scenario::Scenario;
 use ringswarm_transport::seam::AgentLink;
@@ -97,7 +96,7 @@ fn the_step_loop_allocates_nothing_per_tick_once_warm() {
     let mut mission = Mission::new(&s);
     let fields = Arc::new(mission.compute(0.0, 0, n as u32).fields);
     let ranks = ringswarm_coordinator::monitor::exact_counts(&xs, fields.x_c);
-    let sectors = Sectors::for_radius(s.sensing_radius());
+    let sectors = s.sectors();
     let mut snaps = vec![Vec::new(); sectors.count()];
     for (i, &x) in xs.iter().enumerate() {
         snaps[sectors.of(x)].push(SectorEntry {

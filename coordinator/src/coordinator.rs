@@ -98,7 +98,7 @@ pub struct Coordinator {
 impl Coordinator {
     pub fn new(scenario: &Scenario) -> Self {
         let n = scenario.swarm.agents;
-        let sectors = Sectors::for_radius(scenario.sensing_radius());
+        let sectors = scenario.sectors();
         Self {
             scenario: scenario.clone(),
             mission: Mission::new(scenario),

@@ -72,7 +72,6 @@
 //! 2·N + 12 = 1024 (a spawn briefly holds 2 more). With the headroom the check allows 115 and
 //! 490.
 use nix::sys::resource::{getrlimit, Resource};
-use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::scenario::{Engine, Scenario, ScenarioError, Transport};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -237,10 +236,7 @@ pub(crate) fn limits_with_transport(
 
 /// The grid M and the sector count S a scenario's services are sized for.
 pub fn shape(s: &Scenario) -> (usize, usize) {
-    (
-        s.runtime.grid,
-        Sectors::for_radius(s.sensing_radius()).count(),
-    )
+    (s.runtime.grid, s.sectors().count())
 }
 
 /// Fails with `OutOfRange` on `swarm.agents` if the scenario runs as processes and N exceeds

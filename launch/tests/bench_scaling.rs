@@ -137,3 +137,80 @@ fn scaling_bench_writes_rows_ratios_breakdown_and_plot() {
     let _ = std::fs::remove_dir_all(&out);
     assert!(left.is_empty() && shm.is_empty(), "{left:?} {shm:?}");
 }
+
+/// The cases of one N take turns round by round (the order reversed every other round), and
+/// the paired ratios are the medians of the per-round ratios.
+#[test]
+fn scaling_cases_take_turns_and_ratios_are_paired_by_round() {
+    let out = std::env::temp_dir().join(format!("ringswarm-bench-paired-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = Command::new(env!("CARGO_BIN_EXE_ringswarm"))
+        .args([
+            "bench",
+            "scaling",
+            "--agents",
+            "6",
+            "--delta",
+            "0.1pi,pi",
+            "--transport",
+            "iceoryx2,uds",
+            "--repeats",
+            "2",
+            "--t-final",
+            "0.03",
+            "--floor-ticks",
+            "20",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .expect("spawn");
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{}\n{log}", o.status);
+    // the runs in the order they ran: round 0 forwards, round 1 backwards
+    let ran: Vec<&str> = log
+        .lines()
+        .filter_map(|l| l.strip_prefix("scaling: "))
+        .filter(|l| l.contains(", repeat "))
+        .filter(|l| !l.starts_with("event-only"))
+        .collect();
+    let case = |t: &str, d: &str, r: usize| format!("{t}, N = 6, delta = {d}, repeat {r}");
+    let want = [
+        case("iceoryx2", "0.1pi", 0),
+        case("uds", "0.1pi", 0),
+        case("iceoryx2", "pi", 0),
+        case("uds", "pi", 0),
+        case("uds", "pi", 1),
+        case("iceoryx2", "pi", 1),
+        case("uds", "0.1pi", 1),
+        case("iceoryx2", "0.1pi", 1),
+    ];
+    assert_eq!(ran, want, "{log}");
+    let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
+    let b: serde_json::Value = serde_json::from_str(&text).expect("json");
+    let paired = b["paired"].as_array().expect("paired");
+    let find = |ratio: &str, t: Option<&str>| {
+        paired
+            .iter()
+            .filter(|p| p["ratio"] == ratio && t.is_none_or(|t| p["transport"] == t))
+            .collect::<Vec<_>>()
+    };
+    for t in ["iceoryx2", "uds"] {
+        let lf = find("limited / full", Some(t));
+        assert_eq!(lf.len(), 1, "{t}: {text}");
+        assert_eq!(lf[0]["rounds"].as_u64(), Some(2));
+        let (m, lo, hi) = (
+            lf[0]["median"].as_f64().expect("median"),
+            lf[0]["min"].as_f64().expect("min"),
+            lf[0]["max"].as_f64().expect("max"),
+        );
+        assert!(lo > 0.0 && lo <= m && m <= hi, "{}", lf[0]);
+    }
+    // one transport ratio per Δ
+    let tu = find("iceoryx2 / uds", None);
+    assert_eq!(tu.len(), 2, "{text}");
+    assert!(tu.iter().all(|p| p["delta"].as_f64().is_some()));
+    let table = String::from_utf8_lossy(&o.stdout);
+    assert!(table.contains("| limited / full | uds | 6 |"), "{table}");
+    let _ = std::fs::remove_dir_all(&out);
+}

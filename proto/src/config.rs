@@ -107,6 +107,9 @@ pub struct AgentConfig {
     pub dt: f64,
     /// M, points of the grid the mission fields are sampled on.
     pub grid: usize,
+    /// S, sectors of the world's state snapshots ([`Scenario::sectors`]): the agent reads the
+    /// ones its sensing arc touches.
+    pub sectors: usize,
     pub law: LawConfig,
     pub plant: PlantConfig,
     pub perception: PerceptionConfig,
@@ -166,6 +169,8 @@ impl AgentConfig {
         range("control.sigma", l.sigma, 0.02..=1.0)?;
         range("control.sensing_margin", l.sensing_margin, 0.0..=10.0)?;
         kernel("control.model_kernel", &l.model_kernel)?;
+        let most = ringswarm_model::sectors::Sectors::most_for_radius(l.sensing_radius());
+        int_range("runtime.sectors", self.sectors as u64, 1, most as u64, "")?;
         if l.integral_limit.is_nan() || l.integral_limit <= 0.0 {
             return Err(ScenarioError::OutOfRange {
                 key: "control.integral_limit".into(),
@@ -213,6 +218,7 @@ impl Scenario {
             w: self.w(),
             dt: self.plant.dt,
             grid: r.grid,
+            sectors: self.sectors().count(),
             law: LawConfig {
                 kp: c.kp,
                 ki: c.ki,

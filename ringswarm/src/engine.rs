@@ -465,6 +465,47 @@ mod tests {
     }
 
     #[test]
+    fn the_sector_count_changes_what_is_read_not_the_run() {
+        let run = |sectors: &str| {
+            let s = Scenario::from_sources(
+                None,
+                &[
+                    "swarm.agents=200".into(),
+                    "control.delta=0.1pi".into(),
+                    "plant.t_final=0.15".into(),
+                    format!("runtime.sectors={sectors}"),
+                ],
+            )
+            .expect("test scenario");
+            run_inprocess(&s, &mut |_| {}).expect("run")
+        };
+        let (one, eight) = (run("1"), run("8"));
+        // the same neighbours, summed in another order: equal up to rounding
+        assert_eq!(
+            one.summary.neighbours_per_agent_tick,
+            eight.summary.neighbours_per_agent_tick
+        );
+        let gap = one
+            .summary
+            .final_positions
+            .iter()
+            .zip(&eight.summary.final_positions)
+            .map(|(a, b)| {
+                assert_eq!(a.0, b.0);
+                (a.1 - b.1).abs()
+            })
+            .fold(0.0, f64::max);
+        assert!(gap < 1e-9, "{gap}");
+        // one sector holds everyone; the three of eight an arc touches, far fewer
+        assert_eq!(one.summary.samples_received_per_agent_tick, 200.0);
+        assert!(
+            eight.summary.samples_received_per_agent_tick < 0.8 * 200.0,
+            "{}",
+            eight.summary.samples_received_per_agent_tick
+        );
+    }
+
+    #[test]
     fn worker_threads_are_the_ones_the_stepper_uses() {
         let at = |n: usize, c: &str| {
             Scenario::from_sources(

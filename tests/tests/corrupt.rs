@@ -7,7 +7,6 @@ use ringswarm_coordinator::report::Report;
 use ringswarm_coordinator::runtime::{self, Options};
 use ringswarm_coordinator::Coordinator;
 use ringswarm_launch::processes::Binaries;
-use ringswarm_model::sectors::Sectors;
 
 use ringswarm_proto::config::AgentConfig;
 use ringswarm_proto::msg::{BlobHeader, FieldsHeader};
@@ -99,7 +98,7 @@ fn run(s: &Scenario, tag: &str, inject: bool) -> (Vec<(u32, f64)>, Vec<AgentOut>
     let mut finals = None;
     {
         // every iceoryx2 port of this process lives in this scope
-        let sectors = Sectors::for_radius(s.sensing_radius()).count();
+        let sectors = s.sectors().count();
         let mut link = IoxWorld::create(&ns, n, sectors, grid, &blob).expect("create world");
         let node = ns.node("rogue").expect("rogue node");
         let fname = ns.iox_service_name(names::FIELDS).expect("name");

@@ -102,11 +102,13 @@ fn lockstep_split_over_three_hosts_equals_inprocess() {
         return;
     };
     let out = out_dir("multi-equiv");
-    // Δ = 0.1π: 8 sectors, so each remote host needs only some of them
+    // Δ = 0.1π with 8 sectors (30 agents alone get one), so each remote host needs
+    // only some of them
     let sets = [
         "plant.t_final=0.3",
         "runtime.deadline_ms=4000",
         "control.delta=0.1pi",
+        "runtime.sectors=8",
     ];
     let mut a = coordinator_host(&h, &out, &sets);
     let (creds_b, creds_c) = (

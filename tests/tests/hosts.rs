@@ -22,11 +22,13 @@ fn lockstep_split_over_two_hosts_equals_inprocess() {
         return;
     };
     let out = out_dir("equiv");
-    // Δ = 0.1π: 8 sectors, so the remote host needs only some of them
+    // Δ = 0.1π with 8 sectors (20 agents alone get one), so the remote host needs only
+    // some of them
     let sets = [
         "plant.t_final=0.3",
         "runtime.deadline_ms=4000",
         "control.delta=0.1pi",
+        "runtime.sectors=8",
     ];
     let (mut a, alog) = coordinator_host(&h, &out, 20, "10..20", &sets, &[]);
     let (mut b, blog) = remote_host(&h, &out);

@@ -229,14 +229,15 @@ fn four_agents_one_sector_match_the_inprocess_engine() {
 
 #[test]
 fn four_agents_eight_sectors_match_the_inprocess_engine() {
-    // Δ = 0.1π: r_s ≈ 0.71, S = 8 sectors; agents subscribe to 3 of them.
-    check_case("b", 4, &["control.delta=\"0.1pi\""]);
+    // Δ = 0.1π: r_s ≈ 0.71 allows S = 8 sectors (4 agents alone get one); agents
+    // subscribe to 3 of them.
+    check_case("b", 4, &["control.delta=\"0.1pi\"", "runtime.sectors=8"]);
 }
 
 #[test]
 fn forty_agents_two_state_buckets_match_the_inprocess_engine() {
-    // 40 agents → 2 `states/<b>` buckets; Δ = 0.2π → S = 6.
-    check_case("c", 40, &["control.delta=\"0.2pi\""]);
+    // 40 agents → 2 `states/<b>` buckets; Δ = 0.2π allows S = 6 (40 agents alone get one).
+    check_case("c", 40, &["control.delta=\"0.2pi\"", "runtime.sectors=6"]);
 }
 
 #[test]

@@ -249,6 +249,7 @@ fn sector_sensing_reads_neighbours_not_n() {
             "swarm.agents=60",
             "plant.t_final=0.1",
             "control.delta=0.1pi",
+            "runtime.sectors=8",
         ]),
         "narrow",
     );
@@ -264,7 +265,7 @@ fn sector_sensing_reads_neighbours_not_n() {
         w.samples_received_per_agent_tick
     );
     assert!((w.neighbours_per_agent_tick - 59.0).abs() < 1e-9);
-    // Δ = 0.1π (r_s ≈ 0.71): three of eight sectors (≤ 3 r_s of ring for a 2 r_s arc), so the
+    // Δ = 0.1π (r_s ≈ 0.71): three of eight sectors, as set (≤ 3 r_s of ring for a 2 r_s arc), so the
     // entries read follow the neighbours within r_s, not N
     assert!(
         n.samples_received_per_agent_tick < 0.6 * 60.0,

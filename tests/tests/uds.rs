@@ -471,7 +471,7 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 }
 
 /// Sector subscriptions on uds follow the neighbours, not N: with Δ = π one sector holds
-/// everyone; with Δ = 0.1π (8 sectors) an agent is sent only the three around it.
+/// everyone; with Δ = 0.1π in 8 sectors (`runtime.sectors`) an agent is sent only the three around it.
 #[test]
 fn sector_reads_track_the_neighbours_not_n() {
     let narrow = run(
@@ -479,6 +479,7 @@ fn sector_reads_track_the_neighbours_not_n() {
             "swarm.agents=60",
             "plant.t_final=0.1",
             "control.delta=0.1pi",
+            "runtime.sectors=8",
         ]),
         &[],
         "narrow",
@@ -512,6 +513,7 @@ fn sector_reads_track_the_neighbours_not_n() {
             "swarm.agents=60",
             "plant.t_final=0.1",
             "control.delta=0.1pi",
+            "runtime.sectors=8",
         ]),
         &mut |_| {},
     )

@@ -6,7 +6,6 @@ use ringswarm_coordinator::coordinator::Coordinator;
 use ringswarm_coordinator::recording::Recording;
 use ringswarm_coordinator::report::Report;
 use ringswarm_coordinator::runtime::{self, Options};
-use ringswarm_model::sectors::Sectors;
 use ringswarm_proto::scenario::{Scenario, Transport, WorldSched};
 use ringswarm_transport::iox::world::IoxWorld;
 use ringswarm_transport::iox::RunNamespace;
@@ -179,7 +178,7 @@ fn run_on(
         .encode()
         .context("encoding the mission parameters")?;
     let n = scenario.swarm.agents;
-    let sectors = Sectors::for_radius(scenario.sensing_radius()).count();
+    let sectors = scenario.sectors().count();
     let grid = scenario.runtime.grid;
     match scenario.runtime.transport {
         Transport::Iceoryx2 => {
@@ -218,7 +217,7 @@ fn serve<W: WorldLink>(
     orphaned: &AtomicBool,
 ) -> Result<()> {
     let n = scenario.swarm.agents;
-    let sectors = Sectors::for_radius(scenario.sensing_radius()).count();
+    let sectors = scenario.sectors().count();
     let sched = match scenario.runtime.world_sched {
         WorldSched::Normal => "normal".to_string(),
         WorldSched::Fifo => match ringswarm_rt::sched::fifo_self() {

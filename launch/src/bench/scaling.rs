@@ -37,7 +37,8 @@ pub struct Args {
     /// Scenario time per run (dt = 1e-3: ticks = 1000·T).
     #[arg(long, default_value_t = 0.2)]
     pub t_final: f64,
-    /// Runs per case (medians over runs are reported).
+    /// Runs per case (medians over runs are reported), in rounds: each round runs every
+    /// (Δ, transport) case of one N once, in turns.
     #[arg(long, default_value_t = 3)]
     pub repeats: usize,
     /// Timed rounds of the event-only floor per N.
@@ -124,6 +125,61 @@ pub struct ScalingBench {
     pub repeats: usize,
     pub wall_s: f64,
     pub scaling: Vec<ScalingRow>,
+    /// Ratios of runs of one round (seconds apart), over the rounds.
+    pub paired: Vec<PairedRatio>,
+}
+
+/// One ratio of two cases of one N, taken round by round: `of` / `to` of the tick p50 of the
+/// two runs of each round, so a drift of the machine's speed between rounds cancels.
+#[derive(Debug, Clone, Serialize)]
+pub struct PairedRatio {
+    /// `limited / full` (the narrowest Δ against the widest, one transport) or
+    /// `iceoryx2 / uds` (one Δ; also `iceoryx2-shm / uds`).
+    pub ratio: String,
+    /// The transport of a `limited / full` ratio; `null` for a transport ratio.
+    pub transport: Option<String>,
+    pub agents: usize,
+    /// Δ of a transport ratio; `null` for `limited / full`.
+    pub delta: Option<f64>,
+    pub rounds: usize,
+    pub median: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+/// [`PairedRatio`] of the run lists `of` and `to` (one run per round each).
+fn paired(
+    ratio: String,
+    transport: Option<String>,
+    agents: usize,
+    delta: Option<f64>,
+    of: &[RunRecord],
+    to: &[RunRecord],
+) -> Option<PairedRatio> {
+    let v: Vec<f64> = of
+        .iter()
+        .zip(to)
+        .map(|(a, b)| a.summary.tick_ms.p50 / b.summary.tick_ms.p50)
+        .filter(|r| r.is_finite())
+        .collect();
+    if v.is_empty() {
+        return None;
+    }
+    let (min, max) = v
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &r| {
+            (lo.min(r), hi.max(r))
+        });
+    Some(PairedRatio {
+        ratio,
+        transport,
+        agents,
+        delta,
+        rounds: v.len(),
+        median: median(v),
+        min,
+        max,
+    })
 }
 
 fn scenario(a: &Args, n: usize, delta: &str, extra: &[String]) -> Result<Scenario> {
@@ -180,25 +236,27 @@ fn transport_sets(t: &str) -> Vec<String> {
     }
 }
 
-/// The processes runs of one case, summarised (medians over repeats).
-fn processes_row(s: &Scenario, transport: &str, repeats: usize) -> Result<ScalingRow> {
+/// Repeat `r` of one processes case.
+fn processes_run(s: &Scenario, transport: &str, r: usize) -> Result<RunRecord> {
     let n = s.swarm.agents;
-    crate::preflight::check(s)?;
-    let runs: Vec<RunRecord> = (0..repeats.max(1))
-        .map(|r| {
-            let scratch = std::env::temp_dir().join(format!(
-                "ringswarm-scaling-{}-{transport}-n{n}-r{r}",
-                std::process::id()
-            ));
-            let rec = run_processes(s, &scratch, &mut |_| {});
-            let _ = std::fs::remove_dir_all(&scratch);
-            let rec = rec.with_context(|| format!("{transport}, N = {n}, repeat {r}"))?;
-            if let Some(e) = &rec.error {
-                anyhow::bail!("{transport}, N = {n}, repeat {r}: {e}");
-            }
-            Ok(rec)
-        })
-        .collect::<Result<_>>()?;
+    let scratch = std::env::temp_dir().join(format!(
+        "ringswarm-scaling-{}-{transport}-n{n}-d{:.4}-r{r}",
+        std::process::id(),
+        s.control.delta
+    ));
+    let rec = run_processes(s, &scratch, &mut |_| {});
+    let _ = std::fs::remove_dir_all(&scratch);
+    let rec = rec.with_context(|| format!("{transport}, N = {n}, repeat {r}"))?;
+    if let Some(e) = &rec.error {
+        anyhow::bail!("{transport}, N = {n}, repeat {r}: {e}");
+    }
+    Ok(rec)
+}
+
+/// The processes runs of one case, summarised (medians over repeats).
+fn processes_row(s: &Scenario, transport: &str, runs: &[RunRecord]) -> Result<ScalingRow> {
+    let n = s.swarm.agents;
+    anyhow::ensure!(!runs.is_empty(), "{transport}, N = {n}: no runs");
     let m = |f: &dyn Fn(&RunRecord) -> Option<f64>| {
         let v: Vec<f64> = runs.iter().filter_map(f).collect();
         (!v.is_empty()).then(|| median(v))
@@ -405,16 +463,67 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
             rows.push(floor_row(n, variant, &runs[v], &runs[0]));
         }
     }
-    let cases = if a.only_floor { &[][..] } else { &a.delta[..] };
-    for delta in cases {
-        for &n in &a.agents {
+    let deltas = if a.only_floor { &[][..] } else { &a.delta[..] };
+    let mut pairs = Vec::new();
+    for &n in &a.agents {
+        // every (Δ, transport) case of one N takes turns, one run each per round, the order
+        // reversed every other round: each ratio between them then compares runs seconds
+        // apart, and a drift of the machine's speed within the rounds cancels
+        let mut cases = Vec::new();
+        for delta in deltas {
             let s = scenario(a, n, delta, &[])?;
             eprintln!("scaling: in-process, N = {n}, delta = {delta}");
             rows.push(inprocess_row(&s)?);
             for t in &a.transport {
-                eprintln!("scaling: {t}, N = {n}, delta = {delta}");
                 let s = scenario(a, n, delta, &transport_sets(t))?;
-                rows.push(processes_row(&s, t, a.repeats)?);
+                crate::preflight::check(&s)?;
+                cases.push((delta, t, s, Vec::new()));
+            }
+        }
+        for rep in 0..a.repeats.max(1) {
+            let order: Vec<usize> = if rep % 2 == 0 {
+                (0..cases.len()).collect()
+            } else {
+                (0..cases.len()).rev().collect()
+            };
+            for i in order {
+                let (delta, t, s, runs) = &mut cases[i];
+                eprintln!("scaling: {t}, N = {n}, delta = {delta}, repeat {rep}");
+                runs.push(processes_run(s, t, rep)?);
+            }
+        }
+        for (_, t, s, runs) in &cases {
+            rows.push(processes_row(s, t, runs)?);
+        }
+        let delta_of = |c: &(&String, &String, Scenario, Vec<RunRecord>)| c.2.control.delta;
+        let (lo, hi) = cases
+            .iter()
+            .map(delta_of)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| {
+                (lo.min(d), hi.max(d))
+            });
+        let find = |t: &str, d: f64| cases.iter().find(|c| c.1 == t && delta_of(c) == d);
+        for t in &a.transport {
+            if let (Some(l), Some(f), true) = (find(t, lo), find(t, hi), lo < hi) {
+                let r = paired(
+                    "limited / full".into(),
+                    Some(t.clone()),
+                    n,
+                    None,
+                    &l.3,
+                    &f.3,
+                );
+                pairs.extend(r);
+            }
+        }
+        let mut deltas_run: Vec<f64> = cases.iter().map(delta_of).collect();
+        deltas_run.dedup();
+        for d in deltas_run {
+            for t in ["iceoryx2", "iceoryx2-shm"] {
+                if let (Some(x), Some(u)) = (find(t, d), find("uds", d)) {
+                    let r = paired(format!("{t} / uds"), None, n, Some(d), &x.3, &u.3);
+                    pairs.extend(r);
+                }
             }
         }
     }
@@ -449,6 +558,7 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
         repeats: a.repeats,
         wall_s: started.elapsed().as_secs_f64(),
         scaling: rows,
+        paired: pairs,
     };
     super::write_json(out, &bench)?;
     plot(&bench, out)?;
@@ -594,6 +704,22 @@ pub fn table(b: &ScalingBench) -> String {
                 x.agent_work.p50_us,
                 x.agent_publish.p50_us,
                 x.agent_answer.p50_us,
+            ));
+        }
+    }
+    if !b.paired.is_empty() {
+        t.push_str("\nPaired ratios (tick p50 of the two runs of one round, seconds apart; median and range over the rounds; `limited / full`: the narrowest Δ over the widest):\n\n| ratio | transport | N | Δ | rounds | median | min | max |\n|---|---|---:|---:|---:|---:|---:|---:|\n");
+        for p in &b.paired {
+            t.push_str(&format!(
+                "| {} | {} | {} | {} | {} | {:.2} | {:.2} | {:.2} |\n",
+                p.ratio,
+                p.transport.as_deref().unwrap_or("–"),
+                p.agents,
+                delta_label(p.delta),
+                p.rounds,
+                p.median,
+                p.min,
+                p.max,
             ));
         }
     }

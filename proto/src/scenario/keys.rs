@@ -60,6 +60,7 @@ impl Scenario {
         "runtime.agent_nice",
         "runtime.world_sched",
         "runtime.wakeup",
+        "runtime.sectors",
         "network.delay",
         "network.jitter",
         "network.loss",

@@ -24,6 +24,7 @@ pub(crate) mod ranges {
 use std::path::{Path, PathBuf};
 
 use ringswarm_model::layout::Initial;
+use ringswarm_model::sectors::Sectors;
 use serde::{Deserialize, Serialize};
 
 pub use angle::{parse_angle, Angle};
@@ -245,6 +246,16 @@ impl Scenario {
     /// Sensing radius r_s = Δ + m·σ.
     pub fn sensing_radius(&self) -> f64 {
         self.control.delta + self.control.sensing_margin * self.control.sigma
+    }
+
+    /// The sectors of the world's state snapshots: `runtime.sectors` when set, else
+    /// [`Sectors::for_swarm`] of r_s and N. World and agents both take theirs from here (an
+    /// agent through [`crate::config::AgentConfig::sectors`]).
+    pub fn sectors(&self) -> Sectors {
+        match self.runtime.sectors {
+            0 => Sectors::for_swarm(self.sensing_radius(), self.swarm.agents),
+            s => Sectors::with_count(s as usize),
+        }
     }
 }
 

@@ -292,6 +292,11 @@ pub struct Runtime {
     /// `runtime.wakeup`: socket | shm, how the lock-step's tick and ready wake-ups travel
     /// over iceoryx2 (`shm`: futex words in shared memory; iceoryx2 transport, one host).
     pub wakeup: Wakeup,
+    /// `runtime.sectors`: S, the sectors the world's state snapshots are cut into (an agent
+    /// reads the ≤ 3 its sensing arc touches). 0 (the default): chosen from N and r_s
+    /// (`ringswarm_model::sectors::Sectors::for_swarm`); else 1..=⌊2π/r_s⌋, at most 64, so each
+    /// sector stays at least r_s wide.
+    pub sectors: u64,
 }
 
 impl Default for Runtime {
@@ -309,6 +314,7 @@ impl Default for Runtime {
             agent_nice: 10,
             world_sched: WorldSched::Normal,
             wakeup: Wakeup::Socket,
+            sectors: 0,
         }
     }
 }

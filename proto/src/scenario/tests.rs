@@ -516,6 +516,42 @@ fn scheduling_keys_are_validated() {
 }
 
 #[test]
+fn sectors_are_chosen_from_n_and_r_s_unless_given() {
+    let s = |items: &[&str]| Scenario::from_sources(None, &sets(items)).expect("valid");
+    // Δ = 0.1π, m·σ = 0.4: r_s ≈ 0.71 allows 8 sectors; 300 agents would fill only 2
+    let small = s(&["control.delta=0.1pi", "swarm.agents=300"]);
+    assert_eq!(small.runtime.sectors, 0);
+    assert_eq!(small.sectors().count(), 1);
+    assert_eq!(small.agent_config().sectors, 1);
+    let large = s(&["control.delta=0.1pi", "swarm.agents=5000"]);
+    assert_eq!(large.sectors().count(), 8);
+    // given: exactly that many, into the agents' blob too
+    let forced = s(&["control.delta=0.1pi", "swarm.agents=4", "runtime.sectors=8"]);
+    assert_eq!(forced.sectors().count(), 8);
+    assert_eq!(forced.agent_config().sectors, 8);
+    assert!(forced.agent_config().validate().is_ok());
+    // narrower than r_s: refused, naming the key and the most the radius allows
+    let msg = err_with_sets(&["control.delta=0.1pi", "runtime.sectors=9"]).to_string();
+    assert!(
+        msg.contains("runtime.sectors") && msg.contains("1..=8"),
+        "{msg}"
+    );
+    let msg = err_with_sets(&["runtime.sectors=2"]).to_string(); // Δ = π: one sector only
+    assert!(
+        msg.contains("runtime.sectors") && msg.contains("1..=1"),
+        "{msg}"
+    );
+    // a blob whose count the agent's radius does not allow is refused too
+    let mut c = forced.agent_config();
+    c.sectors = 9;
+    assert!(c
+        .validate()
+        .expect_err("too many")
+        .to_string()
+        .contains("runtime.sectors"));
+}
+
+#[test]
 fn initial_layouts_are_keys_and_reproducible() {
     let s = |sets: &[&str]| {
         let sets: Vec<String> = sets.iter().map(|x| x.to_string()).collect();

@@ -3,6 +3,8 @@
 
 use std::f64::consts::PI;
 use std::fmt;
+
+use ringswarm_model::sectors::Sectors;
 use std::ops::{Bound, RangeBounds};
 
 use super::{
@@ -244,6 +246,21 @@ impl Scenario {
                     r.transport.as_str()
                 ),
             ));
+        }
+        if r.sectors != 0 {
+            let most = Sectors::most_for_radius(self.sensing_radius());
+            let allowed = format!(
+                "0 (chosen from N and r_s) or 1..={most}: {most} sectors of the ring are the most \
+                 no narrower than r_s = {:.4} rad",
+                self.sensing_radius()
+            );
+            if r.sectors > most as u64 {
+                return Err(ScenarioError::OutOfRange {
+                    key: "runtime.sectors".into(),
+                    value: r.sectors.to_string(),
+                    allowed,
+                });
+            }
         }
         int_range("network.delay", n.delay, 0, 10_000, " (ticks)")?;
         int_range("network.jitter", n.jitter, 0, 1_000, " (ticks)")?;
