@@ -10,10 +10,11 @@ pub const MAX_SECTORS: usize = 64;
 /// allows. A sector costs the world a snapshot and a connection per reader, every reader a
 /// receive each tick, and an agent that moves into a new one a subscription (a shared-memory
 /// segment on each side); an entry costs a copy and a distance test, a few nanoseconds. So
-/// the split pays only when it saves many entries per reader: measured over processes at
-/// Δ = 0.1π, 300 agents in 8 sectors cost up to twice the CPU per agent and tick of one
-/// sector, and 1000 agents in 8 sectors were within noise of one.
-pub const MIN_AGENTS_PER_SECTOR: usize = 128;
+/// the split pays only when it saves many entries per reader. Measured over processes at
+/// Δ = 0.1π on 2 cores, it did not pay at any N up to 1000: 300 agents in 8 sectors cost up
+/// to twice the CPU per agent and tick of one sector, and 1000 agents in 7 ticked at
+/// 1.05–1.11× the Δ = π tick where one sector ticked at 0.84–0.92× (runs paired round by round).
+pub const MIN_AGENTS_PER_SECTOR: usize = 256;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Sectors {
@@ -31,8 +32,8 @@ impl Sectors {
     /// use ringswarm_model::sectors::Sectors;
     /// let r_s = 0.1 * std::f64::consts::PI + 0.4; // Δ = 0.1π, margin 4σ
     /// assert_eq!(Sectors::for_swarm(r_s, 5000).count(), 8); // as many as r_s allows
-    /// assert_eq!(Sectors::for_swarm(r_s, 1000).count(), 7); // 128 agents each, at least
-    /// assert_eq!(Sectors::for_swarm(r_s, 300).count(), 1); // two would both be read
+    /// assert_eq!(Sectors::for_swarm(r_s, 1200).count(), 4); // 256 agents each, at least
+    /// assert_eq!(Sectors::for_swarm(r_s, 1000).count(), 1); // three would all be read
     /// ```
     pub fn for_swarm(r_s: f64, n_agents: usize) -> Self {
         let count = Self::most_for_radius(r_s).min(n_agents / MIN_AGENTS_PER_SECTOR);
@@ -95,7 +96,7 @@ mod tests {
     #[test]
     fn touched_sectors_cover_the_sensing_arc() {
         let r = 0.1 * PI + 0.4;
-        let s = Sectors::for_swarm(r, 1000);
+        let s = Sectors::with_count(Sectors::most_for_radius(r));
         assert!(s.count() >= 4 && TAU / s.count() as f64 >= r);
         let mut out = Vec::new();
         for i in 0..1000 {

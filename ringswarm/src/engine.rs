@@ -434,6 +434,7 @@ mod tests {
                 "swarm.agents=700".into(),
                 "control.kp=100".into(),
                 "control.delta=0.1pi".into(),
+                "runtime.sectors=8".into(),
                 "plant.t_final=0.15".into(),
             ],
         )

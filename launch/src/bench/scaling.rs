@@ -38,7 +38,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0.2)]
     pub t_final: f64,
     /// Runs per case (medians over runs are reported), in rounds: each round runs every
-    /// (Δ, transport) case of one N once, in turns.
+    /// (Δ, transport) case of one N once, in turns, after one untimed warm-up run.
     #[arg(long, default_value_t = 3)]
     pub repeats: usize,
     /// Timed rounds of the event-only floor per N.
@@ -479,6 +479,12 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
                 crate::preflight::check(&s)?;
                 cases.push((delta, t, s, Vec::new()));
             }
+        }
+        // one untimed run first: the first processes run after the floors and the in-process
+        // rows starts on a colder machine than those after it
+        if let Some((delta, t, s, _)) = cases.first() {
+            eprintln!("scaling: {t}, N = {n}, delta = {delta}, warm-up (not reported)");
+            processes_run(s, t, usize::MAX)?;
         }
         for rep in 0..a.repeats.max(1) {
             let order: Vec<usize> = if rep % 2 == 0 {

@@ -74,7 +74,7 @@ pub const MEANINGS: &[(&str, &str)] = &[
     ("runtime.sync", "`lockstep`: the world waits for every agent each tick; `free`: everyone on their own timer (processes only)"),
     ("runtime.transport", "between processes: iceoryx2 shared memory, or Unix-domain sockets (the baseline); ignored in-process"),
     ("runtime.wakeup", "lock-step wake-ups over iceoryx2: `socket` (iceoryx2 events, one datagram per listener) or `shm` (futex words in one shared page: one wake for all N agents; one host, iceoryx2 only)"),
-    ("runtime.sectors", "S, the sectors the world's state snapshots are cut into; an agent reads only the ≤ 3 its sensing arc touches. `0`: chosen from N and r_s (as many as r_s allows with 128 agents or more in each on average; one when that leaves ≤ 3)"),
+    ("runtime.sectors", "S, the sectors the world's state snapshots are cut into; an agent reads only the ≤ 3 its sensing arc touches. `0`: chosen from N and r_s (as many as r_s allows with 256 agents or more in each on average; one when that leaves ≤ 3)"),
     ("runtime.grid", "M, the grid of the mission fields and of the metrics"),
     ("runtime.rate_hz", "the world's and the agents' rate in `free` mode"),
     ("runtime.seed", "the seed of every random draw (layouts, noise, network effects, the victims of `agents=COUNT` faults)"),

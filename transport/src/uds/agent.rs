@@ -673,7 +673,7 @@ mod tests {
     fn the_subscription_covers_the_sensing_arc() {
         use ringswarm_model::sectors::Sectors;
         let r = 0.1 * PI + 0.4;
-        let sec = Sectors::for_swarm(r, 1000);
+        let sec = Sectors::with_count(Sectors::most_for_radius(r));
         let l = link(sec.count());
         let mut touched = Vec::new();
         for i in 0..1000 {
