@@ -14,16 +14,23 @@ fn own_nice() -> i64 {
         .expect("nice")
 }
 
+/// `ringswarm bench scaling --agents 6 ARGS --out OUT`, its output.
+fn bench_scaling(args: &[&str], out: &std::path::Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_ringswarm"))
+        .args(["bench", "scaling", "--agents", "6"])
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("spawn")
+}
+
 #[test]
 fn scaling_bench_writes_rows_ratios_breakdown_and_plot() {
     let out = std::env::temp_dir().join(format!("ringswarm-bench-scaling-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let st = Command::new(env!("CARGO_BIN_EXE_ringswarm"))
-        .args([
-            "bench",
-            "scaling",
-            "--agents",
-            "6",
+    let o = bench_scaling(
+        &[
             "--delta",
             "pi",
             "--transport",
@@ -34,12 +41,10 @@ fn scaling_bench_writes_rows_ratios_breakdown_and_plot() {
             "0.05",
             "--floor-ticks",
             "50",
-            "--out",
-        ])
-        .arg(&out)
-        .status()
-        .expect("spawn");
-    assert!(st.success(), "{st}");
+        ],
+        &out,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(out.join("bench.json")).expect("bench.json");
     let b: serde_json::Value = serde_json::from_str(&text).expect("json");
     assert!(b["machine"]["cores"].as_u64().unwrap_or(0) >= 1);
@@ -144,12 +149,8 @@ fn scaling_bench_writes_rows_ratios_breakdown_and_plot() {
 fn scaling_cases_take_turns_and_ratios_are_paired_by_round() {
     let out = std::env::temp_dir().join(format!("ringswarm-bench-paired-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let o = Command::new(env!("CARGO_BIN_EXE_ringswarm"))
-        .args([
-            "bench",
-            "scaling",
-            "--agents",
-            "6",
+    let o = bench_scaling(
+        &[
             "--delta",
             "0.1pi,pi",
             "--transport",
@@ -160,11 +161,9 @@ fn scaling_cases_take_turns_and_ratios_are_paired_by_round() {
             "0.03",
             "--floor-ticks",
             "20",
-            "--out",
-        ])
-        .arg(&out)
-        .output()
-        .expect("spawn");
+        ],
+        &out,
+    );
     let log = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{}\n{log}", o.status);
     // the runs in the order they ran: round 0 forwards, round 1 backwards

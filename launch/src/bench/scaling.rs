@@ -428,6 +428,79 @@ impl FloorVariant<'_> {
 }
 
 /// Runs the benchmark into `out`, prints its table.
+/// One processes case of one N: a Δ and a transport, and its runs.
+struct Case {
+    /// Δ as given (`0.1pi`).
+    label: String,
+    transport: String,
+    scenario: Scenario,
+    runs: Vec<RunRecord>,
+}
+
+impl Case {
+    fn delta(&self) -> f64 {
+        self.scenario.control.delta
+    }
+}
+
+/// Runs every case of one N `repeats` times, taking turns: one run each per round, the order
+/// reversed every other round, after one untimed run (the first processes run after the
+/// floors and the in-process rows starts on a colder machine than those after it). Each ratio
+/// between two cases then compares runs seconds apart, and a drift of the machine's speed
+/// within the rounds cancels.
+fn run_in_rounds(n: usize, cases: &mut [Case], repeats: usize) -> Result<()> {
+    if let Some(c) = cases.first() {
+        let (t, d) = (&c.transport, &c.label);
+        eprintln!("scaling: {t}, N = {n}, delta = {d}, warm-up (not reported)");
+        processes_run(&c.scenario, t, usize::MAX)?;
+    }
+    for rep in 0..repeats.max(1) {
+        let order: Vec<usize> = if rep % 2 == 0 {
+            (0..cases.len()).collect()
+        } else {
+            (0..cases.len()).rev().collect()
+        };
+        for i in order {
+            let c = &mut cases[i];
+            let (t, d) = (&c.transport, &c.label);
+            eprintln!("scaling: {t}, N = {n}, delta = {d}, repeat {rep}");
+            let rec = processes_run(&c.scenario, t, rep)?;
+            c.runs.push(rec);
+        }
+    }
+    Ok(())
+}
+
+/// The paired ratios of one N's cases: per transport the narrowest Δ over the widest, and per
+/// Δ each iceoryx2 transport over uds.
+fn paired_ratios(n: usize, cases: &[Case]) -> Vec<PairedRatio> {
+    let find = |t: &str, d: f64| cases.iter().find(|c| c.transport == t && c.delta() == d);
+    let (lo, hi) = cases
+        .iter()
+        .map(Case::delta)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| {
+            (lo.min(d), hi.max(d))
+        });
+    let mut out = Vec::new();
+    if lo < hi {
+        for l in cases.iter().filter(|c| c.delta() == lo) {
+            if let Some(f) = find(&l.transport, hi) {
+                let (ratio, t) = ("limited / full".to_string(), Some(l.transport.clone()));
+                out.extend(paired(ratio, t, n, None, &l.runs, &f.runs));
+            }
+        }
+    }
+    for u in cases.iter().filter(|c| c.transport == "uds") {
+        for t in ["iceoryx2", "iceoryx2-shm"] {
+            if let Some(x) = find(t, u.delta()) {
+                let ratio = format!("{t} / uds");
+                out.extend(paired(ratio, None, n, Some(u.delta()), &x.runs, &u.runs));
+            }
+        }
+    }
+    out
+}
+
 pub fn run(a: &Args, out: &Path) -> Result<()> {
     let started = Instant::now();
     for t in &a.transport {
@@ -466,9 +539,6 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
     let deltas = if a.only_floor { &[][..] } else { &a.delta[..] };
     let mut pairs = Vec::new();
     for &n in &a.agents {
-        // every (Δ, transport) case of one N takes turns, one run each per round, the order
-        // reversed every other round: each ratio between them then compares runs seconds
-        // apart, and a drift of the machine's speed within the rounds cancels
         let mut cases = Vec::new();
         for delta in deltas {
             let s = scenario(a, n, delta, &[])?;
@@ -477,61 +547,19 @@ pub fn run(a: &Args, out: &Path) -> Result<()> {
             for t in &a.transport {
                 let s = scenario(a, n, delta, &transport_sets(t))?;
                 crate::preflight::check(&s)?;
-                cases.push((delta, t, s, Vec::new()));
+                cases.push(Case {
+                    label: delta.clone(),
+                    transport: t.clone(),
+                    scenario: s,
+                    runs: Vec::new(),
+                });
             }
         }
-        // one untimed run first: the first processes run after the floors and the in-process
-        // rows starts on a colder machine than those after it
-        if let Some((delta, t, s, _)) = cases.first() {
-            eprintln!("scaling: {t}, N = {n}, delta = {delta}, warm-up (not reported)");
-            processes_run(s, t, usize::MAX)?;
+        run_in_rounds(n, &mut cases, a.repeats)?;
+        for c in &cases {
+            rows.push(processes_row(&c.scenario, &c.transport, &c.runs)?);
         }
-        for rep in 0..a.repeats.max(1) {
-            let order: Vec<usize> = if rep % 2 == 0 {
-                (0..cases.len()).collect()
-            } else {
-                (0..cases.len()).rev().collect()
-            };
-            for i in order {
-                let (delta, t, s, runs) = &mut cases[i];
-                eprintln!("scaling: {t}, N = {n}, delta = {delta}, repeat {rep}");
-                runs.push(processes_run(s, t, rep)?);
-            }
-        }
-        for (_, t, s, runs) in &cases {
-            rows.push(processes_row(s, t, runs)?);
-        }
-        let delta_of = |c: &(&String, &String, Scenario, Vec<RunRecord>)| c.2.control.delta;
-        let (lo, hi) = cases
-            .iter()
-            .map(delta_of)
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), d| {
-                (lo.min(d), hi.max(d))
-            });
-        let find = |t: &str, d: f64| cases.iter().find(|c| c.1 == t && delta_of(c) == d);
-        for t in &a.transport {
-            if let (Some(l), Some(f), true) = (find(t, lo), find(t, hi), lo < hi) {
-                let r = paired(
-                    "limited / full".into(),
-                    Some(t.clone()),
-                    n,
-                    None,
-                    &l.3,
-                    &f.3,
-                );
-                pairs.extend(r);
-            }
-        }
-        let mut deltas_run: Vec<f64> = cases.iter().map(delta_of).collect();
-        deltas_run.dedup();
-        for d in deltas_run {
-            for t in ["iceoryx2", "iceoryx2-shm"] {
-                if let (Some(x), Some(u)) = (find(t, d), find("uds", d)) {
-                    let r = paired(format!("{t} / uds"), None, n, Some(d), &x.3, &u.3);
-                    pairs.extend(r);
-                }
-            }
-        }
+        pairs.extend(paired_ratios(n, &cases));
     }
     // ratios within this invocation
     let floor_of = |n: usize, transport: &str, rows: &[ScalingRow]| {
