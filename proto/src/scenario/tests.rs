@@ -518,7 +518,7 @@ fn scheduling_keys_are_validated() {
 #[test]
 fn sectors_are_chosen_from_n_and_r_s_unless_given() {
     let s = |items: &[&str]| Scenario::from_sources(None, &sets(items)).expect("valid");
-    // Δ = 0.1π, m·σ = 0.4: r_s ≈ 0.71 allows 8 sectors; 300 agents would fill only 2
+    // Δ = 0.1π, m·σ = 0.4: r_s ≈ 0.71 allows 8 sectors; 300 agents fill only one
     let small = s(&["control.delta=0.1pi", "swarm.agents=300"]);
     assert_eq!(small.runtime.sectors, 0);
     assert_eq!(small.sectors().count(), 1);
